@@ -1,0 +1,35 @@
+# The two commands of the README: `make demo` and `make test`. Both build .venv from nothing.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint typecheck bench check clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): $(BIN)/python pyproject.toml setup.py
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/mgmpc run examples/robot.toml --json out/robot.json --plot out/
+	@echo "figures and JSON written to out/"
+
+test: $(STAMP)
+	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy framework plugins proofs
+
+bench: $(STAMP)
+	$(BIN)/mgmpc bench examples/robot.toml --baseline examples/robot_full.toml --json out/bench.json
+
+check: $(STAMP)
+	$(BIN)/mgmpc check examples/robot.toml
+
+clean:
+	rm -rf $(VENV) out build dist *.egg-info

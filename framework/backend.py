@@ -1,0 +1,80 @@
+"""Back ends (a plugin kind): solve the transcribed OCP, built once, many times.
+
+A back end declares its capabilities as class attributes; :meth:`Backend.check` refuses a
+problem outside them with a sentence saying which requirement failed (the CVXPY way).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from mgmpc.errors import UnsupportedProblemError
+from mgmpc.transcription import Transcription
+
+__all__ = ["Backend", "SolveResult"]
+
+
+@dataclass
+class SolveResult:
+    """What one solve returned."""
+
+    w: np.ndarray
+    status: str
+    success: bool
+    objective: float
+    solve_time_s: float  # the solver's own time
+    iterations: int
+    lam_g: np.ndarray | None = None
+    extra: dict[str, object] = field(default_factory=dict)
+
+
+class Backend:
+    """Base class of back ends.
+
+    Class attributes
+    ----------------
+    name : str
+        Registry name.
+    linear_only : bool
+        Requires linear models and projections, polytopic sets and quadratic costs.
+    supports_trees : bool
+        Accepts prediction graphs that branch (scenario trees).
+    """
+
+    name: ClassVar[str] = "backend"
+    linear_only: ClassVar[bool] = False
+    supports_trees: ClassVar[bool] = True
+
+    def __init__(self, transcription: Transcription, **options: object) -> None:
+        self.transcription = transcription
+        self.check(transcription)
+
+    @classmethod
+    def check(cls, tr: Transcription) -> None:
+        """Raise :class:`UnsupportedProblemError` when ``tr`` is outside the capabilities."""
+        if not cls.supports_trees and not tr.graph.is_path:
+            raise UnsupportedProblemError(
+                f"back end '{cls.name}' handles chains of stages only, but the prediction graph "
+                f"branches (scenario tree); use back end 'casadi'."
+            )
+        if cls.linear_only:
+            for s in tr.graph.segments:
+                if not s.model.is_linear:
+                    raise UnsupportedProblemError(
+                        f"back end '{cls.name}' needs linear models, but stage {s.stage + 1} uses "
+                        f"'{s.model.name}', which is nonlinear; use back end 'casadi' (IPOPT)."
+                    )
+                if s.projection is not None and not s.projection.is_linear:
+                    raise UnsupportedProblemError(
+                        f"back end '{cls.name}' needs linear projections, but projection "
+                        f"'{s.projection.name}' into stage {s.stage + 1} is nonlinear; use back "
+                        f"end 'casadi'."
+                    )
+
+    def solve(self, x0: np.ndarray, t: float, w0: np.ndarray | None = None,
+              lam_g0: np.ndarray | None = None) -> SolveResult:
+        """Solve the OCP at measured state ``x0`` and absolute time ``t``."""
+        raise NotImplementedError

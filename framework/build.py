@@ -1,0 +1,218 @@
+"""From a :class:`~mgmpc.config.ProblemSpec` to plugin objects and a :class:`~mgmpc.problem.Problem`."""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ValidationError
+
+from mgmpc.backend import Backend
+from mgmpc.config import (
+    ConstraintsSpec,
+    CostSpec,
+    PluginRef,
+    ProblemSpec,
+    RowSpec,
+    load_problem_file,
+    validation_error_to_config_error,
+)
+from mgmpc.controller import Controller
+from mgmpc.cost import QuadraticCost
+from mgmpc.errors import ConfigError, MgmpcError
+from mgmpc.model import Model
+from mgmpc.problem import Problem, Stage, Transition
+from mgmpc.registry import Registry, registry
+from mgmpc.sets import Box, Polytope, TimeVaryingSet, TimeWindow
+from mgmpc.simulate import Result, Target, simulate
+
+__all__ = ["BuiltProblem", "build_problem", "load", "run_file"]
+
+
+@dataclass
+class BuiltProblem:
+    """Everything a problem file describes, as objects."""
+
+    spec: ProblemSpec
+    problem: Problem
+    x0: np.ndarray
+    backend: type[Backend]
+    backend_name: str
+    backend_options: dict[str, Any]
+    target: Target | None
+    source: str
+
+    def controller(self, backend: str | None = None, registry_: Registry = registry,
+                   **options: Any) -> Controller:
+        """A controller on the file's back end (or another one by name)."""
+        cls = self.backend if backend is None else registry_.get("backend", backend)
+        opts = self.backend_options if backend is None else options
+        return Controller(self.problem, cls, opts)
+
+    def disturbance(self) -> Any:
+        """The file's plant disturbance as ``d(k, x)``, or None."""
+        d = self.spec.simulation.disturbance
+        if d is None:
+            return None
+        names = self.problem.first_model.states
+        half = _vector(d.states, names, "simulation.disturbance.states", self.source, fill=0.0)
+        rng = np.random.default_rng(d.seed)
+        return lambda k, x: rng.uniform(-half, half)
+
+    def simulate(self, controller: Controller | None = None, **kw: Any) -> Result:
+        """Closed loop with the file's settings."""
+        c = controller or self.controller()
+        sim = self.spec.simulation
+        return simulate(c, self.x0, sim.steps, t0=sim.t0, target=self.target,
+                        disturbance=self.disturbance(), **kw)
+
+
+def _closest(name: str, options: tuple[str, ...]) -> str:
+    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.4)
+    return f"did you mean '{close[0]}'? " if close else ""
+
+
+def _index(names: tuple[str, ...], key: str, where: str, source: str) -> int:
+    if key not in names:
+        raise ConfigError(
+            f"{source}: {where}: unknown name '{key}'; {_closest(key, names)}"
+            f"expected one of {list(names)}."
+        )
+    return names.index(key)
+
+
+def _vector(values: dict[str, float] | list[float] | None, names: tuple[str, ...], where: str,
+            source: str, fill: float | None = None) -> np.ndarray:
+    if values is None:
+        return np.zeros(len(names))
+    if isinstance(values, list):
+        if len(values) != len(names):
+            raise ConfigError(
+                f"{source}: {where}: expected {len(names)} values {list(names)}, found {len(values)}."
+            )
+        return np.asarray(values, float)
+    out = np.full(len(names), np.nan if fill is None else fill)
+    for k, v in values.items():
+        out[_index(names, k, where, source)] = v
+    if fill is None and np.isnan(out).any():
+        missing = [names[i] for i in np.flatnonzero(np.isnan(out))]
+        raise ConfigError(f"{source}: {where}: missing value(s) for {missing}; give every one of "
+                          f"{list(names)}.")
+    return out
+
+
+def _box(bounds: dict[str, tuple[float, float]], names: tuple[str, ...], where: str,
+         source: str) -> Box:
+    lb, ub = np.full(len(names), -np.inf), np.full(len(names), np.inf)
+    for k, (lo, hi) in bounds.items():
+        i = _index(names, k, where, source)
+        if lo > hi:
+            raise ConfigError(f"{source}: {where}.{k}: lower bound {lo} exceeds upper bound {hi}; "
+                              f"write [lower, upper].")
+        lb[i], ub[i] = lo, hi
+    return Box(lb, ub, name=where)
+
+
+def _rows(rows: list[RowSpec], names: tuple[str, ...], where: str, source: str) -> Polytope | None:
+    if not rows:
+        return None
+    H = np.zeros((len(rows), len(names)))
+    h = np.zeros(len(rows))
+    for r, row in enumerate(rows):
+        for k, a in row.coeffs.items():
+            H[r, _index(names, k, f"{where}[{r}].coeffs", source)] = a
+        h[r] = row.le
+    return Polytope(H, h, name=where)
+
+
+def _set(bounds: dict[str, tuple[float, float]], rows: list[RowSpec], names: tuple[str, ...],
+         where: str, source: str) -> Polytope:
+    box = _box(bounds, names, where, source)
+    extra = _rows(rows, names, where + "_rows", source)
+    return box if extra is None else box.intersect(extra)
+
+
+def _params(plugin: Any, ref: PluginRef, where: str, source: str) -> BaseModel:
+    try:
+        return plugin.Params.model_validate(ref.params)
+    except ValidationError as exc:
+        raise validation_error_to_config_error(
+            exc, source, plugin.Params, prefix=tuple(where.split(".")) + ("params",)
+        ) from None
+
+
+def _cost(c: CostSpec, m: Model, where: str, source: str) -> QuadraticCost:
+    try:
+        return QuadraticCost.build(
+            m.nx, m.nu, c.Q, c.R, c.P,
+            _vector(c.x_ref, m.states, f"{where}.x_ref", source, fill=0.0),
+            _vector(c.u_ref, m.inputs, f"{where}.u_ref", source, fill=0.0),
+            where=f"{source}: {where}",
+        )
+    except MgmpcError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
+                  registry_: Registry = registry) -> BuiltProblem:
+    """Instantiate every plugin named in ``spec`` and chain the stages."""
+    stages: list[Stage] = []
+    for i, st in enumerate(spec.stages):
+        where = f"stages[{i}]"
+        plugin = registry_.get("model", st.model.plugin)
+        model: Model = plugin.create(_params(plugin, st.model, f"{where}.model", source))
+        cons: ConstraintsSpec = st.constraints
+        X = model.state_set.intersect(
+            _set(cons.states, cons.state_rows, model.states, f"{where}.constraints.states", source))
+        U = model.input_set.intersect(
+            _set(cons.inputs, cons.input_rows, model.inputs, f"{where}.constraints.inputs", source))
+        # windows: every obstacle applies to the stages whose models have its states
+        windows = []
+        for j, ob in enumerate(spec.obstacles):
+            if all(k in model.states for k in ob.states):
+                Wset = _box(ob.states, model.states, f"obstacles[{j}].states", source)
+                windows.append(TimeWindow(ob.t[0], ob.t[1], Wset))
+        model = model.with_sets(X, U)
+        splug = registry_.get("scheme", st.scheme.plugin)
+        scheme = splug.create(_params(splug, st.scheme, f"{where}.scheme", source))
+        stages.append(Stage(
+            model=model, steps=st.steps,
+            cost=_cost(st.cost, model, f"{where}.cost", source),
+            state_set=TimeVaryingSet(X, windows, name=f"{where} state set"), input_set=U,
+            scheme=scheme, name=st.name or model.name,
+        ))
+    transitions = []
+    for i, tr in enumerate(spec.transitions):
+        pplug = registry_.get("projection", tr.projection.plugin)
+        params = _params(pplug, tr.projection, f"transitions[{i}].projection", source)
+        proj = pplug.create(params, stages[i].model, stages[i + 1].model)
+        transitions.append(Transition(proj, tr.exact_shift))
+    last = stages[-1].model
+    terminal = None
+    if spec.terminal is not None:
+        terminal = _set(spec.terminal.states, spec.terminal.state_rows, last.states,
+                        "terminal.states", source)
+    problem = Problem(stages, transitions, terminal, name=spec.name)
+    x0 = _vector(spec.initial, stages[0].model.states, "initial", source)
+    target = None
+    if spec.simulation.target is not None:
+        for k in spec.simulation.target.states:
+            _index(stages[0].model.states, k, "simulation.target.states", source)
+        target = Target(dict(spec.simulation.target.states), spec.simulation.target.tol)
+    backend = registry_.get("backend", spec.backend.plugin)
+    return BuiltProblem(spec, problem, x0, backend, spec.backend.plugin,
+                        dict(spec.backend.options), target, source)
+
+
+def load(path: str | Path, *, registry_: Registry = registry) -> BuiltProblem:
+    """Read and build a problem file."""
+    spec = load_problem_file(path)
+    return build_problem(spec, source=str(path), registry_=registry_)
+
+
+def run_file(path: str | Path, **kw: Any) -> Result:
+    """Load a problem file and run its closed loop."""
+    return load(path).simulate(**kw)

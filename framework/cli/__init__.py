@@ -1,0 +1,30 @@
+"""The ``mgmpc`` command line: ``run``, ``plugins``, ``check``, ``bench``.
+
+Each command lives in its own module and registers itself on :data:`app`. Exit status: 0 success,
+1 a failed verdict or run, 2 unusable input (any :class:`~mgmpc.errors.MgmpcError` before work).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+app = typer.Typer(
+    name="mgmpc", no_args_is_help=True, add_completion=False,
+    help="Multi-granularity robust MPC: run problem files, check the recursive-feasibility "
+         "assumptions, benchmark back ends.",
+)
+
+from mgmpc.cli import plugins_cmd, run_cmd  # noqa: E402,F401  (register commands)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    from mgmpc.errors import MgmpcError
+
+    try:
+        app()
+    except MgmpcError as exc:  # readable message, exit status 2
+        typer.secho(f"error: {exc}", fg="red", err=True)
+        sys.exit(2)

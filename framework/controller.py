@@ -1,0 +1,139 @@
+"""The receding-horizon controller: build once, then ``step(x, t)`` many times.
+
+Warm start: the previous solution shifted by one step (an index permutation computed once, so the
+hot path does no Python loops). Fallback: when a solve fails, the shifted candidate constructed
+exactly as in the proof of Proposition 3.2 (:func:`mgmpc.shift.shifted_candidate`) is applied if it
+is feasible for the current OCP, and the step says so. Otherwise the step raises
+:class:`~mgmpc.errors.InfeasibleError` naming the conflicting constraints; it never returns
+garbage silently.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mgmpc.backend import Backend, SolveResult
+from mgmpc.errors import InfeasibleError
+from mgmpc.problem import Problem
+from mgmpc.shift import shifted_candidate
+from mgmpc.transcription import Transcription
+
+__all__ = ["Controller", "StepResult"]
+
+
+@dataclass
+class StepResult:
+    """One MPC step."""
+
+    u: np.ndarray
+    status: str
+    success: bool
+    fallback: bool
+    solve_time_s: float
+    wall_time_s: float
+    iterations: int
+    objective: float
+    w: np.ndarray
+
+
+def _warm_shift_index(tr: Transcription) -> np.ndarray:
+    """Permutation ``idx`` with ``w_warm = w[idx]``: every trajectory moved one step forward."""
+    idx = np.arange(tr.nw)
+    for L in tr.layouts:
+        for M in (L.X, L.U):
+            if M.shape[1] > 1:
+                src = np.concatenate([np.arange(1, M.shape[1]), [M.shape[1] - 1]])
+                idx[M] = M[:, src]
+    return idx
+
+
+class Controller:
+    """Receding-horizon controller for a :class:`~mgmpc.problem.Problem`.
+
+    Parameters
+    ----------
+    problem : Problem
+        The OCP.
+    backend : type[Backend]
+        Back-end class (from the registry).
+    backend_options : dict, optional
+        Passed to the back end; unknown options are an error.
+    feas_tol : float
+        Constraint violation up to which a solution or a candidate counts as feasible.
+    """
+
+    def __init__(self, problem: Problem, backend: type[Backend],
+                 backend_options: dict[str, Any] | None = None, feas_tol: float = 1e-6) -> None:
+        self.problem = problem
+        self.graph = problem.graph()
+        self.transcription = Transcription(self.graph)
+        self.backend = backend(self.transcription, **(backend_options or {}))
+        self.feas_tol = feas_tol
+        self._shift_idx = _warm_shift_index(self.transcription)
+        self._w: np.ndarray | None = None
+        self._lam: np.ndarray | None = None
+        self._t_prev: float | None = None
+        root = self.graph.root
+        self._u_idx = self.transcription.layouts[0].U[:, 0]
+        self._x_idx = self.transcription.layouts[0].X[:, 0]
+        self._K = None if root.initial_tube is None else np.asarray(root.initial_tube.K, float)
+
+    def reset(self) -> None:
+        """Forget the warm start."""
+        self._w = self._lam = self._t_prev = None
+
+    def diagnose(self, w: np.ndarray, x: np.ndarray, t: float, top: int = 8) -> str:
+        """The constraints violated at ``w`` (by stage, step, time and name), worst first."""
+        tr = self.transcription
+        viol = tr.violation(w, x, t)
+        order = np.argsort(-viol)[:top]
+        _, ubg = tr.bounds(t)
+        lines = [f"  {tr.label(int(r), t, ubg)}  (violated by {viol[r]:.3g})"
+                 for r in order if viol[r] > self.feas_tol]
+        return "\n".join(lines) if lines else "  (no single constraint stands out)"
+
+    def step(self, x: np.ndarray, t: float) -> StepResult:
+        """Solve the OCP at state ``x`` and time ``t``; return the input to apply."""
+        t_wall = time.perf_counter()
+        x = np.asarray(x, float)
+        if self._w is None:
+            self.problem.check_initial_state(x, t)
+            w0 = None
+        else:
+            w0 = self._w[self._shift_idx]
+        res: SolveResult = self.backend.solve(x, t, w0, self._lam)
+        fallback = False
+        w = res.w
+        if not res.success:
+            cand_ok = False
+            if self._w is not None and self._t_prev is not None:
+                cand = shifted_candidate(self.transcription, self._w, self._t_prev)
+                viol = float(self.transcription.violation(cand.w, x, t).max(initial=0.0))
+                cand_ok = viol <= self.feas_tol
+            if cand_ok:
+                w, fallback = cand.w, True
+            else:
+                first = self._w is None
+                raise InfeasibleError(
+                    f"{'the first ' if first else ''}OCP at t={t:g} s from x={np.round(x, 6).tolist()} "
+                    f"could not be solved (solver status '{res.status}')"
+                    + ("" if first else " and the shifted candidate of Prop. 3.2 is not feasible")
+                    + ". Constraints that conflict at the solver's last iterate:\n"
+                    + self.diagnose(res.w, x, t)
+                    + "\nRelax these bounds, move the initial state, or lengthen the horizon."
+                )
+        self._w, self._t_prev = w, t
+        self._lam = res.lam_g if res.success else None
+        u = w[self._u_idx]
+        if self._K is not None:
+            u = u + self._K @ (x - w[self._x_idx])
+        status = "fallback: shifted candidate (Prop. 3.2)" if fallback else res.status
+        return StepResult(
+            u=u, status=status, success=res.success, fallback=fallback,
+            solve_time_s=res.solve_time_s, wall_time_s=time.perf_counter() - t_wall,
+            iterations=res.iterations, objective=res.objective, w=w,
+        )

@@ -1,0 +1,121 @@
+"""The prediction graph: the one internal form every chain of stages and every scheme compiles to.
+
+A nominal or tube problem is a path of :class:`Segment` s; a scenario tree is a tree. Back ends
+read only this structure.
+
+Conventions (``N`` = ``segment.steps``):
+
+* a segment has states ``x(0..N)`` and inputs ``u(0..N-1)``; when it has children it also has a
+  *switch input* ``u(N)`` (the paper's ``u(k_s)``) that the children's link uses;
+* ``link == "initial"``: ``x(0)`` is the measured state (or, with a tube on the first stage,
+  ``x0 - x(0)`` lies in the tube cross-section);
+* ``link == "project"``: ``(x_c(0), u_c(0)) = Proj(x_p(N), u_p(N))`` (constraint (4d));
+* ``link == "continue"``: ``x_c(0) = f(x_p(N), u_p(N)) + d_c`` (a branch of a scenario tree);
+* node ``j`` of a segment is at time ``t + t_offset + j * dt`` (absolute time of the OCP plus offset).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from mgmpc.cost import QuadraticCost
+from mgmpc.model import Model
+from mgmpc.projection import Projection
+from mgmpc.sets import Polytope, TimeVaryingSet
+
+__all__ = ["Segment", "InitialTube", "PredictionGraph"]
+
+Link = Literal["initial", "project", "continue"]
+
+
+@dataclass(frozen=True)
+class InitialTube:
+    """Tube on the first stage (Section V, robust first stage).
+
+    The nominal initial state ``x(0)`` is a decision variable with ``x0 - x(0)`` in ``set``, and the
+    plant receives ``u(0) + K (x0 - x(0))``.
+    """
+
+    set: Polytope
+    K: np.ndarray
+
+
+@dataclass
+class Segment:
+    """One piece of the prediction: a model over a number of steps with its sets and cost."""
+
+    stage: int
+    model: Model
+    steps: int
+    state_set: TimeVaryingSet
+    input_set: Polytope
+    cost: QuadraticCost
+    parent: int | None = None
+    link: Link = "initial"
+    projection: Projection | None = None
+    exact_shift: bool = False
+    t_offset: float = 0.0
+    weight: float = 1.0
+    disturbance: np.ndarray | None = None
+    terminal_set: Polytope | None = None
+    initial_tube: InitialTube | None = None
+    label: str = ""
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def dt(self) -> float:
+        """Sampling time of this segment's model."""
+        return self.model.dt
+
+    def node_times(self) -> np.ndarray:
+        """Offsets (relative to the OCP's time) of the nodes ``0..N``."""
+        return self.t_offset + self.dt * np.arange(self.steps + 1)
+
+
+@dataclass
+class PredictionGraph:
+    """Segments in topological order (parents before children)."""
+
+    segments: list[Segment]
+
+    def children(self, i: int) -> list[int]:
+        """Indices of the segments whose parent is ``i``."""
+        return [j for j, s in enumerate(self.segments) if s.parent == i]
+
+    def has_switch_input(self, i: int) -> bool:
+        """Whether segment ``i`` carries the extra input ``u(N)`` used by its children."""
+        return bool(self.children(i))
+
+    def leaves(self) -> list[int]:
+        """Segments without children (they end in the terminal set)."""
+        return [i for i in range(len(self.segments)) if not self.children(i)]
+
+    @property
+    def is_path(self) -> bool:
+        """True when no segment has more than one child (nominal and tube chains)."""
+        return all(len(self.children(i)) <= 1 for i in range(len(self.segments)))
+
+    @property
+    def root(self) -> Segment:
+        """The first segment (starts at the measured state)."""
+        return self.segments[0]
+
+    def path_to_leaf(self) -> list[int]:
+        """The first root-to-leaf path (the whole graph when it is a path)."""
+        path, i = [0], 0
+        while kids := self.children(i):
+            i = kids[0]
+            path.append(i)
+        return path
+
+    @property
+    def horizon_steps(self) -> int:
+        """Number of steps along the first root-to-leaf path (the paper's ``k_f``)."""
+        segs = [self.segments[i] for i in self.path_to_leaf()]
+        total = sum(s.steps for s in segs)
+        # a 'continue' link adds one transition (the parent's switch input is a real step)
+        total += sum(1 for s in segs if s.link == "continue")
+        return total

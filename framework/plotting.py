@@ -1,0 +1,149 @@
+"""Figures like the paper's Fig. 3 (open-loop predictions) and Fig. 4 (closed loop)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mgmpc.sets import TimeVaryingSet  # noqa: E402
+from mgmpc.simulate import Result  # noqa: E402
+
+__all__ = ["plot_predictions", "plot_closed_loop"]
+
+
+def _window_bands(ax: plt.Axes, S: TimeVaryingSet, state: int, t_lo: float, t_hi: float,
+                  *, dashed: bool = False, color: str = "0.3") -> None:
+    """Draw the window constraints on ``state`` as forbidden bands (solid) or dashed bounds."""
+    base_lo = -S.base.support(-np.eye(S.dim)[state])
+    base_hi = S.base.support(np.eye(S.dim)[state])
+    for w in S.windows:
+        if w.t_end < t_lo or w.t_start > t_hi:
+            continue
+        e = np.eye(S.dim)[state]
+        lo = max(-w.set.support(-e), base_lo)
+        hi = min(w.set.support(e), base_hi)
+        if not (np.isfinite(lo) or np.isfinite(hi)):
+            continue
+        if dashed:
+            for y in (lo, hi):
+                if np.isfinite(y):
+                    ax.hlines(y, w.t_start, w.t_end, colors="k", linestyles="--", lw=1.5)
+        else:
+            if np.isfinite(base_lo) and lo > base_lo:
+                ax.fill_between([w.t_start, w.t_end], base_lo, lo, color=color, alpha=0.35)
+            if np.isfinite(base_hi) and hi < base_hi:
+                ax.fill_between([w.t_start, w.t_end], hi, base_hi, color=color, alpha=0.35)
+
+
+def plot_predictions(result: Result, path: Path | str, t: float = 1.5) -> Path:
+    """Predictions of every stage at the step nearest to ``t`` (the paper's Fig. 3).
+
+    One column per stage; top row states, bottom row inputs; the original obstacle windows as grey
+    bands, the stage's own (tightened) window bounds dashed.
+    """
+    k = int(np.argmin(np.abs(result.time[: len(result.predictions)] - t)))
+    pred = result.predictions[k]
+    t0 = float(result.time[k])
+    graph = result.controller.graph
+    first = result.controller.problem.stages[0].state_set
+    ncol = len(graph.segments)
+    fig, axes = plt.subplots(2, ncol, figsize=(5.2 * ncol, 7), squeeze=False)
+    for c, (seg, (X, U)) in enumerate(zip(graph.segments, pred, strict=True)):
+        times = t0 + seg.node_times()
+        ax = axes[0, c]
+        for i, n in enumerate(seg.model.states):
+            ax.plot(times, X[i], marker=".", label=n)
+            if n in result.state_names:
+                _window_bands(ax, first, result.state_names.index(n), times[0], times[-1])
+                if seg.meta.get("scheme") not in (None, "nominal"):
+                    _window_bands(ax, seg.state_set, i, times[0], times[-1], dashed=True)
+        ax.set_title(f"stage {seg.stage + 1} ({seg.label}): predicted states at t = {t0:g} s")
+        ax.set_xlabel("t [s]")
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(alpha=0.3)
+        ax = axes[1, c]
+        tu = times[: U.shape[1]]
+        for i, n in enumerate(seg.model.inputs):
+            ax.step(tu, U[i], where="post", label=n)
+        Uset = seg.input_set
+        bb = Uset.bounding_box()
+        for lo, hi in zip(bb.lb, bb.ub, strict=True):
+            for y in (lo, hi):
+                if np.isfinite(y):
+                    ax.axhline(y, color="k", ls="--" if seg.meta.get("scheme") != "nominal" else ":",
+                               lw=1)
+        ax.set_title(f"stage {seg.stage + 1}: predicted inputs")
+        ax.set_xlabel("t [s]")
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{result.controller.problem.name}: open-loop predictions "
+                 f"(dashed: tightened constraints)")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def plot_closed_loop(result: Result, path: Path | str) -> Path:
+    """Closed-loop states and inputs with the obstacle windows (the paper's Fig. 4)."""
+    names = result.state_names
+    S = result.controller.problem.stages[0].state_set
+    T = result.time
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    pos = [i for i, n in enumerate(names) if n.startswith("p")] or list(range(len(names)))
+    vel = [i for i in range(len(names)) if i not in pos]
+    ax = axes[0, 0]
+    for i in pos:
+        ax.plot(T, result.states[i], marker=".", label=names[i])
+        _window_bands(ax, S, i, T[0], T[-1])
+    ax.set_title("closed loop: positions (grey: obstacles)")
+    ax.set_xlabel("t [s]")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    ax = axes[0, 1]
+    if len(pos) >= 2:
+        a, b = pos[0], pos[1]
+        ax.plot(result.states[a], result.states[b], marker=".", label="path")
+        for w in S.windows:
+            active = w.active(T)
+            if not active.any():
+                continue
+            xs = result.states[a, active]
+            e = np.eye(S.dim)[b]
+            lo, hi = -w.set.support(-e), w.set.support(e)
+            blo, bhi = -S.base.support(-e), S.base.support(e)
+            x_lo, x_hi = xs.min() - 0.2, xs.max() + 0.2
+            if np.isfinite(blo) and lo > blo:
+                ax.fill_between([x_lo, x_hi], blo, lo, color="0.3", alpha=0.35)
+            if np.isfinite(bhi) and hi < bhi:
+                ax.fill_between([x_lo, x_hi], hi, bhi, color="0.3", alpha=0.35)
+        ax.set_xlabel(names[a])
+        ax.set_ylabel(names[b])
+        ax.set_title("path through the obstacles (drawn where the robot was during each window)")
+        ax.grid(alpha=0.3)
+    ax = axes[1, 0]
+    for i in vel:
+        ax.plot(T, result.states[i], marker=".", label=names[i])
+    ax.set_title("closed loop: other states")
+    ax.set_xlabel("t [s]")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    ax = axes[1, 1]
+    for i, n in enumerate(result.input_names):
+        ax.step(T[:-1], result.inputs[i], where="post", label=n)
+    ax.set_title("closed loop: inputs")
+    ax.set_xlabel("t [s]")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.suptitle(f"{result.controller.problem.name}: closed loop")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,154 @@
+"""The plugin registry: entry-point group ``mgmpc.plugins``, names ``kind:name``.
+
+Built-ins are registered from mgmpc's own pyproject.toml exactly like a third party's. Each
+plugin is validated against its kind's protocol when it loads; a broken third-party plugin is a
+``RuntimeWarning`` naming its distribution and what is wrong, and the rest still load. An unknown
+name lists the closest matches. ``MGMPC_DISABLE_PLUGIN_AUTOLOAD=1`` loads only mgmpc's own plugins.
+
+Protocols
+---------
+model
+    ``Params`` (a pydantic model) and ``create(params) -> Model``.
+projection
+    ``Params`` and ``create(params, source, target) -> Projection``.
+scheme
+    ``Params`` and ``create(params) -> Scheme``.
+backend
+    a subclass of :class:`mgmpc.backend.Backend`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import inspect
+import os
+import warnings
+from dataclasses import dataclass
+from importlib import metadata
+from typing import Any
+
+from pydantic import BaseModel
+
+from mgmpc.backend import Backend
+from mgmpc.errors import PluginError, UnknownPluginError
+
+__all__ = ["Registry", "PluginInfo", "registry", "KINDS", "ENTRY_POINT_GROUP"]
+
+ENTRY_POINT_GROUP = "mgmpc.plugins"
+KINDS = ("model", "projection", "scheme", "backend")
+_CREATE_ARGS = {"model": 1, "projection": 3, "scheme": 1}
+AUTOLOAD_ENV = "MGMPC_DISABLE_PLUGIN_AUTOLOAD"
+
+
+@dataclass(frozen=True)
+class PluginInfo:
+    """A loaded plugin and where it came from."""
+
+    kind: str
+    name: str
+    obj: Any
+    distribution: str
+    version: str
+    entry_point: str
+
+
+def validate_plugin(kind: str, name: str, obj: Any, where: str) -> None:
+    """Raise :class:`PluginError` when ``obj`` does not implement the ``kind`` protocol."""
+    if kind not in KINDS:
+        raise PluginError(f"{where}: unknown plugin kind '{kind}'; expected one of {list(KINDS)} "
+                          f"(entry point names are 'kind:name').")
+    if kind == "backend":
+        if not (inspect.isclass(obj) and issubclass(obj, Backend)):
+            raise PluginError(f"{where}: backend plugin '{name}' must be a subclass of "
+                              f"mgmpc.backend.Backend, found {obj!r}.")
+        if not callable(getattr(obj, "solve", None)) or obj.solve is Backend.solve:
+            raise PluginError(f"{where}: backend plugin '{name}' does not implement solve().")
+        return
+    params = getattr(obj, "Params", None)
+    if not (inspect.isclass(params) and issubclass(params, BaseModel)):
+        raise PluginError(f"{where}: {kind} plugin '{name}' needs a 'Params' attribute that is a "
+                          f"pydantic BaseModel subclass; found {params!r}.")
+    if params.model_config.get("extra") != "forbid":
+        raise PluginError(f"{where}: {kind} plugin '{name}': Params must set "
+                          f"model_config = ConfigDict(extra='forbid') so misspelt keys are errors.")
+    create = getattr(obj, "create", None)
+    if not callable(create):
+        raise PluginError(f"{where}: {kind} plugin '{name}' needs a callable 'create'.")
+    try:
+        n = len(inspect.signature(create).parameters)
+    except (TypeError, ValueError):
+        return
+    if n != _CREATE_ARGS[kind]:
+        expected = {"model": "create(params)", "projection": "create(params, source, target)",
+                    "scheme": "create(params)"}[kind]
+        raise PluginError(f"{where}: {kind} plugin '{name}': expected signature {expected}, "
+                          f"found create{inspect.signature(create)}.")
+
+
+class Registry:
+    """Plugins by kind and name."""
+
+    def __init__(self) -> None:
+        self._plugins: dict[tuple[str, str], PluginInfo] = {}
+        self._loaded = False
+
+    def load(self, *, force: bool = False) -> None:
+        """Discover entry points (once)."""
+        if self._loaded and not force:
+            return
+        self._loaded = True
+        only_builtin = os.environ.get(AUTOLOAD_ENV, "") not in ("", "0")
+        for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+            dist = ep.dist.name if ep.dist is not None else "unknown"
+            version = ep.dist.version if ep.dist is not None else "?"
+            if only_builtin and dist != "mgmpc":
+                continue
+            where = f"entry point '{ep.name} = {ep.value}' of distribution '{dist}'"
+            try:
+                kind, _, name = ep.name.partition(":")
+                if not name:
+                    raise PluginError(f"{where}: the name must be 'kind:name', found '{ep.name}'.")
+                obj = ep.load()
+                validate_plugin(kind, name, obj, where)
+            except Exception as exc:  # a broken third-party plugin must not break the rest
+                warnings.warn(f"mgmpc: skipping plugin from '{dist}': {exc}", RuntimeWarning,
+                              stacklevel=2)
+                continue
+            self._plugins[(kind, name)] = PluginInfo(kind, name, obj, dist, version, ep.value)
+
+    def register(self, kind: str, name: str, obj: Any, *, distribution: str = "local") -> None:
+        """Register a plugin programmatically (validated like an entry point)."""
+        self.load()
+        validate_plugin(kind, name, obj, f"plugin '{kind}:{name}' registered by {distribution}")
+        self._plugins[(kind, name)] = PluginInfo(kind, name, obj, distribution, "-", repr(obj))
+
+    def unregister(self, kind: str, name: str) -> None:
+        """Remove a plugin (tests use this)."""
+        self._plugins.pop((kind, name), None)
+
+    def get(self, kind: str, name: str) -> Any:
+        """The plugin object; :class:`UnknownPluginError` with the closest names otherwise."""
+        self.load()
+        info = self._plugins.get((kind, name))
+        if info is None:
+            names = self.names(kind)
+            close = difflib.get_close_matches(name, names, n=3, cutoff=0.4)
+            hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+            raise UnknownPluginError(
+                f"no {kind} plugin named '{name}'.{hint} Installed {kind} plugins: "
+                f"{', '.join(names) or '(none)'}."
+            )
+        return info.obj
+
+    def names(self, kind: str) -> list[str]:
+        """Sorted names of one kind."""
+        self.load()
+        return sorted(n for (k, n) in self._plugins if k == kind)
+
+    def all(self) -> list[PluginInfo]:
+        """Every plugin, sorted by kind then name."""
+        self.load()
+        return sorted(self._plugins.values(), key=lambda p: (KINDS.index(p.kind), p.name))
+
+
+registry = Registry()

@@ -1,0 +1,106 @@
+"""Robust schemes (a plugin kind): what turns a stage into the segments the optimiser sees.
+
+A scheme declares its capabilities as class attributes (the way CVXPY solvers do) and
+:meth:`Scheme.check` refuses a stage it cannot handle with a sentence saying which requirement
+failed. :meth:`Scheme.expand` returns the stage's segments (one for nominal and tube schemes, a
+sub-tree for a scenario tree); the first returned segment is the stage's root.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
+
+from mgmpc.errors import SchemeError
+from mgmpc.graph import Segment
+
+if TYPE_CHECKING:
+    from mgmpc.problem import Stage, Transition
+
+__all__ = ["Scheme", "SchemeContext"]
+
+
+@dataclass(frozen=True)
+class SchemeContext:
+    """Where in the chain the stage sits."""
+
+    index: int
+    n_stages: int
+    previous: Stage | None
+    transition: Transition | None
+    t_offset: float
+
+    @property
+    def is_first(self) -> bool:
+        """The stage starts at the measured state."""
+        return self.index == 0
+
+    @property
+    def is_last(self) -> bool:
+        """The stage ends in the terminal set."""
+        return self.index == self.n_stages - 1
+
+
+class Scheme:
+    """Base class: the nominal behaviour (the stage's own sets, one segment).
+
+    Class attributes
+    ----------------
+    name : str
+        Registry name.
+    requires_linear : bool
+        Only linear models are accepted.
+    allowed_positions : tuple of str
+        Subset of ``("first", "later")``.
+    """
+
+    name: ClassVar[str] = "nominal"
+    requires_linear: ClassVar[bool] = False
+    allowed_positions: ClassVar[tuple[str, ...]] = ("first", "later")
+
+    def check(self, stage: Stage, ctx: SchemeContext) -> None:
+        """Raise :class:`SchemeError` when this scheme cannot handle ``stage`` at ``ctx``."""
+        where = "first" if ctx.is_first else "later"
+        if where not in self.allowed_positions:
+            raise SchemeError(
+                f"scheme '{self.name}' cannot be used on stage {ctx.index + 1} ('{stage.name}'): "
+                f"it only supports the {' / '.join(self.allowed_positions)} stage position(s)."
+            )
+        if self.requires_linear and not stage.model.is_linear:
+            raise SchemeError(
+                f"scheme '{self.name}' requires a linear model, but stage {ctx.index + 1} uses "
+                f"'{stage.model.name}', which is nonlinear; use scheme 'nominal' or "
+                f"'scenario-tree' for it, or give a linear model."
+            )
+
+    def expand(self, stage: Stage, ctx: SchemeContext) -> list[Segment]:
+        """Return the stage's segments (nominal: its own sets, one segment)."""
+        self.check(stage, ctx)
+        return [self.segment(stage, ctx)]
+
+    def segment(self, stage: Stage, ctx: SchemeContext, **overrides: object) -> Segment:
+        """A segment with the stage's data; keyword arguments replace fields."""
+        fields: dict[str, object] = dict(
+            stage=ctx.index,
+            model=stage.model,
+            steps=stage.steps,
+            state_set=stage.state_set,
+            input_set=stage.input_set,
+            cost=stage.cost,
+            link="initial" if ctx.is_first else "project",
+            projection=None if ctx.transition is None else ctx.transition.projection,
+            exact_shift=False if ctx.transition is None else ctx.transition.exact_shift,
+            t_offset=ctx.t_offset,
+            label=stage.name,
+            meta={"scheme": self.name},
+        )
+        unknown = set(overrides) - set(fields) - {"disturbance", "weight", "initial_tube",
+                                                  "terminal_set"}
+        if unknown:
+            raise SchemeError(f"scheme '{self.name}': unknown segment fields {sorted(unknown)}.")
+        fields.update(overrides)
+        return Segment(**fields)  # type: ignore[arg-type]
+
+    def describe(self) -> dict[str, object]:
+        """Parameters for reports (override to add the derived sets)."""
+        return {"scheme": self.name}

@@ -1,0 +1,200 @@
+"""Closed-loop simulation and its :class:`Result` (trajectories, solve times, violations)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mgmpc.controller import Controller, StepResult
+from mgmpc.transcription import row_name
+
+__all__ = ["simulate", "Result", "Target"]
+
+
+@dataclass(frozen=True)
+class Target:
+    """A target region: ``|x[k] - value| <= tol`` for the named components."""
+
+    values: dict[str, float]
+    tol: float = 0.05
+
+    def reached(self, names: tuple[str, ...], x: np.ndarray) -> bool:
+        """Whether ``x`` (ordered as ``names``) lies in the target region."""
+        return all(abs(x[names.index(k)] - v) <= self.tol for k, v in self.values.items())
+
+
+@dataclass
+class Result:
+    """A closed-loop run."""
+
+    controller: Controller
+    time: np.ndarray  # (T+1,)
+    states: np.ndarray  # (nx, T+1)
+    inputs: np.ndarray  # (nu, T)
+    steps: list[dict[str, Any]]
+    predictions: list[list[tuple[np.ndarray, np.ndarray]]] = field(default_factory=list)
+    target: Target | None = None
+
+    # ---------------------------------------------------------------- summary figures
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the plant states (the first stage's model)."""
+        return self.controller.problem.first_model.states
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        """Names of the plant inputs."""
+        return self.controller.problem.first_model.inputs
+
+    def steps_to_target(self) -> int | None:
+        """First step index at which the state is in the target region (None if never)."""
+        if self.target is None:
+            return None
+        for k in range(self.states.shape[1]):
+            if self.target.reached(self.state_names, self.states[:, k]):
+                return k
+        return None
+
+    def constraint_violations(self) -> dict[str, float]:
+        """Largest violation per constraint of stage 1 (states incl. windows, inputs) on the loop."""
+        stage = self.controller.problem.stages[0]
+        out: dict[str, float] = {}
+        S = stage.state_set
+        H_all, h_all, owner = S.stacked()
+        rhs = S.rhs(self.time)  # (T+1, M)
+        g = self.states.T @ H_all.T
+        with np.errstate(invalid="ignore"):
+            v = np.nan_to_num(np.maximum(g - rhs, 0.0), nan=0.0)
+        for r in range(H_all.shape[0]):
+            nm = row_name(H_all[r], h_all[r], self.state_names)
+            if owner[r] >= 0:
+                win = S.windows[owner[r]]
+                nm += f" for {win.t_start:g} s <= t <= {win.t_end:g} s"
+            if np.isfinite(h_all[r]):
+                out[nm] = max(out.get(nm, 0.0), float(v[:, r].max(initial=0.0)))
+        U = stage.input_set
+        gu = self.inputs.T @ U.H.T - U.h
+        for r in range(U.H.shape[0]):
+            if np.isfinite(U.h[r]):
+                nm = row_name(U.H[r], U.h[r], self.input_names)
+                out[nm] = max(out.get(nm, 0.0), float(np.maximum(gu[:, r], 0).max(initial=0.0)))
+        return out
+
+    def prediction_violations(self) -> dict[int, float]:
+        """Per stage: the largest violation of its (possibly tightened) sets over all predictions."""
+        graph = self.controller.graph
+        worst: dict[int, float] = {}
+        for k, pred in enumerate(self.predictions):
+            t = float(self.time[k])
+            for seg, (X, U) in zip(graph.segments, pred, strict=True):
+                times = t + seg.node_times()
+                H_all, _, _ = seg.state_set.stacked()
+                rhs = seg.state_set.rhs(times)
+                with np.errstate(invalid="ignore"):
+                    vx = np.nan_to_num(np.maximum(X.T @ H_all.T - rhs, 0.0), nan=0.0)
+                vu = np.maximum(U.T @ seg.input_set.H.T - seg.input_set.h, 0.0) if U.size else 0.0
+                m = float(max(np.max(vx, initial=0.0), np.max(vu, initial=0.0)))
+                worst[seg.stage] = max(worst.get(seg.stage, 0.0), m)
+        return worst
+
+    def closed_loop_cost(self) -> float:
+        """Sum of the first stage's stage cost along the closed loop."""
+        c = self.controller.problem.stages[0].cost
+        return float(sum(c.stage(self.states[:, k], self.inputs[:, k])
+                         for k in range(self.inputs.shape[1])))
+
+    def solve_times(self) -> np.ndarray:
+        """Solver time of every step (s)."""
+        return np.array([s["solve_time_s"] for s in self.steps])
+
+    def summary(self) -> dict[str, Any]:
+        """The figures of the summary table."""
+        st = self.solve_times()
+        statuses: dict[str, int] = {}
+        for s in self.steps:
+            statuses[s["status"]] = statuses.get(s["status"], 0) + 1
+        viol = self.constraint_violations()
+        return {
+            "steps": len(self.steps),
+            "steps_to_target": self.steps_to_target(),
+            "target_reached": self.steps_to_target() is not None,
+            "largest_violation": viol,
+            "max_violation": max(viol.values(), default=0.0),
+            "prediction_violation_per_stage": {
+                str(k + 1): v for k, v in self.prediction_violations().items()},
+            "closed_loop_cost": self.closed_loop_cost(),
+            "solve_time_median_s": float(np.median(st)) if st.size else float("nan"),
+            "solve_time_p95_s": float(np.percentile(st, 95)) if st.size else float("nan"),
+            "statuses": statuses,
+            "fallbacks": sum(1 for s in self.steps if s["fallback"]),
+        }
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready dictionary (see docs/cli.md for the fields)."""
+        graph = self.controller.graph
+        preds = []
+        for k, pred in enumerate(self.predictions):
+            t = float(self.time[k])
+            stages = []
+            for seg, (X, U) in zip(graph.segments, pred, strict=True):
+                stages.append({
+                    "stage": seg.stage + 1, "label": seg.label, "model": seg.model.name,
+                    "time": (t + seg.node_times()).tolist(),
+                    "states": {n: X[i].tolist() for i, n in enumerate(seg.model.states)},
+                    "inputs": {n: U[i].tolist() for i, n in enumerate(seg.model.inputs)},
+                })
+            preds.append({"t": t, "stages": stages})
+        return {
+            "problem": self.controller.problem.name,
+            "time": self.time.tolist(),
+            "states": {n: self.states[i].tolist() for i, n in enumerate(self.state_names)},
+            "inputs": {n: self.inputs[i].tolist() for i, n in enumerate(self.input_names)},
+            "steps": self.steps,
+            "predictions": preds,
+            "summary": self.summary(),
+        }
+
+
+def simulate(
+    controller: Controller,
+    x0: np.ndarray,
+    steps: int,
+    *,
+    t0: float = 0.0,
+    target: Target | None = None,
+    disturbance: Callable[[int, np.ndarray], np.ndarray] | None = None,
+    record_predictions: bool = True,
+    on_step: Callable[[int, StepResult], None] | None = None,
+) -> Result:
+    """Run the closed loop on the first stage's model (no model-plant mismatch unless a
+    ``disturbance(k, x)`` is given, added to the successor).
+    """
+    plant = controller.problem.first_model
+    dt = plant.dt
+    X = np.zeros((plant.nx, steps + 1))
+    U = np.zeros((plant.nu, steps))
+    X[:, 0] = x0
+    records: list[dict[str, Any]] = []
+    preds: list[list[tuple[np.ndarray, np.ndarray]]] = []
+    controller.reset()
+    for k in range(steps):
+        t = t0 + k * dt
+        r = controller.step(X[:, k], t)
+        U[:, k] = r.u
+        xn = plant.f(X[:, k], r.u)
+        if disturbance is not None:
+            xn = xn + disturbance(k, X[:, k])
+        X[:, k + 1] = xn
+        records.append({
+            "k": k, "t": t, "status": r.status, "success": r.success, "fallback": r.fallback,
+            "solve_time_s": r.solve_time_s, "wall_time_s": r.wall_time_s,
+            "iterations": r.iterations, "objective": r.objective,
+        })
+        if record_predictions:
+            preds.append(controller.transcription.unpack(r.w))
+        if on_step is not None:
+            on_step(k, r)
+    return Result(controller, t0 + dt * np.arange(steps + 1), X, U, records, preds, target)

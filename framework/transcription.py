@@ -1,0 +1,326 @@
+"""Transcribe a :class:`~mgmpc.graph.PredictionGraph` once into a parametric NLP.
+
+The result is CasADi symbolic data ``min f(w, p) s.t. lbg(t) <= g(w, p) <= ubg(t)`` with ``p`` the
+measured state. Time-varying sets (obstacle windows) enter only through ``ubg(t)``, so nothing is
+rebuilt in the control loop. Both back ends read this one transcription: the CasADi back end hands
+it to IPOPT, the QP back end extracts its (constant) Hessian and Jacobians.
+
+Every constraint row carries a label (stage, step, time, constraint name) so that an infeasible OCP
+can say which constraints conflict.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from mgmpc.graph import PredictionGraph, Segment
+from mgmpc.sets import Polytope, TimeVaryingSet
+
+__all__ = ["Transcription", "ConstraintBlock", "SegmentLayout", "row_name"]
+
+
+def row_name(a: np.ndarray, bound: float, names: tuple[str, ...]) -> str:
+    """Human-readable form of the row ``a . x <= bound`` (``px <= 30``, ``py >= 0.5``)."""
+    nz = np.flatnonzero(np.abs(a) > 1e-12)
+    if nz.size == 1:
+        k = int(nz[0])
+        val = bound / a[k]
+        return f"{names[k]} {'<=' if a[k] > 0 else '>='} {val:.6g}"
+    terms = " + ".join(f"{a[k]:.3g}*{names[k]}" for k in nz)
+    return f"{terms} <= {bound:.6g}"
+
+
+@dataclass
+class SegmentLayout:
+    """Where a segment's variables sit in the decision vector ``w``."""
+
+    X: np.ndarray  # (nx, N+1) indices into w
+    U: np.ndarray  # (nu, N or N+1) indices into w
+    W: np.ndarray | None  # (nu_parent,) exact-shift auxiliary input of the parent model
+
+
+@dataclass
+class ConstraintBlock:
+    """A group of constraint rows with what they mean."""
+
+    start: int
+    size: int
+    kind: str  # initial | dynamics | state | input | terminal | link | exact-shift
+    segment: int
+    nodes: np.ndarray  # node index per row (-1 when not tied to a node)
+    H: np.ndarray | None  # rows of the set (for labels), None for equalities
+    names: tuple[str, ...]
+
+
+class Transcription:
+    """The NLP of a prediction graph, built once.
+
+    Parameters
+    ----------
+    graph : PredictionGraph
+        What to transcribe.
+
+    Attributes
+    ----------
+    w, p : casadi.SX
+        Decision vector and parameter (the measured state of the first stage).
+    f, g : casadi.SX
+        Objective and constraint expressions.
+    lbg, ubg : numpy.ndarray
+        Time-invariant bounds; :meth:`bounds` adds the time-varying ones.
+    """
+
+    def __init__(self, graph: PredictionGraph) -> None:
+        self.graph = graph
+        segs = graph.segments
+        root = segs[0]
+        self.nx0 = root.model.nx
+        self.p = ca.SX.sym("x0", self.nx0)
+        # ---------------------------------------------------------- variables
+        self.layouts: list[SegmentLayout] = []
+        n = 0
+        for i, s in enumerate(segs):
+            nxs, nus = s.model.nx, s.model.nu
+            nU = s.steps + (1 if graph.has_switch_input(i) else 0)
+            X = np.arange(n, n + nxs * (s.steps + 1)).reshape(s.steps + 1, nxs).T
+            n += X.size
+            U = np.arange(n, n + nus * nU).reshape(nU, nus).T
+            n += U.size
+            W = None
+            if s.link == "project" and s.exact_shift:
+                pm = segs[s.parent].model  # type: ignore[index]
+                W = np.arange(n, n + pm.nu)
+                n += pm.nu
+            self.layouts.append(SegmentLayout(X, U, W))
+        self.nw = n
+        self.w = ca.SX.sym("w", n)
+        w = self.w
+        Xs = [self._mat(L.X) for L in self.layouts]
+        Us = [self._mat(L.U) for L in self.layouts]
+        # ---------------------------------------------------------- constraints
+        self.blocks: list[ConstraintBlock] = []
+        self._g: list[ca.SX] = []
+        self._lb: list[np.ndarray] = []
+        self._ub: list[np.ndarray] = []
+        self._tv: list[tuple[np.ndarray, TimeVaryingSet, np.ndarray]] = []
+        self._nrows = 0
+        cost = ca.SX(0)
+        for i, s in enumerate(segs):
+            X, U, m = Xs[i], Us[i], s.model
+            N = s.steps
+            names_x, names_u = m.states, m.inputs
+            # link / initial condition
+            if s.link == "initial":
+                if s.initial_tube is None:
+                    self._eq(X[:, 0] - self.p, "initial", i, 0, names_x)
+                else:
+                    T = s.initial_tube.set
+                    self._ineq(ca.mtimes(ca.DM(T.H), self.p - X[:, 0]), T.h, "initial", i,
+                               np.zeros(T.n_constraints, int), T.H, names_x)
+            else:
+                p_seg = segs[s.parent]  # type: ignore[index]
+                Xp, Up = Xs[s.parent], Us[s.parent]  # type: ignore[index]
+                if s.link == "project":
+                    z, v = s.projection(Xp[:, -1], Up[:, -1])  # type: ignore[misc]
+                    self._eq(ca.vertcat(X[:, 0] - z, U[:, 0] - v), "link", i, 0,
+                             names_x + names_u)
+                    if s.exact_shift:
+                        Wv = w[self.layouts[i].W]  # type: ignore[index]
+                        xs = p_seg.model.f(Xp[:, -1], Up[:, -1])
+                        z1, v1 = s.projection(xs, Wv)  # type: ignore[misc]
+                        self._eq(ca.vertcat(X[:, 1] - z1, U[:, 1] - v1), "exact-shift", i, 1,
+                                 names_x + names_u)
+                        self._state_rows(xs, p_seg.state_set, i, np.array([p_seg.steps + 1]),
+                                         p_seg, p_seg.model.states, kind="exact-shift")
+                        Up_set = p_seg.input_set
+                        self._ineq(ca.mtimes(ca.DM(Up_set.H), Wv), Up_set.h, "exact-shift", i,
+                                   np.full(Up_set.n_constraints, 1), Up_set.H, p_seg.model.inputs)
+                else:  # continue (scenario tree branch)
+                    d = self._dist(s, 0)
+                    self._eq(X[:, 0] - p_seg.model.f(Xp[:, -1], Up[:, -1]) - d, "link", i, 0, names_x)
+            # dynamics
+            if N > 0:
+                F = m.casadi_function().map(N)
+                D = ca.DM(np.zeros((m.nx, N)) if s.disturbance is None else
+                          np.broadcast_to(np.asarray(s.disturbance, float).reshape(m.nx, -1),
+                                          (m.nx, N)))
+                self._eq(ca.vec(X[:, 1:] - F(X[:, :N], U[:, :N]) - D), "dynamics", i,
+                         np.repeat(np.arange(1, N + 1), m.nx), names_x * N)
+            # state constraints on every node (node 0 of the root is the measurement: skipped)
+            first = 1 if (s.link == "initial" and s.initial_tube is None) else 0
+            nodes = np.arange(first, N + 1)
+            if nodes.size:
+                self._state_rows(X[:, first:], s.state_set, i, nodes, s, names_x, kind="state")
+            # input constraints
+            Uset = s.input_set
+            if Uset.n_constraints and U.shape[1]:
+                rows = np.isfinite(Uset.h)
+                Hu = Uset.H[rows]
+                self._ineq(ca.vec(ca.mtimes(ca.DM(Hu), U)), np.tile(Uset.h[rows], U.shape[1]),
+                           "input", i, np.repeat(np.arange(U.shape[1]), Hu.shape[0]),
+                           np.tile(Hu, (U.shape[1], 1)), names_u)
+            # terminal set
+            if s.terminal_set is not None and not graph.children(i):
+                Tf = s.terminal_set
+                rows = np.isfinite(Tf.h)
+                self._ineq(ca.mtimes(ca.DM(Tf.H[rows]), X[:, -1]), Tf.h[rows], "terminal", i,
+                           np.full(int(rows.sum()), N), Tf.H[rows], names_x)
+            # cost
+            c = s.cost
+            seg_cost = ca.SX(0)
+            for j in range(N):
+                seg_cost += c.stage(X[:, j], U[:, j])
+            kids = graph.children(i)
+            if kids and all(segs[k].link == "continue" for k in kids):
+                seg_cost += c.stage(X[:, N], U[:, N])
+            else:
+                seg_cost += c.terminal(X[:, N])
+            cost += s.weight * seg_cost
+        self.f = cost
+        self.g = ca.vertcat(*self._g) if self._g else ca.SX(0, 1)
+        self.lbg = np.concatenate(self._lb) if self._lb else np.zeros(0)
+        self.ubg = np.concatenate(self._ub) if self._ub else np.zeros(0)
+        self.ng = self.g.shape[0]
+        self._eval_g = ca.Function("g", [self.w, self.p], [self.g])
+        self._eval_f = ca.Function("f", [self.w, self.p], [self.f])
+
+    # ------------------------------------------------------------------ building helpers
+    def _mat(self, idx: np.ndarray) -> ca.SX:
+        if idx.size == 0:
+            return ca.SX(idx.shape[0], 0)
+        cols = [ca.vertcat(*[self.w[int(k)] for k in idx[:, j]]) for j in range(idx.shape[1])]
+        return ca.horzcat(*cols)
+
+    @staticmethod
+    def _dist(s: Segment, j: int) -> ca.DM:
+        if s.disturbance is None:
+            return ca.DM.zeros(s.model.nx)
+        d = np.asarray(s.disturbance, float).reshape(s.model.nx, -1)
+        return ca.DM(d[:, min(j, d.shape[1] - 1)])
+
+    def _push(self, expr: ca.SX, lb: np.ndarray, ub: np.ndarray, kind: str, seg: int,
+              nodes: np.ndarray | int, H: np.ndarray | None, names: tuple[str, ...]) -> int:
+        size = expr.shape[0]
+        nodes_arr = np.broadcast_to(np.asarray(nodes, int), (size,)).copy()
+        self.blocks.append(ConstraintBlock(self._nrows, size, kind, seg, nodes_arr, H, names))
+        self._g.append(expr)
+        self._lb.append(np.asarray(lb, float).reshape(size))
+        self._ub.append(np.asarray(ub, float).reshape(size))
+        start = self._nrows
+        self._nrows += size
+        return start
+
+    def _eq(self, expr: ca.SX, kind: str, seg: int, nodes: np.ndarray | int,
+            names: tuple[str, ...]) -> None:
+        z = np.zeros(expr.shape[0])
+        self._push(expr, z, z, kind, seg, nodes, None, names)
+
+    def _ineq(self, expr: ca.SX, ub: np.ndarray, kind: str, seg: int, nodes: np.ndarray,
+              H: np.ndarray, names: tuple[str, ...]) -> None:
+        self._push(expr, np.full(expr.shape[0], -np.inf), ub, kind, seg, nodes, H, names)
+
+    def _state_rows(self, Xn: ca.SX, S: TimeVaryingSet, seg: int, nodes: np.ndarray,
+                    owner: Segment, names: tuple[str, ...], *, kind: str) -> None:
+        H_all, h_all, _ = S.stacked()
+        M = H_all.shape[0]
+        if M == 0:
+            return
+        expr = ca.vec(ca.mtimes(ca.DM(H_all), Xn))
+        offsets = owner.t_offset + owner.dt * nodes.astype(float)
+        ub = S.rhs(offsets).ravel()  # placeholder for t = 0, replaced in bounds()
+        start = self._push(expr, np.full(expr.shape[0], -np.inf), ub, kind, seg,
+                           np.repeat(nodes, M), np.tile(H_all, (nodes.size, 1)), names)
+        self._tv.append((np.arange(start, start + expr.shape[0]), S, offsets))
+
+    # ------------------------------------------------------------------ run-time API
+    def bounds(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(lbg, ubg)`` for the OCP solved at absolute time ``t``."""
+        ubg = self.ubg.copy()
+        for rows, S, offsets in self._tv:
+            ubg[rows] = S.rhs(t + offsets).ravel()
+        return self.lbg, ubg
+
+    def constraints(self, wv: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """``g(w, x0)`` as numbers."""
+        return np.asarray(self._eval_g(wv, x0), float).reshape(-1)
+
+    def objective(self, wv: np.ndarray, x0: np.ndarray) -> float:
+        """``f(w, x0)`` as a number."""
+        return float(self._eval_f(wv, x0))
+
+    def violation(self, wv: np.ndarray, x0: np.ndarray, t: float) -> np.ndarray:
+        """Per-row violation ``max(lbg - g, g - ubg, 0)`` at time ``t``."""
+        lbg, ubg = self.bounds(t)
+        g = self.constraints(wv, x0)
+        with np.errstate(invalid="ignore"):
+            v = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+        return np.nan_to_num(v, nan=0.0)
+
+    def label(self, row: int, t: float, ubg: np.ndarray | None = None) -> str:
+        """Describe constraint row ``row`` (stage, step, time, name)."""
+        for b in self.blocks:
+            if b.start <= row < b.start + b.size:
+                k = row - b.start
+                s = self.graph.segments[b.segment]
+                node = int(b.nodes[k])
+                tt = t + s.t_offset + s.dt * node
+                where = f"stage {s.stage + 1} ('{s.label}'), step {node}, t={tt:g} s"
+                if b.H is None:
+                    nm = b.names[k % len(b.names)] if b.names else f"row {k}"
+                    return f"{where}: {b.kind} equality on {nm}"
+                bound = (ubg if ubg is not None else self.bounds(t)[1])[row]
+                return f"{where}: {b.kind} constraint {row_name(b.H[k], bound, b.names)}"
+        return f"row {row}"
+
+    def unpack(self, wv: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per segment ``(X (nx, N+1), U (nu, N or N+1))``."""
+        wv = np.asarray(wv, float)
+        return [(wv[L.X], wv[L.U]) for L in self.layouts]
+
+    def pack(self, trajs: list[tuple[np.ndarray, np.ndarray]],
+             aux: list[np.ndarray | None] | None = None) -> np.ndarray:
+        """Inverse of :meth:`unpack` (auxiliary inputs default to zero)."""
+        wv = np.zeros(self.nw)
+        for k, (L, (X, U)) in enumerate(zip(self.layouts, trajs, strict=True)):
+            wv[L.X] = X
+            wv[L.U] = U
+            if L.W is not None and aux is not None and aux[k] is not None:
+                wv[L.W] = aux[k]
+        return wv
+
+    def initial_guess(self, x0: np.ndarray) -> np.ndarray:
+        """Roll the chain out with zero inputs from ``x0`` (used before any warm start)."""
+        segs = self.graph.segments
+        trajs: list[tuple[np.ndarray, np.ndarray]] = []
+        for i, s in enumerate(segs):
+            L, m = self.layouts[i], s.model
+            U = np.zeros(L.U.shape)
+            X = np.zeros(L.X.shape)
+            if s.link == "initial":
+                X[:, 0] = x0
+            elif s.link == "project":
+                Xp, Up = trajs[s.parent]  # type: ignore[index]
+                z, v = s.projection(Xp[:, -1], Up[:, -1])  # type: ignore[misc]
+                X[:, 0], U[:, 0] = z, v
+            else:
+                Xp, Up = trajs[s.parent]  # type: ignore[index]
+                X[:, 0] = segs[s.parent].model.f(Xp[:, -1], Up[:, -1])  # type: ignore[index]
+            for j in range(s.steps):
+                X[:, j + 1] = m.f(X[:, j], U[:, j])
+            trajs.append((X, U))
+        return self.pack(trajs)
+
+    def sizes(self) -> dict[str, int]:
+        """Numbers of variables, equality and inequality rows."""
+        n_eq = int(np.sum(self.lbg == self.ubg))
+        return {"variables": self.nw, "constraints": self.ng, "equalities": n_eq,
+                "inequalities": self.ng - n_eq}
+
+
+def polytope_rows(P: Polytope) -> tuple[np.ndarray, np.ndarray]:
+    """Finite rows of ``P`` (rows with ``h = inf`` carry no information)."""
+    rows = np.isfinite(P.h)
+    return P.H[rows], P.h[rows]

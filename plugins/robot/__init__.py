@@ -1,0 +1,1 @@
+"""The paper's Section IV: a mobile robot with omnidirectional wheels, two granularities."""

@@ -1,0 +1,101 @@
+"""The paper's constraint tightening for the coarse robot model, derived from the parameters.
+
+Velocity bound (Section IV-B). The coarse model treats the velocity as an input that can jump
+between steps; the detailed model can change a velocity component by at most
+``Delta = dt * F_max / m`` per step (``dt/m`` is the entry of ``B``, ``F_max`` the force bound).
+Any two consecutive coarse velocities in ``[-b, b]`` differ by at most ``2 b``, so the detailed
+model can follow every coarse velocity sequence when ``b = Delta / 2``:
+``b = 0.5 * 3 / 0.5 / 2 = 1.5 m/s`` for the paper's numbers. This is computed from the *previous*
+stage's linear model and input set (``Delta_i = min(h_U(B_i), h_U(-B_i))`` with ``h_U`` the support
+function), for every coarse input that is named like a state of the finer model.
+
+Obstacle margin. The obstacles (time windows) are enlarged by ``obstacle_margin`` in the coarse
+part only; window rows that coincide with the base set (the outer wall ``py <= 1``) stay as they
+are (:meth:`mgmpc.sets.TimeVaryingSet.tighten_windows`).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from mgmpc.errors import SchemeError
+from mgmpc.graph import Segment
+from mgmpc.problem import Stage
+from mgmpc.scheme import Scheme, SchemeContext
+from mgmpc.sets import Box
+
+__all__ = ["RobotGranularityScheme", "velocity_bounds"]
+
+
+def velocity_bounds(previous: Stage, coarse_inputs: tuple[str, ...]) -> dict[str, float]:
+    """``b_i = Delta_i / 2`` per coarse input named like a state of the finer (linear) model."""
+    m = previous.model
+    if not m.is_linear:
+        raise SchemeError(
+            f"scheme 'robot-granularity' derives the coarse velocity bound from the finer model's "
+            f"B matrix, but '{m.name}' is not linear."
+        )
+    B = m.B  # type: ignore[attr-defined]
+    out: dict[str, float] = {}
+    for name in coarse_inputs:
+        if name not in m.states:
+            continue
+        row = B[m.states.index(name)]
+        delta = min(previous.input_set.support(row), previous.input_set.support(-row))
+        if not np.isfinite(delta):
+            raise SchemeError(
+                f"scheme 'robot-granularity': the input set of stage '{previous.name}' is unbounded "
+                f"in the direction that drives '{name}', so no velocity bound can be derived; bound "
+                f"the inputs {list(m.inputs)}."
+            )
+        out[name] = delta / 2.0
+    if not out:
+        raise SchemeError(
+            f"scheme 'robot-granularity': none of the coarse inputs {list(coarse_inputs)} is a state "
+            f"of the finer model '{m.name}' {list(m.states)}; nothing to derive a bound from."
+        )
+    return out
+
+
+class RobotGranularityScheme(Scheme):
+    """Plugin ``scheme:robot-granularity`` (later stages only)."""
+
+    name: ClassVar[str] = "robot-granularity"
+    requires_linear: ClassVar[bool] = True
+    allowed_positions: ClassVar[tuple[str, ...]] = ("later",)
+
+    class Params(BaseModel):
+        """The obstacle enlargement in metres (the paper: 0.1 m)."""
+
+        model_config = ConfigDict(extra="forbid")
+        obstacle_margin: float = Field(default=0.1, ge=0)
+
+    def __init__(self, obstacle_margin: float = 0.1) -> None:
+        self.obstacle_margin = float(obstacle_margin)
+        self.derived: dict[str, float] = {}
+
+    @classmethod
+    def create(cls, params: RobotGranularityScheme.Params) -> RobotGranularityScheme:
+        """The scheme object."""
+        return cls(params.obstacle_margin)
+
+    def expand(self, stage: Stage, ctx: SchemeContext) -> list[Segment]:
+        """Tighten the coarse input set and enlarge the obstacles."""
+        self.check(stage, ctx)
+        assert ctx.previous is not None  # guaranteed by allowed_positions
+        bounds = velocity_bounds(ctx.previous, stage.model.inputs)
+        self.derived = bounds
+        b = np.array([bounds.get(n, np.inf) for n in stage.model.inputs])
+        V_n = stage.input_set.intersect(Box(-b, b))
+        Z_n = stage.state_set.tighten_windows(self.obstacle_margin)
+        seg = self.segment(stage, ctx, state_set=Z_n, input_set=V_n)
+        seg.meta.update(self.describe())
+        return [seg]
+
+    def describe(self) -> dict[str, object]:
+        """Derived numbers for reports."""
+        return {"scheme": self.name, "velocity_bound": dict(self.derived),
+                "obstacle_margin": self.obstacle_margin}

@@ -1,0 +1,1 @@
+"""The checker: one obligation per assumption of the paper (placeholder until the checker lands)."""

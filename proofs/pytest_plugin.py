@@ -1,0 +1,1 @@
+"""pytest plugin of mgmpc (light: imports nothing heavy)."""
