@@ -25,10 +25,10 @@ def _window_bands(ax: plt.Axes, S: TimeVaryingSet, state: int, t_lo: float, t_hi
         if w.t_end < t_lo or w.t_start > t_hi:
             continue
         e = np.eye(S.dim)[state]
-        lo = max(-w.set.support(-e), base_lo)
-        hi = min(w.set.support(e), base_hi)
-        if not (np.isfinite(lo) or np.isfinite(hi)):
-            continue
+        w_lo, w_hi = -w.set.support(-e), w.set.support(e)
+        if not (np.isfinite(w_lo) or np.isfinite(w_hi)):
+            continue  # this window does not constrain this state
+        lo, hi = max(w_lo, base_lo), min(w_hi, base_hi)
         if dashed:
             for y in (lo, hi):
                 if np.isfinite(y):

@@ -16,7 +16,19 @@ app = typer.Typer(
          "assumptions, benchmark back ends.",
 )
 
-from mgmpc.cli import plugins_cmd, run_cmd  # noqa: E402,F401  (register commands)
+
+
+def _register_commands() -> None:
+    """Import every ``*_cmd`` module of this package; each registers its command on ``app``."""
+    import importlib
+    import pkgutil
+
+    for mod in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+        if mod.name.endswith("_cmd"):
+            importlib.import_module(f"{__name__}.{mod.name}")
+
+
+_register_commands()
 
 
 def main() -> None:

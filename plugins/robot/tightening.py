@@ -93,6 +93,7 @@ class RobotGranularityScheme(Scheme):
         Z_n = stage.state_set.tighten_windows(self.obstacle_margin)
         seg = self.segment(stage, ctx, state_set=Z_n, input_set=V_n)
         seg.meta.update(self.describe())
+        seg.meta.update(original_state_set=stage.state_set, original_input_set=stage.input_set)
         return [seg]
 
     def describe(self) -> dict[str, object]:
