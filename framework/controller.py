@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from mgmpc.backend import Backend, SolveResult
@@ -77,6 +78,7 @@ class Controller:
         self._w: np.ndarray | None = None
         self._lam: np.ndarray | None = None
         self._t_prev: float | None = None
+        self._elastic: tuple[ca.Function, np.ndarray, np.ndarray] | None = None
         root = self.graph.root
         self._u_idx = self.transcription.layouts[0].U[:, 0]
         self._x_idx = self.transcription.layouts[0].X[:, 0]
@@ -86,15 +88,42 @@ class Controller:
         """Forget the warm start."""
         self._w = self._lam = self._t_prev = None
 
-    def diagnose(self, w: np.ndarray, x: np.ndarray, t: float, top: int = 8) -> str:
-        """The constraints violated at ``w`` (by stage, step, time and name), worst first."""
+    def _elastic_solver(self) -> tuple[ca.Function, np.ndarray, np.ndarray]:
+        """Phase-1 problem, built on first use: equalities hard, inequalities with slacks."""
+        if self._elastic is None:
+            tr = self.transcription
+            eq = np.flatnonzero(tr.lbg == tr.ubg)
+            ineq = np.flatnonzero(tr.lbg != tr.ubg)
+            s = ca.SX.sym("s", ineq.size)
+            g = ca.vertcat(tr.g[eq.tolist()], tr.g[ineq.tolist()] - s)
+            nlp = {"x": ca.vertcat(tr.w, s), "p": tr.p, "f": ca.sum1(s), "g": g}
+            solver = ca.nlpsol("mgmpc_elastic", "ipopt", nlp,
+                               {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False})
+            self._elastic = (solver, eq, ineq)
+        return self._elastic
+
+    def diagnose(self, x: np.ndarray, t: float, top: int = 8) -> str:
+        """The constraints that conflict at state ``x`` and time ``t``, worst first.
+
+        Solves the elastic (phase-1) problem: dynamics, links and the initial condition are kept
+        exact, every inequality gets a slack, the sum of slacks is minimised. The rows with
+        positive slack are the ones that cannot all hold; each is named by stage, step, time and
+        constraint.
+        """
         tr = self.transcription
-        viol = tr.violation(w, x, t)
-        order = np.argsort(-viol)[:top]
-        _, ubg = tr.bounds(t)
-        lines = [f"  {tr.label(int(r), t, ubg)}  (violated by {viol[r]:.3g})"
-                 for r in order if viol[r] > self.feas_tol]
-        return "\n".join(lines) if lines else "  (no single constraint stands out)"
+        solver, eq, ineq = self._elastic_solver()
+        lbg, ubg = tr.bounds(t)
+        w0 = tr.initial_guess(x)
+        sol = solver(x0=np.concatenate([w0, np.zeros(ineq.size)]), p=x,
+                     lbx=np.concatenate([np.full(tr.nw, -np.inf), np.zeros(ineq.size)]),
+                     lbg=np.concatenate([lbg[eq], np.full(ineq.size, -np.inf)]),
+                     ubg=np.concatenate([ubg[eq], ubg[ineq]]))
+        slack = np.asarray(sol["x"], float).reshape(-1)[tr.nw:]
+        order = np.argsort(-slack)[:top]
+        lines = [f"  {tr.label(int(ineq[k]), t, ubg)}  (needs relaxing by {slack[k]:.3g})"
+                 for k in order if slack[k] > self.feas_tol]
+        return "\n".join(lines) if lines else "  (no inequality needs relaxing: the solver failed " \
+            "numerically rather than on infeasibility)"
 
     def step(self, x: np.ndarray, t: float) -> StepResult:
         """Solve the OCP at state ``x`` and time ``t``; return the input to apply."""
@@ -122,8 +151,8 @@ class Controller:
                     f"{'the first ' if first else ''}OCP at t={t:g} s from x={np.round(x, 6).tolist()} "
                     f"could not be solved (solver status '{res.status}')"
                     + ("" if first else " and the shifted candidate of Prop. 3.2 is not feasible")
-                    + ". Constraints that conflict at the solver's last iterate:\n"
-                    + self.diagnose(res.w, x, t)
+                    + ". Constraints that cannot hold together (elastic phase-1 solve):\n"
+                    + self.diagnose(x, t)
                     + "\nRelax these bounds, move the initial state, or lengthen the horizon."
                 )
         self._w, self._t_prev = w, t

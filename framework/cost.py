@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mgmpc._arrays import as_matrix, as_vector
-from mgmpc.errors import ModelError
+from mgmpc.errors import DimensionError, ModelError
 
 __all__ = ["QuadraticCost"]
 
@@ -43,7 +43,13 @@ class QuadraticCost:
         """Check shapes and symmetry, fill defaults, return the cost."""
         def mat(value: ArrayLike, n: int, name: str) -> np.ndarray:
             arr = np.asarray(value, float)
-            if arr.ndim == 1 and arr.shape == (n,):
+            if arr.ndim == 1:
+                if arr.shape != (n,):
+                    raise DimensionError(
+                        f"Incompatible dimensions of {where}.{name}: expected {n} diagonal entries "
+                        f"or a ({n}, {n}) matrix but found {arr.shape[0]} entries; give one weight "
+                        f"per {'state' if name != 'R' else 'input'}."
+                    )
                 arr = np.diag(arr)
             arr = as_matrix(arr, (n, n), f"{where}.{name}")
             if not np.allclose(arr, arr.T):
