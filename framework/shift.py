@@ -114,6 +114,48 @@ def lift_input(projection: Projection, x: np.ndarray, z: np.ndarray, v: np.ndarr
     return uu, float(np.max(np.abs(np.concatenate([zr - z, vr - v])), initial=0.0))
 
 
+def _linear_pair(model: Model, projection: Projection | None) -> bool:
+    return bool(model.is_linear and isinstance(projection, LinearProjection))
+
+
+def _lift_exact(model: Model, P: LinearProjection, x: np.ndarray, z0: np.ndarray, v0: np.ndarray,
+                z1: np.ndarray, v1: np.ndarray, input_set: Polytope, state_set: Polytope
+                ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Switch input ``u`` and auxiliary input ``w`` (both in ``input_set``) with
+    ``Proj(x, u) = (z0, v0)``, ``f(x, u)`` in ``state_set`` and ``Proj(f(x, u), w) = (z1, v1)``.
+
+    One LP (HiGHS) minimising the largest residual; returns ``(u, w, residual)``.
+    """
+    A, B, c = model.A, model.B, model.c  # type: ignore[attr-defined]
+    nu = model.nu
+    Px = np.vstack([P.Pzx, P.Pvx])
+    Pu = np.vstack([P.Pzu, P.Pvu])
+    xa_const = A @ x + c  # f(x, u) = xa_const + B u
+    # equalities in (u, w): Pu u = (z0, v0) - off - Px x ; Px B u + Pu w = (z1, v1) - off - Px xa_const
+    E = np.block([[Pu, np.zeros_like(Pu)], [Px @ B, Pu]])
+    e = np.concatenate([np.concatenate([z0, v0]) - P.offset - Px @ x,
+                        np.concatenate([z1, v1]) - P.offset - Px @ xa_const])
+    Hx, hx = _finite(state_set)
+    Hu, hu = _finite(input_set)
+    m = E.shape[0]
+    one = np.ones((m, 1))
+    A_ub = np.block([
+        [E, -one], [-E, -one],
+        [Hx @ B, np.zeros((Hx.shape[0], nu)), -np.ones((Hx.shape[0], 1))],
+        [Hu, np.zeros((Hu.shape[0], nu)), np.zeros((Hu.shape[0], 1))],
+        [np.zeros((Hu.shape[0], nu)), Hu, np.zeros((Hu.shape[0], 1))],
+    ])
+    b_ub = np.concatenate([e, -e, hx - Hx @ xa_const, hu, hu])
+    obj = np.zeros(2 * nu + 1)
+    obj[-1] = 1.0
+    res = linprog(obj, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * (2 * nu) + [(0, None)],
+                  method="highs")
+    if res.status != 0:
+        return np.zeros(nu), np.zeros(nu), float("inf")
+    z = np.asarray(res.x, float)
+    return z[:nu], z[nu:2 * nu], float(max(z[-1], 0.0))
+
+
 def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1e-7
                       ) -> ShiftedCandidate:
     """Build the candidate for the OCP at ``t + dt`` from the solution ``w`` at ``t``.
@@ -168,7 +210,28 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
             child = segs[child_i]
             xN1 = s.model.f(X[:, N], U[:, N])  # step 1: reuse u(1..N)
             zc, vc = new[child_i][0][:, 0], new[child_i][1][:, 0]
-            u_sw, res = lift_input(child.projection, xN1, zc, vc, s.input_set)  # type: ignore[arg-type]
+            exact = child.exact_shift and child.steps >= 2
+            w_aux: np.ndarray | None = None
+            if exact and _linear_pair(s.model, child.projection):
+                # with exact_shift the new switch input must also realise the child's new node 1
+                # through the finer model (the next OCP's exact-shift rows): one joint LP
+                Xc, Uc = new[child_i]
+                X_after = s.state_set.at(t1 + s.t_offset + s.dt * (N + 1))
+                u_sw, w_aux, res = _lift_exact(s.model, child.projection, xN1, zc, vc,  # type: ignore[arg-type]
+                                               Xc[:, 1], Uc[:, 1], s.input_set, X_after)
+                if res > tol:
+                    failures.append(
+                        f"step 2 (new detailed piece at the switch, exact shift) between stage "
+                        f"{s.stage + 1} ('{s.label}') and stage {child.stage + 1} ('{child.label}'):"
+                        f" no admissible switch input u at x(N+1)={np.round(xN1, 6).tolist()} "
+                        f"projects onto (z(1), v(1)) = ({np.round(zc, 6).tolist()}, "
+                        f"{np.round(vc, 6).tolist()}) while f(x(N+1), u) projects onto the next "
+                        f"coarse node ({np.round(Xc[:, 1], 6).tolist()}, "
+                        f"{np.round(Uc[:, 1], 6).tolist()}); residual {res:.3g} (Assumption 2.5)"
+                    )
+                    res = 0.0  # reported; do not report the plain lift below as well
+            else:
+                u_sw, res = lift_input(child.projection, xN1, zc, vc, s.input_set)  # type: ignore[arg-type]
             if res > tol:
                 zp, vp = child.projection(xN1, u_sw)  # type: ignore[misc]
                 failures.append(
@@ -182,10 +245,11 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
                 )
             Xn = np.column_stack([X[:, 1:], xN1])
             Un = np.column_stack([U[:, 1:], u_sw])
-            if child.exact_shift and child.steps >= 2:
+            if exact and w_aux is None:  # nonlinear: lift after the fact
                 Xc, Uc = new[child_i]
                 x_after = s.model.f(Xn[:, N], Un[:, N])
                 w_aux, _ = lift_input(child.projection, x_after, Xc[:, 1], Uc[:, 1], s.input_set)  # type: ignore[arg-type]
+            if exact:
                 aux[child_i] = w_aux
         new[i] = (Xn, Un)
     full = [new.get(i, trajs[i]) for i in range(len(segs))]
