@@ -131,7 +131,8 @@ def _lift_exact(model: Model, P: LinearProjection, x: np.ndarray, z0: np.ndarray
     Px = np.vstack([P.Pzx, P.Pvx])
     Pu = np.vstack([P.Pzu, P.Pvu])
     xa_const = A @ x + c  # f(x, u) = xa_const + B u
-    # equalities in (u, w): Pu u = (z0, v0) - off - Px x ; Px B u + Pu w = (z1, v1) - off - Px xa_const
+    # equalities in (u, w): Pu u = (z0, v0) - off - Px x,
+    #                       Px B u + Pu w = (z1, v1) - off - Px xa_const
     E = np.block([[Pu, np.zeros_like(Pu)], [Px @ B, Pu]])
     e = np.concatenate([np.concatenate([z0, v0]) - P.offset - Px @ x,
                         np.concatenate([z1, v1]) - P.offset - Px @ xa_const])
@@ -222,8 +223,8 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
                 if res > tol:
                     failures.append(
                         f"step 2 (new detailed piece at the switch, exact shift) between stage "
-                        f"{s.stage + 1} ('{s.label}') and stage {child.stage + 1} ('{child.label}'):"
-                        f" no admissible switch input u at x(N+1)={np.round(xN1, 6).tolist()} "
+                        f"{s.stage + 1} ('{s.label}') and stage {child.stage + 1} "
+                        f"('{child.label}'): no admissible switch input u at x(N+1)={np.round(xN1, 6).tolist()} "
                         f"projects onto (z(1), v(1)) = ({np.round(zc, 6).tolist()}, "
                         f"{np.round(vc, 6).tolist()}) while f(x(N+1), u) projects onto the next "
                         f"coarse node ({np.round(Xc[:, 1], 6).tolist()}, "
