@@ -23,7 +23,7 @@ from mgmpc.backend import Backend, SolveResult
 from mgmpc.controller import Controller, StepResult
 from mgmpc.shift import ShiftedCandidate, shifted_candidate
 from mgmpc.simulate import Result, Target, simulate
-from mgmpc.registry import registry
+from mgmpc.registry import registry as plugin_registry
 from mgmpc.build import BuiltProblem, build_problem, load
 
 __version__ = "0.1.0"
@@ -33,6 +33,6 @@ __all__ = [
     "LinearProjection", "QuadraticCost", "Scheme", "SchemeContext", "Problem", "Stage",
     "Transition", "PredictionGraph", "Segment", "Transcription", "Backend", "SolveResult",
     "Controller", "StepResult", "ShiftedCandidate", "shifted_candidate", "Result", "Target",
-    "simulate", "registry", "BuiltProblem", "build_problem", "load", "__version__",
+    "simulate", "plugin_registry", "BuiltProblem", "build_problem", "load", "__version__",
     *_errors_all,
 ]

@@ -1,5 +1,6 @@
-"""The plugin registry: entry-point group ``mgmpc.plugins``, names ``kind:name``.
+"""The plugin registry: entry-point group ``mgmpc.plugins``, names ``kind.name``.
 
+Entry-point names are ``kind.name`` (``model.robot-detailed``; ``kind:name`` is accepted too).
 Built-ins are registered from mgmpc's own pyproject.toml exactly like a third party's. Each
 plugin is validated against its kind's protocol when it loads; a broken third-party plugin is a
 ``RuntimeWarning`` naming its distribution and what is wrong, and the rest still load. An unknown
@@ -56,7 +57,7 @@ def validate_plugin(kind: str, name: str, obj: Any, where: str) -> None:
     """Raise :class:`PluginError` when ``obj`` does not implement the ``kind`` protocol."""
     if kind not in KINDS:
         raise PluginError(f"{where}: unknown plugin kind '{kind}'; expected one of {list(KINDS)} "
-                          f"(entry point names are 'kind:name').")
+                          f"(entry point names are 'kind.name').")
     if kind == "backend":
         if not (inspect.isclass(obj) and issubclass(obj, Backend)):
             raise PluginError(f"{where}: backend plugin '{name}' must be a subclass of "
@@ -85,6 +86,16 @@ def validate_plugin(kind: str, name: str, obj: Any, where: str) -> None:
                           f"found create{inspect.signature(create)}.")
 
 
+def split_entry_point_name(name: str) -> tuple[str, str]:
+    """``"model.robot-detailed"`` (or ``"model:robot-detailed"``) -> ``("model", "robot-detailed")``.
+
+    The dot form follows the packaging spec's recommended entry-point name pattern ``[\\w.-]+``.
+    """
+    sep = ":" if ":" in name else "."
+    kind, _, rest = name.partition(sep)
+    return kind, rest
+
+
 class Registry:
     """Plugins by kind and name."""
 
@@ -105,9 +116,10 @@ class Registry:
                 continue
             where = f"entry point '{ep.name} = {ep.value}' of distribution '{dist}'"
             try:
-                kind, _, name = ep.name.partition(":")
+                kind, name = split_entry_point_name(ep.name)
                 if not name:
-                    raise PluginError(f"{where}: the name must be 'kind:name', found '{ep.name}'.")
+                    raise PluginError(f"{where}: the name must be 'kind.name' (or 'kind:name'), "
+                                      f"found '{ep.name}'.")
                 obj = ep.load()
                 validate_plugin(kind, name, obj, where)
             except Exception as exc:  # a broken third-party plugin must not break the rest

@@ -1,0 +1,149 @@
+"""The plugin registry: entry points, validation on load, broken plugins, closest matches."""
+
+from __future__ import annotations
+
+import warnings
+from importlib import metadata
+from types import SimpleNamespace
+
+import pytest
+from pydantic import BaseModel, ConfigDict
+
+from mgmpc.errors import PluginError, UnknownPluginError
+from mgmpc.registry import Registry, validate_plugin
+
+
+class _EP:
+    """A stand-in for importlib.metadata.EntryPoint from a third-party distribution."""
+
+    def __init__(self, name: str, obj: object, dist: str = "thirdparty-mgmpc", fail: str | None = None):
+        self.name, self.value = name, f"thirdparty.module:{name.split(':')[-1]}"
+        self.dist = SimpleNamespace(name=dist, version="9.9")
+        self._obj, self._fail = obj, fail
+
+    def load(self) -> object:
+        if self._fail:
+            raise ImportError(self._fail)
+        return self._obj
+
+
+class GoodModel:
+    class Params(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        k: float = 1.0
+
+    @staticmethod
+    def create(params):  # noqa: ANN001, ANN205
+        from mgmpc.plugins.robot.models import coarse_model
+
+        return coarse_model(params.k)
+
+
+class NoParams:
+    @staticmethod
+    def create(params):  # noqa: ANN001, ANN205
+        return None
+
+
+class LooseParams:
+    class Params(BaseModel):
+        x: int = 0
+
+    @staticmethod
+    def create(params):  # noqa: ANN001, ANN205
+        return None
+
+
+def _with_fake_entry_points(monkeypatch, extra: list[_EP]) -> Registry:
+    real = metadata.entry_points(group="mgmpc.plugins")
+
+    def fake(group: str):  # noqa: ANN202
+        assert group == "mgmpc.plugins"
+        return list(real) + extra
+
+    import mgmpc.registry as reg_mod
+
+    monkeypatch.setattr(reg_mod.metadata, "entry_points", fake)
+    return Registry()
+
+
+def test_builtins_come_from_entry_points() -> None:
+    reg = Registry()
+    infos = {(p.kind, p.name): p for p in reg.all()}
+    for key in [("model", "robot-detailed"), ("model", "robot-coarse"), ("projection", "robot"),
+                ("scheme", "nominal"), ("scheme", "robot-granularity"), ("backend", "casadi")]:
+        assert key in infos
+        assert infos[key].distribution == "mgmpc" and infos[key].version == "0.1.0"
+
+
+def test_third_party_plugin_loads_and_broken_one_warns(monkeypatch) -> None:
+    reg = _with_fake_entry_points(monkeypatch, [
+        _EP("model:good", GoodModel),
+        _EP("model:noparams", NoParams, dist="broken-dist"),
+        _EP("model:importfail", None, dist="crashy-dist", fail="No module named 'numpyy'"),
+        _EP("model:loose", LooseParams, dist="loose-dist"),
+        _EP("nokind", GoodModel, dist="badname-dist"),
+    ])
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        names = reg.names("model")
+    msgs = [str(w.message) for w in rec if issubclass(w.category, RuntimeWarning)]
+    assert "good" in names and "robot-detailed" in names
+    assert not {"noparams", "importfail", "loose"} & set(names)
+    joined = "\n".join(msgs)
+    assert "broken-dist" in joined and "needs a 'Params' attribute" in joined
+    assert "crashy-dist" in joined and "numpyy" in joined
+    assert "loose-dist" in joined and "extra='forbid'" in joined
+    assert "badname-dist" in joined and "'kind.name'" in joined
+    info = [p for p in reg.all() if p.name == "good"][0]
+    assert info.distribution == "thirdparty-mgmpc" and info.version == "9.9"
+
+
+def test_autoload_switch_keeps_only_builtins(monkeypatch) -> None:
+    monkeypatch.setenv("MGMPC_DISABLE_PLUGIN_AUTOLOAD", "1")
+    reg = _with_fake_entry_points(monkeypatch, [_EP("model:good", GoodModel)])
+    assert "good" not in reg.names("model") and "robot-detailed" in reg.names("model")
+
+
+def test_unknown_name_lists_closest_matches() -> None:
+    reg = Registry()
+    with pytest.raises(UnknownPluginError) as exc:
+        reg.get("scheme", "robot-granularty")
+    assert "Did you mean 'robot-granularity'" in str(exc.value)
+    assert "Installed scheme plugins:" in str(exc.value)
+
+
+def test_validation_names_plugin_and_signature() -> None:
+    class BadSig:
+        Params = GoodModel.Params
+
+        @staticmethod
+        def create(params, extra):  # noqa: ANN001, ANN205
+            return None
+
+    with pytest.raises(PluginError) as exc:
+        validate_plugin("model", "badsig", BadSig, "entry point 'model:badsig' of 'x'")
+    assert "expected signature create(params)" in str(exc.value) and "badsig" in str(exc.value)
+    with pytest.raises(PluginError, match="subclass of mgmpc.backend.Backend"):
+        validate_plugin("backend", "b", object, "here")
+    with pytest.raises(PluginError, match="unknown plugin kind 'modle'"):
+        validate_plugin("modle", "b", GoodModel, "here")
+
+
+def test_programmatic_registration_is_validated() -> None:
+    reg = Registry()
+    reg.register("model", "good", GoodModel, distribution="tests")
+    assert reg.get("model", "good") is GoodModel
+    with pytest.raises(PluginError):
+        reg.register("model", "bad", NoParams)
+
+
+def test_plugins_cli_lists_kind_name_distribution_version() -> None:
+    from typer.testing import CliRunner
+
+    from mgmpc.cli import app
+
+    r = CliRunner().invoke(app, ["plugins"], env={"COLUMNS": "200"})
+    assert r.exit_code == 0
+    line = [ln for ln in r.output.splitlines() if "robot-detailed" in ln][0]
+    assert "model" in line and "mgmpc" in line and "0.1.0" in line
