@@ -9,22 +9,22 @@ The public API::
 
 from __future__ import annotations
 
+from mgmpc.backend import Backend, SolveResult
+from mgmpc.build import BuiltProblem, build_problem, load
+from mgmpc.controller import Controller, StepResult
+from mgmpc.cost import QuadraticCost
 from mgmpc.errors import *  # noqa: F403
 from mgmpc.errors import __all__ as _errors_all
-from mgmpc.sets import Box, Polytope, TimeVaryingSet, TimeWindow
-from mgmpc.model import LinearModel, Model
-from mgmpc.projection import LinearProjection, Projection
-from mgmpc.cost import QuadraticCost
-from mgmpc.scheme import Scheme, SchemeContext
-from mgmpc.problem import Problem, Stage, Transition
 from mgmpc.graph import PredictionGraph, Segment
-from mgmpc.transcription import Transcription
-from mgmpc.backend import Backend, SolveResult
-from mgmpc.controller import Controller, StepResult
+from mgmpc.model import LinearModel, Model
+from mgmpc.problem import Problem, Stage, Transition
+from mgmpc.projection import LinearProjection, Projection
+from mgmpc.registry import registry as plugin_registry
+from mgmpc.scheme import Scheme, SchemeContext
+from mgmpc.sets import Box, Polytope, TimeVaryingSet, TimeWindow
 from mgmpc.shift import ShiftedCandidate, shifted_candidate
 from mgmpc.simulate import Result, Target, simulate
-from mgmpc.registry import registry as plugin_registry
-from mgmpc.build import BuiltProblem, build_problem, load
+from mgmpc.transcription import Transcription
 
 __version__ = "0.1.0"
 

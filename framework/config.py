@@ -7,11 +7,11 @@ the file, the key path (``stages[1].cost.Qq``) and, for a misspelt key, the clos
 from __future__ import annotations
 
 import difflib
-import tomllib
 import typing
 from pathlib import Path
 from typing import Any
 
+import tomllib
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
@@ -21,19 +21,22 @@ class QuadraticCost:
 
     Parameters
     ----------
-    Q, R : array_like
+    Q, R : numpy.ndarray
         Positive semi-definite state and input weights.
-    P : array_like, optional
-        Terminal weight; default ``Q`` (the paper: terminal cost equal to the stage cost).
-    x_ref, u_ref : array_like, optional
-        References, default zero.
+    P : numpy.ndarray
+        Terminal weight (:meth:`build` defaults it to ``Q``: the paper's terminal cost equals the
+        stage cost).
+    x_ref, u_ref : numpy.ndarray
+        References (:meth:`build` defaults them to zero).
+
+    Use :meth:`build`, which checks shapes, symmetry and definiteness.
     """
 
     Q: np.ndarray
     R: np.ndarray
-    P: np.ndarray = field(default=None)  # type: ignore[assignment]
-    x_ref: np.ndarray = field(default=None)  # type: ignore[assignment]
-    u_ref: np.ndarray = field(default=None)  # type: ignore[assignment]
+    P: np.ndarray
+    x_ref: np.ndarray
+    u_ref: np.ndarray
 
     @classmethod
     def build(

@@ -11,6 +11,9 @@ Conventions (``N`` = ``segment.steps``):
   ``x0 - x(0)`` lies in the tube cross-section);
 * ``link == "project"``: ``(x_c(0), u_c(0)) = Proj(x_p(N), u_p(N))`` (constraint (4d));
 * ``link == "continue"``: ``x_c(0) = f(x_p(N), u_p(N)) + d_c`` (a branch of a scenario tree);
+* ``weight`` is relative to the segment's own stage (the product of the branch weights from the
+  stage's root); the transcription multiplies it by the weight of the segment the stage hangs
+  from, so a later stage replicated below a scenario-tree leaf is weighted by that leaf;
 * node ``j`` of a segment is at time ``t + t_offset + j * dt`` (absolute time of the OCP plus offset).
 """
 

@@ -14,8 +14,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mgmpc._arrays import as_matrix, as_vector
-from mgmpc._arrays import casadi_name as _cname, check_names
+from mgmpc._arrays import as_matrix, as_vector, check_names
+from mgmpc._arrays import casadi_name as _cname
 from mgmpc.errors import DimensionError, ModelError
 from mgmpc.sets import Box, Polytope
 

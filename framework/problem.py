@@ -214,7 +214,7 @@ class Problem:
                 if np.any((S.H[:, k] != 0) & (S.H @ x0 - S.h > tol))
             ]
             raise InitialStateError(
-                f"initial state {dict(zip(stage.model.states, x0.tolist()))} lies outside the state "
+                f"initial state {dict(zip(stage.model.states, x0.tolist(), strict=True))} lies outside the state "
                 f"set of stage 1 ('{stage.name}') at t={t:g} s (violation {S.violation(x0):.3g}; "
                 f"offending components: {', '.join(bad) or 'see the set'}); choose x0 inside the "
                 f"state bounds."

@@ -62,7 +62,7 @@ def validate_plugin(kind: str, name: str, obj: Any, where: str) -> None:
         if not (inspect.isclass(obj) and issubclass(obj, Backend)):
             raise PluginError(f"{where}: backend plugin '{name}' must be a subclass of "
                               f"mgmpc.backend.Backend, found {obj!r}.")
-        if not callable(getattr(obj, "solve", None)) or obj.solve is Backend.solve:
+        if getattr(obj, "solve", None) is Backend.solve:
             raise PluginError(f"{where}: backend plugin '{name}' does not implement solve().")
         return
     params = getattr(obj, "Params", None)

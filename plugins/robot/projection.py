@@ -15,8 +15,8 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict
 
 from mgmpc.model import Model
-from mgmpc.projection import LinearProjection
 from mgmpc.plugins.linear import select_projection
+from mgmpc.projection import LinearProjection
 
 __all__ = ["RobotProjection"]
 

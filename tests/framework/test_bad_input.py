@@ -133,7 +133,6 @@ def test_incomplete_initial_state(tmp_path, examples_dir) -> None:
 
 def test_yaml_problem_file_loads_the_same(tmp_path, examples_dir) -> None:
     import tomllib
-
     import yaml
 
     data = tomllib.loads((examples_dir / "robot.toml").read_text())
@@ -183,7 +182,7 @@ def test_cli_exit_status_2_on_bad_input(tmp_path, examples_dir) -> None:
 
 
 def test_all_errors_share_one_root() -> None:
-    import mgmpc.errors as E
+    import mgmpc.errors as errors_mod
 
-    for name in E.__all__:
-        assert issubclass(getattr(E, name), MgmpcError)
+    for name in errors_mod.__all__:
+        assert issubclass(getattr(errors_mod, name), MgmpcError)

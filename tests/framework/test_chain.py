@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mgmpc import Box, Controller, LinearModel, Problem, QuadraticCost, Stage, Transition, simulate
+from mgmpc import Box, Controller, Problem, QuadraticCost, Stage, Transition, simulate
 from mgmpc.errors import DimensionError, ModelError
 from mgmpc.plugins.backends.casadi_nlp import CasadiBackend
 from mgmpc.plugins.linear import select_projection
