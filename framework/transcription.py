@@ -108,6 +108,7 @@ class Transcription:
         self._tv: list[tuple[np.ndarray, TimeVaryingSet, np.ndarray]] = []
         self._nrows = 0
         cost = ca.SX(0)
+        self.weights = self._effective_weights(segs)
         for i, s in enumerate(segs):
             X, U, m = Xs[i], Us[i], s.model
             N = s.steps
@@ -178,7 +179,7 @@ class Transcription:
                 seg_cost += c.stage(X[:, N], U[:, N])
             else:
                 seg_cost += c.terminal(X[:, N])
-            cost += s.weight * seg_cost
+            cost += self.weights[i] * seg_cost
         self.f = cost
         self.g = ca.vertcat(*self._g) if self._g else ca.SX(0, 1)
         self.lbg = np.concatenate(self._lb) if self._lb else np.zeros(0)
@@ -188,6 +189,19 @@ class Transcription:
         self._eval_f = ca.Function("f", [self.w, self.p], [self.f])
 
     # ------------------------------------------------------------------ building helpers
+    @staticmethod
+    def _effective_weights(segs: list[Segment]) -> np.ndarray:
+        """Weight of each segment's cost: its own ``weight`` (relative to its stage's root) times
+        the weight of the segment its stage hangs from (a later stage replicated below a
+        scenario-tree leaf inherits the leaf's probability). All ones for a chain."""
+        factor = np.ones(len(segs))
+        eff = np.ones(len(segs))
+        for i, s in enumerate(segs):
+            if s.parent is not None:
+                factor[i] = eff[s.parent] if s.link == "project" else factor[s.parent]
+            eff[i] = s.weight * factor[i]
+        return eff
+
     def _mat(self, idx: np.ndarray) -> ca.SX:
         if idx.size == 0:
             return ca.SX(idx.shape[0], 0)
