@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from mgmpc.model import LinearModel
+from mgmpc.model import LinearModel, Model
 
-__all__ = ["RobotDetailed", "RobotCoarse", "detailed_model", "coarse_model"]
+__all__ = ["RobotDetailed", "RobotCoarse", "RobotDrag", "detailed_model", "coarse_model", "drag_model"]
 
 
 def detailed_model(m: float = 0.5, dt: float = 0.5) -> LinearModel:
@@ -53,3 +54,36 @@ class RobotCoarse:
     def create(params: RobotCoarse.Params) -> LinearModel:
         """The single integrator."""
         return coarse_model(params.dt)
+
+
+def drag_model(m: float = 0.5, dt: float = 0.5, drag: float = 0.05) -> Model:
+    """A nonlinear detailed robot: the double integrator with quadratic drag on each velocity.
+
+    ``v+ = v + dt/m (F - drag * v * |v|)``, positions as in (5). Same names as the linear model, so
+    the robot projection and the coarse model work unchanged.
+    """
+    def f(x, u):  # noqa: ANN001, ANN202 - numbers or CasADi symbols
+        px, vx, py, vy = x[0], x[1], x[2], x[3]
+        ax = (u[0] - drag * vx * ca.fabs(vx)) / m
+        ay = (u[1] - drag * vy * ca.fabs(vy)) / m
+        return ca.vertcat(px + dt * vx, vx + dt * ax, py + dt * vy, vy + dt * ay)
+
+    return Model("robot-drag", ("px", "vx", "py", "vy"), ("Fx", "Fy"), dt, f,
+                 parameters={"m": m, "dt": dt, "drag": drag})
+
+
+class RobotDrag:
+    """Plugin ``model:robot-drag``: the detailed robot with quadratic drag (nonlinear)."""
+
+    class Params(BaseModel):
+        """Mass (kg), sampling time (s) and drag coefficient (N s^2/m^2)."""
+
+        model_config = ConfigDict(extra="forbid")
+        m: float = Field(default=0.5, gt=0)
+        dt: float = Field(default=0.5, gt=0)
+        drag: float = Field(default=0.05, ge=0)
+
+    @staticmethod
+    def create(params: RobotDrag.Params) -> Model:
+        """The nonlinear double integrator."""
+        return drag_model(params.m, params.dt, params.drag)

@@ -36,7 +36,8 @@ def velocity_bounds(previous: Stage, coarse_inputs: tuple[str, ...]) -> dict[str
     if not m.is_linear:
         raise SchemeError(
             f"scheme 'robot-granularity' derives the coarse velocity bound from the finer model's "
-            f"B matrix, but '{m.name}' is not linear."
+            f"B matrix, but '{m.name}' is not linear; give the bound explicitly with "
+            f"params.velocity_bound = {{ vx = ..., vy = ... }}."
         )
     B = m.B  # type: ignore[attr-defined]
     out: dict[str, float] = {}
@@ -51,7 +52,7 @@ def velocity_bounds(previous: Stage, coarse_inputs: tuple[str, ...]) -> dict[str
                 f"in the direction that drives '{name}', so no velocity bound can be derived; bound "
                 f"the inputs {list(m.inputs)}."
             )
-        out[name] = delta / 2.0
+        out[name] = float(delta) / 2.0
     if not out:
         raise SchemeError(
             f"scheme 'robot-granularity': none of the coarse inputs {list(coarse_inputs)} is a state "
@@ -64,7 +65,7 @@ class RobotGranularityScheme(Scheme):
     """Plugin ``scheme:robot-granularity`` (later stages only)."""
 
     name: ClassVar[str] = "robot-granularity"
-    requires_linear: ClassVar[bool] = True
+    requires_linear: ClassVar[bool] = True  # the coarse stage; the finer one may be nonlinear
     allowed_positions: ClassVar[tuple[str, ...]] = ("later",)
 
     class Params(BaseModel):
@@ -72,21 +73,35 @@ class RobotGranularityScheme(Scheme):
 
         model_config = ConfigDict(extra="forbid")
         obstacle_margin: float = Field(default=0.1, ge=0)
+        velocity_bound: dict[str, float] | None = Field(
+            default=None, description="explicit bounds by coarse input name; needed when the finer "
+            "model is nonlinear (then the checker verifies them by sampling)")
 
-    def __init__(self, obstacle_margin: float = 0.1) -> None:
+    def __init__(self, obstacle_margin: float = 0.1,
+                 velocity_bound: dict[str, float] | None = None) -> None:
         self.obstacle_margin = float(obstacle_margin)
+        self.explicit = dict(velocity_bound) if velocity_bound else None
         self.derived: dict[str, float] = {}
 
     @classmethod
     def create(cls, params: RobotGranularityScheme.Params) -> RobotGranularityScheme:
         """The scheme object."""
-        return cls(params.obstacle_margin)
+        return cls(params.obstacle_margin, params.velocity_bound)
 
     def expand(self, stage: Stage, ctx: SchemeContext) -> list[Segment]:
         """Tighten the coarse input set and enlarge the obstacles."""
         self.check(stage, ctx)
         assert ctx.previous is not None  # guaranteed by allowed_positions
-        bounds = velocity_bounds(ctx.previous, stage.model.inputs)
+        if self.explicit is not None:
+            unknown = set(self.explicit) - set(stage.model.inputs)
+            if unknown:
+                raise SchemeError(
+                    f"scheme 'robot-granularity': velocity_bound names {sorted(unknown)} are not "
+                    f"inputs of '{stage.model.name}' {list(stage.model.inputs)}."
+                )
+            bounds = dict(self.explicit)
+        else:
+            bounds = velocity_bounds(ctx.previous, stage.model.inputs)
         self.derived = bounds
         b = np.array([bounds.get(n, np.inf) for n in stage.model.inputs])
         V_n = stage.input_set.intersect(Box(-b, b))
