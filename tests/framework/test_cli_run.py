@@ -1,0 +1,48 @@
+"""`mgmpc run`: table, JSON and figures, through the real console script."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXE = str(Path(sys.executable).with_name("mgmpc"))
+
+
+@pytest.fixture(scope="module")
+def run_out(tmp_path_factory, examples_dir):
+    out = tmp_path_factory.mktemp("run")
+    r = subprocess.run([EXE, "run", str(examples_dir / "robot.toml"), "--json", str(out / "r.json"),
+                        "--plot", str(out)], capture_output=True, text=True, timeout=300,
+                       env={"COLUMNS": "160", "PATH": "/usr/bin:/bin"})
+    return r, out
+
+
+def test_run_prints_summary(run_out) -> None:
+    r, _ = run_out
+    assert r.returncode == 0, r.stderr
+    for row in ("MPC steps", "target reached", "yes, at step", "closed-loop cost", "solve time median",
+                "solve time p95", "solver statuses", "largest violation: py >= 0.4 for 3 s <= t <= 3.5 s"):
+        assert row in r.stdout
+
+
+def test_run_json_fields(run_out) -> None:
+    _, out = run_out
+    js = json.loads((out / "r.json").read_text())
+    assert {"time", "states", "inputs", "steps", "predictions", "summary"} <= set(js)
+    assert len(js["steps"]) == 40 and all(s["status"] == "Solve_Succeeded" or "Acceptable" in s["status"]
+                                          for s in js["steps"])
+    assert js["summary"]["steps_to_target"] <= 40
+    assert js["summary"]["max_violation"] <= 1e-6
+    assert len(js["predictions"]) == 40 and len(js["predictions"][0]["stages"]) == 2
+
+
+def test_run_writes_both_figures(run_out) -> None:
+    _, out = run_out
+    for name in ("robot_predictions.png", "robot_closed_loop.png"):
+        p = out / name
+        assert p.stat().st_size > 20_000  # a real figure, not an empty canvas
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
