@@ -25,7 +25,8 @@ def _variant(tmp_path, examples_dir, old: str, new: str, name: str = "robot.toml
 ])
 def test_velocity_bound_is_derived_from_parameters(tmp_path, examples_dir, m, dt, fmax, bound) -> None:
     f = _variant(tmp_path, examples_dir, "params = { m = 0.5, dt = 0.5 }", f"params = {{ m = {m}, dt = {dt} }}")
-    text = f.read_text().replace("Fx = [-3.0, 3.0], Fy = [-3.0, 3.0]", f"Fx = [-{fmax}, {fmax}], Fy = [-{fmax}, {fmax}]")
+    text = f.read_text().replace("Fx = [-3.0, 3.0], Fy = [-3.0, 3.0]",
+                                 f"Fx = [-{fmax}, {fmax}], Fy = [-{fmax}, {fmax}]")
     text = text.replace('model = { plugin = "robot-coarse", params = { dt = 0.5 } }',
                         f'model = {{ plugin = "robot-coarse", params = {{ dt = {dt} }} }}')
     f.write_text(text)
