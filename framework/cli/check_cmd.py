@@ -1,0 +1,94 @@
+"""``mgmpc check FILE``: one verdict per assumption of the paper, counterexamples below the table.
+
+Exit status: 0 when every obligation holds (not-applicable counts as holding), 1 when one is
+violated, 2 for unusable input (an :class:`~mgmpc.errors.MgmpcError` such as a bad file or an
+unknown obligation name).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+)
+from rich.table import Table
+
+from mgmpc.cli import app
+
+_STYLE = {"holds": "[green]holds[/green]", "violated": "[bold red]VIOLATED[/bold red]",
+          "not-applicable": "[dim]not applicable[/dim]"}
+
+
+def verdict_table(verdicts: list, title: str) -> Table:
+    """The verdicts as a rich table (obligation, paper, method, result, time)."""
+    t = Table(title=title, show_header=True)
+    t.add_column("obligation", no_wrap=True)
+    t.add_column("paper", no_wrap=True)
+    t.add_column("method", min_width=30)
+    t.add_column("result")
+    t.add_column("time", justify="right")
+    for v in verdicts:
+        t.add_row(v.obligation, v.reference, v.method, _STYLE[v.status], f"{v.time_s:.2f} s")
+    return t
+
+
+@app.command("check")
+def check(
+    file: Path = typer.Argument(..., help="Problem file (.toml / .yaml)."),
+    only: list[str] | None = typer.Option(
+        None, "--only", help="Run only this obligation (repeatable), e.g. --only "
+        "model-consistency."),
+    examples: int = typer.Option(40, "--examples", help="Sampled examples per sampled obligation."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the sampled obligations."),
+    json_path: Path | None = typer.Option(None, "--json", help="Write the verdicts as JSON here."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Print every verdict's message."),
+) -> None:
+    """Check the assumptions of the recursive-feasibility proof (Prop. 3.2) for a problem file."""
+    from mgmpc.build import load
+    from mgmpc.proofs.runner import check_problem
+
+    console = Console()
+    if not console.is_terminal:  # pipes and CI logs: wide enough for the table
+        console = Console(width=160)
+    built = load(file)
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=console, transient=True) as prog:
+        tasks: dict[str, TaskID] = {}
+
+        def progress(name: str, done: int, total: int) -> None:
+            if name not in tasks:
+                tasks[name] = prog.add_task(f"{built.spec.name}: {name}", total=total)
+            prog.update(tasks[name], completed=done, total=total)
+
+        verdicts = check_problem(built, only=only, examples=examples, seed=seed,
+                                 progress=progress)
+    console.print(verdict_table(verdicts, f"mgmpc check {file}"))
+    for v in verdicts:
+        if v.status == "violated":
+            console.print(f"\n[bold red]{v.obligation}[/bold red] ({v.reference}) violated:")
+            console.print(v.message, highlight=False, markup=False)
+            console.print("counterexample:", json.dumps(v.to_dict()["counterexample"], indent=2),
+                          highlight=False, markup=False)
+        elif verbose:
+            console.print(f"\n[bold]{v.obligation}[/bold] ({v.reference}) {v.status}:")
+            console.print(v.message, highlight=False, markup=False)
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps({"file": str(file), "examples": examples, "seed": seed,
+                                         "verdicts": [v.to_dict() for v in verdicts]},
+                                        indent=2))
+        console.print(f"JSON written to {json_path}")
+    n_bad = sum(1 for v in verdicts if v.status == "violated")
+    console.print(f"{len(verdicts) - n_bad} of {len(verdicts)} obligations hold"
+                  + (f", {n_bad} violated" if n_bad else ""))
+    if n_bad:
+        raise typer.Exit(1)

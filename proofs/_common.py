@@ -1,0 +1,270 @@
+"""Shared machinery of the obligations: the check context, LPs and representative times."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linprog
+
+from mgmpc.backend import Backend
+from mgmpc.build import BuiltProblem
+from mgmpc.controller import Controller
+from mgmpc.errors import CheckError, SetError
+from mgmpc.graph import PredictionGraph, Segment
+from mgmpc.model import Model
+from mgmpc.problem import Problem
+from mgmpc.sets import Polytope, TimeVaryingSet
+
+__all__ = ["CheckContext", "Link", "links", "feasibility_lp", "argmax", "product",
+           "signature_times", "finite_rows", "DEFAULT_EXAMPLES", "DEFAULT_SEED", "TOL"]
+
+#: Default number of sampled examples per sampled obligation.
+DEFAULT_EXAMPLES = 40
+#: Default seed of the sampled obligations.
+DEFAULT_SEED = 0
+#: Residual below which an LP certificate counts as exact.
+TOL = 1e-7
+
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass
+class CheckContext:
+    """Everything an obligation needs: the problem, how to solve it, how much to sample.
+
+    Parameters
+    ----------
+    problem : Problem
+        The N-stage OCP.
+    backend : type[Backend]
+        Back end for the sampled obligations (the problem file's).
+    backend_options : dict
+        Its options.
+    x0 : numpy.ndarray
+        The initial state of Assumption 3.1.
+    t0 : float
+        Initial absolute time.
+    sim_steps : int
+        Closed-loop length (the simulation of the file).
+    examples : int
+        Number of sampled examples.
+    seed : int
+        Seed of the sampled obligations.
+    progress : callable, optional
+        ``progress(obligation, done, total)`` while sampling.
+    disturbance : callable, optional
+        The file's plant disturbance ``d(k, x)`` (used only with a robust first stage).
+    """
+
+    problem: Problem
+    backend: type[Backend]
+    backend_options: dict[str, Any] = field(default_factory=dict)
+    x0: np.ndarray | None = None
+    t0: float = 0.0
+    sim_steps: int = 40
+    examples: int = DEFAULT_EXAMPLES
+    seed: int = DEFAULT_SEED
+    progress: Progress | None = None
+    disturbance: Callable[[int, np.ndarray], np.ndarray] | None = None
+    feas_tol: float = 1e-6
+    _controller: Controller | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_built(cls, built: BuiltProblem, **kw: Any) -> CheckContext:
+        """A context from a loaded problem file.
+
+        Parameters
+        ----------
+        built : BuiltProblem
+            What :func:`mgmpc.build.load` returned.
+        **kw
+            Overrides of the fields (``examples``, ``seed``, ``progress``).
+
+        Returns
+        -------
+        CheckContext
+        """
+        sim = built.spec.simulation
+        return cls(problem=built.problem, backend=built.backend,
+                   backend_options=dict(built.backend_options), x0=np.asarray(built.x0, float),
+                   t0=float(sim.t0), sim_steps=int(sim.steps), disturbance=built.disturbance(),
+                   **kw)
+
+    @property
+    def graph(self) -> PredictionGraph:
+        """The prediction graph (schemes applied)."""
+        return self.problem.graph()
+
+    def controller(self, fresh: bool = False) -> Controller:
+        """A controller on the context's back end (cached unless ``fresh``)."""
+        if fresh:
+            return Controller(self.problem, self.backend, self.backend_options, self.feas_tol)
+        if self._controller is None:
+            self._controller = Controller(self.problem, self.backend, self.backend_options,
+                                          self.feas_tol)
+        return self._controller
+
+    def sim_times(self) -> np.ndarray:
+        """Absolute times of the closed loop's OCPs, ``t0 + k dt`` for ``k = 0..steps``."""
+        return self.t0 + self.problem.dt * np.arange(self.sim_steps + 1)
+
+    def node_times(self) -> np.ndarray:
+        """Every absolute time a prediction node can take along the closed loop.
+
+        ``t0 + k dt + j dt`` for the closed-loop steps ``k`` and the nodes ``j`` of the horizon:
+        the candidates from which :func:`signature_times` picks one time per window pattern.
+        """
+        dt = self.problem.dt
+        horizon = self.graph.horizon_steps * dt
+        return np.concatenate([self.sim_times() + s for s in np.arange(0.0, horizon + dt + 1e-9,
+                                                                       dt)])
+
+    def tick(self, name: str, done: int, total: int) -> None:
+        """Report progress (no-op without a callback)."""
+        if self.progress is not None:
+            self.progress(name, done, total)
+
+
+@dataclass(frozen=True)
+class Link:
+    """One transition of the chain as the optimiser sees it: parent segment -> child segment."""
+
+    index: int  # 1-based transition number
+    parent: Segment
+    child: Segment
+
+
+def links(graph: PredictionGraph) -> list[Link]:
+    """The ``project`` links along the first root-to-leaf path, finest first."""
+    out: list[Link] = []
+    segs = graph.segments
+    for i in graph.path_to_leaf():
+        s = segs[i]
+        if s.link == "project" and s.parent is not None:
+            out.append(Link(len(out) + 1, segs[s.parent], s))
+    return out
+
+
+def finite_rows(P: Polytope) -> tuple[np.ndarray, np.ndarray]:
+    """The active rows (finite right-hand side) of ``P``."""
+    rows = np.isfinite(P.h)
+    return P.H[rows], P.h[rows]
+
+
+def product(*sets: Polytope) -> Polytope:
+    """The Cartesian product ``P1 x P2 x ...`` as one H-representation (block diagonal)."""
+    Hs = [finite_rows(P) for P in sets]
+    n = sum(P.dim for P in sets)
+    H = np.zeros((sum(h.shape[0] for _, h in Hs), n))
+    r = c = 0
+    for (A, _), P in zip(Hs, sets, strict=True):
+        H[r:r + A.shape[0], c:c + P.dim] = A
+        r += A.shape[0]
+        c += P.dim
+    return Polytope(H, np.concatenate([h for _, h in Hs]))
+
+
+def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray, soft: Sequence[tuple[np.ndarray,
+                   np.ndarray]] = (), hard: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+                   ) -> tuple[np.ndarray | None, float]:
+    """Find ``y`` in R^n with ``E y = e`` (and soft rows ``G y <= g``) up to the smallest residual.
+
+    One LP (HiGHS): minimise ``s`` subject to ``|E y - e| <= s``, ``G y - g <= s`` for the soft
+    rows and ``G y <= g`` for the hard rows.
+
+    Parameters
+    ----------
+    n : int
+        Number of variables.
+    E, e : numpy.ndarray
+        Equalities.
+    soft, hard : sequence of (G, g)
+        Inequality rows measured by the residual, and rows that must hold.
+
+    Returns
+    -------
+    y : numpy.ndarray or None
+        The best point (None when the hard rows are infeasible).
+    residual : float
+        ``s`` at the optimum (``inf`` when infeasible).
+    """
+    blocks, rhs = [np.hstack([E, -np.ones((E.shape[0], 1))]),
+                   np.hstack([-E, -np.ones((E.shape[0], 1))])], [e, -e]
+    for G, g in soft:
+        blocks.append(np.hstack([G, -np.ones((G.shape[0], 1))]))
+        rhs.append(g)
+    for G, g in hard:
+        blocks.append(np.hstack([G, np.zeros((G.shape[0], 1))]))
+        rhs.append(g)
+    A_ub = np.vstack(blocks)
+    b_ub = np.concatenate(rhs)
+    c = np.zeros(n + 1)
+    c[-1] = 1.0
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * n + [(0, None)],
+                  method="highs")
+    if res.status != 0:
+        return None, float("inf")
+    y = np.asarray(res.x, float)
+    return y[:n], float(max(y[-1], 0.0))
+
+
+def argmax(P: Polytope, a: np.ndarray) -> tuple[float, np.ndarray]:
+    """``max a^T x`` over ``P`` and a maximiser (one LP; HiGHS).
+
+    Raises
+    ------
+    SetError
+        If ``P`` is empty or unbounded in direction ``a``.
+    """
+    H, h = finite_rows(P)
+    res = linprog(-np.asarray(a, float), A_ub=H if H.shape[0] else None,
+                  b_ub=h if H.shape[0] else None, bounds=[(None, None)] * P.dim, method="highs")
+    if res.status != 0:
+        raise SetError(
+            f"support of {P!r} in direction {np.round(a, 6).tolist()}: expected a non-empty set "
+            f"bounded in that direction, found LP status {res.status} ({res.message}); bound the "
+            "set."
+        )
+    return float(-res.fun), np.asarray(res.x, float)
+
+
+def _activity(S: TimeVaryingSet, t: float) -> tuple[bool, ...]:
+    return tuple(bool(w.active(t)) for w in S.windows)
+
+
+def signature_times(times: Iterable[float], probes: Sequence[tuple[TimeVaryingSet, float]]
+                    ) -> list[float]:
+    """One time per distinct pattern of active windows.
+
+    Parameters
+    ----------
+    times : iterable of float
+        Candidate absolute times.
+    probes : sequence of (TimeVaryingSet, offset)
+        The sets whose windows matter, each evaluated at ``t + offset``.
+
+    Returns
+    -------
+    list of float
+        The first candidate time of each distinct activity pattern, in increasing order.
+    """
+    seen: dict[tuple[tuple[bool, ...], ...], float] = {}
+    for t in sorted(float(x) for x in times):
+        sig = tuple(_activity(S, t + off) for S, off in probes)
+        seen.setdefault(sig, t)
+    return sorted(seen.values())
+
+
+def require_linear(model: Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, B, c)`` of a linear model."""
+    if not model.is_linear:
+        raise CheckError(f"model '{model.name}' is not linear", {})
+    return model.A, model.B, model.c  # type: ignore[attr-defined]
+
+
+def round_list(x: np.ndarray, digits: int = 9) -> list[float]:
+    """``x`` as a list of floats rounded to ``digits`` decimals."""
+    return [float(round(float(v), digits)) + 0.0 for v in np.asarray(x, float).reshape(-1)]

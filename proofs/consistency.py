@@ -1,0 +1,185 @@
+"""Obligation ``model-consistency`` (Assumption 2.5): the coarse model plus ``D`` over-approximates
+the detailed one.
+
+For every transition and every triple ``(z, v, v')`` the nominal coarse OCP can use at a switch
+(``z`` in ``Z_n(t)``, ``v`` and ``v'`` in ``V_n``, ``g(z, v)`` in ``Z_n(t + dt)``) there must be
+a detailed pair ``(x, u)`` in ``X(t) x U`` with ``Proj(x, u) = (z, v)``, a successor
+``x+ = f(x, u)`` in ``X(t + dt)``, and an admissible ``u'`` with ``Proj(x+, u') = (g(z, v), v')``:
+the detailed model can follow one coarse step and hand over to the next coarse input. This is
+what step 2 of the proof of Proposition 3.2 needs. For linear models and projections the set of
+such triples is a polytope and the set of consistent ones is convex, so one LP per vertex is an
+exact certificate. When the stages have different sampling times only the literal statement of
+Assumption 2.5 (``x+`` in ``X``) is checked.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from mgmpc.projection import LinearProjection
+from mgmpc.proofs._common import (
+    TOL,
+    CheckContext,
+    Link,
+    feasibility_lp,
+    finite_rows,
+    links,
+    require_linear,
+    round_list,
+    signature_times,
+)
+from mgmpc.proofs.verdict import Verdict
+from mgmpc.sets import Polytope
+
+__all__ = ["check_model_consistency", "consistent_pair"]
+
+
+def consistent_pair(lk: Link, t: float, z: np.ndarray, v: np.ndarray, v_next: np.ndarray | None
+                    ) -> tuple[float, dict[str, Any]]:
+    """The LP of one triple: residual and the closest detailed ``(x, u, u')``.
+
+    Parameters
+    ----------
+    lk : Link
+        The transition (parent = finer segment, child = coarser segment).
+    t : float
+        Absolute time of the coarse node ``z``.
+    z, v : numpy.ndarray
+        Coarse state and input.
+    v_next : numpy.ndarray or None
+        Next coarse input (None: the literal Assumption 2.5, no hand-over).
+
+    Returns
+    -------
+    residual : float
+        0 when a consistent detailed pair exists.
+    witness : dict
+        ``x``, ``u`` (and ``u_next``) of the best LP point.
+    """
+    fine, coarse = lk.parent, lk.child
+    P: LinearProjection = coarse.projection  # type: ignore[assignment]
+    A, B, c = require_linear(fine.model)
+    Ag, Bg, cg = require_linear(coarse.model)
+    nx, nu = fine.model.nx, fine.model.nu
+    Px, Pu = np.vstack([P.Pzx, P.Pvx]), np.vstack([P.Pzu, P.Pvu])
+    HX, hX = finite_rows(fine.state_set.at(t))
+    HX1, hX1 = finite_rows(fine.state_set.at(t + fine.dt))
+    HU, hU = finite_rows(fine.input_set)
+    n = nx + 2 * nu
+    # variables y = (x, u, u')
+    E1 = np.hstack([Px, Pu, np.zeros((Pu.shape[0], nu))])
+    e1 = np.concatenate([z, v]) - P.offset
+    soft = [(np.hstack([HX, np.zeros((HX.shape[0], 2 * nu))]), hX),
+            (np.hstack([HX1 @ A, HX1 @ B, np.zeros((HX1.shape[0], nu))]), hX1 - HX1 @ c)]
+    hard = [(np.hstack([np.zeros((HU.shape[0], nx)), HU, np.zeros((HU.shape[0], nu))]), hU)]
+    if v_next is None:
+        E, e = E1, e1
+    else:
+        z1 = Ag @ z + Bg @ v + cg
+        # Proj(A x + B u + c, u') = (z1, v_next)
+        E2 = np.hstack([Px @ A, Px @ B, Pu])
+        e2 = np.concatenate([z1, v_next]) - P.offset - Px @ c
+        E, e = np.vstack([E1, E2]), np.concatenate([e1, e2])
+        hard.append((np.hstack([np.zeros((HU.shape[0], nx + nu)), HU]), hU))
+    y, r = feasibility_lp(n, E, e, soft=soft, hard=hard)
+    wit: dict[str, Any] = {}
+    if y is not None:
+        wit = {"x": round_list(y[:nx]), "u": round_list(y[nx:nx + nu])}
+        if v_next is not None:
+            wit["u_next"] = round_list(y[nx + nu:])
+            wit["x_next"] = round_list(A @ y[:nx] + B @ y[nx:nx + nu] + c)
+    return r, wit
+
+
+def _triples(lk: Link, t: float, with_next: bool) -> np.ndarray:
+    """Vertices of {(z, v, v')}: z in Z_n(t), v, v' in V_n, g(z, v) in Z_n(t + dt)."""
+    seg = lk.child
+    Ag, Bg, cg = require_linear(seg.model)
+    nz, nv = seg.model.nx, seg.model.nu
+    HZ, hZ = finite_rows(seg.state_set.at(t))
+    HZ1, hZ1 = finite_rows(seg.state_set.at(t + seg.dt))
+    HV, hV = finite_rows(seg.input_set)
+    k = 2 if with_next else 1
+    n = nz + k * nv
+    rows = [np.hstack([HZ, np.zeros((HZ.shape[0], k * nv))]),
+            np.hstack([HZ1 @ Ag, HZ1 @ Bg, np.zeros((HZ1.shape[0], (k - 1) * nv))]),
+            np.hstack([np.zeros((HV.shape[0], nz)), HV, np.zeros((HV.shape[0], (k - 1) * nv))])]
+    rhs = [hZ, hZ1 - HZ1 @ cg, hV]
+    if with_next:
+        rows.append(np.hstack([np.zeros((HV.shape[0], nz + nv)), HV]))
+        rhs.append(hV)
+    S = Polytope(np.vstack(rows), np.concatenate(rhs))
+    if S.is_empty():
+        return np.zeros((0, n))
+    return S.vertices()
+
+
+def check_model_consistency(ctx: CheckContext) -> Verdict:
+    """Assumption 2.5 at every transition, at one time per pattern of active windows.
+
+    Parameters
+    ----------
+    ctx : CheckContext
+
+    Returns
+    -------
+    Verdict
+    """
+    t0 = time.perf_counter()
+    name, ref = "model-consistency", "Assumption 2.5"
+    lks = links(ctx.graph)
+    if not lks:
+        return Verdict(name, ref, "exact: nothing to check", "not-applicable",
+                       time.perf_counter() - t0, "a single stage: no coarse model to check.")
+    for lk in lks:
+        if not (lk.parent.model.is_linear and lk.child.model.is_linear
+                and isinstance(lk.child.projection, LinearProjection)):
+            return Verdict(name, ref, "none", "not-applicable", time.perf_counter() - t0,
+                           f"transition {lk.index} has a nonlinear model or projection; the exact "
+                           "check needs linear ones.")
+    n_lp = 0
+    notes = []
+    cand = ctx.node_times()
+    for lk in lks:
+        with_next = abs(lk.parent.dt - lk.child.dt) < 1e-12
+        Xs, Zs = lk.parent.state_set, lk.child.state_set
+        times = signature_times(cand, [(Xs, 0.0), (Xs, lk.parent.dt), (Zs, 0.0),
+                                       (Zs, lk.child.dt)])
+        nz, nv = lk.child.model.nx, lk.child.model.nu
+        count = 0
+        for t in times:
+            verts = _triples(lk, t, with_next)
+            for vert in verts:
+                z, v = vert[:nz], vert[nz:nz + nv]
+                vn = vert[nz + nv:] if with_next else None
+                r, wit = consistent_pair(lk, t, z, v, vn)
+                n_lp += 1
+                count += 1
+                if r > TOL:
+                    ce: dict[str, Any] = {"transition": lk.index, "t": t, "z": round_list(z),
+                                          "v": round_list(v), "residual": r}
+                    if vn is not None:
+                        ce["v_next"] = round_list(vn)
+                        ce["coarse_successor"] = round_list(
+                            lk.child.model.f(z, v))  # g(z, v)
+                    ce["closest"] = wit
+                    msg = (f"transition {lk.index} at t={t:g} s: the coarse pair z={ce['z']}, "
+                           f"v={ce['v']}" + (f" followed by v'={ce['v_next']}" if vn is not None
+                                             else "")
+                           + " cannot be realised by the detailed model: no (x, u) in X x U "
+                           "projects onto it with a successor in X"
+                           + (" that projects onto (g(z, v), v')" if vn is not None else "")
+                           + f" (smallest residual {r:.3g}). Fix: tighten the coarse input set "
+                           "V_n to what the detailed inputs can realise in one step (for the "
+                           "robot |v| <= dt F_max / (2 m)), e.g. with scheme "
+                           "'robot-granularity' or a tube.")
+                    return Verdict(name, ref, f"exact: LP per vertex ({n_lp} LPs)", "violated",
+                                   time.perf_counter() - t0, msg, ce)
+        notes.append(f"transition {lk.index}: {count} vertices of (Z_n x V_n) x V_n at "
+                     f"{len(times)} window patterns are realised by the detailed model"
+                     + ("" if with_next else " (different sampling times: literal 2.5 only)"))
+    return Verdict(name, ref, f"exact: LP per vertex ({n_lp} LPs)", "holds",
+                   time.perf_counter() - t0, "; ".join(notes) + ".")

@@ -1,0 +1,301 @@
+"""Obligations ``initial-feasibility`` (Assumption 3.1) and ``recursive-feasibility``
+(Proposition 3.2).
+
+Recursive feasibility is checked the way the proof argues: from a feasible solution at ``t``,
+:func:`mgmpc.shift.shifted_candidate` builds the candidate for ``t + dt`` (reuse ``u(1..k_s)``,
+a new detailed piece at the switch through the projection, reuse ``v(k_s+1..k_f-1)``, close in
+``Z_f``), and the candidate is evaluated against the next OCP's constraints (time-varying windows
+included); separately the next OCP is re-solved. Both are reported. The states come from
+hypothesis (feasible initial states and times where the windows matter) and from the closed loop
+of the problem file.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from hypothesis import HealthCheck, Phase, given, reject, settings
+from hypothesis import seed as hypothesis_seed
+from hypothesis.errors import Unsatisfiable
+
+from mgmpc.controller import Controller
+from mgmpc.errors import InfeasibleError, InitialStateError
+from mgmpc.proofs._common import CheckContext, round_list
+from mgmpc.proofs.strategies import InitialState, feasible_initial_states, times
+from mgmpc.proofs.verdict import Verdict
+from mgmpc.shift import shifted_candidate
+
+__all__ = ["check_initial_feasibility", "check_recursive_feasibility", "ShiftOutcome",
+           "shift_outcome"]
+
+
+def _diagnose_lines(ctrl: Controller, x: np.ndarray, t: float) -> list[str]:
+    text = ctrl.diagnose(x, t)
+    return [ln.strip() for ln in text.splitlines() if ln.strip()]
+
+
+def check_initial_feasibility(ctx: CheckContext) -> Verdict:
+    """Assumption 3.1: the first OCP is feasible at the problem's initial state.
+
+    Parameters
+    ----------
+    ctx : CheckContext
+
+    Returns
+    -------
+    Verdict
+        Violated with the constraints that cannot hold together (named by stage, step, time and
+        constraint, from the elastic phase-1 solve of :meth:`Controller.diagnose`).
+    """
+    t0 = time.perf_counter()
+    name, ref = "initial-feasibility", "Assumption 3.1"
+    if ctx.x0 is None:
+        return Verdict(name, ref, "none", "not-applicable", time.perf_counter() - t0,
+                       "no initial state given.")
+    x0 = np.asarray(ctx.x0, float)
+    ctrl = ctx.controller(fresh=True)
+    be = ctrl.backend.name
+    method = f"exact: OCP solve ({be}) + elastic phase-1 diagnosis"
+    ce: dict[str, Any] = {"x0": round_list(x0), "t": ctx.t0}
+    try:
+        r = ctrl.step(x0, ctx.t0)
+    except InitialStateError as exc:
+        ce["constraints"] = [str(exc)]
+        return Verdict(name, ref, method, "violated", time.perf_counter() - t0,
+                       f"the initial state lies outside the first stage's state set: {exc}", ce)
+    except InfeasibleError:
+        ce["constraints"] = _diagnose_lines(ctrl, x0, ctx.t0)
+        return Verdict(name, ref, method, "violated", time.perf_counter() - t0,
+                       f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is infeasible; "
+                       "these constraints cannot hold together: " + "; ".join(ce["constraints"])
+                       + ". Fix: move the initial state, relax these bounds or lengthen the "
+                       "horizon.", ce)
+    viol = float(ctrl.transcription.violation(r.w, x0, ctx.t0).max(initial=0.0))
+    if viol > ctx.feas_tol:
+        ce["constraints"] = _diagnose_lines(ctrl, x0, ctx.t0)
+        ce["violation"] = viol
+        return Verdict(name, ref, method, "violated", time.perf_counter() - t0,
+                       f"the solver returned '{r.status}' but its point violates the "
+                       f"constraints by {viol:.3g}.", ce)
+    return Verdict(name, ref, method.replace(" + elastic phase-1 diagnosis", ""), "holds",
+                   time.perf_counter() - t0,
+                   f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is feasible "
+                   f"(solver status '{r.status}', largest violation {viol:.2g}).")
+
+
+@dataclass
+class ShiftOutcome:
+    """What happened one step after a feasible OCP: the proof's candidate and the re-solve."""
+
+    x0: np.ndarray
+    t: float
+    feasible: bool  # the OCP at (x0, t) was solved
+    x_next: np.ndarray | None = None
+    failures: list[str] = field(default_factory=list)  # proof steps that did not go through
+    candidate_violation: float = 0.0
+    candidate_rows: list[str] = field(default_factory=list)
+    resolved: bool = True
+    resolve_status: str = ""
+
+    @property
+    def candidate_ok(self) -> bool:
+        """The candidate was built without failures and satisfies the next OCP."""
+        return not self.failures and self.candidate_violation <= 1e-6
+
+    @property
+    def ok(self) -> bool:
+        """Both the candidate and the re-solve are feasible."""
+        return self.candidate_ok and self.resolved
+
+    def counterexample(self) -> dict[str, Any]:
+        """Plain numbers for a test."""
+        return {
+            "x0": round_list(self.x0), "t": float(self.t),
+            "x_next": None if self.x_next is None else round_list(self.x_next),
+            "failing_step": self.failures[0] if self.failures else (
+                "" if self.candidate_ok else "the candidate violates the next OCP"),
+            "candidate_violation": float(self.candidate_violation),
+            "candidate_violated_constraints": self.candidate_rows,
+            "next_ocp_resolved": bool(self.resolved), "next_ocp_status": self.resolve_status,
+        }
+
+
+def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray | None = None,
+                  x_next: np.ndarray | None = None, tol: float = 1e-6) -> ShiftOutcome:
+    """Solve at ``(x0, t)`` (unless ``w`` is given), shift as the proof does, check and re-solve.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        Its back end and transcription are used (its warm start is not touched).
+    x0 : numpy.ndarray
+        State at ``t``.
+    t : float
+        Absolute time.
+    w : numpy.ndarray, optional
+        A solution at ``(x0, t)``; solved cold when omitted.
+    x_next : numpy.ndarray, optional
+        The plant's successor (default: the nominal one, the candidate's first state).
+    tol : float
+        Feasibility tolerance.
+
+    Returns
+    -------
+    ShiftOutcome
+    """
+    tr = ctrl.transcription
+    x0 = np.asarray(x0, float)
+    if w is None:
+        res = ctrl.backend.solve(x0, t)
+        if not res.success or tr.violation(res.w, x0, t).max(initial=0.0) > tol:
+            return ShiftOutcome(x0, t, feasible=False)
+        w = res.w
+    cand = shifted_candidate(tr, w, t)
+    xn = cand.x_next if x_next is None else np.asarray(x_next, float)
+    t1 = t + ctrl.problem.dt
+    viol = tr.violation(cand.w, xn, t1)
+    _, ubg = tr.bounds(t1)
+    rows = [f"{tr.label(int(r), t1, ubg)} (violated by {viol[r]:.3g})"
+            for r in np.argsort(-viol)[:4] if viol[r] > tol]
+    nxt = ctrl.backend.solve(xn, t1, cand.w)
+    resolved = bool(nxt.success) and tr.violation(nxt.w, xn, t1).max(initial=0.0) <= tol
+    return ShiftOutcome(x0, t, True, xn, list(cand.failures), float(viol.max(initial=0.0)),
+                        rows, resolved, nxt.status)
+
+
+def _sampled(ctx: CheckContext, ctrl: Controller) -> tuple[int, ShiftOutcome | None, str]:
+    """Hypothesis over feasible (x0, t); returns (examples run, shrunk failure, note)."""
+    dt = ctx.problem.dt
+    sim_t = ctx.sim_times()
+    strat = feasible_initial_states(ctx.problem, t=times(start=float(sim_t[0]),
+                                                         stop=float(sim_t[-1]), dt=dt),
+                                    backend=ctx.backend, backend_options=ctx.backend_options)
+    cache: dict[tuple[float, ...], ShiftOutcome] = {}
+    state: dict[str, Any] = {"n": 0, "last_fail": None, "deadline": None}
+    budget_s = 20.0
+
+    @hypothesis_seed(ctx.seed)
+    @settings(max_examples=ctx.examples, database=None, deadline=None, derandomize=False,
+              phases=(Phase.explicit, Phase.generate, Phase.shrink), print_blob=False,
+              suppress_health_check=list(HealthCheck))
+    @given(strat)
+    def prop(s: InitialState) -> None:
+        key = (*np.round(s.x0, 12).tolist(), s.t)
+        out = cache.get(key)
+        if out is None:
+            if state["deadline"] is not None and time.perf_counter() > state["deadline"]:
+                reject()  # shrinking budget spent: keep the smallest failure found so far
+            out = shift_outcome(ctrl, s.x0, s.t, tol=ctx.feas_tol)
+            cache[key] = out
+            if state["last_fail"] is None:
+                state["n"] += 1
+                ctx.tick("recursive-feasibility", min(state["n"], ctx.examples), ctx.examples)
+        if not out.ok:
+            if state["deadline"] is None:
+                state["deadline"] = time.perf_counter() + budget_s
+            state["last_fail"] = out
+            raise AssertionError(out.counterexample())
+
+    note = ""
+    try:
+        prop()
+    except AssertionError:
+        pass
+    except Unsatisfiable:
+        note = " (hypothesis found too few feasible states)"
+    return state["n"], state["last_fail"], note
+
+
+def _closed_loop(ctx: CheckContext) -> tuple[int, ShiftOutcome | None, str]:
+    """The file's closed loop: the candidate at every step, and no infeasible OCP."""
+    if ctx.x0 is None:
+        return 0, None, "no initial state"
+    ctrl = ctx.controller(fresh=True)
+    model = ctx.problem.first_model
+    robust = ctrl.graph.root.initial_tube is not None
+    dist = ctx.disturbance if robust else None
+    x, t = np.asarray(ctx.x0, float), ctx.t0
+    w_prev: np.ndarray | None = None
+    x_prev, t_prev = x, t
+    for k in range(ctx.sim_steps):
+        try:
+            r = ctrl.step(x, t)
+        except InfeasibleError:
+            out = ShiftOutcome(x_prev, t_prev, True, x, resolved=False,
+                               resolve_status="infeasible", failures=[
+                                   f"the OCP at step {k} (t={t:g} s) is infeasible"])
+            return k, out, ""
+        if w_prev is not None:
+            out = shift_outcome(ctrl, x_prev, t_prev, w=w_prev, x_next=x, tol=ctx.feas_tol)
+            out.resolved, out.resolve_status = bool(r.success), r.status
+            if not out.ok:
+                return k, out, ""
+        w_prev, x_prev, t_prev = r.w, x, t
+        d = np.zeros(model.nx) if dist is None else np.asarray(dist(k, x), float)
+        x = model.f(x, r.u) + d
+        t = t + ctx.problem.dt
+        ctx.tick("recursive-feasibility (closed loop)", k + 1, ctx.sim_steps)
+    return ctx.sim_steps, None, " with the file's disturbance" if dist is not None else ""
+
+
+def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
+    """Proposition 3.2, as its proof argues, from sampled feasible states and along the loop.
+
+    Parameters
+    ----------
+    ctx : CheckContext
+
+    Returns
+    -------
+    Verdict
+        Violated when the proof's shifted candidate is infeasible for the next OCP (the
+        message names the step of the proof that fails, with numbers) or when a next OCP is
+        infeasible; the message also says whether re-solving the next OCP succeeded.
+    """
+    t0 = time.perf_counter()
+    name, ref = "recursive-feasibility", "Proposition 3.2"
+    ctrl = ctx.controller(fresh=True)
+    n, fail, note = _sampled(ctx, ctrl)
+    n_cl, fail_cl, note_cl = _closed_loop(ctx)
+    method = (f"sampled: {n} examples, seed {ctx.seed}{note}; closed loop: {n_cl} steps"
+              f"{note_cl}")
+    if fail is None and fail_cl is None:
+        return Verdict(name, ref, method, "holds", time.perf_counter() - t0,
+                       f"no counterexample in {n} sampled feasible states (seed {ctx.seed}) nor "
+                       f"along the {n_cl}-step closed loop: the shifted candidate of the proof "
+                       "was feasible for the next OCP every time, and so was the re-solve. "
+                       "(Sampled: not a proof.)")
+    which = fail if fail is not None else fail_cl
+    assert which is not None
+    ce = which.counterexample()
+    ce["source"] = "sampled state" if fail is not None else "closed loop of the file"
+    if fail is not None and fail_cl is not None:
+        ce["closed_loop"] = fail_cl.counterexample()
+    step = ce["failing_step"] or "the candidate violates the next OCP"
+    exact_hint = ""
+    if "step 2" in step and any(not lk_exact for lk_exact in _exact_flags(ctx)):
+        exact_hint = (" Fix: set exact_shift = true on the transition, so that the detailed "
+                      "input at k_s must realise the next coarse node through the detailed "
+                      "model (the shift is then exact).")
+    resolved = ("the next OCP itself was re-solved successfully"
+                if which.resolved else "the next OCP could NOT be re-solved "
+                f"(status '{which.resolve_status}')")
+    msg = (f"from x0={ce['x0']} at t={ce['t']:g} s ({ce['source']}) the proof's shifted "
+           f"candidate is not feasible for the next OCP: {step}; the candidate violates "
+           + ("; ".join(ce["candidate_violated_constraints"]) or "no row")
+           + f". {resolved}, so " + ("the OCP stayed feasible here but the proof's argument "
+                                     "does not cover this formulation." if which.resolved else
+                                     "recursive feasibility itself fails.")
+           + exact_hint)
+    return Verdict(name, ref, method, "violated", time.perf_counter() - t0, msg, ce)
+
+
+def _exact_flags(ctx: CheckContext) -> list[bool]:
+    return [s.exact_shift for s in ctx.graph.segments if s.link == "project"]
+
+
+
+

@@ -1,0 +1,107 @@
+"""Obligation ``terminal-invariance`` (constraint (4f)): ``Z_f`` is control invariant for the
+nominal model of the last stage inside its (tightened, time-varying) state set.
+
+Checked: ``Z_f ⊆ Z_n`` (the base set) and, at every absolute time ``tau`` the terminal node can
+take along the closed loop of the file (``t0 + k dt + t_offset + N dt``), that every point ``z``
+of ``Z_f ∩ Z_n(tau)`` has an input ``v`` in ``V_n`` with ``g(z, v)`` in ``Z_f ∩ Z_n(tau + dt)``.
+For a linear model the set of such ``z`` is convex, so the vertices suffice (one LP each, exact);
+for a nonlinear model the vertices and sampled points are tried (IPOPT), a sampled verdict.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from mgmpc.proofs._common import CheckContext, round_list, signature_times
+from mgmpc.proofs.tightening import inclusion_counterexample
+from mgmpc.proofs.verdict import Verdict
+from mgmpc.shift import find_input
+
+__all__ = ["check_terminal_invariance"]
+
+_TOL = 1e-7
+
+
+def check_terminal_invariance(ctx: CheckContext) -> Verdict:
+    """(4f) for every leaf segment with a terminal set.
+
+    Parameters
+    ----------
+    ctx : CheckContext
+
+    Returns
+    -------
+    Verdict
+    """
+    t0 = time.perf_counter()
+    name, ref = "terminal-invariance", "(4f)"
+    g = ctx.graph
+    leaves = [g.segments[i] for i in g.leaves() if g.segments[i].terminal_set is not None]
+    if not leaves:
+        return Verdict(name, ref, "exact: nothing to check", "not-applicable",
+                       time.perf_counter() - t0,
+                       "the problem has no terminal set; without one the last step of the "
+                       "proof of Proposition 3.2 (a new v(k_f)) has no guarantee.")
+    n_lp = 0
+    notes = []
+    exact = all(s.model.is_linear for s in leaves)
+    for seg in leaves:
+        Zf = seg.terminal_set
+        if Zf is None:  # filtered above; keeps the type checker informed
+            continue
+        where = f"stage {seg.stage + 1} ('{seg.label}')"
+        ce0 = inclusion_counterexample(Zf, seg.state_set.base)
+        if ce0 is not None:
+            ce0.update(stage=seg.stage + 1, step="Z_f ⊆ Z_n")
+            return Verdict(name, ref, "exact: support functions", "violated",
+                           time.perf_counter() - t0,
+                           f"{where}: the terminal set is not inside the state set Z_n: the "
+                           f"point {ce0['point_inside']} of Z_f violates {ce0['row']} z <= "
+                           f"{ce0['bound']:.6g} by {ce0['excess']:.3g}. Fix: intersect Z_f "
+                           "with Z_n.", ce0)
+        t_end = seg.t_offset + seg.dt * seg.steps
+        taus = ctx.sim_times() + t_end
+        taus = np.concatenate([taus, taus + seg.dt])
+        times = signature_times(taus, [(seg.state_set, 0.0), (seg.state_set, seg.dt)])
+        for tau in times:
+            S = Zf.intersect(seg.state_set.at(tau))
+            T = Zf.intersect(seg.state_set.at(tau + seg.dt))
+            if S.is_empty():
+                ce = {"stage": seg.stage + 1, "t": float(tau), "step": "Z_f ∩ Z_n(t) empty"}
+                return Verdict(name, ref, "exact: LP", "violated", time.perf_counter() - t0,
+                               f"{where}: at t={tau:g} s the terminal set has no point inside "
+                               "the state set (an obstacle window covers it), so the OCP is "
+                               "infeasible whenever its terminal node falls there. Fix: choose "
+                               "Z_f inside every window that the terminal node can meet.", ce)
+            pts = S.vertices()
+            if not exact:
+                rng = np.random.default_rng(ctx.seed)
+                lam = rng.dirichlet(np.ones(pts.shape[0]), size=ctx.examples)
+                pts = np.vstack([pts, lam @ pts])
+            for z in pts:
+                v, res = find_input(seg.model, z, seg.input_set, T, seg.cost.u_ref)
+                n_lp += 1
+                if res > _TOL:
+                    ce2: dict[str, Any] = {"stage": seg.stage + 1, "t": float(tau),
+                                           "z": round_list(z), "closest_v": round_list(v),
+                                           "successor": round_list(seg.model.f(z, v)),
+                                           "violation": float(res)}
+                    return Verdict(
+                        name, ref, "exact: LP per vertex of Z_f ∩ Z_n(t)" if exact else
+                        f"sampled: vertices + {ctx.examples} points, seed {ctx.seed}",
+                        "violated", time.perf_counter() - t0,
+                        f"{where}: Z_f is not control invariant at t={tau:g} s: from the "
+                        f"vertex z={ce2['z']} no input in V_n keeps g(z, v) in Z_f ∩ "
+                        f"Z_n(t + dt) (best v={ce2['closest_v']} gives {ce2['successor']}, "
+                        f"violation {res:.3g}). Fix: choose Z_f control invariant for the "
+                        "last stage's model (e.g. states at rest for a double integrator, a "
+                        "box of positions for a single integrator).", ce2)
+        notes.append(f"{where}: Z_f ⊆ Z_n and control invariant at {len(times)} window "
+                     "patterns of the terminal node")
+    method = ("exact: LP per vertex of Z_f ∩ Z_n(t)" if exact else
+              f"sampled: vertices + {ctx.examples} points, seed {ctx.seed}")
+    return Verdict(name, ref, f"{method} ({n_lp} LPs)", "holds", time.perf_counter() - t0,
+                   "; ".join(notes) + ".")

@@ -1,0 +1,201 @@
+"""Obligation ``tube-feasible`` (Assumption 2.4): the constraint tightening of each robust stage.
+
+For a ``tube`` stage (segment metadata ``D``, ``K``, ``tube`` = Omega and the original sets):
+
+* Omega is robust positively invariant for ``e+ = (A + B K) e + d``, ``d`` in ``D``:
+  ``h_Omega((A + B K)^T f_i) + h_D(f_i) <= omega_i`` for every row ``f_i x <= omega_i`` of Omega;
+* ``X_n ⊕ Omega ⊆ X`` (base and every time window) and ``U_n ⊕ K Omega ⊆ U``:
+  ``h_{X_n}(a) + h_Omega(a) <= b`` for every row ``a x <= b`` of the original sets;
+* ``D`` is bounded and contains the origin in its interior (Assumption 2.5).
+
+For any other scheme that tightens (it records ``original_state_set`` / ``original_input_set``,
+like ``robot-granularity``): the tightened sets lie inside the originals at every window
+pattern. All support functions are LPs (HiGHS); the certificate is exact.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from mgmpc.graph import Segment
+from mgmpc.proofs._common import (
+    CheckContext,
+    argmax,
+    finite_rows,
+    require_linear,
+    round_list,
+    signature_times,
+)
+from mgmpc.proofs.verdict import Verdict
+from mgmpc.sets import Polytope, TimeVaryingSet
+
+__all__ = ["check_tube_feasible", "tube_counterexample", "inclusion_counterexample"]
+
+_TOL = 1e-7
+
+
+def inclusion_counterexample(inner: Polytope, outer: Polytope, extra: Polytope | None = None,
+                             M: np.ndarray | None = None) -> dict[str, Any] | None:
+    """Check ``inner ⊕ M extra ⊆ outer`` by support functions; the worst row if it fails.
+
+    Parameters
+    ----------
+    inner, outer : Polytope
+        Same dimension.
+    extra : Polytope, optional
+        A set added (Minkowski sum) after mapping by ``M`` (identity by default).
+    M : numpy.ndarray, optional
+        Linear map applied to ``extra``.
+
+    Returns
+    -------
+    dict or None
+        ``None`` when the inclusion holds; otherwise the violated row ``a x <= b``, the points
+        ``p`` of ``inner`` and ``e`` of ``extra`` whose sum ``p + M e`` leaves ``outer``, and the
+        excess.
+    """
+    A, b = finite_rows(outer)
+    worst: dict[str, Any] | None = None
+    for a, bb in zip(A, b, strict=True):
+        hi, p = argmax(inner, a)
+        he, e = 0.0, None
+        if extra is not None:
+            d = a if M is None else M.T @ a
+            he, e = argmax(extra, d)
+        excess = hi + he - bb
+        if excess > _TOL and (worst is None or excess > worst["excess"]):
+            pt = p + (0.0 if e is None else (e if M is None else M @ e))
+            worst = {"row": round_list(a), "bound": float(bb), "excess": float(excess),
+                     "point_inside": round_list(p), "sum": round_list(pt)}
+            if e is not None:
+                worst["tube_point"] = round_list(e)
+    return worst
+
+
+def tube_counterexample(A_K: np.ndarray, Omega: Polytope, D: Polytope) -> dict[str, Any] | None:
+    """Check ``A_K Omega ⊕ D ⊆ Omega`` (robust positive invariance); the worst row if not.
+
+    Parameters
+    ----------
+    A_K : numpy.ndarray
+        Closed-loop error dynamics ``A + B K``.
+    Omega, D : Polytope
+        The tube and the disturbance set.
+
+    Returns
+    -------
+    dict or None
+        ``None`` when Omega is RPI; otherwise ``e`` in Omega and ``d`` in D with
+        ``A_K e + d`` outside Omega, the row and the excess.
+    """
+    F, w = finite_rows(Omega)
+    worst: dict[str, Any] | None = None
+    for f, ww in zip(F, w, strict=True):
+        h1, e = argmax(Omega, A_K.T @ f)
+        h2, d = argmax(D, f)
+        excess = h1 + h2 - ww
+        if excess > _TOL and (worst is None or excess > worst["excess"]):
+            worst = {"row": round_list(f), "bound": float(ww), "excess": float(excess),
+                     "e": round_list(e), "d": round_list(d),
+                     "e_next": round_list(A_K @ e + d)}
+    return worst
+
+
+def _times(ctx: CheckContext, S: TimeVaryingSet, T: TimeVaryingSet) -> list[float]:
+    return signature_times(ctx.node_times(), [(S, 0.0), (T, 0.0)])
+
+
+def _check_segment(ctx: CheckContext, seg: Segment) -> tuple[str, dict[str, Any] | None, int]:
+    """(description, counterexample or None, number of LPs) for one tightened segment."""
+    meta = seg.meta
+    Xo: TimeVaryingSet = meta["original_state_set"]
+    Uo: Polytope = meta["original_input_set"]
+    where = f"stage {seg.stage + 1} ('{seg.label}')"
+    n_lp = 0
+    if meta.get("scheme") == "tube":
+        D: Polytope = meta["D"]
+        K = np.asarray(meta["K"], float)
+        Omega: Polytope = meta["tube"]
+        A, B, _ = require_linear(seg.model)
+        if not D.is_bounded():
+            return where, {"stage": seg.stage + 1, "step": "D compact",
+                           "why": "the disturbance set D is unbounded"}, 1
+        _, r = D.chebyshev_center()
+        if not D.contains(np.zeros(D.dim), tol=-1e-9) or r <= 0:
+            return where, {"stage": seg.stage + 1, "step": "0 in int D",
+                           "why": "the disturbance set D does not contain the origin in its "
+                                  "interior (Assumption 2.5)"}, 1
+        ce = tube_counterexample(A + B @ K, Omega, D)
+        n_lp += 2 * finite_rows(Omega)[0].shape[0]
+        if ce is not None:
+            ce.update(stage=seg.stage + 1, step="tube invariance: (A+BK) Omega ⊕ D ⊆ Omega",
+                      alpha=float(meta.get("alpha", float("nan"))), s=int(meta.get("s", -1)))
+            return where, ce, n_lp
+        for t in _times(ctx, seg.state_set, Xo):
+            ce = inclusion_counterexample(seg.state_set.at(t), Xo.at(t), Omega)
+            n_lp += 2 * finite_rows(Xo.at(t))[0].shape[0]
+            if ce is not None:
+                ce.update(stage=seg.stage + 1, t=t, step="states: X_n(t) ⊕ Omega ⊆ X(t)")
+                return where, ce, n_lp
+        ce = inclusion_counterexample(seg.input_set, Uo, Omega, K)
+        n_lp += 2 * finite_rows(Uo)[0].shape[0]
+        if ce is not None:
+            ce.update(stage=seg.stage + 1, step="inputs: U_n ⊕ K Omega ⊆ U")
+            return where, ce, n_lp
+        return f"{where}: tube RPI and X_n ⊕ Omega ⊆ X, U_n ⊕ K Omega ⊆ U", None, n_lp
+    for t in _times(ctx, seg.state_set, Xo):
+        ce = inclusion_counterexample(seg.state_set.at(t), Xo.at(t))
+        n_lp += finite_rows(Xo.at(t))[0].shape[0]
+        if ce is not None:
+            ce.update(stage=seg.stage + 1, t=t, step="states: tightened X_n(t) ⊆ X(t)")
+            return where, ce, n_lp
+    ce = inclusion_counterexample(seg.input_set, Uo)
+    n_lp += finite_rows(Uo)[0].shape[0]
+    if ce is not None:
+        ce.update(stage=seg.stage + 1, step="inputs: tightened U_n ⊆ U")
+        return where, ce, n_lp
+    return f"{where} ({meta.get('scheme')}): tightened sets inside the originals", None, n_lp
+
+
+def check_tube_feasible(ctx: CheckContext) -> Verdict:
+    """Assumption 2.4: every robust stage's tube and tightened sets.
+
+    Parameters
+    ----------
+    ctx : CheckContext
+
+    Returns
+    -------
+    Verdict
+    """
+    t0 = time.perf_counter()
+    name, ref = "tube-feasible", "Assumption 2.4"
+    segs = [s for s in ctx.graph.segments
+            if "original_state_set" in s.meta and "original_input_set" in s.meta]
+    if not segs:
+        return Verdict(name, ref, "exact: nothing to check", "not-applicable",
+                       time.perf_counter() - t0,
+                       "no stage tightens its sets (all nominal): D = {0}, nothing to check.")
+    notes, n_lp = [], 0
+    for seg in segs:
+        desc, ce, n = _check_segment(ctx, seg)
+        n_lp += n
+        if ce is not None:
+            step = ce.get("step", "")
+            fix = ("compute the tube for the declared D (or declare the D the tube was computed "
+                   "for), and tighten by the tube" if "tube" in str(step) or "Omega" in str(step)
+                   else "tighten inward: the optimiser's sets must lie inside the originals "
+                        "(a positive obstacle margin, a smaller input bound)")
+            msg = (f"{desc}: {step} fails"
+                   + (f" at t={ce['t']:g} s" if "t" in ce else "")
+                   + (f" on the row {ce['row']} x <= {ce['bound']:.6g} by {ce['excess']:.3g}"
+                      if "row" in ce else f": {ce.get('why', '')}")
+                   + f". Fix: {fix}.")
+            return Verdict(name, ref, f"exact: LP/support functions ({n_lp} LPs)", "violated",
+                           time.perf_counter() - t0, msg, ce)
+        notes.append(desc)
+    return Verdict(name, ref, f"exact: LP/support functions ({n_lp} LPs)", "holds",
+                   time.perf_counter() - t0, "; ".join(notes) + ".")
