@@ -250,9 +250,11 @@ def _sum_block(AK: FloatArray, D: Polytope, s: int) -> Polytope:
     """``D ⊕ AK D ⊕ ... ⊕ AK^(s-1) D`` with :meth:`Polytope.minimal` after every sum."""
     out: Polytope = D
     M = np.eye(AK.shape[0])
+    VD = D.vertices()
     for _ in range(1, s):
         M = AK @ M
-        out = out.minkowski_sum(D.linear_image(M)).minimal()
+        # the image from D's vertices: H M^-1 would have rows growing like |eig|^-i
+        out = out.minkowski_sum(Polytope.from_vertices(VD @ M.T)).minimal()
     return out
 
 

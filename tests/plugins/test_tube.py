@@ -1,0 +1,193 @@
+"""Scheme ``tube``: the invariant tube, the tightened sets, the robust first stage."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mgmpc import Box, Problem, QuadraticCost, Stage
+from mgmpc.build import load
+from mgmpc.errors import EmptySetError, SchemeError
+from mgmpc.model import Model
+from mgmpc.plugins.robot.models import detailed_model
+from mgmpc.plugins.schemes.tube import TubeScheme, mrpi_outer, omega_support
+from mgmpc.scheme import SchemeContext
+from mgmpc.sets import Polytope, TimeVaryingSet, TimeWindow
+
+HALF = {"px": 0.02, "vx": 0.02, "py": 0.02, "vy": 0.02}
+META_KEYS = {"scheme", "D", "K", "tube", "alpha", "s", "original_state_set", "original_input_set"}
+
+
+def _stage(scheme: TubeScheme, *, wide: bool = False) -> Stage:
+    lim = 5.0 if wide else 1.0
+    X = Box([0, -3, -lim, -3], [30, 3, lim, 3])
+    m = detailed_model().with_sets(X, Box([-3, -3], [3, 3]))
+    windows = [] if wide else [
+        TimeWindow(3.0, 3.5, Box([-np.inf, -np.inf, 0.4, -np.inf], [np.inf, np.inf, 1, np.inf])),
+        TimeWindow(7.0, 7.5, Box([-np.inf, -np.inf, -1, -np.inf], [np.inf, np.inf, -0.3, np.inf])),
+    ]
+    cost = QuadraticCost.build(4, 2, [1, 0, 10, 0], [0.1, 0.1], x_ref=[30, 0, 0, 0])
+    return Stage(m, 5, cost, state_set=TimeVaryingSet(X, windows, name="X"), scheme=scheme)
+
+
+def _first() -> SchemeContext:
+    return SchemeContext(index=0, n_stages=1, previous=None, transition=None, t_offset=0.0)
+
+
+@pytest.fixture(scope="module", params=["lqr", "deadbeat", "explicit"])
+def expanded(request: pytest.FixtureRequest) -> tuple[Stage, object]:
+    K = [[-0.3, -0.8, 0.0, 0.0], [0.0, 0.0, -0.3, -0.8]] if request.param == "explicit" \
+        else request.param
+    stage = _stage(TubeScheme(HALF, K))
+    seg = stage.scheme.expand(stage, _first())[0]
+    return stage, seg
+
+
+def _closed_loop(seg: object) -> np.ndarray:
+    m = seg.model  # type: ignore[attr-defined]
+    return m.A + m.B @ seg.meta["K"]  # type: ignore[attr-defined]
+
+
+def test_meta_keys_and_initial_tube(expanded: tuple[Stage, object]) -> None:
+    stage, seg = expanded
+    assert set(seg.meta) == META_KEYS  # type: ignore[attr-defined]
+    meta = seg.meta  # type: ignore[attr-defined]
+    assert meta["scheme"] == "tube" and isinstance(meta["tube"], Polytope)
+    assert meta["K"].shape == (2, 4) and isinstance(meta["s"], int) and 0 <= meta["alpha"] <= 0.05
+    assert meta["original_state_set"] is stage.state_set
+    assert meta["original_input_set"] is stage.input_set
+    it = seg.initial_tube  # type: ignore[attr-defined]
+    assert it is not None and it.set is meta["tube"] and np.array_equal(it.K, meta["K"])
+
+
+def test_tube_is_robust_positively_invariant(expanded: tuple[Stage, object]) -> None:
+    _, seg = expanded
+    Om, D = seg.meta["tube"], seg.meta["D"]  # type: ignore[attr-defined]
+    E, Dv = Om.vertices(), D.vertices()
+    succ = (E @ _closed_loop(seg).T)[:, None, :] + Dv[None, :, :]
+    worst = float(np.max(succ.reshape(-1, 4) @ Om.H.T - Om.h))
+    assert worst <= 1e-9, f"A_K e + d leaves Omega by {worst}"
+    assert Om.contains_set(D, tol=1e-12)
+    # the check has teeth: a tube 10 % too thin is not invariant
+    thin = Om.scaled(0.9)
+    succ = (thin.vertices() @ _closed_loop(seg).T)[:, None, :] + Dv[None, :, :]
+    assert float(np.max(succ.reshape(-1, 4) @ thin.H.T - thin.h)) > 1e-4
+    # and exactly: support of A_K Omega ⊕ D below that of Omega on Omega's rows
+    lhs = Om.support_many(Om.H @ _closed_loop(seg)) + D.support_many(Om.H)
+    assert np.all(lhs <= Om.h + 1e-9)
+
+
+def test_alpha_and_s_as_in_rakovic(expanded: tuple[Stage, object]) -> None:
+    _, seg = expanded
+    meta = seg.meta  # type: ignore[attr-defined]
+    AK, D, s, a = _closed_loop(seg), meta["D"], meta["s"], meta["alpha"]
+    F = D.H
+    ratio = lambda k: float(np.max(D.support_many(F @ np.linalg.matrix_power(AK, k)) / D.h))  # noqa: E731
+    assert ratio(s) == pytest.approx(a, abs=1e-12) and a <= 0.05
+    assert s == 1 or ratio(s - 1) > 0.05  # the smallest such s
+    # Omega is the scaled sum itself: its support equals the analytic sum of supports
+    rng = np.random.default_rng(0)
+    dirs = rng.normal(size=(40, 4))
+    np.testing.assert_allclose(meta["tube"].support_many(dirs),
+                               omega_support(AK, D, a, s, dirs), rtol=1e-9, atol=1e-12)
+
+
+def test_tightened_sets_plus_tube_inside_originals(expanded: tuple[Stage, object]) -> None:
+    stage, seg = expanded
+    Om, K = seg.meta["tube"], seg.meta["K"]  # type: ignore[attr-defined]
+    Xn, X = seg.state_set, stage.state_set  # type: ignore[attr-defined]
+    pairs = [(Xn.base, X.base)] + [(a.set, b.set) for a, b in zip(Xn.windows, X.windows,
+                                                                    strict=True)]
+    for tight, orig in pairs:
+        H, h = orig.H[np.isfinite(orig.h)], orig.h[np.isfinite(orig.h)]
+        total = tight.support_many(H) + Om.support_many(H)  # support of tight ⊕ Omega
+        assert np.all(total <= h + 1e-9)
+        np.testing.assert_allclose(total, h, atol=1e-9)  # and no tighter than needed (boxes)
+    Un, U = seg.input_set, stage.input_set  # type: ignore[attr-defined]
+    total = Un.support_many(U.H) + Om.support_many(U.H @ K)
+    assert np.all(total <= U.h + 1e-9)
+    assert np.all(Un.support_many(U.H) < U.h)  # really tightened
+
+
+def test_later_stage_gets_sets_but_no_initial_tube() -> None:
+    stage = _stage(TubeScheme(HALF))
+    ctx = SchemeContext(index=1, n_stages=2, previous=stage, transition=None, t_offset=2.5)
+    seg = stage.scheme.expand(stage, ctx)[0]
+    assert seg.initial_tube is None and seg.link == "project"
+    assert set(seg.meta) == META_KEYS
+    assert seg.state_set.base.support(np.array([1.0, 0, 0, 0])) < 30.0 - 0.1
+
+
+def test_too_large_disturbance_names_the_state_set() -> None:
+    stage = _stage(TubeScheme({**HALF, "py": 0.3}))
+    with pytest.raises(EmptySetError, match=r"state set.*\(X\)"):
+        stage.scheme.expand(stage, _first())
+
+
+def test_obstacle_window_emptied_is_named() -> None:
+    stage = _stage(TubeScheme({**HALF, "py": 0.08}))  # Omega_py ~ 0.38: base fits, window 0 not
+    with pytest.raises(EmptySetError, match=r"time window 0 \(\[3, 3.5\] s\)"):
+        stage.scheme.expand(stage, _first())
+
+
+def test_too_large_disturbance_names_the_input_set() -> None:
+    stage = _stage(TubeScheme({k: 0.45 for k in HALF}, "deadbeat"), wide=True)
+    with pytest.raises(EmptySetError, match=r"input set U ⊖ K Omega"):
+        stage.scheme.expand(stage, _first())
+
+
+def test_nonlinear_model_is_refused_by_name() -> None:
+    pend = Model("pendulum", ("th", "om"), ("tau",), 0.1,
+                 lambda x, u: ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * (ca.sin(x[0]) + u[0])))
+    stage = Stage(pend, 5, QuadraticCost.build(2, 1, [1, 1], [1]),
+                  scheme=TubeScheme({"th": 0.01, "om": 0.01}))
+    with pytest.raises(SchemeError, match="pendulum.*nonlinear"):
+        Problem([stage]).graph()
+
+
+def test_unstable_gain_and_bad_names_are_refused() -> None:
+    stage = _stage(TubeScheme(HALF, [[0.5, 0.5, 0, 0], [0, 0, 0.5, 0.5]]))
+    with pytest.raises(SchemeError, match="Schur stable"):
+        stage.scheme.expand(stage, _first())
+    stage = _stage(TubeScheme({"pxx": 0.02}))
+    with pytest.raises(SchemeError, match="did you mean 'px'"):
+        stage.scheme.expand(stage, _first())
+    with pytest.raises(SchemeError, match="interior"):  # zero half-widths: 0 not interior
+        mrpi_outer(np.eye(2) * 0.5, Box([0, -1], [0, 1]))
+
+
+# -------------------------------------------------------------------------- closed loop
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "robot_tube_first.toml"
+
+
+@pytest.fixture(scope="module")
+def tube_loop() -> tuple[object, object]:
+    built = load(EXAMPLE)
+    return built, built.controller()
+
+
+@settings(max_examples=5, deadline=None)
+@given(seq=st.lists(st.lists(st.sampled_from([-1.0, -0.5, 0.0, 0.5, 1.0]), min_size=4,
+                             max_size=4), min_size=10, max_size=10))
+def test_tube_first_stage_never_violates_the_original_constraints(
+        tube_loop: tuple[object, object], seq: list[list[float]]) -> None:
+    built, ctrl = tube_loop
+    half = np.array([HALF[n] for n in ("px", "vx", "py", "vy")])
+    dist = np.asarray(seq) * half  # admissible: inside D (vertices included)
+    from mgmpc.simulate import simulate
+
+    res = simulate(ctrl, built.x0, 10,  # type: ignore[attr-defined]
+                   disturbance=lambda k, x: dist[k], record_predictions=True)
+    assert all(s["success"] and not s["fallback"] for s in res.steps)
+    worst = max(res.constraint_violations().values())
+    assert worst <= 1e-6, f"original constraints violated by {worst}"
+    seg = ctrl.graph.root  # type: ignore[attr-defined]
+    Om = seg.meta["tube"]
+    for k, pred in enumerate(res.predictions):  # the plant state stays in the nominal's tube
+        assert Om.violation(res.states[:, k] - pred[0][0][:, 0]) <= 1e-6
