@@ -224,6 +224,8 @@ def _closed_loop(ctx: CheckContext) -> tuple[int, ShiftOutcome | None, str]:
         try:
             r = ctrl.step(x, t)
         except InfeasibleError:
+            if k == 0:  # Assumption 3.1 fails: Proposition 3.2 presupposes it
+                return 0, None, " (not run: the first OCP is infeasible, see initial-feasibility)"
             out = ShiftOutcome(x_prev, t_prev, True, x, resolved=False,
                                resolve_status="infeasible", failures=[
                                    f"the OCP at step {k} (t={t:g} s) is infeasible"])
@@ -260,16 +262,16 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
     ctrl = ctx.controller(fresh=True)
     n, fail, note = _sampled(ctx, ctrl)
     n_cl, fail_cl, note_cl = _closed_loop(ctx)
-    method = (f"sampled: {n} examples, seed {ctx.seed}{note}; closed loop: {n_cl} steps"
-              f"{note_cl}")
+    sampled = (f"sampled: counterexample after {n} of {ctx.examples} examples, seed {ctx.seed}"
+               if fail is not None else f"sampled: {n} examples, seed {ctx.seed}")
+    method = f"{sampled}{note}; closed loop: {n_cl} steps{note_cl}"
     if fail is None and fail_cl is None:
         return Verdict(name, ref, method, "holds", time.perf_counter() - t0,
                        f"no counterexample in {n} sampled feasible states (seed {ctx.seed}) nor "
                        f"along the {n_cl}-step closed loop: the shifted candidate of the proof "
                        "was feasible for the next OCP every time, and so was the re-solve. "
                        "(Sampled: not a proof.)")
-    which = fail if fail is not None else fail_cl
-    assert which is not None
+    which: ShiftOutcome = fail if fail is not None else fail_cl  # type: ignore[assignment]
     ce = which.counterexample()
     ce["source"] = "sampled state" if fail is not None else "closed loop of the file"
     if fail is not None and fail_cl is not None:
@@ -283,9 +285,10 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
     resolved = ("the next OCP itself was re-solved successfully"
                 if which.resolved else "the next OCP could NOT be re-solved "
                 f"(status '{which.resolve_status}')")
+    rows = "; ".join(ce["candidate_violated_constraints"])
     msg = (f"from x0={ce['x0']} at t={ce['t']:g} s ({ce['source']}) the proof's shifted "
-           f"candidate is not feasible for the next OCP: {step}; the candidate violates "
-           + ("; ".join(ce["candidate_violated_constraints"]) or "no row")
+           f"candidate is not feasible for the next OCP: {step}"
+           + (f"; the candidate violates {rows}" if rows else "")
            + f". {resolved}, so " + ("the OCP stayed feasible here but the proof's argument "
                                      "does not cover this formulation." if which.resolved else
                                      "recursive feasibility itself fails.")
