@@ -1,11 +1,16 @@
 """Convex polyhedral sets: :class:`Polytope`, :class:`Box` and time-varying sets.
 
 A :class:`Polytope` is stored in H-representation ``{x : H x <= h}``.  Linear programs are
-solved with HiGHS (:func:`scipy.optimize.linprog`), vertex and facet enumeration use cddlib
-(``pycddlib-standalone``, module :mod:`cdd`, floating point arithmetic).  :class:`Box` is an
-axis-aligned polytope with analytic fast paths.  :class:`TimeVaryingSet` is a base polytope
-plus :class:`TimeWindow` s of *absolute* time during which extra constraints hold (the
-obstacles of the paper).
+solved with HiGHS (:func:`scipy.optimize.linprog`).  Facet enumeration (convex hulls) and
+vertex enumeration reduce the problem to its affine hull, condition it, and use Qhull
+(:mod:`scipy.spatial`) with cddlib (``pycddlib-standalone``, module :mod:`cdd`) as the
+fallback: cddlib's floating-point arithmetic was measured to drop facets silently on
+degenerate inputs such as Minkowski sums of thin boxes, and its exact (GMP) variant is not
+part of ``pycddlib-standalone``.
+
+:class:`Box` is an axis-aligned polytope with analytic fast paths.  :class:`TimeVaryingSet` is
+a base polytope plus :class:`TimeWindow` s of *absolute* time during which extra constraints
+hold (the obstacles of the paper).
 
 All sets are immutable: their arrays are read-only and every operation returns a new set.
 
@@ -21,16 +26,18 @@ Conventions
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import cdd
 import numpy as np
-from mgmpc.errors import DimensionError, EmptySetError, SetError, UnboundedSetError
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import null_space
 from scipy.optimize import linprog
+from scipy.spatial import ConvexHull, QhullError
+
+from mgmpc.errors import DimensionError, EmptySetError, SetError, UnboundedSetError
 
 __all__ = [
     "Polytope",
@@ -126,43 +133,143 @@ def _free(n: int) -> list[tuple[None, None]]:
 
 
 # --------------------------------------------------------------------------------------------
-# cdd conversions
+# convex hulls (V -> H) and vertex enumeration (H -> V)
 # --------------------------------------------------------------------------------------------
 
 
-def _hull_rows(points: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """H-representation (unit-norm rows) of the convex hull of ``points`` (k >= 1, rows)."""
+def _hull(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Facets ``A x <= b`` (unit rows) and extreme points of the convex hull of ``points``.
+
+    The points are first reduced to their affine hull (SVD) and whitened there, so the hull
+    code always sees a full-dimensional, isotropic point cloud; the equalities of a
+    lower-dimensional hull come from the SVD (as two inequalities each).  The facets of a
+    ``d >= 2`` dimensional cloud come from Qhull (:class:`scipy.spatial.ConvexHull`), with
+    cddlib as the fallback; ``d = 1`` (a segment) and ``d = 0`` (a point) are analytic.
+
+    Parameters
+    ----------
+    points : numpy.ndarray, shape (k, n), k >= 1
+        Finite points.
+
+    Returns
+    -------
+    A : numpy.ndarray, shape (m, n)
+    b : numpy.ndarray, shape (m,)
+    ext : numpy.ndarray, shape (v, n)
+        The extreme points (vertices) among ``points``.
+    """
     k, n = points.shape
     center = points.mean(axis=0)
-    scale = float(np.max(np.abs(points - center)))
-    if scale == 0.0:  # a single point
+    X = points - center
+    size = 1.0 + float(np.max(np.abs(points)))
+    spread = float(np.max(np.abs(X)))
+    if spread <= 1e-12 * size:  # a single point
         eye = np.eye(n)
-        return np.vstack([eye, -eye]), np.concatenate([center, -center])
-    Y = (points - center) / scale
+        return np.vstack([eye, -eye]), np.concatenate([center, -center]), center[None, :]
+    _, sv, Vt = np.linalg.svd(X / spread, full_matrices=False)  # Vt: (min(k, n), n)
+    d = int(np.sum(sv > 1e-9 * sv[0]))
+    U = Vt[:d].T  # directions of the affine hull
+    N = null_space(U.T) if d < n else np.zeros((n, 0))  # its normals
+    sigma = sv[:d] * spread / np.sqrt(k)
+    T = U / sigma  # (n, d):  whitened coordinates y = T^T (x - center)
+    Y = X @ T
+    if d == 1:
+        Ay, by = np.array([[1.0], [-1.0]]), np.array([Y.max(), -Y.min()])
+        ext = points[[int(np.argmax(Y[:, 0])), int(np.argmin(Y[:, 0]))]]
+    else:
+        Ay, by, idx = _facets_of_cloud(Y)
+        ext = points[idx]
+    A = np.vstack([Ay @ T.T, N.T, -N.T])
+    b = np.concatenate([by + Ay @ (T.T @ center), N.T @ center, -(N.T @ center)])
+    norms = np.linalg.norm(A, axis=1)
+    A, b = A / norms[:, None], b / norms
+    viol = float(np.max(A @ points.T - b[:, None], initial=0.0))
+    if viol > 1e-7 * size:
+        raise SetError(
+            f"Convex hull of {k} points in R^{n}: the facets found cut off input points by "
+            f"{viol:.3g}; expected all points inside. The points are probably nearly "
+            "degenerate: round them or remove near-duplicates."
+        )
+    return A, b, ext
+
+
+def _facets_of_cloud(Y: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
+    """Facets ``A y <= b`` and extreme-point indices of a full-dimensional cloud (d >= 2)."""
+    try:
+        hull = ConvexHull(Y)
+    except QhullError:
+        A, b = _cdd_facets(Y)
+        slack = b[:, None] - A @ Y.T
+        on = slack <= 1e-9 * (1.0 + np.abs(b))[:, None]
+        # an extreme point lies on at least d facets (a cheap, sufficient filter here)
+        idx = np.flatnonzero(on.sum(axis=0) >= Y.shape[1])
+        return A, b, idx
+    eq = hull.equations  # a y + off <= 0, one row per simplicial facet
+    _, first = np.unique(np.round(eq, 10), axis=0, return_index=True)
+    eq = eq[np.sort(first)]
+    return eq[:, :-1], -eq[:, -1], np.asarray(hull.vertices, dtype=np.intp)
+
+
+def _cdd_facets(Y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Facets ``A y <= b`` of a point cloud with cddlib (floating point)."""
+    k, d = Y.shape
     mat = cdd.matrix_from_array(
         np.hstack([np.ones((k, 1)), Y]).tolist(), rep_type=cdd.RepType.GENERATOR
     )
-    ineq = cdd.copy_inequalities(cdd.polyhedron_from_matrix(mat))
-    arr = np.array(ineq.array, dtype=float).reshape(-1, n + 1)
+    try:
+        ineq = cdd.copy_inequalities(cdd.polyhedron_from_matrix(mat))
+    except RuntimeError as err:  # "numerical inconsistency"
+        raise SetError(
+            f"Convex hull of {k} points in R^{d}: Qhull and cddlib both failed ({err}); "
+            "expected a usable point cloud. Round the points or remove near-duplicates."
+        ) from err
+    arr = np.array(ineq.array, dtype=float).reshape(-1, d + 1)
     lin = np.zeros(arr.shape[0], dtype=bool)
     lin[list(ineq.lin_set)] = True
     b, A = arr[:, 0], -arr[:, 1:]  # cdd: b + A' y >= 0  <=>  -A' y <= b
-    A = np.vstack([A, -A[lin]])
-    b = np.concatenate([b, -b[lin]])
-    norms = np.linalg.norm(A, axis=1)
-    keep = norms > 1e-9
-    A, b, norms = A[keep], b[keep], norms[keep]
-    A, b = A / norms[:, None], b / norms
-    # back to x = center + scale * y:  A y <= b  <=>  A x <= scale b + A center
-    h = scale * b + A @ center
-    viol = float(np.max(A @ points.T - h[:, None], initial=0.0))
-    if viol > 1e-7 * (1.0 + scale + float(np.max(np.abs(center)))):
+    A, b = np.vstack([A, -A[lin]]), np.concatenate([b, -b[lin]])
+    keep = np.linalg.norm(A, axis=1) > 1e-9
+    return A[keep], b[keep]
+
+
+def _vertices_full_dim(A: FloatArray, b: FloatArray, x0: FloatArray, size: float) -> FloatArray:
+    """Vertices of the bounded full-dimensional set ``{A x <= b}`` with interior point ``x0``.
+
+    Polar duality: with ``s = b - A x0 > 0`` the vertices ``y`` of ``{A y <= s}`` are the
+    facets ``y^T p <= 1`` of the hull of the points ``A_i / s_i``, found by Qhull (cddlib as the
+    fallback).  One dimension is analytic.
+    """
+    s = b - A @ x0
+    if float(np.min(s)) <= 1e-12 * size:
         raise SetError(
-            f"Convex hull of {k} points in R^{n}: cddlib (floating point) returned facets that "
-            f"cut off input points by {viol:.3g}; expected all points inside. The points are "
-            "probably nearly degenerate: round them or remove near-duplicates."
+            "Vertex enumeration: expected a full-dimensional set with an interior point, found "
+            f"a row at distance {float(np.min(s)):.3g} from the centre; the set is nearly flat. "
+            "Remove the near-duplicate rows (Polytope.minimal()) or describe it exactly."
         )
-    return A, h
+    n = A.shape[1]
+    if n == 1:
+        a = A[:, 0]
+        hi = float(np.min(s[a > 0] / a[a > 0]))
+        lo = float(np.max(s[a < 0] / a[a < 0]))
+        return x0 + np.array([[lo], [hi]])
+    try:
+        eq = ConvexHull(A / s[:, None]).equations  # f^T p + off <= 0, off < 0
+        Y = eq[:, :-1] / -eq[:, -1:]
+    except QhullError:
+        mat = cdd.matrix_from_array(
+            np.hstack([s[:, None], -A]).tolist(), rep_type=cdd.RepType.INEQUALITY
+        )
+        try:
+            gen = cdd.copy_generators(cdd.polyhedron_from_matrix(mat))
+        except RuntimeError as err:
+            raise SetError(
+                f"Vertex enumeration in R^{n}: Qhull and cddlib both failed ({err}); expected "
+                "a well-conditioned set. Call minimal() or rescale the set."
+            ) from err
+        arr = np.array(gen.array, dtype=float).reshape(-1, n + 1)
+        Y = arr[arr[:, 0] > 0.5, 1:]
+    out: FloatArray = x0 + Y
+    return out
 
 
 def _empty_rows(n: int) -> tuple[FloatArray, FloatArray]:
@@ -345,10 +452,11 @@ class Polytope:
                 "points, found inf or NaN; remove those rows."
             )
         if P.shape[0] == 0:
-            H, h = _empty_rows(P.shape[1])
-        else:
-            H, h = _hull_rows(_dedupe(P))
-        return Polytope(H, h, name=name)
+            return Polytope._empty(P.shape[1], name)
+        H, h, ext = _hull(_dedupe(P))
+        out = Polytope(H, h, name=name)
+        out._cache["vertices"] = _readonly(ext.copy())  # known already: no enumeration later
+        return out
 
     @classmethod
     def _empty(cls, n: int, name: str | None = None) -> Polytope:
@@ -592,7 +700,11 @@ class Polytope:
     # ---------------------------------------------------------------- enumeration
 
     def vertices(self) -> FloatArray:
-        """Return the vertices, one per row (vertex enumeration with cddlib).
+        """Return the vertices, one per row.
+
+        The set is reduced to its affine hull (implicit equalities found with LPs) and the
+        vertices are the facets of the polar of the set around its Chebyshev centre (Qhull,
+        cddlib as the fallback).  Sets built by :meth:`from_vertices` know their vertices.
 
         Returns
         -------
@@ -603,10 +715,10 @@ class Polytope:
         EmptySetError
             If the set is empty.
         UnboundedSetError
-            If the set is unbounded (cddlib finds rays or lines).
+            If the set is unbounded.
         """
         if "vertices" in self._cache:
-            out: FloatArray = self._cache["vertices"]
+            out: FloatArray = self._cache["vertices"].copy()  # callers may edit their copy
             return out
         if self.is_empty():
             raise self._empty_error("vertices")
@@ -615,38 +727,42 @@ class Polytope:
                 f"{self._label()}.vertices: expected a bounded set, found it unbounded (it has "
                 "rays); intersect it with a box first."
             )
+        V = _dedupe(self._enumerate_vertices(depth=0))
         A, b = self._finite_rows()
-        n = self.dim
-        norms = np.linalg.norm(A, axis=1)
-        keep = norms > _ZERO_ROW
-        A, b = A[keep] / norms[keep, None], b[keep] / norms[keep]
-        # centre and scale using the bounding box for a well-conditioned cdd input
-        s = self._axis_support()
-        center = 0.5 * (s[:n] - s[n:])
-        scale = float(np.max(s[:n] + s[n:])) / 2.0
-        if not scale > 1e-12 * (1.0 + float(np.max(np.abs(center)))):
-            scale = 1.0  # a single point (up to round-off)
-        bz = (b - A @ center) / scale  # A (center + scale z) <= b
-        mat = cdd.matrix_from_array(
-            np.hstack([bz[:, None], -A]).tolist(), rep_type=cdd.RepType.INEQUALITY
-        )
-        gen = cdd.copy_generators(cdd.polyhedron_from_matrix(mat))
-        arr = np.array(gen.array, dtype=float).reshape(-1, n + 1)
-        if len(gen.lin_set) > 0 or np.any(arr[:, 0] < 0.5):
-            raise UnboundedSetError(
-                f"{self._label()}.vertices: expected a bounded set, found rays in cddlib's "
-                "generators; intersect it with a box first."
-            )
-        V = _dedupe(center + scale * arr[:, 1:])
         viol = float(np.max(A @ V.T - b[:, None], initial=0.0)) if V.shape[0] else np.inf
         if V.shape[0] == 0 or viol > 1e-7 * (1.0 + float(np.max(np.abs(V)))):
             raise SetError(
-                f"{self._label()}.vertices: cddlib (floating point) returned vertices outside "
-                f"the set (violation {viol:.3g}); expected them inside. The rows are probably "
-                "nearly degenerate: call minimal() or rescale the set."
+                f"{self._label()}.vertices: the enumerated vertices lie outside the set "
+                f"(violation {viol:.3g}); expected them inside. The rows are probably nearly "
+                "degenerate: call minimal() or rescale the set."
             )
-        self._cache["vertices"] = _readonly(V)
+        self._cache["vertices"] = _readonly(V.copy())
         return V
+
+    def _enumerate_vertices(self, depth: int) -> FloatArray:
+        """Vertices of a non-empty bounded set (reduce to the affine hull, then polar hull)."""
+        A, b = self._finite_rows()
+        norms = np.linalg.norm(A, axis=1)
+        keep = norms > _ZERO_ROW
+        A, b = A[keep] / norms[keep, None], b[keep] / norms[keep]
+        x0, r = self.chebyshev_center()
+        size = 1.0 + float(np.max(np.abs(x0))) + float(np.max(np.abs(b), initial=0.0))
+        if r > 1e-9 * size or depth > 0:
+            return _vertices_full_dim(A, b, x0, size)
+        # flat set: find the implicit equalities (rows with zero slack everywhere)
+        slack_max = b + np.array([self._support(-a) for a in A])
+        E = slack_max <= 1e-8 * size
+        if not np.any(E):
+            return _vertices_full_dim(A, b, x0, size)
+        x_p = np.linalg.lstsq(A[E], b[E], rcond=None)[0]
+        Z = null_space(A[E], rcond=1e-9)  # x = x_p + Z z
+        if Z.shape[1] == 0:
+            return x_p[None, :]
+        Az, bz = A[~E] @ Z, b[~E] - A[~E] @ x_p
+        nz = np.linalg.norm(Az, axis=1) > 1e-9
+        Vz = Polytope(Az[nz], bz[nz])._enumerate_vertices(depth + 1)
+        out: FloatArray = x_p + Vz @ Z.T
+        return out
 
     def minimal(self, tol: float = 1e-9) -> Polytope:
         """Return the same set with redundant rows removed (one LP per row).
@@ -1111,7 +1227,7 @@ class Box(Polytope):
                 f"{self._label()}.vertices: expected at most {MAX_BOX_VERTICES} corners, found "
                 f"2^{k}; use support functions (support_many) instead of vertices."
             )
-        bits = np.array(list(itertools.product((0, 1), repeat=k)), dtype=bool).reshape(-1, k)
+        bits = ((np.arange(2**k)[:, None] >> np.arange(k - 1, -1, -1)) & 1).astype(bool)
         V = np.tile(self.lb, (bits.shape[0], 1))
         free = np.flatnonzero(~flat)
         V[:, free] = np.where(bits, self.ub[free], self.lb[free])
