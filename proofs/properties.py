@@ -74,22 +74,23 @@ def context(problem: Any, *, x0: Any = None, t0: float | None = None, examples: 
     """
     if isinstance(problem, (str, Path)):
         problem = load(problem)
-    if isinstance(problem, BuiltProblem):
+    if not isinstance(problem, (BuiltProblem, Problem)):
+        raise CheckError(
+            f"expected problem to be a Problem, a BuiltProblem or a path, found "
+            f"{type(problem).__name__}; load a file with mgmpc.load(path).", {})
+    hit = _contexts.get(id(problem))  # one context (and controller) per problem object
+    if hit is not None and hit[0] is problem and (backend is None or hit[1].backend is backend):
+        ctx = hit[1]
+    elif isinstance(problem, BuiltProblem):
         ctx = CheckContext.from_built(problem)
-        if backend is not None:
-            ctx.backend = backend
-    elif isinstance(problem, Problem):
+        ctx.backend = backend or ctx.backend
+    else:
         if backend is None:
             from mgmpc.registry import registry
 
             backend = registry.get("backend", "casadi")
-        hit = _contexts.get(id(problem))
-        ctx = hit[1] if hit is not None and hit[0] is problem else CheckContext(problem, backend)
-        _contexts[id(problem)] = (problem, ctx)
-    else:
-        raise CheckError(
-            f"expected problem to be a Problem, a BuiltProblem or a path, found "
-            f"{type(problem).__name__}; load a file with mgmpc.load(path).", {})
+        ctx = CheckContext(problem, backend)
+    _contexts[id(problem)] = (problem, ctx)
     if x0 is not None:
         ctx.x0 = np.asarray(x0, float)
     if t0 is not None:

@@ -1,0 +1,57 @@
+"""``mgmpc check``: exit status 0 / 1 / 2, the table, counterexamples and JSON (subprocesses)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from proofs_helpers import BROKEN, ROOT
+
+MGMPC = Path(sys.executable).with_name("mgmpc")
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(MGMPC), "check", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=300)
+
+
+def test_robot_exits_0_with_every_obligation(tmp_path: Path) -> None:
+    out = tmp_path / "v.json"
+    p = _run("examples/robot.toml", "--examples", "3", "--json", str(out))
+    assert p.returncode == 0, p.stdout + p.stderr
+    for name in ("projection-surjective", "constraint-projection", "tube-feasible",
+                 "model-consistency", "terminal-invariance", "initial-feasibility",
+                 "recursive-feasibility"):
+        assert name in p.stdout
+    assert "7 of 7 obligations hold" in p.stdout
+    data = json.loads(out.read_text())
+    assert [v["status"] for v in data["verdicts"]] == ["holds"] * 7
+    assert data["examples"] == 3 and data["seed"] == 0
+
+
+def test_robot_paper_exits_1_naming_step_2() -> None:
+    p = _run("examples/robot_paper.toml", "--only", "recursive-feasibility", "--examples", "2")
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert "VIOLATED" in p.stdout and "step 2" in p.stdout and "exact_shift = true" in p.stdout
+    assert '"failing_step"' in p.stdout  # the counterexample is printed below the table
+
+
+def test_broken_variant_exits_1() -> None:
+    p = _run(str(BROKEN / "loose_velocity.toml"), "--only", "model-consistency")
+    assert p.returncode == 1
+    assert '"v_next"' in p.stdout
+
+
+def test_unusable_input_exits_2(tmp_path: Path) -> None:
+    p = _run(str(tmp_path / "missing.toml"))
+    assert p.returncode == 2 and "no such problem file" in p.stderr
+    p = _run("examples/robot.toml", "--only", "model-consistancy")
+    assert p.returncode == 2 and "did you mean 'model-consistency'" in p.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text((ROOT / "examples" / "robot.toml").read_text().replace("steps = 5", "stepz = 5"))
+    p = _run(str(bad))
+    assert p.returncode == 2 and "stepz" in p.stderr
+    p = _run("examples/robot.toml", "--examples", "0")
+    assert p.returncode == 2

@@ -1,0 +1,122 @@
+"""The public strategies and properties (``mgmpc.proofs.strategies`` / ``.properties``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.errors import InvalidArgument
+
+from mgmpc.build import BuiltProblem
+from mgmpc.errors import CheckError
+from mgmpc.proofs import properties, strategies
+from mgmpc.proofs.strategies import (
+    disturbance_sequences,
+    feasible_initial_states,
+    points_in,
+    times,
+)
+from mgmpc.sets import Box, Polytope, TimeVaryingSet, TimeWindow
+
+
+def test_all_is_exported() -> None:
+    assert set(strategies.__all__) >= {"points_in", "feasible_initial_states",
+                                       "disturbance_sequences", "times"}
+    assert "assert_recursively_feasible" in properties.__all__
+
+
+TRI = Polytope([[-1, 0], [0, -1], [1, 1]], [0, 0, 1])
+TV = TimeVaryingSet(Box([0, -1], [30, 1]), [TimeWindow(3.0, 3.5, Box([-np.inf, 0.4],
+                                                                   [np.inf, 1.0]))])
+
+
+@given(points_in(TRI))
+def test_points_in_polytope(x: np.ndarray) -> None:
+    assert TRI.contains(x)
+
+
+@given(st.data())
+def test_points_in_time_varying_set_with_strategy_arguments(data: st.DataObject) -> None:
+    t = data.draw(st.sampled_from([0.0, 3.25]))
+    x = data.draw(points_in(st.just(TV), t=st.just(t)))
+    assert TV.contains(x, t)
+    if t == 3.25:
+        assert x[1] >= 0.4 - 1e-12
+
+
+@given(times(start=1.0, stop=3.0, dt=0.5))
+def test_times_on_the_grid(t: float) -> None:
+    assert t in {1.0, 1.5, 2.0, 2.5, 3.0}
+
+
+@given(disturbance_sequences(Box([-0.1, -0.2], [0.1, 0.2]), st.integers(0, 4)))
+def test_disturbance_sequences(seq: np.ndarray) -> None:
+    assert seq.ndim == 2 and seq.shape[1] == 2 and seq.shape[0] <= 4
+    assert np.all(np.abs(seq) <= [0.1, 0.2])
+
+
+@pytest.mark.parametrize(("call", "needle"), [
+    (lambda: points_in([0, 1]), "set_=[0, 1] (type=list)"),
+    (lambda: points_in(TRI, t="now"), "t='now' (type=str)"),
+    (lambda: points_in(TRI, width=8), "width=8 (type=int)"),
+    (lambda: times(dt=0.0), "dt=0.0 (type=float)"),
+    (lambda: times(start=2.0, stop=1.0), "stop=1.0 (type=float)"),
+    (lambda: disturbance_sequences(TRI, -1), "length=-1 (type=int)"),
+    (lambda: disturbance_sequences("D", 2), "D='D' (type=str)"),
+    (lambda: feasible_initial_states("robot.toml"), "problem='robot.toml' (type=str)"),
+])
+def test_invalid_arguments_name_the_value_and_type(call, needle: str) -> None:  # noqa: ANN001
+    with pytest.raises(InvalidArgument) as exc:
+        call()
+    assert needle in str(exc.value)
+
+
+def test_invalid_argument_inside_a_strategy_value() -> None:
+    @given(points_in(st.just("box")))
+    @settings(max_examples=1)
+    def inner(x: np.ndarray) -> None:
+        pass
+
+    with pytest.raises(InvalidArgument, match=r"set_='box' \(type=str\)"):
+        inner()
+
+
+def test_feasible_initial_states_and_shift_property(robot_paper: BuiltProblem,
+                                                    robot: BuiltProblem) -> None:
+    found: list[str] = []
+
+    @given(feasible_initial_states(robot, t=times(start=0.0, stop=4.0, dt=0.5)))
+    @settings(max_examples=3, deadline=None, database=None)
+    def exact(s: strategies.InitialState) -> None:
+        assert robot.problem.stages[0].state_set.contains(s.x0, s.t)
+        properties.assert_shift_feasible(robot, s.x0, s.t)
+
+    exact()
+
+    @given(feasible_initial_states(robot_paper))
+    @settings(max_examples=3, deadline=None, database=None)
+    def paper(s: strategies.InitialState) -> None:
+        try:
+            properties.assert_shift_feasible(robot_paper, s.x0, s.t)
+        except CheckError as exc:
+            found.append(exc.counterexample["failing_step"])
+            raise
+
+    with pytest.raises(CheckError):
+        paper()
+    assert found and found[-1].startswith("step 2")
+
+
+def test_properties_raise_check_error_with_counterexample(robot: BuiltProblem) -> None:
+    assert properties.assert_model_consistent(robot).status == "holds"
+    assert properties.assert_projection_surjective(robot.problem).status == "holds"
+    with pytest.raises(CheckError) as exc:
+        properties.assert_initially_feasible(robot, x0=[0.0, 0.0, 0.9, 3.0])
+    ce = exc.value.counterexample
+    assert ce["x0"] == [0.0, 0.0, 0.9, 3.0]
+    assert any("py <= 1" in c for c in ce["constraints"])
+    with pytest.raises(CheckError, match="unknown obligation"):
+        properties.assert_obligation(robot, "nope")
+    with pytest.raises(CheckError, match="expected problem to be a Problem"):
+        properties.assert_tube_feasible(42)
