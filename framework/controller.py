@@ -1,7 +1,7 @@
 """The receding-horizon controller: build once, then ``step(x, t)`` many times.
 
 Warm start: the previous solution shifted by one step (an index permutation computed once, so the
-hot path does no Python loops). Fallback: when a solve fails, the shifted candidate constructed
+hot path does no Python loops); a failed warm-started solve is retried once cold. Fallback: when a solve fails, the shifted candidate constructed
 exactly as in the proof of Proposition 3.2 (:func:`mgmpc.shift.shifted_candidate`) is applied if it
 is feasible for the current OCP, and the step says so. Otherwise the step raises
 :class:`~mgmpc.errors.InfeasibleError` naming the conflicting constraints; it never returns
@@ -135,6 +135,14 @@ class Controller:
         else:
             w0 = self._w[self._shift_idx]
         res: SolveResult = self.backend.solve(x, t, w0, self._lam)
+        retried = False
+        if not res.success and w0 is not None:
+            # a warm start can mislead an interior-point method (IPOPT: Error_In_Step_Computation);
+            # one cold solve from the zero-input roll-out before declaring failure
+            cold = self.backend.solve(x, t, None, None)
+            cold.solve_time_s += res.solve_time_s
+            cold.iterations += res.iterations
+            res, retried = cold, True
         fallback = False
         w = res.w
         if not res.success:
@@ -161,6 +169,8 @@ class Controller:
         if self._K is not None:
             u = u + self._K @ (x - w[self._x_idx])
         status = "fallback: shifted candidate (Prop. 3.2)" if fallback else res.status
+        if retried and not fallback:
+            status += " (after a cold retry)"
         return StepResult(
             u=u, status=status, success=res.success, fallback=fallback,
             solve_time_s=res.solve_time_s, wall_time_s=time.perf_counter() - t_wall,

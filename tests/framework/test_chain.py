@@ -133,3 +133,24 @@ def test_controller_falls_back_to_candidate_when_solver_fails(monkeypatch) -> No
     assert r1.fallback and r1.status.startswith("fallback: shifted candidate")
     # the applied input is the previous plan's second input (u(1|0) reused, as in the proof)
     np.testing.assert_allclose(r1.u, r0.w[ctrl.transcription.layouts[0].U[:, 1]], atol=1e-9)
+
+
+def test_failed_warm_start_is_retried_cold(monkeypatch) -> None:
+    _, ctrl = _robot_two_stage(exact=True)
+    r0 = ctrl.step(np.zeros(4), 0.0)
+    x1 = ctrl.problem.first_model.f(np.zeros(4), r0.u)
+    real = ctrl.backend.solve
+    calls = []
+
+    def flaky(x, t, w0=None, lam=None):  # noqa: ANN001, ANN202
+        calls.append(w0 is None)
+        res = real(x, t, w0, lam)
+        if w0 is not None:
+            res.success, res.status = False, "Error_In_Step_Computation"
+        return res
+
+    monkeypatch.setattr(ctrl.backend, "solve", flaky)
+    r1 = ctrl.step(x1, 0.5)
+    assert calls == [False, True]  # warm, then cold
+    assert r1.success and not r1.fallback
+    assert r1.status.endswith("(after a cold retry)")
