@@ -157,6 +157,27 @@ def _lift_exact(model: Model, P: LinearProjection, x: np.ndarray, z0: np.ndarray
     return z[:nu], z[nu:2 * nu], float(max(z[-1], 0.0))
 
 
+def _lift_exact_nlp(model: Model, P: Projection, x: np.ndarray, z0: np.ndarray, v0: np.ndarray,
+                    z1: np.ndarray, v1: np.ndarray, input_set: Polytope
+                    ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Nonlinear counterpart of :func:`_lift_exact` (least squares, IPOPT); the residual is the
+    largest component of ``(Proj(x, u) - (z0, v0), Proj(f(x, u), w) - (z1, v1))``."""
+    nu = model.nu
+    u = ca.SX.sym("u", nu)
+    w = ca.SX.sym("w", nu)
+    za, va = P(ca.DM(x), u)
+    zb, vb = P(model.f(ca.DM(x), u), w)
+    r = ca.vertcat(za - z0, va - v0, zb - z1, vb - v1)
+    Hu, hu = _finite(input_set)
+    g = ca.vertcat(ca.mtimes(ca.DM(Hu), u), ca.mtimes(ca.DM(Hu), w))
+    solver = ca.nlpsol("lift_exact", "ipopt", {"x": ca.vertcat(u, w), "f": ca.sumsqr(r), "g": g},
+                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
+    sol = solver(x0=np.zeros(2 * nu), lbg=-np.inf, ubg=np.concatenate([hu, hu]))
+    y = np.asarray(sol["x"], float).reshape(-1)
+    res = np.asarray(ca.Function("r", [u, w], [r])(y[:nu], y[nu:]), float).reshape(-1)
+    return y[:nu], y[nu:], float(np.max(np.abs(res), initial=0.0))
+
+
 def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1e-7
                       ) -> ShiftedCandidate:
     """Build the candidate for the OCP at ``t + dt`` from the solution ``w`` at ``t``.
@@ -213,19 +234,25 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
             zc, vc = new[child_i][0][:, 0], new[child_i][1][:, 0]
             exact = child.exact_shift and child.steps >= 2
             w_aux: np.ndarray | None = None
-            if exact and _linear_pair(s.model, child.projection):
+            if child.projection is None:  # 'continue' link of a scenario tree (reported above)
+                u_sw, res = U[:, N].copy(), 0.0
+            elif exact:
                 # with exact_shift the new switch input must also realise the child's new node 1
                 # through the finer model (the next OCP's exact-shift rows): one joint LP
                 Xc, Uc = new[child_i]
-                X_after = s.state_set.at(t1 + s.t_offset + s.dt * (N + 1))
-                u_sw, w_aux, res = _lift_exact(s.model, child.projection, xN1, zc, vc,  # type: ignore[arg-type]
-                                               Xc[:, 1], Uc[:, 1], s.input_set, X_after)
+                if _linear_pair(s.model, child.projection):
+                    X_after = s.state_set.at(t1 + s.t_offset + s.dt * (N + 1))
+                    u_sw, w_aux, res = _lift_exact(s.model, child.projection, xN1, zc, vc,  # type: ignore[arg-type]
+                                                   Xc[:, 1], Uc[:, 1], s.input_set, X_after)
+                else:
+                    u_sw, w_aux, res = _lift_exact_nlp(s.model, child.projection, xN1, zc, vc,
+                                                       Xc[:, 1], Uc[:, 1], s.input_set)
                 if res > tol:
                     failures.append(
                         f"step 2 (new detailed piece at the switch, exact shift) between stage "
                         f"{s.stage + 1} ('{s.label}') and stage {child.stage + 1} "
-                        f"('{child.label}'): no admissible switch input u at x(N+1)={np.round(xN1, 6).tolist()} "
-                        f"projects onto (z(1), v(1)) = ({np.round(zc, 6).tolist()}, "
+                        f"('{child.label}'): no admissible switch input u at x(N+1)="
+                        f"{np.round(xN1, 6).tolist()} projects onto (z(1), v(1)) = ({np.round(zc, 6).tolist()}, "
                         f"{np.round(vc, 6).tolist()}) while f(x(N+1), u) projects onto the next "
                         f"coarse node ({np.round(Xc[:, 1], 6).tolist()}, "
                         f"{np.round(Uc[:, 1], 6).tolist()}); residual {res:.3g} (Assumption 2.5)"
@@ -246,11 +273,7 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
                 )
             Xn = np.column_stack([X[:, 1:], xN1])
             Un = np.column_stack([U[:, 1:], u_sw])
-            if exact and w_aux is None:  # nonlinear: lift after the fact
-                Xc, Uc = new[child_i]
-                x_after = s.model.f(Xn[:, N], Un[:, N])
-                w_aux, _ = lift_input(child.projection, x_after, Xc[:, 1], Uc[:, 1], s.input_set)  # type: ignore[arg-type]
-            if exact:
+            if exact and child.projection is not None:
                 aux[child_i] = w_aux
         new[i] = (Xn, Un)
     full = [new.get(i, trajs[i]) for i in range(len(segs))]

@@ -122,6 +122,11 @@ class CheckContext:
         return np.concatenate([self.sim_times() + s for s in np.arange(0.0, horizon + dt + 1e-9,
                                                                        dt)])
 
+    def segment_times(self, seg: Segment, extra: float = 0.0) -> np.ndarray:
+        """Absolute times the nodes of ``seg`` take along the closed loop (plus ``extra``)."""
+        t = self.sim_times()[:, None] + seg.node_times()[None, :]
+        return np.concatenate([t.ravel(), t.ravel() + extra]) if extra else t.ravel()
+
     def tick(self, name: str, done: int, total: int) -> None:
         """Report progress (no-op without a callback)."""
         if self.progress is not None:

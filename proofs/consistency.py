@@ -142,11 +142,11 @@ def check_model_consistency(ctx: CheckContext) -> Verdict:
                            "check needs linear ones.")
     n_lp = 0
     notes = []
-    cand = ctx.node_times()
     for lk in lks:
         with_next = abs(lk.parent.dt - lk.child.dt) < 1e-12
         Xs, Zs = lk.parent.state_set, lk.child.state_set
-        times = signature_times(cand, [(Xs, 0.0), (Xs, lk.parent.dt), (Zs, 0.0),
+        times = signature_times(ctx.segment_times(lk.child), [(Xs, 0.0), (Xs, lk.parent.dt),
+                                                                (Zs, 0.0),
                                        (Zs, lk.child.dt)])
         nz, nv = lk.child.model.nx, lk.child.model.nu
         count = 0

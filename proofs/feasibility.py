@@ -153,9 +153,15 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
         if not res.success or tr.violation(res.w, x0, t).max(initial=0.0) > tol:
             return ShiftOutcome(x0, t, feasible=False)
         w = res.w
-    cand = shifted_candidate(tr, w, t)
-    xn = cand.x_next if x_next is None else np.asarray(x_next, float)
     t1 = t + ctrl.problem.dt
+    if not ctrl.graph.is_path:  # the proof's shift is defined for chains: re-solve only
+        u0 = w[tr.layouts[0].U[:, 0]]
+        xn = ctrl.problem.first_model.f(x0, u0) if x_next is None else np.asarray(x_next, float)
+        nxt = ctrl.backend.solve(xn, t1)
+        ok = bool(nxt.success) and tr.violation(nxt.w, xn, t1).max(initial=0.0) <= tol
+        return ShiftOutcome(x0, t, True, xn, resolved=ok, resolve_status=nxt.status)
+    cand = shifted_candidate(tr, w, t, tol=tol)
+    xn = cand.x_next if x_next is None else np.asarray(x_next, float)
     viol = tr.violation(cand.w, xn, t1)
     _, ubg = tr.bounds(t1)
     rows = [f"{tr.label(int(r), t1, ubg)} (violated by {viol[r]:.3g})"
@@ -265,6 +271,8 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
     sampled = (f"sampled: counterexample after {n} of {ctx.examples} examples, seed {ctx.seed}"
                if fail is not None else f"sampled: {n} examples, seed {ctx.seed}")
     method = f"{sampled}{note}; closed loop: {n_cl} steps{note_cl}"
+    if not ctx.graph.is_path:
+        method += " (tree: re-solves only)"
     if fail is None and fail_cl is None:
         return Verdict(name, ref, method, "holds", time.perf_counter() - t0,
                        f"no counterexample in {n} sampled feasible states (seed {ctx.seed}) nor "

@@ -184,13 +184,12 @@ def check_constraint_projection(ctx: CheckContext) -> Verdict:
         return skip
     n_lp = 0
     notes = []
-    cand = ctx.node_times()
     for lk in lin:
         P: LinearProjection = lk.child.projection  # type: ignore[assignment]
         Xs, U = lk.parent.state_set, lk.parent.input_set
         Zs, V = lk.child.state_set, lk.child.input_set
         Zo, Vo = _original_sets(lk.child)
-        times = signature_times(cand, [(Xs, 0.0), (Zs, 0.0)])
+        times = signature_times(ctx.segment_times(lk.child), [(Xs, 0.0), (Zs, 0.0)])
         equal_all = True
         for t in times:
             X, Z = Xs.at(t), Zs.at(t)

@@ -104,8 +104,8 @@ def tube_counterexample(A_K: np.ndarray, Omega: Polytope, D: Polytope) -> dict[s
     return worst
 
 
-def _times(ctx: CheckContext, S: TimeVaryingSet, T: TimeVaryingSet) -> list[float]:
-    return signature_times(ctx.node_times(), [(S, 0.0), (T, 0.0)])
+def _times(ctx: CheckContext, seg: Segment, S: TimeVaryingSet, T: TimeVaryingSet) -> list[float]:
+    return signature_times(ctx.segment_times(seg), [(S, 0.0), (T, 0.0)])
 
 
 def _check_segment(ctx: CheckContext, seg: Segment) -> tuple[str, dict[str, Any] | None, int]:
@@ -134,7 +134,7 @@ def _check_segment(ctx: CheckContext, seg: Segment) -> tuple[str, dict[str, Any]
             ce.update(stage=seg.stage + 1, step="tube invariance: (A+BK) Omega ⊕ D ⊆ Omega",
                       alpha=float(meta.get("alpha", float("nan"))), s=int(meta.get("s", -1)))
             return where, ce, n_lp
-        for t in _times(ctx, seg.state_set, Xo):
+        for t in _times(ctx, seg, seg.state_set, Xo):
             ce = inclusion_counterexample(seg.state_set.at(t), Xo.at(t), Omega)
             n_lp += 2 * finite_rows(Xo.at(t))[0].shape[0]
             if ce is not None:
@@ -146,7 +146,7 @@ def _check_segment(ctx: CheckContext, seg: Segment) -> tuple[str, dict[str, Any]
             ce.update(stage=seg.stage + 1, step="inputs: U_n ⊕ K Omega ⊆ U")
             return where, ce, n_lp
         return f"{where}: tube RPI and X_n ⊕ Omega ⊆ X, U_n ⊕ K Omega ⊆ U", None, n_lp
-    for t in _times(ctx, seg.state_set, Xo):
+    for t in _times(ctx, seg, seg.state_set, Xo):
         ce = inclusion_counterexample(seg.state_set.at(t), Xo.at(t))
         n_lp += finite_rows(Xo.at(t))[0].shape[0]
         if ce is not None:

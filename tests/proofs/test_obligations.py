@@ -66,9 +66,11 @@ def test_loose_velocity_bound_fails_model_consistency() -> None:
     mc = v["model-consistency"]
     assert mc.status == "violated" and mc.method.startswith("exact: LP per vertex")
     ce = mc.counterexample
-    # a jump of 6 m/s between consecutive coarse velocities; the force allows 3 m/s per step
-    assert abs(ce["v_next"][0] - ce["v"][0]) == pytest.approx(6.0)
-    assert ce["residual"] == pytest.approx(1.5)
+    # a jump between consecutive coarse velocities larger than the 3 m/s per step the force
+    # allows (dt F_max / m); the LP splits the excess between the two equalities
+    jump = max(abs(a - b) for a, b in zip(ce["v_next"], ce["v"], strict=True))
+    assert jump > 3.0 + 1e-6
+    assert ce["residual"] == pytest.approx((jump - 3.0) / 2, abs=1e-6)
     assert v["tube-feasible"].status == "not-applicable"
 
 
