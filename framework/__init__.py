@@ -9,30 +9,48 @@ The public API::
 
 from __future__ import annotations
 
-from mgmpc.backend import Backend, SolveResult
-from mgmpc.build import BuiltProblem, build_problem, load
-from mgmpc.controller import Controller, StepResult
-from mgmpc.cost import QuadraticCost
-from mgmpc.errors import *  # noqa: F403
+import importlib
+from typing import Any
+
+from mgmpc.errors import *  # noqa: F403  (light: no numerical imports)
 from mgmpc.errors import __all__ as _errors_all
-from mgmpc.graph import PredictionGraph, Segment
-from mgmpc.model import LinearModel, Model
-from mgmpc.problem import Problem, Stage, Transition
-from mgmpc.projection import LinearProjection, Projection
-from mgmpc.registry import registry as plugin_registry
-from mgmpc.scheme import Scheme, SchemeContext
-from mgmpc.sets import Box, Polytope, TimeVaryingSet, TimeWindow
-from mgmpc.shift import ShiftedCandidate, shifted_candidate
-from mgmpc.simulate import Result, Target, simulate
-from mgmpc.transcription import Transcription
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "Box", "Polytope", "TimeVaryingSet", "TimeWindow", "Model", "LinearModel", "Projection",
-    "LinearProjection", "QuadraticCost", "Scheme", "SchemeContext", "Problem", "Stage",
-    "Transition", "PredictionGraph", "Segment", "Transcription", "Backend", "SolveResult",
-    "Controller", "StepResult", "ShiftedCandidate", "shifted_candidate", "Result", "Target",
-    "simulate", "plugin_registry", "BuiltProblem", "build_problem", "load", "__version__",
-    *_errors_all,
-]
+# Public names and the modules that hold them. They are imported on first access (PEP 562), so
+# `import mgmpc` and mgmpc's pytest plugin stay light: casadi, scipy and cdd load only when used.
+_LAZY = {
+    "Box": "mgmpc.sets", "Polytope": "mgmpc.sets", "TimeVaryingSet": "mgmpc.sets",
+    "TimeWindow": "mgmpc.sets",
+    "Model": "mgmpc.model", "LinearModel": "mgmpc.model",
+    "Projection": "mgmpc.projection", "LinearProjection": "mgmpc.projection",
+    "QuadraticCost": "mgmpc.cost",
+    "Scheme": "mgmpc.scheme", "SchemeContext": "mgmpc.scheme",
+    "Problem": "mgmpc.problem", "Stage": "mgmpc.problem", "Transition": "mgmpc.problem",
+    "PredictionGraph": "mgmpc.graph", "Segment": "mgmpc.graph",
+    "Transcription": "mgmpc.transcription",
+    "Backend": "mgmpc.backend", "SolveResult": "mgmpc.backend",
+    "Controller": "mgmpc.controller", "StepResult": "mgmpc.controller",
+    "ShiftedCandidate": "mgmpc.shift", "shifted_candidate": "mgmpc.shift",
+    "Result": "mgmpc.simulate", "Target": "mgmpc.simulate", "simulate": "mgmpc.simulate",
+    "BuiltProblem": "mgmpc.build", "build_problem": "mgmpc.build", "load": "mgmpc.build",
+}
+_ALIASES = {"plugin_registry": ("mgmpc.registry", "registry")}
+
+__all__ = [*_LAZY, *_ALIASES, "__version__", *_errors_all]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+    elif name in _ALIASES:
+        mod, attr = _ALIASES[name]
+        value = getattr(importlib.import_module(mod), attr)
+    else:
+        raise AttributeError(f"module 'mgmpc' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -278,4 +278,8 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
         new[i] = (Xn, Un)
     full = [new.get(i, trajs[i]) for i in range(len(segs))]
     wc = tr.pack(full, aux)
-    return ShiftedCandidate(w=wc, x_next=trajs[0][0][:, 1].copy(), failures=failures)
+    X0, U0 = trajs[0]
+    # nominal plant successor: x(1) of the first segment, or f(x(0), u(0)) when the first segment
+    # is a scenario tree's root (no steps of its own)
+    x_next = X0[:, 1].copy() if X0.shape[1] > 1 else segs[0].model.f(X0[:, 0], U0[:, 0])
+    return ShiftedCandidate(w=wc, x_next=np.asarray(x_next, float), failures=failures)

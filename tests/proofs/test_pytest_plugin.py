@@ -30,8 +30,6 @@ def test_plugin_import_does_not_import_the_checker() -> None:
     assert out.strip() == "['mgmpc.proofs.pytest_plugin']"
 
 
-@pytest.mark.xfail(reason="mgmpc/__init__.py imports casadi eagerly (framework, lead engineer)",
-                   strict=False)
 def test_plugin_import_does_not_import_casadi() -> None:
     code = "import sys, mgmpc.proofs.pytest_plugin; print('casadi' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
