@@ -18,7 +18,7 @@ def test_three_level_runs_to_target(examples_dir) -> None:
     assert k is not None and k <= 40
     assert max(res.constraint_violations().values()) <= 1e-6
     assert max(res.prediction_violations().values()) <= 1e-6
-    for (Xd, _), (X1, U1), (X2, U2) in res.predictions:
+    for _, (X1, U1), (X2, U2) in res.predictions:
         np.testing.assert_allclose(X2[0, 0], X1[0, -1], atol=1e-7)  # (4d) between stages 2 and 3
         np.testing.assert_allclose(U2[0, 0], U1[0, -1], atol=1e-7)
 
