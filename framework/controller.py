@@ -2,10 +2,10 @@
 
 Warm start: the previous solution shifted by one step (an index permutation computed once, so the
 hot path does no Python loops); a failed warm-started solve is retried once cold. Fallback: when
-the solve still fails, the shifted candidate constructed exactly as in the proof of Proposition 3.2 (:func:`mgmpc.shift.shifted_candidate`) is applied if it
-is feasible for the current OCP, and the step says so. Otherwise the step raises
-:class:`~mgmpc.errors.InfeasibleError` naming the conflicting constraints; it never returns
-garbage silently.
+the solve still fails, the shifted candidate constructed exactly as in the proof of Proposition
+3.2 (:func:`mgmpc.shift.shifted_candidate`) is applied if it is feasible for the current OCP, and
+the step says so. Otherwise the step raises :class:`~mgmpc.errors.InfeasibleError` naming the
+conflicting constraints; it never returns garbage silently.
 """
 
 from __future__ import annotations
