@@ -1,7 +1,9 @@
-"""Shared machinery of the obligations: the check context, LPs and representative times."""
+"""Shared machinery of the obligations: the check context, timed verdicts, LPs and
+representative times."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -16,10 +18,12 @@ from mgmpc.errors import CheckError, SetError
 from mgmpc.graph import PredictionGraph, Segment
 from mgmpc.model import Model
 from mgmpc.problem import Problem
+from mgmpc.proofs.verdict import Status, Verdict
 from mgmpc.sets import Polytope, TimeVaryingSet
 
-__all__ = ["CheckContext", "Link", "links", "feasibility_lp", "argmax", "product",
-           "signature_times", "finite_rows", "DEFAULT_EXAMPLES", "DEFAULT_SEED", "TOL"]
+__all__ = ["CheckContext", "ObligationRun", "Link", "links", "chain_links", "feasibility_lp",
+           "argmax", "product", "signature_times", "finite_rows", "DEFAULT_EXAMPLES",
+           "DEFAULT_SEED", "TOL"]
 
 #: Default number of sampled examples per sampled obligation.
 DEFAULT_EXAMPLES = 40
@@ -133,6 +137,43 @@ class CheckContext:
             self.progress(name, done, total)
 
 
+class ObligationRun:
+    """One run of an obligation's check: its name, its reference in the paper and when it started.
+
+    Made first thing in a ``check_*`` function; every verdict of the check comes from it, with
+    the wall-clock time since then.
+
+    Parameters
+    ----------
+    name : str
+        The obligation (``projection-surjective``, ...).
+    reference : str
+        Where the paper states it (``Assumption 2.1``, ...).
+    """
+
+    def __init__(self, name: str, reference: str) -> None:
+        self.name = name
+        self.reference = reference
+        self.t0 = time.perf_counter()
+
+    def _verdict(self, method: str, status: Status, message: str,
+                 counterexample: dict[str, Any] | None = None) -> Verdict:
+        return Verdict(self.name, self.reference, method, status, time.perf_counter() - self.t0,
+                       message, {} if counterexample is None else counterexample)
+
+    def holds(self, method: str, message: str) -> Verdict:
+        """The obligation holds."""
+        return self._verdict(method, "holds", message)
+
+    def violated(self, method: str, message: str, counterexample: dict[str, Any]) -> Verdict:
+        """The obligation is violated, with plain numbers in ``counterexample``."""
+        return self._verdict(method, "violated", message, counterexample)
+
+    def not_applicable(self, message: str, method: str = "exact: nothing to check") -> Verdict:
+        """The obligation does not apply (nothing to check, or no exact check for it)."""
+        return self._verdict(method, "not-applicable", message)
+
+
 @dataclass(frozen=True)
 class Link:
     """One transition of the chain as the optimiser sees it: parent segment -> child segment."""
@@ -151,6 +192,39 @@ def links(graph: PredictionGraph) -> list[Link]:
         if s.link == "project" and s.parent is not None:
             out.append(Link(len(out) + 1, segs[s.parent], s))
     return out
+
+
+def chain_links(ctx: CheckContext, run: ObligationRun, single_stage: str,
+                not_checkable: Callable[[Link], str | None]) -> tuple[list[Link], Verdict | None]:
+    """The links of the chain, or the not-applicable verdict of an exact check on them.
+
+    Parameters
+    ----------
+    ctx : CheckContext
+    run : ObligationRun
+        The obligation asking.
+    single_stage : str
+        The message when there is no link (a single stage).
+    not_checkable : callable
+        ``not_checkable(link)``: why the exact check cannot treat that link (a nonlinear model or
+        projection), or None when it can. The first link with a reason ends the check.
+
+    Returns
+    -------
+    links : list of Link
+        Empty when the verdict is given.
+    verdict : Verdict or None
+        Not-applicable (method ``exact: nothing to check`` without links, ``none`` for a link
+        it cannot check), or None when every link can be checked.
+    """
+    lks = links(ctx.graph)
+    if not lks:
+        return [], run.not_applicable(single_stage)
+    for lk in lks:
+        why = not_checkable(lk)
+        if why is not None:
+            return [], run.not_applicable(why, method="none")
+    return lks, None
 
 
 def finite_rows(P: Polytope) -> tuple[np.ndarray, np.ndarray]:

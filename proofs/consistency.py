@@ -14,7 +14,6 @@ Assumption 2.5 (``x+`` in ``X``) is checked.
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
@@ -24,9 +23,10 @@ from mgmpc.proofs._common import (
     TOL,
     CheckContext,
     Link,
+    ObligationRun,
+    chain_links,
     feasibility_lp,
     finite_rows,
-    links,
     require_linear,
     round_list,
     signature_times,
@@ -117,6 +117,14 @@ def _triples(lk: Link, t: float, with_next: bool) -> np.ndarray:
     return S.vertices()
 
 
+def _nonlinear_link(lk: Link) -> str | None:
+    if (lk.parent.model.is_linear and lk.child.model.is_linear
+            and isinstance(lk.child.projection, LinearProjection)):
+        return None
+    return (f"transition {lk.index} has a nonlinear model or projection; the exact check needs "
+            "linear ones.")
+
+
 def check_model_consistency(ctx: CheckContext) -> Verdict:
     """Assumption 2.5 at every transition, at one time per pattern of active windows.
 
@@ -128,18 +136,10 @@ def check_model_consistency(ctx: CheckContext) -> Verdict:
     -------
     Verdict
     """
-    t0 = time.perf_counter()
-    name, ref = "model-consistency", "Assumption 2.5"
-    lks = links(ctx.graph)
-    if not lks:
-        return Verdict(name, ref, "exact: nothing to check", "not-applicable",
-                       time.perf_counter() - t0, "a single stage: no coarse model to check.")
-    for lk in lks:
-        if not (lk.parent.model.is_linear and lk.child.model.is_linear
-                and isinstance(lk.child.projection, LinearProjection)):
-            return Verdict(name, ref, "none", "not-applicable", time.perf_counter() - t0,
-                           f"transition {lk.index} has a nonlinear model or projection; the exact "
-                           "check needs linear ones.")
+    run = ObligationRun("model-consistency", "Assumption 2.5")
+    lks, skip = chain_links(ctx, run, "a single stage: no coarse model to check.", _nonlinear_link)
+    if skip is not None:
+        return skip
     n_lp = 0
     notes = []
     for lk in lks:
@@ -176,10 +176,8 @@ def check_model_consistency(ctx: CheckContext) -> Verdict:
                            "V_n to what the detailed inputs can realise in one step (for the "
                            "robot |v| <= dt F_max / (2 m)), e.g. with scheme "
                            "'robot-granularity' or a tube.")
-                    return Verdict(name, ref, f"exact: LP per vertex ({n_lp} LPs)", "violated",
-                                   time.perf_counter() - t0, msg, ce)
+                    return run.violated(f"exact: LP per vertex ({n_lp} LPs)", msg, ce)
         notes.append(f"transition {lk.index}: {count} vertices of (Z_n x V_n) x V_n at "
                      f"{len(times)} window patterns are realised by the detailed model"
                      + ("" if with_next else " (different sampling times: literal 2.5 only)"))
-    return Verdict(name, ref, f"exact: LP per vertex ({n_lp} LPs)", "holds",
-                   time.perf_counter() - t0, "; ".join(notes) + ".")
+    return run.holds(f"exact: LP per vertex ({n_lp} LPs)", "; ".join(notes) + ".")

@@ -23,7 +23,7 @@ from hypothesis.errors import Unsatisfiable
 
 from mgmpc.controller import Controller
 from mgmpc.errors import InfeasibleError, InitialStateError
-from mgmpc.proofs._common import CheckContext, round_list
+from mgmpc.proofs._common import CheckContext, ObligationRun, round_list
 from mgmpc.proofs.strategies import InitialState, feasible_initial_states, times
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.shift import shifted_candidate
@@ -50,11 +50,9 @@ def check_initial_feasibility(ctx: CheckContext) -> Verdict:
         Violated with the constraints that cannot hold together (named by stage, step, time and
         constraint, from the elastic phase-1 solve of :meth:`Controller.diagnose`).
     """
-    t0 = time.perf_counter()
-    name, ref = "initial-feasibility", "Assumption 3.1"
+    run = ObligationRun("initial-feasibility", "Assumption 3.1")
     if ctx.x0 is None:
-        return Verdict(name, ref, "none", "not-applicable", time.perf_counter() - t0,
-                       "no initial state given.")
+        return run.not_applicable("no initial state given.", method="none")
     x0 = np.asarray(ctx.x0, float)
     ctrl = ctx.controller(fresh=True)
     be = ctrl.backend.name
@@ -64,26 +62,25 @@ def check_initial_feasibility(ctx: CheckContext) -> Verdict:
         r = ctrl.step(x0, ctx.t0)
     except InitialStateError as exc:
         ce["constraints"] = [str(exc)]
-        return Verdict(name, ref, method, "violated", time.perf_counter() - t0,
-                       f"the initial state lies outside the first stage's state set: {exc}", ce)
+        return run.violated(method, "the initial state lies outside the first stage's state set: "
+                            f"{exc}", ce)
     except InfeasibleError:
         ce["constraints"] = _diagnose_lines(ctrl, x0, ctx.t0)
-        return Verdict(name, ref, method, "violated", time.perf_counter() - t0,
-                       f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is infeasible; "
-                       "these constraints cannot hold together: " + "; ".join(ce["constraints"])
-                       + ". Fix: move the initial state, relax these bounds or lengthen the "
-                       "horizon.", ce)
+        return run.violated(method,
+                            f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is infeasible; "
+                            "these constraints cannot hold together: "
+                            + "; ".join(ce["constraints"])
+                            + ". Fix: move the initial state, relax these bounds or lengthen the "
+                            "horizon.", ce)
     viol = float(ctrl.transcription.violation(r.w, x0, ctx.t0).max(initial=0.0))
     if viol > ctx.feas_tol:
         ce["constraints"] = _diagnose_lines(ctrl, x0, ctx.t0)
         ce["violation"] = viol
-        return Verdict(name, ref, method, "violated", time.perf_counter() - t0,
-                       f"the solver returned '{r.status}' but its point violates the "
-                       f"constraints by {viol:.3g}.", ce)
-    return Verdict(name, ref, method.replace(" + elastic phase-1 diagnosis", ""), "holds",
-                   time.perf_counter() - t0,
-                   f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is feasible "
-                   f"(solver status '{r.status}', largest violation {viol:.2g}).")
+        return run.violated(method, f"the solver returned '{r.status}' but its point violates "
+                            f"the constraints by {viol:.3g}.", ce)
+    return run.holds(method.replace(" + elastic phase-1 diagnosis", ""),
+                     f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is feasible "
+                     f"(solver status '{r.status}', largest violation {viol:.2g}).")
 
 
 @dataclass
@@ -263,8 +260,7 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
         message names the step of the proof that fails, with numbers) or when a next OCP is
         infeasible; the message also says whether re-solving the next OCP succeeded.
     """
-    t0 = time.perf_counter()
-    name, ref = "recursive-feasibility", "Proposition 3.2"
+    run = ObligationRun("recursive-feasibility", "Proposition 3.2")
     ctrl = ctx.controller(fresh=True)
     n, fail, note = _sampled(ctx, ctrl)
     n_cl, fail_cl, note_cl = _closed_loop(ctx)
@@ -274,11 +270,11 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
     if not ctx.graph.is_path:
         method += " (tree: re-solves only)"
     if fail is None and fail_cl is None:
-        return Verdict(name, ref, method, "holds", time.perf_counter() - t0,
-                       f"no counterexample in {n} sampled feasible states (seed {ctx.seed}) nor "
-                       f"along the {n_cl}-step closed loop: the shifted candidate of the proof "
-                       "was feasible for the next OCP every time, and so was the re-solve. "
-                       "(Sampled: not a proof.)")
+        return run.holds(method,
+                         f"no counterexample in {n} sampled feasible states (seed {ctx.seed}) nor "
+                         f"along the {n_cl}-step closed loop: the shifted candidate of the proof "
+                         "was feasible for the next OCP every time, and so was the re-solve. "
+                         "(Sampled: not a proof.)")
     which: ShiftOutcome = fail if fail is not None else fail_cl  # type: ignore[assignment]
     ce = which.counterexample()
     ce["source"] = "sampled state" if fail is not None else "closed loop of the file"
@@ -301,7 +297,7 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
                                      "does not cover this formulation." if which.resolved else
                                      "recursive feasibility itself fails.")
            + exact_hint)
-    return Verdict(name, ref, method, "violated", time.perf_counter() - t0, msg, ce)
+    return run.violated(method, msg, ce)
 
 
 def _exact_flags(ctx: CheckContext) -> list[bool]:

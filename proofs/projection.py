@@ -8,8 +8,6 @@ vertex is one LP (HiGHS) asking for a preimage in ``X x U``.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from mgmpc.projection import LinearProjection
@@ -17,9 +15,10 @@ from mgmpc.proofs._common import (
     TOL,
     CheckContext,
     Link,
+    ObligationRun,
+    chain_links,
     feasibility_lp,
     finite_rows,
-    links,
     product,
     round_list,
     signature_times,
@@ -79,21 +78,17 @@ def _worst_vertex(lk: Link, X: Polytope, U: Polytope, Z: Polytope, V: Polytope
     return len(verts), worst
 
 
-def _linear_links(ctx: CheckContext, name: str, ref: str, t0: float
-                  ) -> tuple[list[Link], Verdict | None]:
+def _nonlinear_projection(lk: Link) -> str | None:
+    if isinstance(lk.child.projection, LinearProjection):
+        return None
+    return (f"projection '{lk.child.projection.name}' is not linear; the exact check "  # type: ignore[union-attr]
+            "needs a LinearProjection (sample it with mgmpc.proofs.properties and your own "
+            "strategy).")
+
+
+def _linear_links(ctx: CheckContext, run: ObligationRun) -> tuple[list[Link], Verdict | None]:
     """The links, or a not-applicable verdict (no projection, or a nonlinear one)."""
-    lks = links(ctx.graph)
-    if not lks:
-        return [], Verdict(name, ref, "exact: nothing to check", "not-applicable",
-                           time.perf_counter() - t0, "a single stage: there is no projection.")
-    for lk in lks:
-        if not isinstance(lk.child.projection, LinearProjection):
-            return [], Verdict(
-                name, ref, "none", "not-applicable", time.perf_counter() - t0,
-                f"projection '{lk.child.projection.name}' is not linear; the exact check "  # type: ignore[union-attr]
-                "needs a LinearProjection (sample it with mgmpc.proofs.properties and your own "
-                "strategy).")
-    return lks, None
+    return chain_links(ctx, run, "a single stage: there is no projection.", _nonlinear_projection)
 
 
 def _original_sets(seg: object) -> tuple[object, Polytope]:
@@ -118,9 +113,8 @@ def check_projection_surjective(ctx: CheckContext) -> Verdict:
     -------
     Verdict
     """
-    t0 = time.perf_counter()
-    name, ref = "projection-surjective", "Assumption 2.1"
-    lin, skip = _linear_links(ctx, name, ref, t0)
+    run = ObligationRun("projection-surjective", "Assumption 2.1")
+    lin, skip = _linear_links(ctx, run)
     if skip is not None:
         return skip
     n_lp = 0
@@ -153,12 +147,11 @@ def check_projection_surjective(ctx: CheckContext) -> Verdict:
             msg += (". Fix: map every coarse state and input from a distinct combination of "
                     "detailed states and inputs (check the projection's z/v lists), or shrink "
                     "Z x V to Proj(X x U).")
-            return Verdict(name, ref, f"exact: rank + LP per vertex of Z x V ({n_lp} LPs)",
-                           "violated", time.perf_counter() - t0, msg, ce)
+            return run.violated(f"exact: rank + LP per vertex of Z x V ({n_lp} LPs)", msg, ce)
         notes.append(f"transition {lk.index}: rank {rank} = nz + nv, {nv} vertices of Z x V "
                      "have preimages")
-    return Verdict(name, ref, f"exact: rank + LP per vertex of Z x V ({n_lp} LPs)", "holds",
-                   time.perf_counter() - t0, "; ".join(notes) + ".")
+    return run.holds(f"exact: rank + LP per vertex of Z x V ({n_lp} LPs)",
+                     "; ".join(notes) + ".")
 
 
 def check_constraint_projection(ctx: CheckContext) -> Verdict:
@@ -177,9 +170,8 @@ def check_constraint_projection(ctx: CheckContext) -> Verdict:
     -------
     Verdict
     """
-    t0 = time.perf_counter()
-    name, ref = "constraint-projection", "Assumption 2.3"
-    lin, skip = _linear_links(ctx, name, ref, t0)
+    run = ObligationRun("constraint-projection", "Assumption 2.3")
+    lin, skip = _linear_links(ctx, run)
     if skip is not None:
         return skip
     n_lp = 0
@@ -203,9 +195,8 @@ def check_constraint_projection(ctx: CheckContext) -> Verdict:
                        f"{worst['residual']:.3g}). Fix: derive the coarse sets (and their time "
                        "windows) from the detailed ones by the projection, then tighten them "
                        "inward, never outward.")
-                return Verdict(name, ref, f"exact: LP per vertex of Z_n(t) x V_n ({n_lp} LPs, "
-                               f"{len(times)} window patterns)", "violated",
-                               time.perf_counter() - t0, msg, worst)
+                return run.violated(f"exact: LP per vertex of Z_n(t) x V_n ({n_lp} LPs, "
+                                    f"{len(times)} window patterns)", msg, worst)
             # do the declared sets equal the image? support of the image on the rows of Zo x Vo
             ZV = product(Zo.at(t), Vo)  # type: ignore[attr-defined]
             G, g = finite_rows(ZV)
@@ -217,5 +208,5 @@ def check_constraint_projection(ctx: CheckContext) -> Verdict:
                      "window patterns; the declared coarse sets "
                      + ("equal the image" if equal_all else "are larger than the image in some "
                         "direction, but the tightened ones lie inside it"))
-    return Verdict(name, ref, f"exact: LP per vertex of Z_n(t) x V_n ({n_lp} LPs)", "holds",
-                   time.perf_counter() - t0, "; ".join(notes) + ".")
+    return run.holds(f"exact: LP per vertex of Z_n(t) x V_n ({n_lp} LPs)",
+                     "; ".join(notes) + ".")

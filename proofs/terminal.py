@@ -10,12 +10,11 @@ for a nonlinear model the vertices and sampled points are tried (IPOPT), a sampl
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
 
-from mgmpc.proofs._common import CheckContext, round_list, signature_times
+from mgmpc.proofs._common import CheckContext, ObligationRun, round_list, signature_times
 from mgmpc.proofs.tightening import inclusion_counterexample
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.shift import find_input
@@ -36,15 +35,12 @@ def check_terminal_invariance(ctx: CheckContext) -> Verdict:
     -------
     Verdict
     """
-    t0 = time.perf_counter()
-    name, ref = "terminal-invariance", "(4f)"
+    run = ObligationRun("terminal-invariance", "(4f)")
     g = ctx.graph
     leaves = [g.segments[i] for i in g.leaves() if g.segments[i].terminal_set is not None]
     if not leaves:
-        return Verdict(name, ref, "exact: nothing to check", "not-applicable",
-                       time.perf_counter() - t0,
-                       "the problem has no terminal set; without one the last step of the "
-                       "proof of Proposition 3.2 (a new v(k_f)) has no guarantee.")
+        return run.not_applicable("the problem has no terminal set; without one the last step of "
+                                  "the proof of Proposition 3.2 (a new v(k_f)) has no guarantee.")
     n_lp = 0
     notes = []
     exact = all(s.model.is_linear for s in leaves)
@@ -56,12 +52,11 @@ def check_terminal_invariance(ctx: CheckContext) -> Verdict:
         ce0 = inclusion_counterexample(Zf, seg.state_set.base)
         if ce0 is not None:
             ce0.update(stage=seg.stage + 1, step="Z_f ⊆ Z_n")
-            return Verdict(name, ref, "exact: support functions", "violated",
-                           time.perf_counter() - t0,
-                           f"{where}: the terminal set is not inside the state set Z_n: the "
-                           f"point {ce0['point_inside']} of Z_f violates {ce0['row']} z <= "
-                           f"{ce0['bound']:.6g} by {ce0['excess']:.3g}. Fix: intersect Z_f "
-                           "with Z_n.", ce0)
+            return run.violated("exact: support functions",
+                                f"{where}: the terminal set is not inside the state set Z_n: the "
+                                f"point {ce0['point_inside']} of Z_f violates {ce0['row']} z "
+                                f"<= {ce0['bound']:.6g} by {ce0['excess']:.3g}. Fix: intersect "
+                                "Z_f with Z_n.", ce0)
         t_end = seg.t_offset + seg.dt * seg.steps
         taus = ctx.sim_times() + t_end
         taus = np.concatenate([taus, taus + seg.dt])
@@ -71,11 +66,12 @@ def check_terminal_invariance(ctx: CheckContext) -> Verdict:
             T = Zf.intersect(seg.state_set.at(tau + seg.dt))
             if S.is_empty():
                 ce = {"stage": seg.stage + 1, "t": float(tau), "step": "Z_f ∩ Z_n(t) empty"}
-                return Verdict(name, ref, "exact: LP", "violated", time.perf_counter() - t0,
-                               f"{where}: at t={tau:g} s the terminal set has no point inside "
-                               "the state set (an obstacle window covers it), so the OCP is "
-                               "infeasible whenever its terminal node falls there. Fix: choose "
-                               "Z_f inside every window that the terminal node can meet.", ce)
+                return run.violated("exact: LP",
+                                    f"{where}: at t={tau:g} s the terminal set has no point "
+                                    "inside the state set (an obstacle window covers it), so the "
+                                    "OCP is infeasible whenever its terminal node falls there. "
+                                    "Fix: choose Z_f inside every window that the terminal node "
+                                    "can meet.", ce)
             pts = S.vertices()
             if not exact:
                 rng = np.random.default_rng(ctx.seed)
@@ -89,10 +85,9 @@ def check_terminal_invariance(ctx: CheckContext) -> Verdict:
                                            "z": round_list(z), "closest_v": round_list(v),
                                            "successor": round_list(seg.model.f(z, v)),
                                            "violation": float(res)}
-                    return Verdict(
-                        name, ref, "exact: LP per vertex of Z_f ∩ Z_n(t)" if exact else
+                    return run.violated(
+                        "exact: LP per vertex of Z_f ∩ Z_n(t)" if exact else
                         f"sampled: vertices + {ctx.examples} points, seed {ctx.seed}",
-                        "violated", time.perf_counter() - t0,
                         f"{where}: Z_f is not control invariant at t={tau:g} s: from the "
                         f"vertex z={ce2['z']} no input in V_n keeps g(z, v) in Z_f ∩ "
                         f"Z_n(t + dt) (best v={ce2['closest_v']} gives {ce2['successor']}, "
@@ -103,5 +98,4 @@ def check_terminal_invariance(ctx: CheckContext) -> Verdict:
                      "patterns of the terminal node")
     method = ("exact: LP per vertex of Z_f ∩ Z_n(t)" if exact else
               f"sampled: vertices + {ctx.examples} points, seed {ctx.seed}")
-    return Verdict(name, ref, f"{method} ({n_lp} LPs)", "holds", time.perf_counter() - t0,
-                   "; ".join(notes) + ".")
+    return run.holds(f"{method} ({n_lp} LPs)", "; ".join(notes) + ".")

@@ -15,7 +15,6 @@ pattern. All support functions are LPs (HiGHS); the certificate is exact.
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
@@ -23,6 +22,7 @@ import numpy as np
 from mgmpc.graph import Segment
 from mgmpc.proofs._common import (
     CheckContext,
+    ObligationRun,
     argmax,
     finite_rows,
     require_linear,
@@ -171,14 +171,12 @@ def check_tube_feasible(ctx: CheckContext) -> Verdict:
     -------
     Verdict
     """
-    t0 = time.perf_counter()
-    name, ref = "tube-feasible", "Assumption 2.4"
+    run = ObligationRun("tube-feasible", "Assumption 2.4")
     segs = [s for s in ctx.graph.segments
             if "original_state_set" in s.meta and "original_input_set" in s.meta]
     if not segs:
-        return Verdict(name, ref, "exact: nothing to check", "not-applicable",
-                       time.perf_counter() - t0,
-                       "no stage tightens its sets (all nominal): D = {0}, nothing to check.")
+        return run.not_applicable("no stage tightens its sets (all nominal): D = {0}, nothing to "
+                                  "check.")
     notes, n_lp = [], 0
     for seg in segs:
         desc, ce, n = _check_segment(ctx, seg)
@@ -194,8 +192,6 @@ def check_tube_feasible(ctx: CheckContext) -> Verdict:
                    + (f" on the row {ce['row']} x <= {ce['bound']:.6g} by {ce['excess']:.3g}"
                       if "row" in ce else f": {ce.get('why', '')}")
                    + f". Fix: {fix}.")
-            return Verdict(name, ref, f"exact: LP/support functions ({n_lp} LPs)", "violated",
-                           time.perf_counter() - t0, msg, ce)
+            return run.violated(f"exact: LP/support functions ({n_lp} LPs)", msg, ce)
         notes.append(desc)
-    return Verdict(name, ref, f"exact: LP/support functions ({n_lp} LPs)", "holds",
-                   time.perf_counter() - t0, "; ".join(notes) + ".")
+    return run.holds(f"exact: LP/support functions ({n_lp} LPs)", "; ".join(notes) + ".")
