@@ -29,37 +29,38 @@ def variant(tmp_path: Path, examples_dir: Path, old: str, new: str, name: str = 
     return out
 
 
-def test_misspelt_top_level_key_names_the_closest(tmp_path, examples_dir) -> None:
-    f = variant(tmp_path, examples_dir, "[simulation]", "[simulaton]")
-    with pytest.raises(ConfigError) as exc:
+def load_error(tmp_path: Path, examples_dir: Path, old: str, new: str,
+               kind: type[Exception] = ConfigError) -> tuple[Path, Exception]:
+    """Load the :func:`variant` of robot.toml, expecting ``kind``; the file and the error."""
+    f = variant(tmp_path, examples_dir, old, new)
+    with pytest.raises(kind) as exc:
         load(f)
-    msg = str(exc.value)
+    return f, exc.value
+
+
+def test_misspelt_top_level_key_names_the_closest(tmp_path, examples_dir) -> None:
+    f, err = load_error(tmp_path, examples_dir, "[simulation]", "[simulaton]")
+    msg = str(err)
     assert str(f) in msg and "simulaton" in msg and "did you mean 'simulation'" in msg
 
 
 def test_misspelt_nested_key_gives_key_path(tmp_path, examples_dir) -> None:
-    f = variant(tmp_path, examples_dir, "steps = 15", "stpes = 15")
-    with pytest.raises(ConfigError) as exc:
-        load(f)
-    msg = str(exc.value)
+    _, err = load_error(tmp_path, examples_dir, "steps = 15", "stpes = 15")
+    msg = str(err)
     assert "stages[1].stpes" in msg and "did you mean 'steps'" in msg
     assert "stages[1].steps: required key is missing" in msg
 
 
 def test_misspelt_plugin_parameter_names_the_closest(tmp_path, examples_dir) -> None:
-    f = variant(tmp_path, examples_dir, "params = { m = 0.5, dt = 0.5 }",
-                "params = { mass = 0.5, dt = 0.5 }")
-    with pytest.raises(ConfigError) as exc:
-        load(f)
-    msg = str(exc.value)
+    _, err = load_error(tmp_path, examples_dir, "params = { m = 0.5, dt = 0.5 }",
+                        "params = { mass = 0.5, dt = 0.5 }")
+    msg = str(err)
     assert "stages[0].model.params.mass" in msg and "unknown key 'mass'" in msg
 
 
 def test_wrong_weight_dimension_says_expected_and_found(tmp_path, examples_dir) -> None:
-    f = variant(tmp_path, examples_dir, "Q = [1.0, 0.0, 10.0, 0.0]", "Q = [1.0, 0.0, 10.0]")
-    with pytest.raises(ConfigError) as exc:
-        load(f)
-    msg = str(exc.value)
+    _, err = load_error(tmp_path, examples_dir, "Q = [1.0, 0.0, 10.0, 0.0]", "Q = [1.0, 0.0, 10.0]")
+    msg = str(err)
     assert "stages[0].cost.Q" in msg and "expected 4 diagonal entries or a (4, 4) matrix" in msg
     assert "found 3 entries" in msg
     g = variant(tmp_path, examples_dir, "Q = [1.0, 0.0, 10.0, 0.0]", "Q = [[1.0, 0.0], [0.0, 1.0]]")
@@ -74,19 +75,16 @@ def test_wrong_reference_length(tmp_path, examples_dir) -> None:
 
 
 def test_unknown_state_name_in_bounds(tmp_path, examples_dir) -> None:
-    f = variant(tmp_path, examples_dir, "vx = [-3.0, 3.0], py", "vxx = [-3.0, 3.0], py")
-    with pytest.raises(ConfigError) as exc:
-        load(f)
-    assert "unknown name 'vxx'" in str(exc.value) and "did you mean 'vx'" in str(exc.value)
+    _, err = load_error(tmp_path, examples_dir, "vx = [-3.0, 3.0], py", "vxx = [-3.0, 3.0], py")
+    assert "unknown name 'vxx'" in str(err) and "did you mean 'vx'" in str(err)
 
 
 def test_unknown_plugin_lists_closest_matches(tmp_path, examples_dir) -> None:
-    f = variant(tmp_path, examples_dir, 'plugin = "robot-coarse"', 'plugin = "robot-corse"')
-    with pytest.raises(UnknownPluginError) as exc:
-        load(f)
-    msg = str(exc.value)
+    _, err = load_error(tmp_path, examples_dir, 'plugin = "robot-coarse"', 'plugin = "robot-corse"',
+                        UnknownPluginError)
+    msg = str(err)
     assert "no model plugin named 'robot-corse'" in msg and "'robot-coarse'" in msg
-    assert isinstance(exc.value, LookupError)
+    assert isinstance(err, LookupError)
 
 
 def test_missing_transition(tmp_path, examples_dir) -> None:
