@@ -19,7 +19,7 @@ import numpy as np
 from mgmpc.graph import PredictionGraph, Segment
 from mgmpc.sets import Polytope, TimeVaryingSet
 
-__all__ = ["Transcription", "ConstraintBlock", "SegmentLayout", "row_name"]
+__all__ = ["Transcription", "ConstraintBlock", "SegmentLayout", "TimeVaryingRows", "row_name"]
 
 
 def row_name(a: np.ndarray, bound: float, names: tuple[str, ...]) -> str:
@@ -53,6 +53,22 @@ class ConstraintBlock:
     nodes: np.ndarray  # node index per row (-1 when not tied to a node)
     H: np.ndarray | None  # rows of the set (for labels), None for equalities
     names: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class TimeVaryingRows:
+    """Flat description of every time-varying constraint row (built once, read by ``bounds``).
+
+    Row ``rows[k]`` has upper bound ``h[k]`` while ``t_lo[k] <= t + offset[k] <= t_hi[k]``
+    (window ends already widened by the tolerance of :meth:`TimeVaryingSet.rhs`; base rows have
+    ``t_lo = -inf``, ``t_hi = inf``) and ``+inf`` otherwise.
+    """
+
+    rows: np.ndarray
+    h: np.ndarray
+    t_lo: np.ndarray
+    t_hi: np.ndarray
+    offset: np.ndarray
 
 
 class Transcription:
@@ -185,6 +201,7 @@ class Transcription:
         self.lbg = np.concatenate(self._lb) if self._lb else np.zeros(0)
         self.ubg = np.concatenate(self._ub) if self._ub else np.zeros(0)
         self.ng = self.g.shape[0]
+        self.tv = self._flatten_tv()
         self._eval_g = ca.Function("g", [self.w, self.p], [self.g])
         self._eval_f = ca.Function("f", [self.w, self.p], [self.f])
 
@@ -249,12 +266,30 @@ class Transcription:
                            np.repeat(nodes, M), np.tile(H_all, (nodes.size, 1)), names)
         self._tv.append((np.arange(start, start + expr.shape[0]), S, offsets))
 
+    def _flatten_tv(self, tol: float = 1e-9) -> TimeVaryingRows:
+        """Concatenate the time-varying blocks into flat arrays (same rule as ``S.rhs``)."""
+        parts: list[tuple[np.ndarray, ...]] = []
+        for rows, S, offsets in self._tv:
+            _, h_all, owner = S.stacked()
+            starts = np.array([-np.inf] + [w.t_start - tol for w in S.windows])
+            ends = np.array([np.inf] + [w.t_end + tol for w in S.windows])
+            T = offsets.size
+            own = np.tile(owner + 1, T)
+            parts.append((rows, np.tile(h_all, T), starts[own], ends[own],
+                          np.repeat(offsets, h_all.size)))
+        if not parts:
+            e = np.zeros(0)
+            return TimeVaryingRows(np.zeros(0, int), e, e, e, e)
+        cols = [np.concatenate(c) for c in zip(*parts, strict=True)]
+        return TimeVaryingRows(cols[0].astype(int), *cols[1:])
+
     # ------------------------------------------------------------------ run-time API
     def bounds(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(lbg, ubg)`` for the OCP solved at absolute time ``t``."""
+        """``(lbg, ubg)`` for the OCP solved at absolute time ``t`` (one vectorised update)."""
+        tv = self.tv
         ubg = self.ubg.copy()
-        for rows, S, offsets in self._tv:
-            ubg[rows] = S.rhs(t + offsets).ravel()
+        tt = t + tv.offset
+        ubg[tv.rows] = np.where((tt >= tv.t_lo) & (tt <= tv.t_hi), tv.h, np.inf)
         return self.lbg, ubg
 
     def constraints(self, wv: np.ndarray, x0: np.ndarray) -> np.ndarray:
