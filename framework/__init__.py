@@ -32,7 +32,7 @@ _LAZY = {
     "Backend": "mgmpc.backend", "SolveResult": "mgmpc.backend",
     "Controller": "mgmpc.controller", "StepResult": "mgmpc.controller",
     "ShiftedCandidate": "mgmpc.shift", "shifted_candidate": "mgmpc.shift",
-    "Result": "mgmpc.simulate", "Target": "mgmpc.simulate", "simulate": "mgmpc.simulate",
+    "Result": "mgmpc.simulation", "Target": "mgmpc.simulation", "simulate": "mgmpc.simulation",
     "BuiltProblem": "mgmpc.build", "build_problem": "mgmpc.build", "load": "mgmpc.build",
 }
 _ALIASES = {"plugin_registry": ("mgmpc.registry", "registry")}

@@ -27,7 +27,7 @@ from mgmpc.model import Model
 from mgmpc.problem import Problem, Stage, Transition
 from mgmpc.registry import Registry, registry
 from mgmpc.sets import Box, Polytope, TimeVaryingSet, TimeWindow
-from mgmpc.simulate import Result, Target, simulate
+from mgmpc.simulation import Result, Target, simulate
 
 __all__ = ["BuiltProblem", "build_problem", "load", "run_file"]
 

@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mgmpc.sets import TimeVaryingSet  # noqa: E402
-from mgmpc.simulate import Result  # noqa: E402
+from mgmpc.simulation import Result  # noqa: E402
 
 __all__ = ["plot_predictions", "plot_closed_loop"]
 

@@ -44,7 +44,7 @@ def run(
 ) -> None:
     """Run the closed loop of a problem file."""
     from mgmpc.build import load
-    from mgmpc.simulate import simulate
+    from mgmpc.simulation import simulate
 
     console = Console()
     built = load(file)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mgmpc.build import load
-from mgmpc.simulate import Result
+from mgmpc.simulation import Result
 
 
 @pytest.fixture(scope="module")

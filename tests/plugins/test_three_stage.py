@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mgmpc.build import load
-from mgmpc.simulate import Result
+from mgmpc.simulation import Result
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "robot_three_stage.toml"
 

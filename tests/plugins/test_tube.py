@@ -180,7 +180,7 @@ def test_tube_first_stage_never_violates_the_original_constraints(
     built, ctrl = tube_loop
     half = np.array([HALF[n] for n in ("px", "vx", "py", "vy")])
     dist = np.asarray(seq) * half  # admissible: inside D (vertices included)
-    from mgmpc.simulate import simulate
+    from mgmpc.simulation import simulate
 
     res = simulate(ctrl, built.x0, 10,  # type: ignore[attr-defined]
                    disturbance=lambda k, x: dist[k], record_predictions=True)
