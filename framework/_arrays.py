@@ -10,9 +10,23 @@ from numpy.typing import ArrayLike
 from mgmpc.errors import DimensionError
 
 
+def as_float_array(value: ArrayLike, name: str) -> np.ndarray:
+    """``np.asarray(value, float)`` with a readable error for ragged or non-numeric input."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (ValueError, TypeError) as exc:
+        lens = ([len(r) if hasattr(r, "__len__") else 1 for r in value]  # type: ignore[union-attr]
+                if isinstance(value, (list, tuple)) else None)
+        detail = f" (row lengths {lens})" if lens and len(set(lens)) > 1 else ""
+        raise DimensionError(
+            f"{name}: expected a rectangular array of numbers, found {value!r}{detail}; give every "
+            f"row the same number of entries."
+        ) from exc
+
+
 def as_matrix(value: ArrayLike, shape: tuple[int, int], name: str) -> np.ndarray:
     """Return ``value`` as a float matrix of ``shape`` or raise :class:`DimensionError`."""
-    arr = np.asarray(value, dtype=float)
+    arr = as_float_array(value, name)
     if arr.ndim == 1 and shape[1] == 1 and arr.shape[0] == shape[0]:
         arr = arr.reshape(shape)
     if arr.ndim == 0 and shape == (1, 1):
@@ -27,7 +41,7 @@ def as_matrix(value: ArrayLike, shape: tuple[int, int], name: str) -> np.ndarray
 
 def as_vector(value: ArrayLike, size: int, name: str) -> np.ndarray:
     """Return ``value`` as a float vector of length ``size`` or raise :class:`DimensionError`."""
-    arr = np.asarray(value, dtype=float)
+    arr = as_float_array(value, name)
     if arr.ndim == 0 and size == 1:
         arr = arr.reshape(1)
     if arr.ndim == 2 and 1 in arr.shape and arr.size == size:

@@ -50,7 +50,11 @@ class BuiltProblem:
         """A controller on the file's back end (or another one by name)."""
         cls = self.backend if backend is None else registry_.get("backend", backend)
         opts = self.backend_options if backend is None else options
-        return Controller(self.problem, cls, opts)
+        try:
+            return Controller(self.problem, cls, opts)
+        except ConfigError as exc:
+            where = "backend.options" if backend is None else f"options of back end '{backend}'"
+            raise ConfigError(f"{self.source}: {where}: {exc}") from None
 
     def disturbance(self) -> Any:
         """The file's plant disturbance as ``d(k, x)``, or None."""
@@ -94,11 +98,15 @@ def _vector(values: dict[str, float] | list[float] | None, names: tuple[str, ...
                 f"{source}: {where}: expected {len(names)} values {list(names)}, found {len(values)}."
             )
         return np.asarray(values, float)
-    out = np.full(len(names), np.nan if fill is None else fill)
+    out = np.full(len(names), 0.0 if fill is None else fill)
+    given = np.zeros(len(names), bool)
     for k, v in values.items():
-        out[_index(names, k, where, source)] = v
-    if fill is None and np.isnan(out).any():
-        missing = [names[i] for i in np.flatnonzero(np.isnan(out))]
+        if not np.isfinite(v):
+            raise ConfigError(f"{source}: {where}.{k}: expected a finite number, found {v}.")
+        i = _index(names, k, where, source)
+        out[i], given[i] = v, True
+    if fill is None and not given.all():
+        missing = [names[i] for i in np.flatnonzero(~given)]
         raise ConfigError(f"{source}: {where}: missing value(s) for {missing}; give every one of "
                           f"{list(names)}.")
     return out
@@ -109,6 +117,9 @@ def _box(bounds: dict[str, tuple[float, float]], names: tuple[str, ...], where: 
     lb, ub = np.full(len(names), -np.inf), np.full(len(names), np.inf)
     for k, (lo, hi) in bounds.items():
         i = _index(names, k, where, source)
+        if np.isnan(lo) or np.isnan(hi):
+            raise ConfigError(f"{source}: {where}.{k}: bounds must be numbers (inf for unbounded), "
+                              f"found [{lo}, {hi}].")
         if lo > hi:
             raise ConfigError(f"{source}: {where}.{k}: lower bound {lo} exceeds upper bound {hi}; "
                               f"write [lower, upper].")
@@ -160,6 +171,7 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
                   registry_: Registry = registry) -> BuiltProblem:
     """Instantiate every plugin named in ``spec`` and chain the stages."""
     stages: list[Stage] = []
+    used_obstacles: set[int] = set()
     for i, st in enumerate(spec.stages):
         where = f"stages[{i}]"
         plugin = registry_.get("model", st.model.plugin)
@@ -174,7 +186,14 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
         for j, ob in enumerate(spec.obstacles):
             if all(k in model.states for k in ob.states):
                 Wset = _box(ob.states, model.states, f"obstacles[{j}].states", source)
+                if X.intersect(Wset).is_empty():
+                    raise ConfigError(
+                        f"{source}: obstacles[{j}].states: {dict(ob.states)} does not intersect the "
+                        f"state set of stages[{i}] ('{st.name or model.name}'): no state would be "
+                        f"admissible during t in {list(ob.t)}; give the band the robot must stay in."
+                    )
                 windows.append(TimeWindow(ob.t[0], ob.t[1], Wset))
+                used_obstacles.add(j)
         model = model.with_sets(X, U)
         splug = registry_.get("scheme", st.scheme.plugin)
         scheme = splug.create(_params(splug, st.scheme, f"{where}.scheme", source))
@@ -184,6 +203,17 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
             state_set=TimeVaryingSet(X, windows, name=f"{where} state set"), input_set=U,
             scheme=scheme, name=st.name or model.name,
         ))
+    all_states = tuple(dict.fromkeys(n for s in stages for n in s.model.states))
+    for j, ob in enumerate(spec.obstacles):
+        if j not in used_obstacles:
+            unknown = [k for k in ob.states if k not in all_states]
+            raise ConfigError(
+                f"{source}: obstacles[{j}].states: "
+                + (f"{unknown} {'is not a state' if len(unknown) == 1 else 'are not states'} of any "
+                   f"stage; {_closest(unknown[0], all_states)}" if unknown else
+                   f"no single stage has all of {list(ob.states)}; ")
+                + f"the states are {list(all_states)}."
+            )
     transitions = []
     for i, tr in enumerate(spec.transitions):
         pplug = registry_.get("projection", tr.projection.plugin)

@@ -9,11 +9,11 @@ from __future__ import annotations
 import difflib
 import typing
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import tomllib
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from mgmpc.errors import ConfigError
 
@@ -24,6 +24,7 @@ __all__ = [
 ]
 
 Interval = tuple[float, float]
+HalfWidth = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
 class Strict(BaseModel):
@@ -94,6 +95,17 @@ class WindowSpec(Strict):
     t: Interval
     states: dict[str, Interval]
 
+    @field_validator("t")
+    @classmethod
+    def _ordered_finite(cls, t: Interval) -> Interval:
+        import math
+
+        if not all(math.isfinite(x) for x in t):
+            raise ValueError(f"window times must be finite numbers of seconds, found {list(t)}")
+        if t[0] > t[1]:
+            raise ValueError(f"window must be [t_start, t_end] with t_start <= t_end, found {list(t)}")
+        return t
+
 
 class TerminalSpec(Strict):
     """The terminal set Z_f of the last stage (bounds by name, optional rows)."""
@@ -112,7 +124,7 @@ class TargetSpec(Strict):
 class DisturbanceSpec(Strict):
     """Additive plant disturbance, uniform in a box (for robust first stages)."""
 
-    states: dict[str, float]
+    states: dict[str, HalfWidth]
     seed: int = 0
 
 
@@ -210,6 +222,9 @@ def validation_error_to_config_error(exc: ValidationError, source: str,
             lines.append(f"{path}: unknown key '{loc[-1]}'; {fix}")
         elif err["type"] == "missing":
             lines.append(f"{path}: required key is missing; add it")
+        elif not loc or err["type"] == "value_error":
+            msg = str(err["msg"]).removeprefix("Value error, ")
+            lines.append(f"{path or 'top level'}: {msg}")
         else:
             found = err.get("input")
             found_s = repr(found) if not isinstance(found, dict) else "a table"

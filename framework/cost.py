@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mgmpc._arrays import as_matrix, as_vector
+from mgmpc._arrays import as_float_array, as_matrix, as_vector
 from mgmpc.errors import DimensionError, ModelError
 
 __all__ = ["QuadraticCost"]
@@ -45,7 +45,9 @@ class QuadraticCost:
     ) -> QuadraticCost:
         """Check shapes and symmetry, fill defaults, return the cost."""
         def mat(value: ArrayLike, n: int, name: str) -> np.ndarray:
-            arr = np.asarray(value, float)
+            arr = as_float_array(value, f"{where}.{name}")
+            if not np.all(np.isfinite(arr)):
+                raise ModelError(f"{where}.{name} must contain finite numbers; found {arr.tolist()}.")
             if arr.ndim == 1:
                 if arr.shape != (n,):
                     raise DimensionError(

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from mgmpc.controller import Controller, StepResult
+from mgmpc.errors import ConfigError, InfeasibleError
 from mgmpc.transcription import row_name
 
 __all__ = ["simulate", "Result", "Target"]
@@ -37,6 +38,7 @@ class Result:
     steps: list[dict[str, Any]]
     predictions: list[list[tuple[np.ndarray, np.ndarray]]] = field(default_factory=list)
     target: Target | None = None
+    failure: dict[str, Any] | None = None  # set when the run stopped on an infeasible OCP
 
     # ---------------------------------------------------------------- summary figures
     @property
@@ -130,6 +132,7 @@ class Result:
             "solve_time_p95_s": float(np.percentile(st, 95)) if st.size else float("nan"),
             "statuses": statuses,
             "fallbacks": sum(1 for s in self.steps if s["fallback"]),
+            "failure": self.failure,
         }
 
     def to_json(self) -> dict[str, Any]:
@@ -168,10 +171,38 @@ def simulate(
     disturbance: Callable[[int, np.ndarray], np.ndarray] | None = None,
     record_predictions: bool = True,
     on_step: Callable[[int, StepResult], None] | None = None,
+    on_infeasible: str = "raise",
 ) -> Result:
     """Run the closed loop on the first stage's model (no model-plant mismatch unless a
     ``disturbance(k, x)`` is given, added to the successor).
+
+    Parameters
+    ----------
+    controller : Controller
+        Built once; reset here.
+    x0 : numpy.ndarray
+        Initial plant state.
+    steps : int
+        Number of MPC steps (>= 1).
+    t0 : float
+        Absolute time of the first step.
+    target : Target, optional
+        For :meth:`Result.steps_to_target`.
+    disturbance : callable, optional
+        ``d(k, x)`` added to the plant successor.
+    record_predictions : bool
+        Keep every open-loop prediction (needed for JSON and figures).
+    on_step : callable, optional
+        Called after every step (progress bars).
+    on_infeasible : {"raise", "stop"}
+        What to do when an OCP after the first cannot be solved and no fallback exists: raise the
+        :class:`~mgmpc.errors.InfeasibleError`, or stop and return the steps done so far with
+        :attr:`Result.failure` set. An infeasible *first* OCP always raises.
     """
+    if not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ConfigError(f"simulate: steps must be an integer >= 1, found {steps!r}.")
+    if on_infeasible not in ("raise", "stop"):
+        raise ConfigError(f"simulate: on_infeasible must be 'raise' or 'stop', found {on_infeasible!r}.")
     plant = controller.problem.first_model
     dt = plant.dt
     X = np.zeros((plant.nx, steps + 1))
@@ -180,9 +211,17 @@ def simulate(
     records: list[dict[str, Any]] = []
     preds: list[list[tuple[np.ndarray, np.ndarray]]] = []
     controller.reset()
+    failure: dict[str, Any] | None = None
     for k in range(steps):
         t = t0 + k * dt
-        r = controller.step(X[:, k], t)
+        try:
+            r = controller.step(X[:, k], t)
+        except InfeasibleError as exc:
+            if k == 0 or on_infeasible == "raise":
+                raise
+            failure = {"k": k, "t": t, "x": X[:, k].tolist(), "message": str(exc)}
+            X, U = X[:, : k + 1], U[:, :k]
+            break
         U[:, k] = r.u
         xn = plant.f(X[:, k], r.u)
         if disturbance is not None:
@@ -197,4 +236,4 @@ def simulate(
             preds.append(controller.transcription.unpack(r.w))
         if on_step is not None:
             on_step(k, r)
-    return Result(controller, t0 + dt * np.arange(steps + 1), X, U, records, preds, target)
+    return Result(controller, t0 + dt * np.arange(X.shape[1]), X, U, records, preds, target, failure)

@@ -27,6 +27,8 @@ def summary_table(summary: dict, title: str) -> Table:
     t.add_row("solve time p95", f"{summary['solve_time_p95_s'] * 1e3:.3f} ms")
     t.add_row("solver statuses", ", ".join(f"{k}: {v}" for k, v in summary["statuses"].items()))
     t.add_row("fallbacks to the shifted candidate", str(summary["fallbacks"]))
+    if summary.get("failure"):
+        t.add_row("stopped", f"infeasible OCP at step {summary['failure']['k']}")
     for stage, v in summary["prediction_violation_per_stage"].items():
         t.add_row(f"largest violation, stage {stage} predictions (its own sets)", f"{v:.2e}")
     for name, v in summary["largest_violation"].items():
@@ -40,7 +42,7 @@ def run(
     json_path: Path | None = typer.Option(None, "--json", help="Write the run as JSON here."),
     plot: Path | None = typer.Option(None, "--plot", help="Write PNG figures into this folder."),
     backend: str | None = typer.Option(None, "--backend", help="Override the file's back end."),
-    steps: int | None = typer.Option(None, "--steps", help="Override the simulation length."),
+    steps: int | None = typer.Option(None, "--steps", min=1, help="Override the simulation length."),
 ) -> None:
     """Run the closed loop of a problem file."""
     from mgmpc.build import load
@@ -49,12 +51,12 @@ def run(
     console = Console()
     built = load(file)
     ctrl = built.controller(backend)
-    n = steps or built.spec.simulation.steps
+    n = steps if steps is not None else built.spec.simulation.steps
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), console=console, transient=True) as prog:
         task = prog.add_task(f"{built.spec.name}: MPC steps", total=n)
         result = simulate(ctrl, built.x0, n, t0=built.spec.simulation.t0, target=built.target,
-                          disturbance=built.disturbance(),
+                          disturbance=built.disturbance(), on_infeasible="stop",
                           on_step=lambda k, r: prog.advance(task))
     summary = result.summary()
     console.print(summary_table(summary, f"{built.spec.name} ({ctrl.backend.name})"))
@@ -69,7 +71,10 @@ def run(
         f3 = plot_predictions(result, plot / f"{built.spec.name}_predictions.png")
         f4 = plot_closed_loop(result, plot / f"{built.spec.name}_closed_loop.png")
         console.print(f"figures written: {f3}, {f4}")
-    if not all(s["success"] or s["fallback"] for s in result.steps):
+    if result.failure is not None:
+        f = result.failure
+        typer.secho(f"the run stopped at step {f['k']} (t = {f['t']:g} s): {f['message']}",
+                    fg="red", err=True)
         raise typer.Exit(1)
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict
 
+from mgmpc.errors import ModelError
 from mgmpc.model import Model
 from mgmpc.plugins.linear import select_projection
 from mgmpc.projection import LinearProjection
@@ -31,5 +32,11 @@ class RobotProjection:
 
     @staticmethod
     def create(params: RobotProjection.Params, source: Model, target: Model) -> LinearProjection:
-        """``(x, u) -> ((px, py), (vx, vy))``."""
+        """``(x, u) -> ((px, py), (vx, vy))``; both models must share one sampling time."""
+        if abs(source.dt - target.dt) > 1e-12:
+            raise ModelError(
+                f"projection 'robot': v(ks) = (vx, vy)(ks) reproduces the detailed position step only "
+                f"when both models use the same dt, found {source.dt:g} s ('{source.name}') and "
+                f"{target.dt:g} s ('{target.name}'); use equal dt or the 'select' projection."
+            )
         return select_projection("robot", source, target, ["px", "py"], ["vx", "vy"])

@@ -16,7 +16,7 @@ are (:meth:`mgmpc.sets.TimeVaryingSet.tighten_windows`).
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Annotated, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -39,12 +39,19 @@ def velocity_bounds(previous: Stage, coarse_inputs: tuple[str, ...]) -> dict[str
             f"B matrix, but '{m.name}' is not linear; give the bound explicitly with "
             f"params.velocity_bound = {{ vx = ..., vy = ... }}."
         )
-    B = m.B  # type: ignore[attr-defined]
+    A, B = m.A, m.B  # type: ignore[attr-defined]
     out: dict[str, float] = {}
     for name in coarse_inputs:
         if name not in m.states:
             continue
-        row = B[m.states.index(name)]
+        i = m.states.index(name)
+        if not np.array_equal(A[i], np.eye(m.nx)[i]):
+            raise SchemeError(
+                f"scheme 'robot-granularity': the derivation b = dt F_max / (2 m) needs '{name}' to be "
+                f"a pure integrator in '{m.name}' ({name}+ = {name} + B u), but its row of A is "
+                f"{A[i].tolist()}; give the bound explicitly with params.velocity_bound."
+            )
+        row = B[i]
         delta = min(previous.input_set.support(row), previous.input_set.support(-row))
         if not np.isfinite(delta):
             raise SchemeError(
@@ -73,7 +80,7 @@ class RobotGranularityScheme(Scheme):
 
         model_config = ConfigDict(extra="forbid")
         obstacle_margin: float = Field(default=0.1, ge=0)
-        velocity_bound: dict[str, float] | None = Field(
+        velocity_bound: dict[str, Annotated[float, Field(gt=0, allow_inf_nan=False)]] | None = Field(
             default=None, description="explicit bounds by coarse input name; needed when the finer "
             "model is nonlinear (then the checker verifies them by sampling)")
 
@@ -101,6 +108,13 @@ class RobotGranularityScheme(Scheme):
                 )
             bounds = dict(self.explicit)
         else:
+            if abs(ctx.previous.model.dt - stage.model.dt) > 1e-12:
+                raise SchemeError(
+                    f"scheme 'robot-granularity': the derived bound assumes one sampling time, but "
+                    f"stage '{ctx.previous.name}' has dt = {ctx.previous.model.dt:g} s and stage "
+                    f"'{stage.name}' dt = {stage.model.dt:g} s; use equal dt or give "
+                    f"params.velocity_bound explicitly."
+                )
             bounds = velocity_bounds(ctx.previous, stage.model.inputs)
         self.derived = bounds
         b = np.array([bounds.get(n, np.inf) for n in stage.model.inputs])

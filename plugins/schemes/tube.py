@@ -66,6 +66,7 @@ import numpy as np
 import scipy.linalg
 from pydantic import BaseModel, ConfigDict, Field
 
+from mgmpc._arrays import as_float_array
 from mgmpc.errors import DimensionError, EmptySetError, SchemeError
 from mgmpc.graph import InitialTube, Segment
 from mgmpc.model import Model
@@ -102,7 +103,7 @@ def _weight(value: list[float] | list[list[float]] | None, n: int, what: str) ->
     """Identity, a diagonal (list) or a full matrix (list of lists) of size ``n``."""
     if value is None:
         return np.eye(n)
-    arr = np.asarray(value, dtype=float)
+    arr = as_float_array(value, f"scheme 'tube': {what}")
     if arr.ndim == 1:
         arr = np.diag(arr)
     if arr.shape != (n, n):
@@ -552,7 +553,7 @@ class TubeScheme(Scheme):
             raise SchemeError(
                 f"{where}: K must be \"lqr\", \"deadbeat\" or a matrix, found '{self.K_spec}'."
             )
-        K = np.asarray(self.K_spec, dtype=float)
+        K = as_float_array(self.K_spec, f"{where}: K")
         if K.shape != (model.nu, model.nx):
             raise DimensionError(
                 f"{where}: K must have shape ({model.nu}, {model.nx}) (inputs {list(model.inputs)} "

@@ -184,3 +184,109 @@ def test_all_errors_share_one_root() -> None:
 
     for name in errors_mod.__all__:
         assert issubclass(getattr(errors_mod, name), MgmpcError)
+
+
+# ---------------------------------------------------------------- found in review
+
+def test_obstacle_on_unknown_state_is_an_error(tmp_path, examples_dir) -> None:
+    _, err = load_error(tmp_path, examples_dir, "states = { py = [0.4, 1.0] }",
+                        "states = { pyy = [0.4, 1.0] }")
+    assert "obstacles[0].states" in str(err) and "'pyy'" in str(err)
+    assert "did you mean 'py'" in str(err)
+
+
+def test_obstacle_outside_the_state_set(tmp_path, examples_dir) -> None:
+    _, err = load_error(tmp_path, examples_dir, "states = { py = [0.4, 1.0] }",
+                        "states = { py = [1.5, 2.0] }")
+    assert "obstacles[0].states" in str(err) and "does not intersect the state set of stages[0]" in str(err)
+
+
+@pytest.mark.parametrize(("window", "what"), [("t = [3.5, 3.0]", "t_start <= t_end"),
+                                              ("t = [nan, 3.5]", "finite numbers of seconds")])
+def test_bad_obstacle_window_times(tmp_path, examples_dir, window, what) -> None:
+    _, err = load_error(tmp_path, examples_dir, "t = [3.0, 3.5]", window)
+    assert "obstacles[0].t" in str(err) and what in str(err)
+
+
+def test_nan_bound_and_nan_initial_state(tmp_path, examples_dir) -> None:
+    _, err = load_error(tmp_path, examples_dir, "px = [0.0, 30.0], vx", "px = [nan, 30.0], vx")
+    assert "stages[0].constraints.states.px: bounds must be numbers" in str(err)
+    _, err = load_error(tmp_path, examples_dir, "initial = { px = 0.0,", "initial = { px = nan,")
+    assert "initial.px: expected a finite number, found nan" in str(err)
+
+
+def test_ragged_weight_matrix(tmp_path, examples_dir) -> None:
+    _, err = load_error(tmp_path, examples_dir, "R = [0.1, 0.1]", "R = [[0.1, 0.0], [0.1]]")
+    assert "stages[0].cost.R" in str(err) and "row lengths [2, 1]" in str(err)
+    _, err = load_error(tmp_path, examples_dir, "Q = [1.0, 0.0, 10.0, 0.0]", "Q = [nan, 0.0, 10.0, 0.0]")
+    assert "stages[0].cost.Q must contain finite numbers" in str(err)
+
+
+def test_disturbance_half_widths_must_be_finite_and_nonnegative(tmp_path, examples_dir) -> None:
+    _, err = load_error(tmp_path, examples_dir, "[simulation]\nsteps = 40",
+                        "[simulation]\nsteps = 40\ndisturbance = { states = { px = -0.1 } }")
+    assert "simulation.disturbance.states.px" in str(err) and "greater than or equal to 0" in str(err)
+
+
+def test_missing_transitions_message_is_clean(tmp_path, examples_dir) -> None:
+    text = (examples_dir / "robot.toml").read_text()
+    f = tmp_path / "p.toml"
+    f.write_text(text[: text.index("[[transitions]]")] + text[text.index("[[obstacles]]"):])
+    with pytest.raises(ConfigError) as exc:
+        load(f)
+    msg = str(exc.value)
+    assert "top level: 2 stages need 1 [[transitions]] entries" in msg
+    assert "Value error" not in msg and "found a table" not in msg
+
+
+def test_unknown_backend_option_names_file_and_key(tmp_path, examples_dir) -> None:
+    f = variant(tmp_path, examples_dir, 'plugin = "casadi"', 'plugin = "casadi"\noptions = { foo = 1 }')
+    with pytest.raises(ConfigError) as exc:
+        load(f).controller()
+    assert str(f) in str(exc.value) and "backend.options" in str(exc.value) and "'foo'" in str(exc.value)
+
+
+def test_different_sampling_times_refused_by_robot_projection_and_scheme(tmp_path, examples_dir) -> None:
+    from mgmpc.errors import ModelError
+
+    f = variant(tmp_path, examples_dir, 'model = { plugin = "robot-coarse", params = { dt = 0.5 } }',
+                'model = { plugin = "robot-coarse", params = { dt = 0.25 } }')
+    with pytest.raises((ModelError, MgmpcError)) as exc:
+        load(f).problem.graph()
+    assert "same dt" in str(exc.value) or "one sampling time" in str(exc.value)
+
+
+def test_velocity_bound_derivation_needs_an_integrator(tmp_path, examples_dir) -> None:
+    from mgmpc.errors import SchemeError
+
+    damped = ('model = { plugin = "linear", params = { name = "damped", states = ["px", "vx", "py", "vy"], '
+              'inputs = ["Fx", "Fy"], dt = 0.5, A = [[1, 0.5, 0, 0], [0, 0.9, 0, 0], [0, 0, 1, 0.5], '
+              '[0, 0, 0, 0.9]], B = [[0, 0], [1, 0], [0, 0], [0, 1]] } }')
+    f = variant(tmp_path, examples_dir, 'model = { plugin = "robot-detailed", params = { m = 0.5, dt = 0.5 } }',
+                damped)
+    text = f.read_text().replace('projection = { plugin = "robot" }',
+                                 'projection = { plugin = "select", params = { z = ["px", "py"], v = ["vx", "vy"] } }')
+    f.write_text(text)
+    with pytest.raises(SchemeError, match="needs 'vx' to be a pure integrator"):
+        load(f).problem.graph()
+
+
+def test_run_steps_must_be_positive_and_partial_run_exits_1(tmp_path, examples_dir) -> None:
+    exe = Path(sys.executable).with_name("mgmpc")
+    r = subprocess.run([str(exe), "run", str(examples_dir / "robot.toml"), "--steps", "0"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--steps" in r.stderr
+    # a disturbance the nominal controller cannot absorb: infeasible part-way, summary + exit 1
+    f = variant(tmp_path, examples_dir, "[simulation]\nsteps = 40",
+                "[simulation]\nsteps = 40\ndisturbance = { states = { py = 0.3, vy = 0.3 }, seed = 0 }")
+    js = tmp_path / "partial.json"
+    r = subprocess.run([str(exe), "run", str(f), "--json", str(js)], capture_output=True, text=True,
+                       timeout=300, env={"COLUMNS": "160", "PATH": "/usr/bin:/bin"})
+    assert r.returncode == 1, r.stderr
+    assert "the run stopped at step" in r.stderr and "Traceback" not in r.stderr
+    assert "MPC steps" in r.stdout
+    import json
+
+    data = json.loads(js.read_text())
+    k = data["summary"]["failure"]["k"]
+    assert 0 < k < 40 and len(data["steps"]) == k and len(data["time"]) == k + 1
