@@ -86,7 +86,8 @@ class Result:
         return out
 
     def prediction_violations(self) -> dict[int, float]:
-        """Per stage: the largest violation of its (possibly tightened) sets over all predictions."""
+        """Per stage: the largest violation of its (possibly tightened) state and input sets, and
+        of the terminal set on the last node of a leaf, over all recorded predictions."""
         graph = self.controller.graph
         worst: dict[int, float] = {}
         for k, pred in enumerate(self.predictions):
@@ -98,7 +99,8 @@ class Result:
                 with np.errstate(invalid="ignore"):
                     vx = np.nan_to_num(np.maximum(X.T @ H_all.T - rhs, 0.0), nan=0.0)
                 vu = np.maximum(U.T @ seg.input_set.H.T - seg.input_set.h, 0.0) if U.size else 0.0
-                m = float(max(np.max(vx, initial=0.0), np.max(vu, initial=0.0)))
+                vt = seg.terminal_set.violation(X[:, -1]) if seg.terminal_set is not None else 0.0
+                m = float(max(np.max(vx, initial=0.0), np.max(vu, initial=0.0), vt))
                 worst[seg.stage] = max(worst.get(seg.stage, 0.0), m)
         return worst
 
