@@ -42,11 +42,16 @@ class Backend:
         Requires linear models and projections, polytopic sets and quadratic costs.
     supports_trees : bool
         Accepts prediction graphs that branch (scenario trees).
+    self_warm_start : bool
+        The back end warm-starts itself from its previous solve, so the controller passes
+        ``w0=None`` instead of building the shifted previous solution (a back end may set it per
+        instance, e.g. per solver).
     """
 
     name: ClassVar[str] = "backend"
     linear_only: ClassVar[bool] = False
     supports_trees: ClassVar[bool] = True
+    self_warm_start: bool = False
 
     def __init__(self, transcription: Transcription, **options: object) -> None:
         self.transcription = transcription

@@ -129,14 +129,17 @@ class Controller:
         """Solve the OCP at state ``x`` and time ``t``; return the input to apply."""
         t_wall = time.perf_counter()
         x = np.asarray(x, float)
-        if self._w is None:
+        w_prev = self._w
+        if w_prev is None:
             self.problem.check_initial_state(x, t)
             w0 = None
+        elif self.backend.self_warm_start:
+            w0 = None  # the back end warm-starts from its own previous solve
         else:
-            w0 = self._w[self._shift_idx]
+            w0 = w_prev[self._shift_idx]
         res: SolveResult = self.backend.solve(x, t, w0, self._lam)
         retried = False
-        if not res.success and w0 is not None:
+        if not res.success and w_prev is not None:
             # a warm start can mislead an interior-point method (IPOPT: Error_In_Step_Computation);
             # one cold solve from the zero-input roll-out before declaring failure
             cold = self.backend.solve(x, t, None, None)

@@ -9,9 +9,12 @@ and solves
 
 with one of several QP solvers. Built once: rows that say the same thing (``x <= 3`` and
 ``-x <= 3``, a base bound and an obstacle window on the same variable) are merged into one
-two-sided row, rows that are never finite are dropped. Per step only ``l``/``u`` (and ``q`` when the
-cost depends on ``x0``) are recomputed, with a few vectorised numpy operations, and the solver's
-data are updated in place and warm-started.
+two-sided row, rows that are never finite are dropped. The bounds depend on ``t`` only through which
+obstacle windows are active, so the solver's data are affine in ``x0`` for each such activity
+pattern: their constant part is computed once per pattern seen and cached, and a step is one
+comparison (the pattern), a dictionary look-up, one small matrix-vector product in ``x0``, the
+solver's in-place update and its warm-started solve. (When merged rows differ in how they depend on
+``x0`` the bounds are not affine and are recomputed per step with a few vectorised operations.)
 
 Sparse solvers (OSQP, PIQP) see that form. The dense active-set solver DAQP
 sees the *condensed* form: the equality rows (dynamics, links, initial state) are eliminated once
@@ -151,8 +154,30 @@ class QPData:
         nnz_row = np.diff(self.A.tocsr().indptr)
         self.is_bound = (nnz_row == 1) & ~self.eq
         self.bound_var = self.A.tocsr().indices[self.A.tocsr().indptr[:-1]]
+        # Affine form per activity pattern: when the rows merged into one share their (scaled)
+        # dependence on x0, then for a fixed set of active obstacle windows l, u = l0, u0 + G x0.
+        Aps, g0s = self._Ap * inv[:, None], self._g0 * inv
+        head = np.repeat(starts, np.diff(np.r_[starts, src.size]))
+        self.affine = bool(np.allclose(Aps, Aps[head], rtol=1e-12, atol=1e-14)
+                           and np.allclose(g0s, g0s[head], rtol=1e-12, atol=1e-14))
+        self.G = -Aps[starts]  # (m, nx0)
+        # activity pattern of the windows: t + offset >= t_lo and -(t + offset) >= -t_hi, as
+        # one comparison over the distinct (offset, t_lo, t_hi) of the window rows
+        tv = tr.tv
+        win = np.isfinite(tv.t_lo) | np.isfinite(tv.t_hi)
+        trip = np.unique(np.c_[tv.offset[win], tv.t_lo[win], tv.t_hi[win]], axis=0)
+        k = trip.shape[0]
+        self._pat_sign = np.r_[np.ones(k), -np.ones(k)]
+        self._pat_off = np.r_[trip[:, 0], -trip[:, 0]]
+        self._pat_bnd = np.r_[trip[:, 1], -trip[:, 2]]
+        self._zero = np.zeros(tr.nx0)
 
     # ------------------------------------------------------------------ run time
+    def pattern(self, t: float) -> bytes:
+        """Which obstacle windows are active at time ``t`` (the only way the bounds depend on
+        ``t``), as a dictionary key; the comparisons are the ones of ``Transcription.bounds``."""
+        return (self._pat_sign * t + self._pat_off >= self._pat_bnd).tobytes()
+
     def q(self, x0: np.ndarray) -> np.ndarray:
         """Linear cost term at measured state ``x0``."""
         return self.q0 + self.Gq @ x0 if self.q_depends_on_p else self.q0
@@ -185,14 +210,54 @@ def _csc(M: ca.DM) -> sp.csc_matrix:
 
 # --------------------------------------------------------------------------- solver adapters
 class _Solver:
-    """One QP solver: ``solve(q, l, u, w0) -> (w, status, success, obj, time, iters)``."""
+    """One QP solver: ``solve(q, l, u, w0) -> (w, status, success, obj, time, iters)``.
+
+    ``solve_at(x0, t, w0)`` is the per-step entry: with affine bounds (``QPData.affine``) the
+    constant part of the solver's data is computed once per activity pattern of the obstacle
+    windows (:meth:`QPData.pattern`) and cached, so a step costs one small matrix-vector product
+    in ``x0`` before the solver runs (:meth:`_prepare`, :meth:`_data`).
+    """
 
     name: ClassVar[str] = ""
     settings_default: ClassVar[dict[str, Any]] = {}
+    #: The solver keeps its own warm start (the controller need not pass one).
+    self_warm_start: ClassVar[bool] = True
+    #: Patterns cached at most (cleared when full; a closed loop sees a handful).
+    cache_size: ClassVar[int] = 4096
 
     def __init__(self, qp: QPData, settings: dict[str, Any]) -> None:
         self.qp = qp
         self.settings = {**self.settings_default, **settings}
+        self._cache: dict[bytes, np.ndarray] = {}
+        self._S = np.vstack([qp.G, qp.G, qp.Gq])  # rows of [l; u; q] (Gq = 0: q constant)
+
+    def _prepare(self, l0: np.ndarray, u0: np.ndarray) -> np.ndarray:
+        """Constant part of :meth:`_data` for one pattern, from the bounds at ``x0 = 0``."""
+        return np.concatenate([l0, u0, self.qp.q0])
+
+    def _data(self, x0: np.ndarray, t: float) -> np.ndarray:
+        """``c[pattern(t)] + S x0``: for sparse solvers ``[l; u; q]``."""
+        qp = self.qp
+        key = qp.pattern(t)
+        c = self._cache.get(key)
+        if c is None:
+            if len(self._cache) >= self.cache_size:
+                self._cache.clear()
+            c = self._cache[key] = self._prepare(*qp.bounds(qp._zero, t))
+        v = self._S @ x0
+        v += c
+        return v
+
+    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None
+                 ) -> tuple[np.ndarray, str, bool, float, float, int]:
+        """Solve at state ``x0`` and time ``t`` (objective without ``QPData.constant``)."""
+        qp = self.qp
+        if not qp.affine:
+            l, u = qp.bounds(x0, t)
+            return self.solve(qp.q(x0), l, u, w0)
+        v = self._data(x0, t)
+        m = qp.m
+        return self.solve(v[2 * m:], v[:m], v[m:2 * m], w0)
 
     def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, w0: np.ndarray | None
               ) -> tuple[np.ndarray, str, bool, float, float, int]:
@@ -201,6 +266,7 @@ class _Solver:
 
 class _OSQP(_Solver):
     name = "osqp"
+    self_warm_start = False  # warm-started from the controller's shifted solution
     settings_default = {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": True, "verbose": False,
                         "max_iter": 20000, "warm_starting": True}
 
@@ -299,6 +365,63 @@ class _Condensed(_Solver):
         self._AinWp = Ain @ Wp
         self._eq, self._in = eq, ~eq
         self._bigM = self.inf
+        if qp.affine:
+            self._affine_maps()
+
+    def _affine_maps(self) -> None:
+        """``S`` of ``[f_y; l_y; u_y; w_p; r] = c[pattern] + S x0`` (see :meth:`solve_at`).
+
+        ``w_p = Wp b_eq(x0)`` is the particular solution; ``f(w) = y'(f_y + H y / 2) + r0 + x0'r``
+        with ``r = r1 + R2 x0 / 2``, the objective without :meth:`QPData.constant`."""
+        qp, Z, Wp = self.qp, self.Z, self.Wp
+        G, Gq, P = qp.G, qp.Gq, qp.P
+        Geq = G[self._eq]
+        D = Wp @ Geq  # w_p = a + D x0
+        F = self._ZPWp @ Geq + Z.T @ Gq
+        K = G[self._in] - self._AinWp @ Geq
+        PD = P @ D
+        R2 = D.T @ PD + D.T @ Gq + Gq.T @ D
+        self._S = np.vstack([F, K, K, D, 0.5 * R2])  # R2 symmetric
+        ny, mi = Z.shape[1], K.shape[0]
+        e = ny + 2 * mi
+        self._Hh = 0.5 * self.H
+        self._sl = (slice(0, ny), slice(ny, ny + mi), slice(ny + mi, e), slice(e, e + Z.shape[0]))
+        self._r0 = 0.0
+
+    def _prepare(self, l0: np.ndarray, u0: np.ndarray) -> np.ndarray:
+        qp, P = self.qp, self.qp.P
+        beq = l0[self._eq]
+        a = self.Wp @ beq
+        f = self._ZPWp @ beq + self._Zq0
+        shift = self._AinWp @ beq
+        D = self._S[self._sl[3]]
+        r1 = D.T @ (P @ a) + D.T @ qp.q0 + qp.Gq.T @ a
+        self._r0 = 0.5 * float(a @ (P @ a)) + float(qp.q0 @ a)  # the same for every pattern
+        # clipped here, not per step: -M + K x0 rounds back to -M (|K x0| < 1e14), and DAQP
+        # treats finite bounds beyond its DAQP_INF = M as infinite, as it does M itself
+        M = self._bigM
+        return np.concatenate([f, np.maximum(l0[self._in] - shift, -M),
+                               np.minimum(u0[self._in] - shift, M), a, r1])
+
+    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None
+                 ) -> tuple[np.ndarray, str, bool, float, float, int]:
+        if not self.qp.affine:
+            return super().solve_at(x0, t, w0)
+        v = self._data(x0, t)
+        sf, sl, su, sw = self._sl
+        f = v[sf]
+        y, _, flag, st, it = self._run(f, v[sl], v[su])
+        w = self.Z @ y
+        w += v[sw]
+        # not DAQP's value: with a singular H (scenario trees) it is that of a regularised QP
+        f += self._Hh @ y
+        obj = float(y @ f) + self._r0 + float(x0 @ v[sw.stop:])
+        return w, f"daqp exit flag {flag}", flag == 1, obj, st, it
+
+    def _run(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray
+             ) -> tuple[np.ndarray, float, int, float, int]:
+        """Solve the condensed QP: ``(y, value, flag, solve time, iterations)``."""
+        raise NotImplementedError
 
     def condense(self, q: np.ndarray, l: np.ndarray, u: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -336,6 +459,13 @@ class _DAQP(_Condensed):
         if flag < 0:
             raise BackendError(f"back end 'qp', solver 'daqp': setup failed (exit flag {flag}); "
                                f"expected a strictly convex condensed QP; try solver 'osqp'.")
+
+    def _run(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray
+             ) -> tuple[np.ndarray, float, int, float, int]:
+        d = self._d
+        d.update(f=f, bupper=hi, blower=lo)
+        y, fval, flag, info = d.solve()
+        return np.asarray(y), float(fval), flag, float(info["solve_time"]), int(info["iterations"])
 
     def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, w0: np.ndarray | None
               ) -> tuple[np.ndarray, str, bool, float, float, int]:
@@ -393,6 +523,7 @@ class QPBackend(Backend):
         super().__init__(transcription)
         self.qp = QPData(transcription)
         self.solver_name = solver
+        self.self_warm_start = _ADAPTERS[solver].self_warm_start
         try:
             self._solver = _ADAPTERS[solver](self.qp, dict(options or {}))
         except (AttributeError, TypeError, KeyError, ValueError) as exc:
@@ -404,8 +535,7 @@ class QPBackend(Backend):
     def solve(self, x0: np.ndarray, t: float, w0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None) -> SolveResult:
         qp = self.qp
-        l, u = qp.bounds(x0, t)
-        w, status, ok, obj, st, it = self._solver.solve(qp.q(x0), l, u, w0)
+        w, status, ok, obj, st, it = self._solver.solve_at(x0, t, w0)
         return SolveResult(w=w, status=status, success=ok, objective=obj + qp.constant(x0),
                            solve_time_s=st, iterations=it)
 
