@@ -137,6 +137,9 @@ class Controller:
             w0 = None  # the back end warm-starts from its own previous solve
         else:
             w0 = w_prev[self._shift_idx]
+        # the previous multipliers are passed unshifted: measured on robot / robot_full /
+        # robot_tube_first (40 steps, IPOPT), shifting them node by node like the primal gave
+        # 555 / 953 / 461 iterations in all against 507 / 969 / 420 unshifted, and none 636 / 1152 / 661
         res: SolveResult = self.backend.solve(x, t, w0, self._lam)
         retried = False
         if not res.success and w_prev is not None:
@@ -148,6 +151,7 @@ class Controller:
             res, retried = cold, True
         fallback = False
         w = res.w
+        objective = res.objective
         if not res.success:
             cand_ok = False
             if self._w is not None and self._t_prev is not None:
@@ -156,6 +160,7 @@ class Controller:
                 cand_ok = viol <= self.feas_tol
             if cand_ok:
                 w, fallback = cand.w, True
+                objective = self.transcription.objective(w, x)
             else:
                 first = self._w is None
                 raise InfeasibleError(
@@ -177,5 +182,5 @@ class Controller:
         return StepResult(
             u=u, status=status, success=res.success, fallback=fallback,
             solve_time_s=res.solve_time_s, wall_time_s=time.perf_counter() - t_wall,
-            iterations=res.iterations, objective=res.objective, w=w,
+            iterations=res.iterations, objective=objective, w=w,
         )

@@ -150,11 +150,14 @@ class Transcription:
                         z1, v1 = s.projection(xs, Wv)  # type: ignore[misc]
                         self._eq(ca.vertcat(X[:, 1] - z1, U[:, 1] - v1), "exact-shift", i, 1,
                                  names_x + names_u)
-                        self._state_rows(xs, p_seg.state_set, i, np.array([p_seg.steps + 1]),
+                        # rows on the finer model's successor: they belong to the parent's node N+1
+                        # (labels and diagnostics must give that stage, step and time)
+                        self._state_rows(xs, p_seg.state_set, s.parent, np.array([p_seg.steps + 1]),
                                          p_seg, p_seg.model.states, kind="exact-shift")
                         Up_set = p_seg.input_set
-                        self._ineq(ca.mtimes(ca.DM(Up_set.H), Wv), Up_set.h, "exact-shift", i,
-                                   np.full(Up_set.n_constraints, 1), Up_set.H, p_seg.model.inputs)
+                        self._ineq(ca.mtimes(ca.DM(Up_set.H), Wv), Up_set.h, "exact-shift", s.parent,
+                                   np.full(Up_set.n_constraints, p_seg.steps + 1), Up_set.H,
+                                   p_seg.model.inputs)
                 else:  # continue (scenario tree branch)
                     d = self._dist(s, 0)
                     self._eq(X[:, 0] - p_seg.model.f(Xp[:, -1], Up[:, -1]) - d, "link", i, 0, names_x)

@@ -154,3 +154,34 @@ def test_failed_warm_start_is_retried_cold(monkeypatch) -> None:
     assert calls == [False, True]  # warm, then cold
     assert r1.success and not r1.fallback
     assert r1.status.endswith("(after a cold retry)")
+
+
+def test_exact_shift_rows_are_labelled_at_the_finer_stage(examples_dir) -> None:
+    """The rows on f(x(ks), u(ks)) belong to stage 1, step ks + 1, at t + (ks + 1) dt."""
+    from mgmpc.build import load
+
+    tr = load(examples_dir / "robot.toml").controller().transcription
+    _, ubg = tr.bounds(0.0)
+    labels = [tr.label(r, 0.0, ubg) for b in tr.blocks if b.kind == "exact-shift"
+              for r in range(b.start, b.start + b.size)]
+    assert "stage 1 ('detailed'), step 6, t=3 s: exact-shift constraint py >= 0.4" in labels
+    assert "stage 1 ('detailed'), step 6, t=3 s: exact-shift constraint Fx <= 3" in labels
+    assert "stage 2 ('coarse'), step 1, t=3 s: exact-shift equality on vx" in labels
+
+
+def test_fallback_reports_the_candidate_objective(monkeypatch) -> None:
+    _, ctrl = _robot_two_stage(exact=True)
+    r0 = ctrl.step(np.zeros(4), 0.0)
+    x1 = ctrl.problem.first_model.f(np.zeros(4), r0.u)
+    real = ctrl.backend.solve
+
+    def failing(*a, **k):  # noqa: ANN002, ANN003, ANN202
+        res = real(*a, **k)
+        res.success, res.objective = False, -1.0
+        return res
+
+    monkeypatch.setattr(ctrl.backend, "solve", failing)
+    r1 = ctrl.step(x1, 0.5)
+    assert r1.fallback
+    assert r1.objective == pytest.approx(ctrl.transcription.objective(r1.w, x1))
+    assert r1.objective > 0
