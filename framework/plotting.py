@@ -43,8 +43,9 @@ def _window_bands(ax: plt.Axes, S: TimeVaryingSet, state: int, t_lo: float, t_hi
 def plot_predictions(result: Result, path: Path | str, t: float = 1.5) -> Path:
     """Predictions of every stage at the step nearest to ``t`` (the paper's Fig. 3).
 
-    One column per stage; top row states, bottom row inputs; the original obstacle windows as grey
-    bands, the stage's own (tightened) window bounds dashed.
+    One column per stage; one row per state (so that the obstacle bands on ``py`` are readable),
+    the last row the inputs; the original obstacle windows as grey bands, the stage's own
+    (tightened) window and input bounds dashed.
     """
     k = int(np.argmin(np.abs(result.time[: len(result.predictions)] - t)))
     pred = result.predictions[k]
@@ -52,37 +53,41 @@ def plot_predictions(result: Result, path: Path | str, t: float = 1.5) -> Path:
     graph = result.controller.graph
     first = result.controller.problem.stages[0].state_set
     ncol = len(graph.segments)
-    fig, axes = plt.subplots(2, ncol, figsize=(5.2 * ncol, 7), squeeze=False)
+    nrow = max(s.model.nx for s in graph.segments) + 1
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.2 * ncol, 2.1 * nrow), squeeze=False)
     for c, (seg, (X, U)) in enumerate(zip(graph.segments, pred, strict=True)):
         times = t0 + seg.node_times()
-        ax = axes[0, c]
-        for i, n in enumerate(seg.model.states):
-            ax.plot(times, X[i], marker=".", label=n)
+        tightened = seg.meta.get("scheme") not in (None, "nominal")
+        for r in range(nrow - 1):
+            ax = axes[r, c]
+            if r >= seg.model.nx:
+                ax.axis("off")
+                continue
+            n = seg.model.states[r]
+            ax.plot(times, X[r], marker=".", color=f"C{r}")
             if n in result.state_names:
                 _window_bands(ax, first, result.state_names.index(n), times[0], times[-1])
-                if seg.meta.get("scheme") not in (None, "nominal"):
-                    _window_bands(ax, seg.state_set, i, times[0], times[-1], dashed=True)
-        ax.set_title(f"stage {seg.stage + 1} ({seg.label}): predicted states at t = {t0:g} s")
-        ax.set_xlabel("t [s]")
-        ax.legend(loc="best", fontsize=8)
-        ax.grid(alpha=0.3)
-        ax = axes[1, c]
+                if tightened:
+                    _window_bands(ax, seg.state_set, r, times[0], times[-1], dashed=True)
+            ax.set_ylabel(n)
+            ax.grid(alpha=0.3)
+            if r == 0:
+                ax.set_title(f"stage {seg.stage + 1} ({seg.label}, {seg.model.name}) at t = {t0:g} s")
+        ax = axes[nrow - 1, c]
         tu = times[: U.shape[1]]
         for i, n in enumerate(seg.model.inputs):
             ax.step(tu, U[i], where="post", label=n)
-        Uset = seg.input_set
-        bb = Uset.bounding_box()
+        bb = seg.input_set.bounding_box()
         for lo, hi in zip(bb.lb, bb.ub, strict=True):
             for y in (lo, hi):
                 if np.isfinite(y):
-                    ax.axhline(y, color="k", ls="--" if seg.meta.get("scheme") != "nominal" else ":",
-                               lw=1)
-        ax.set_title(f"stage {seg.stage + 1}: predicted inputs")
+                    ax.axhline(y, color="k", ls="--" if tightened else ":", lw=1)
+        ax.set_ylabel("inputs")
         ax.set_xlabel("t [s]")
         ax.legend(loc="best", fontsize=8)
         ax.grid(alpha=0.3)
-    fig.suptitle(f"{result.controller.problem.name}: open-loop predictions "
-                 f"(dashed: tightened constraints)")
+    fig.suptitle(f"{result.controller.problem.name}: open-loop predictions (grey: obstacles; "
+                 f"dashed: the stage's tightened constraints)")
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out, dpi=110)
