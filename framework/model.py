@@ -143,11 +143,20 @@ class LinearModel(Model):
 
     Parameters
     ----------
+    name : str
+        Identifier used in messages and reports.
+    states, inputs : sequence of str
+        Names of the state and input components.
+    dt : float
+        Sampling time in seconds (> 0).
     A, B : array_like
         System matrices, shapes ``(nx, nx)`` and ``(nx, nu)``.
     c : array_like, optional
         Affine term, default zero.
-    Other parameters are those of :class:`Model`.
+    state_set, input_set : Polytope, optional
+        Constraint sets; default: the whole space.
+    parameters : dict, optional
+        Physical parameters, kept for reporting and for schemes that derive tightenings.
     """
 
     is_linear = True

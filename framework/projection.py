@@ -109,6 +109,10 @@ class LinearProjection(Projection):
 
     Parameters
     ----------
+    name : str
+        Identifier used in messages.
+    source, target : Model
+        The finer and the coarser model.
     Pzx, Pzu, Pvx, Pvu : array_like
         Blocks of the projection matrix.
     cz, cv : array_like, optional
