@@ -117,7 +117,8 @@ def test_shifted_candidate_reports_step_2_without_exact_shift(examples_dir) -> N
     assert "exact_shift = true" in failures[0]
 
 
-def test_controller_falls_back_to_candidate_when_solver_fails(monkeypatch) -> None:
+def _one_step_then_failing_solves(monkeypatch, **fields: object):  # noqa: ANN202
+    """A controller after one good step whose back end from now on reports failure."""
     _, ctrl = _robot_two_stage(exact=True)
     r0 = ctrl.step(np.zeros(4), 0.0)
     x1 = ctrl.problem.first_model.f(np.zeros(4), r0.u)
@@ -125,10 +126,17 @@ def test_controller_falls_back_to_candidate_when_solver_fails(monkeypatch) -> No
 
     def failing(*a, **k):  # noqa: ANN002, ANN003, ANN202
         res = real(*a, **k)
-        res.success, res.status = False, "Maximum_Iterations_Exceeded"
+        res.success = False
+        for name, value in fields.items():
+            setattr(res, name, value)
         return res
 
     monkeypatch.setattr(ctrl.backend, "solve", failing)
+    return ctrl, r0, x1
+
+
+def test_controller_falls_back_to_candidate_when_solver_fails(monkeypatch) -> None:
+    ctrl, r0, x1 = _one_step_then_failing_solves(monkeypatch, status="Maximum_Iterations_Exceeded")
     r1 = ctrl.step(x1, 0.5)
     assert r1.fallback and r1.status.startswith("fallback: shifted candidate")
     # the applied input is the previous plan's second input (u(1|0) reused, as in the proof)
@@ -170,17 +178,7 @@ def test_exact_shift_rows_are_labelled_at_the_finer_stage(examples_dir) -> None:
 
 
 def test_fallback_reports_the_candidate_objective(monkeypatch) -> None:
-    _, ctrl = _robot_two_stage(exact=True)
-    r0 = ctrl.step(np.zeros(4), 0.0)
-    x1 = ctrl.problem.first_model.f(np.zeros(4), r0.u)
-    real = ctrl.backend.solve
-
-    def failing(*a, **k):  # noqa: ANN002, ANN003, ANN202
-        res = real(*a, **k)
-        res.success, res.objective = False, -1.0
-        return res
-
-    monkeypatch.setattr(ctrl.backend, "solve", failing)
+    ctrl, _, x1 = _one_step_then_failing_solves(monkeypatch, objective=-1.0)
     r1 = ctrl.step(x1, 0.5)
     assert r1.fallback
     assert r1.objective == pytest.approx(ctrl.transcription.objective(r1.w, x1))
