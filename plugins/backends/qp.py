@@ -44,6 +44,19 @@ DEFAULT_SOLVER = "daqp"
 
 
 # --------------------------------------------------------------------------- the QP data
+
+# DAQP's exit flags (daqp/include/constants.h): 1 optimal, 2 soft optimal (soft constraints
+# relaxed; mgmpc has none, so it does not occur), negative: failures
+_DAQP_FLAGS = {1: "optimal", 2: "soft optimal", -1: "primal infeasible", -2: "cycling detected",
+               -3: "unbounded", -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial set"}
+_DAQP_OK = (1,)
+
+
+def _daqp_status(flag: int) -> str:
+    """``"daqp: optimal"`` and the like, the numeric flag kept for unknown values."""
+    return f"daqp: {_DAQP_FLAGS.get(int(flag), f'exit flag {flag}')}"
+
+
 class QPData:
     """The constant matrices of the transcription and the per-step bound update.
 
@@ -416,7 +429,7 @@ class _Condensed(_Solver):
         # not DAQP's value: with a singular H (scenario trees) it is that of a regularised QP
         f += self._Hh @ y
         obj = float(y @ f) + self._r0 + float(x0 @ v[sw.stop:])
-        return w, f"daqp exit flag {flag}", flag == 1, obj, st, it
+        return w, _daqp_status(flag), flag in _DAQP_OK, obj, st, it
 
     def _run(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray
              ) -> tuple[np.ndarray, float, int, float, int]:
@@ -474,7 +487,7 @@ class _DAQP(_Condensed):
         y, fval, flag, info = self._d.solve()
         w = self.expand(np.asarray(y), beq)
         obj = 0.5 * float(w @ (self.qp.P @ w)) + float(q @ w)  # fval lacks the condensed constant
-        return (w, f"daqp exit flag {flag}", flag == 1, obj,
+        return (w, _daqp_status(flag), flag in _DAQP_OK, obj,
                 float(info["solve_time"]), int(info["iterations"]))
 
 
