@@ -145,8 +145,11 @@ class QPData:
             a, b = indptr[i], indptr[i + 1]
             if a == b or (tr.lbg[i] == -np.inf and ub_any[i] == np.inf):
                 continue
-            c = data[a]
-            key = (indices[a:b].tobytes(), np.round(data[a:b] / c, 12).tobytes())
+            row = data[a:b]
+            # normalise by the first coefficient that is not negligible against the row's largest
+            # (a subnormal first entry would make 1/c overflow and poison the merged row)
+            c = row[np.argmax(np.abs(row) > 1e-15 * np.abs(row).max())]
+            key = (indices[a:b].tobytes(), np.round(row / c, 12).tobytes())
             group[i] = keys.setdefault(key, len(keys))
             scale[i] = c
         src = np.flatnonzero(group >= 0)
