@@ -9,7 +9,8 @@ the detailed model can follow one coarse step and hand over to the next coarse i
 what step 2 of the proof of Proposition 3.2 needs. For linear models and projections the set of
 such triples is a polytope and the set of consistent ones is convex, so one LP per vertex is an
 exact certificate. When the stages have different sampling times only the literal statement of
-Assumption 2.5 (``x+`` in ``X``) is checked.
+Assumption 2.5 (``x+`` in ``X``) is checked. A nonlinear model or projection gets the sampled check
+of :mod:`mgmpc.proofs.consistency_sampled`.
 """
 
 from __future__ import annotations
@@ -137,17 +138,24 @@ def check_model_consistency(ctx: CheckContext) -> Verdict:
     Verdict
     """
     run = ObligationRun("model-consistency", "Assumption 2.5")
-    lks, skip = chain_links(ctx, run, "a single stage: no coarse model to check.", _nonlinear_link)
+    lks, skip = chain_links(ctx, run, "a single stage: no coarse model to check.", lambda lk: None)
     if skip is not None:
         return skip
+
+    def times_of(lk: Link) -> np.ndarray:
+        Xs, Zs = lk.parent.state_set, lk.child.state_set
+        return signature_times(ctx.segment_times(lk.child), [(Xs, 0.0), (Xs, lk.parent.dt),
+                                                              (Zs, 0.0), (Zs, lk.child.dt)])
+
+    if any(_nonlinear_link(lk) is not None for lk in lks):
+        from mgmpc.proofs.consistency_sampled import check_sampled
+
+        return check_sampled(ctx, run, lks, times_of)
     n_lp = 0
     notes = []
     for lk in lks:
         with_next = abs(lk.parent.dt - lk.child.dt) < 1e-12
-        Xs, Zs = lk.parent.state_set, lk.child.state_set
-        times = signature_times(ctx.segment_times(lk.child), [(Xs, 0.0), (Xs, lk.parent.dt),
-                                                                (Zs, 0.0),
-                                       (Zs, lk.child.dt)])
+        times = times_of(lk)
         nz, nv = lk.child.model.nx, lk.child.model.nu
         count = 0
         for t in times:

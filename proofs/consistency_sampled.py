@@ -1,0 +1,159 @@
+"""Sampled ``model-consistency`` (Assumption 2.5) for nonlinear models or projections.
+
+Hypothesis draws triples ``(z, v, v')`` of the coarse stage (``z`` in ``Z_n(t)``, ``v, v'`` in
+``V_n``, at one time per pattern of active windows, vertices tried first) and, for each, one IPOPT
+solve looks for a detailed ``(x, u)`` in ``X(t) x U`` with ``Proj(x, u) = (z, v)``, ``f(x, u)`` in
+``X(t + dt)`` and an admissible ``u'`` with ``Proj(f(x, u), u') = (g(z, v), v')`` (the smallest
+uniform slack on all of these, minimised). The NLP is built once per transition. A pass is "no
+counterexample in N examples (seed S)"; a violation is a triple for which the local solver found no
+consistent detailed pair — with a nonconvex model that can also be a local minimum, which the
+message says.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import seed as hypothesis_seed
+from hypothesis import strategies as st
+
+from mgmpc.proofs._common import TOL, CheckContext, Link, ObligationRun, finite_rows, round_list
+from mgmpc.proofs.strategies import points_in
+from mgmpc.proofs.verdict import Verdict
+
+__all__ = ["ConsistencyNLP", "check_sampled"]
+
+
+class ConsistencyNLP:
+    """The per-triple problem of one transition, built once.
+
+    Parameters
+    ----------
+    lk : Link
+        The transition (parent = finer segment, child = coarser segment).
+    """
+
+    def __init__(self, lk: Link) -> None:
+        fine, coarse = lk.parent, lk.child
+        m, P = fine.model, coarse.projection
+        nx, nu = m.nx, m.nu
+        nz, nv = coarse.model.nx, coarse.model.nu
+        self.lk, self.nx, self.nu = lk, nx, nu
+        x, u, u2, s = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("u2", nu), ca.SX.sym("s")
+        par = ca.SX.sym("p", 2 * nz + 2 * nv)  # (z, v, z1, v')
+        z, v, z1, vn = par[:nz], par[nz:nz + nv], par[nz + nv:2 * nz + nv], par[2 * nz + nv:]
+        xn = m.f(x, u)
+        pz, pv = P(x, u)
+        pz1, pv1 = P(xn, u2)
+        eq = ca.vertcat(pz - z, pv - v, pz1 - z1, pv1 - vn)
+        self.HX, _, _ = fine.state_set.stacked()
+        HU, hU = finite_rows(fine.input_set)
+        self.hU = hU
+        g = ca.vertcat(eq - s, -eq - s,
+                       ca.mtimes(ca.DM(self.HX), x) - s, ca.mtimes(ca.DM(self.HX), xn) - s,
+                       ca.mtimes(ca.DM(HU), u), ca.mtimes(ca.DM(HU), u2))
+        self.n_eq, self.n_x, self.n_u = eq.shape[0], self.HX.shape[0], HU.shape[0]
+        nlp = {"x": ca.vertcat(x, u, u2, s), "p": par, "f": s, "g": g}
+        self.solver = ca.nlpsol("mgmpc_consistency", "ipopt", nlp,
+                                {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+                                 "ipopt.tol": 1e-10})
+
+    def residual(self, t: float, z: np.ndarray, v: np.ndarray, v_next: np.ndarray
+                 ) -> tuple[float, dict[str, Any]]:
+        """Smallest slack found for the triple at absolute time ``t``, and the witness."""
+        lk = self.lk
+        z1 = lk.child.model.f(z, v)
+        rhs0 = lk.parent.state_set.rhs(np.array([t]))[0]
+        rhs1 = lk.parent.state_set.rhs(np.array([t + lk.parent.dt]))[0]
+        ubg = np.concatenate([np.zeros(2 * self.n_eq), rhs0, rhs1, self.hU, self.hU])
+        x0 = np.zeros(self.nx + 2 * self.nu + 1)
+        if lk.child.projection is not None and lk.child.projection.has_lift:
+            xl, ul = lk.child.projection.lift(z, v)
+            x0[:self.nx], x0[self.nx:self.nx + self.nu] = xl, ul
+        x0[-1] = 1.0
+        lbx = np.r_[np.full(self.nx + 2 * self.nu, -np.inf), 0.0]
+        sol = self.solver(x0=x0, p=np.concatenate([z, v, z1, v_next]), lbg=-np.inf, ubg=ubg,
+                          lbx=lbx)
+        y = np.asarray(sol["x"], float).reshape(-1)
+        ok = self.solver.stats().get("success", False)
+        r = float(y[-1]) if ok else float("inf")
+        nx, nu = self.nx, self.nu
+        return r, {"x": round_list(y[:nx]), "u": round_list(y[nx:nx + nu]),
+                   "u_next": round_list(y[nx + nu:nx + 2 * nu]), "solver_ok": bool(ok)}
+
+
+def _check_link(ctx: CheckContext, lk: Link, ts: list[float]) -> tuple[int, dict[str, Any]]:
+    """Run hypothesis on one transition: (examples used, counterexample or empty)."""
+    nlp = ConsistencyNLP(lk)
+    Zs, V, g = lk.child.state_set, lk.child.input_set, lk.child.model
+    triple = st.sampled_from(ts).flatmap(
+        lambda t: st.tuples(st.just(t), points_in(Zs, t=t), points_in(V), points_in(V)))
+    found: dict[str, Any] = {}
+    count = {"n": 0}
+
+    @hypothesis_seed(ctx.seed)
+    @settings(max_examples=ctx.examples, database=None, deadline=None, derandomize=False,
+              phases=(Phase.generate, Phase.shrink), print_blob=False,
+              suppress_health_check=list(HealthCheck))
+    @given(triple)
+    def prop(tr: tuple[float, np.ndarray, np.ndarray, np.ndarray]) -> None:
+        t, z, v, vn = tr
+        if not Zs.contains(g.f(z, v), t + lk.child.dt, 1e-9):
+            return  # not a pair the coarse OCP can use
+        count["n"] += 1
+        ctx.tick("model-consistency", min(count["n"], ctx.examples), ctx.examples)
+        r, wit = nlp.residual(t, z, v, vn)
+        if r > TOL:
+            found.clear()
+            found.update(transition=lk.index, t=t, z=round_list(z), v=round_list(v),
+                         v_next=round_list(vn), residual=r, closest=wit)
+            raise AssertionError(r)
+
+    with contextlib.suppress(AssertionError):  # the counterexample is in `found`
+        prop()
+    return count["n"], found
+
+
+def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
+                  times_of: Any) -> Verdict:
+    """Hypothesis over coarse triples for every transition (see the module docstring).
+
+    Parameters
+    ----------
+    ctx : CheckContext
+    run : ObligationRun
+    lks : list of Link
+        The transitions to check.
+    times_of : callable
+        ``times_of(link)``: one absolute time per pattern of active windows.
+
+    Returns
+    -------
+    Verdict
+    """
+    total = 0
+    notes = []
+    for lk in lks:
+        if abs(lk.parent.dt - lk.child.dt) > 1e-12:
+            return run.not_applicable(
+                f"transition {lk.index}: different sampling times and a nonlinear model: the "
+                f"sampled check follows one coarse step with one detailed step.", method="none")
+        ts = [float(t) for t in times_of(lk)]
+        n, found = _check_link(ctx, lk, ts)
+        if found:
+            method = f"sampled: {n} examples, seed {ctx.seed} (IPOPT per example)"
+            msg = (f"transition {found['transition']} at t={found['t']:g} s: for the coarse pair "
+                   f"z={found['z']}, v={found['v']} followed by v'={found['v_next']} IPOPT found "
+                   f"no detailed (x, u) in X x U projecting onto it whose successor stays in X and "
+                   f"hands over to (g(z, v), v') (smallest slack {found['residual']:.3g}; the model "
+                   f"is nonlinear, so this may also be a local minimum). Fix: tighten V_n.")
+            return run.violated(method, msg, found)
+        total += n
+        notes.append(f"transition {lk.index}: no counterexample in {n} sampled coarse "
+                     f"triples at {len(ts)} window patterns")
+    return run.holds(f"sampled: {total} examples, seed {ctx.seed} (IPOPT per example)",
+                     "; ".join(notes) + ".")
