@@ -121,7 +121,7 @@ class Transcription:
         self._g: list[ca.SX] = []
         self._lb: list[np.ndarray] = []
         self._ub: list[np.ndarray] = []
-        self._tv: list[tuple[np.ndarray, TimeVaryingSet, np.ndarray]] = []
+        self._tv: list[tuple[np.ndarray, TimeVaryingSet, np.ndarray, np.ndarray]] = []
         self._nrows = 0
         cost = ca.SX(0)
         self.weights = self._effective_weights(segs)
@@ -259,21 +259,24 @@ class Transcription:
     def _state_rows(self, Xn: ca.SX, S: TimeVaryingSet, seg: int, nodes: np.ndarray,
                     owner: Segment, names: tuple[str, ...], *, kind: str) -> None:
         H_all, h_all, _ = S.stacked()
-        M = H_all.shape[0]
-        if M == 0:
+        keep = np.isfinite(h_all)  # a row with h = +inf never constrains (e.g. px <= inf in a window)
+        if not keep.any():
             return
-        expr = ca.vec(ca.mtimes(ca.DM(H_all), Xn))
+        H = H_all[keep]
+        M = H.shape[0]
+        expr = ca.vec(ca.mtimes(ca.DM(H), Xn))
         offsets = owner.t_offset + owner.dt * nodes.astype(float)
-        ub = S.rhs(offsets).ravel()  # placeholder for t = 0, replaced in bounds()
+        ub = S.rhs(offsets)[:, keep].ravel()  # placeholder for t = 0, replaced in bounds()
         start = self._push(expr, np.full(expr.shape[0], -np.inf), ub, kind, seg,
-                           np.repeat(nodes, M), np.tile(H_all, (nodes.size, 1)), names)
-        self._tv.append((np.arange(start, start + expr.shape[0]), S, offsets))
+                           np.repeat(nodes, M), np.tile(H, (nodes.size, 1)), names)
+        self._tv.append((np.arange(start, start + expr.shape[0]), S, offsets, keep))
 
     def _flatten_tv(self, tol: float = 1e-9) -> TimeVaryingRows:
         """Concatenate the time-varying blocks into flat arrays (same rule as ``S.rhs``)."""
         parts: list[tuple[np.ndarray, ...]] = []
-        for rows, S, offsets in self._tv:
+        for rows, S, offsets, keep in self._tv:
             _, h_all, owner = S.stacked()
+            h_all, owner = h_all[keep], owner[keep]
             starts = np.array([-np.inf] + [w.t_start - tol for w in S.windows])
             ends = np.array([np.inf] + [w.t_end + tol for w in S.windows])
             T = offsets.size

@@ -41,7 +41,11 @@ def test_sizes_of_the_robot_pair(result: dict) -> None:
     for r in result["results"]:
         mg, base = r["multi_granularity"], r["baseline"]
         assert (mg["variables"], base["variables"]) == (100, 124)
-        assert (mg["constraints"], base["constraints"]) == (490, 652)
+        # rows: MG = initial 4 + dynamics 20 + detailed states 5 nodes x (8 bounds + 2 x 2 finite
+        # window rows) + inputs 6 x 4 + link 4 + exact shift (4 + 12 + 4) + coarse dynamics 30
+        # + coarse states 16 x (4 + 2 x 2) + inputs 15 x 4 + terminal 4 = 354;
+        # full = 4 + 80 + 20 x 12 + 20 x 4 + terminal 8 = 412 (window rows with h = inf dropped)
+        assert (mg["constraints"], base["constraints"]) == (354, 412)
         assert mg["variables"] < base["variables"]
 
 

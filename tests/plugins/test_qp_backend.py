@@ -18,10 +18,12 @@ from mgmpc.plugins.backends.casadi_nlp import CasadiBackend
 from mgmpc.plugins.backends.qp import DEFAULT_SOLVER, SOLVERS, QPBackend
 from mgmpc.plugins.linear import select_projection
 
-# IPOPT with mgmpc's default mu_init = 1e-3 stops at "Solved_To_Acceptable_Level" on the first robot
-# OCP, 1e-3 (1e-7 relative) above the QP optimum, which moves the first input by 1e-4; mu_init = 1e-2
-# lets it converge fully, so the comparison below measures the QP back end, not IPOPT's stopping.
-IPOPT_TIGHT = {"ipopt.mu_init": 1e-2}
+# The reference IPOPT solves with exact bounds: by default IPOPT relaxes every bound by a relative
+# 1e-8 (bound_relax_factor), which on the robot's degenerate rows moves its optimum by ~1e-4 in the
+# first input (measured: 1.0e-4 closed-loop state difference with the relaxation, 1.9e-5 without),
+# while the QP solvers enforce the constraints exactly. So the comparison below measures the QP
+# back end, not IPOPT's bound relaxation.
+IPOPT_TIGHT = {"ipopt.bound_relax_factor": 0.0}
 
 
 @pytest.fixture(scope="module")
