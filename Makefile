@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck bench check clean
+.PHONY: demo test lint typecheck bench bench-pytest check clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +27,9 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/mgmpc bench examples/robot.toml --baseline examples/robot_full.toml --json out/bench.json
+
+bench-pytest: $(STAMP)
+	$(BIN)/python -m pytest benchmarks -p no:randomly --benchmark-only --benchmark-json=out/step-bench.json
 
 check: $(STAMP)
 	$(BIN)/mgmpc check examples/robot.toml
