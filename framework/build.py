@@ -29,7 +29,7 @@ from mgmpc.registry import Registry, registry
 from mgmpc.sets import Box, Polytope, TimeVaryingSet, TimeWindow
 from mgmpc.simulation import Result, Target, simulate
 
-__all__ = ["BuiltProblem", "build_problem", "load", "run_file"]
+__all__ = ["BuiltProblem", "build_problem", "load", "resolve_problem_path", "run_file"]
 
 
 @dataclass
@@ -237,10 +237,23 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
                         dict(spec.backend.options), target, source)
 
 
+def resolve_problem_path(path: str | Path, *, registry_: Registry = registry) -> Path:
+    """A problem file's path: ``path`` itself, or the file of the example plugin of that name.
+
+    ``"robot"`` (no such file, no suffix) is the registered example ``robot``; an unknown name is
+    an :class:`~mgmpc.errors.UnknownPluginError` listing the installed examples.
+    """
+    p = Path(path)
+    if p.exists() or p.suffix or len(p.parts) > 1:
+        return p
+    return Path(registry_.get("example", str(path)).path)
+
+
 def load(path: str | Path, *, registry_: Registry = registry) -> BuiltProblem:
-    """Read and build a problem file."""
-    spec = load_problem_file(path)
-    return build_problem(spec, source=str(path), registry_=registry_)
+    """Read and build a problem file (a path, or the name of an installed example)."""
+    p = resolve_problem_path(path, registry_=registry_)
+    spec = load_problem_file(p)
+    return build_problem(spec, source=str(p), registry_=registry_)
 
 
 def run_file(path: str | Path, **kw: Any) -> Result:

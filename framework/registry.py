@@ -16,6 +16,8 @@ scheme
     ``Params`` and ``create(params) -> Scheme``.
 backend
     a subclass of :class:`mgmpc.backend.Backend`.
+example
+    an object with ``path`` (an existing problem file) and ``description`` (one line).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import os
 import warnings
 from dataclasses import dataclass
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel
@@ -36,7 +39,7 @@ from mgmpc.errors import PluginError, UnknownPluginError
 __all__ = ["Registry", "PluginInfo", "registry", "KINDS", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "mgmpc.plugins"
-KINDS = ("model", "projection", "scheme", "backend")
+KINDS = ("model", "projection", "scheme", "backend", "example")
 _CREATE_ARGS = {"model": 1, "projection": 3, "scheme": 1}
 AUTOLOAD_ENV = "MGMPC_DISABLE_PLUGIN_AUTOLOAD"
 
@@ -58,6 +61,14 @@ def validate_plugin(kind: str, name: str, obj: Any, where: str) -> None:
     if kind not in KINDS:
         raise PluginError(f"{where}: unknown plugin kind '{kind}'; expected one of {list(KINDS)} "
                           f"(entry point names are 'kind.name').")
+    if kind == "example":
+        path = getattr(obj, "path", None)
+        if path is None or not hasattr(obj, "description"):
+            raise PluginError(f"{where}: example plugin '{name}' needs 'path' and 'description'.")
+        if not Path(path).is_file():
+            raise PluginError(f"{where}: example plugin '{name}': its problem file {path} does not "
+                              f"exist; ship it as package data.")
+        return
     if kind == "backend":
         if not (inspect.isclass(obj) and issubclass(obj, Backend)):
             raise PluginError(f"{where}: backend plugin '{name}' must be a subclass of "

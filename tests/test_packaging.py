@@ -38,12 +38,16 @@ def test_wheel_contains_every_package_folder(wheel: Path) -> None:
     names = zipfile.ZipFile(wheel).namelist()
     folders = {n.rsplit("/", 1)[0] for n in names if n.endswith("__init__.py")}
     expected = (_package_dirs("framework", "mgmpc") | _package_dirs("plugins", "mgmpc/plugins")
-                | _package_dirs("proofs", "mgmpc/proofs"))
+                | _package_dirs("proofs", "mgmpc/proofs") | _package_dirs("examples", "mgmpc/examples"))
     assert {"mgmpc", "mgmpc/plugins", "mgmpc/proofs", "mgmpc/plugins/robot"} <= expected
     assert expected <= folders, expected - folders
     # modules, not only packages
     assert "mgmpc/transcription.py" in names and "mgmpc/plugins/robot/models.py" in names
-    assert not any(n.startswith(("framework/", "plugins/", "proofs/", "tests/")) for n in names)
+    # the example problem files ship as package data (plugin kind 'example')
+    tomls = {p.relative_to(ROOT / "examples").as_posix() for p in (ROOT / "examples").rglob("*.toml")}
+    assert tomls and {f"mgmpc/examples/{t}" for t in tomls} <= set(names)
+    assert not any(n.startswith(("framework/", "plugins/", "proofs/", "tests/", "examples/"))
+                   for n in names)
 
 
 def test_wheel_declares_entry_points_and_console_script(wheel: Path) -> None:

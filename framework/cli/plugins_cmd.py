@@ -17,5 +17,6 @@ def plugins() -> None:
     for col in ("kind", "name", "distribution", "version", "object"):
         table.add_column(col)
     for p in registry.all():
-        table.add_row(p.kind, p.name, p.distribution, p.version, p.entry_point)
+        obj = p.entry_point if p.kind != "example" else f"{p.obj.description} ({p.obj.path.name})"
+        table.add_row(p.kind, p.name, p.distribution, p.version, obj)
     Console().print(table)

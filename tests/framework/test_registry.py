@@ -147,3 +147,30 @@ def test_plugins_cli_lists_kind_name_distribution_version() -> None:
     assert r.exit_code == 0
     line = [ln for ln in r.output.splitlines() if "robot-detailed" in ln][0]
     assert "model" in line and "mgmpc" in line and "0.1.0" in line
+
+
+def test_examples_are_plugins_and_load_by_name(tmp_path, monkeypatch) -> None:
+    from mgmpc.build import load
+
+    reg = Registry()
+    names = reg.names("example")
+    assert {"robot", "robot_full", "robot_paper", "robot_three_level"} <= set(names)
+    ex = reg.get("example", "robot")
+    assert ex.path.name == "robot.toml" and ex.path.is_file()
+    monkeypatch.chdir(tmp_path)  # no examples/ folder here: the name resolves to the plugin
+    built = load("robot")
+    assert built.spec.name == "robot" and built.problem.n_stages == 2
+    with pytest.raises(UnknownPluginError, match="Did you mean 'robot_full'"):
+        load("robot_ful")
+
+
+def test_example_plugin_protocol() -> None:
+    with pytest.raises(PluginError, match="needs 'path' and 'description'"):
+        validate_plugin("example", "x", object(), "here")
+
+    class Missing:
+        description = "d"
+        path = "/nonexistent/problem.toml"
+
+    with pytest.raises(PluginError, match="does not exist"):
+        validate_plugin("example", "x", Missing, "here")

@@ -1,0 +1,49 @@
+"""The example problem files, shipped with mgmpc as ``mgmpc.examples`` (plugin kind ``example``).
+
+Each example is registered under the entry-point group ``mgmpc.plugins`` as ``example.NAME``, so
+``mgmpc run robot`` works in any installation, not only in a checkout:
+
+>>> from mgmpc.registry import registry
+>>> registry.get("example", "robot").path.name
+'robot.toml'
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+__all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
+           "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO"]
+
+
+@dataclass(frozen=True)
+class Example:
+    """A problem file shipped with a distribution.
+
+    Parameters
+    ----------
+    filename : str
+        File name inside this package.
+    description : str
+        One line for ``mgmpc plugins``.
+    """
+
+    filename: str
+    description: str
+
+    @property
+    def path(self) -> Path:
+        """Where the file is on disk."""
+        return Path(str(resources.files(__name__).joinpath(self.filename)))
+
+
+ROBOT = Example("robot.toml", "paper Section IV: two granularities, exact shift")
+ROBOT_FULL = Example("robot_full.toml", "paper Section IV baseline: detailed model only")
+ROBOT_PAPER = Example("robot_paper.toml", "paper Section IV, literal formulation (u(ks) free)")
+ROBOT_THREE_LEVEL = Example("robot_three_level.toml", "Section V: three granularities, one dt")
+ROBOT_THREE_STAGE = Example("robot_three_stage.toml", "Section V: three stages, coarser dt = 1 s")
+ROBOT_DRAG = Example("robot_drag.toml", "nonlinear detailed model (quadratic drag)")
+ROBOT_TUBE_FIRST = Example("robot_tube_first.toml", "Section V: robust (tube) first stage")
+ROBOT_SCENARIO = Example("robot_scenario.toml", "scenario tree on the first stage")
