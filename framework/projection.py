@@ -1,8 +1,8 @@
 """Projections ``(x, u) -> (z, v)`` from one model to the next coarser one (Assumption 2.1).
 
-A :class:`LinearProjection` is a pair of matrices; it can map sets (Assumption 2.3) and find a
-right inverse numerically (:meth:`LinearProjection.lift_input`), which is what the shift in the
-proof of Proposition 3.2 needs.
+A :class:`LinearProjection` is a pair of matrices; it can map sets (Assumption 2.3), and
+:func:`mgmpc.shift.lift_input` finds an admissible right inverse at a fixed state by LP, which is
+what the shift in the proof of Proposition 3.2 needs.
 """
 
 from __future__ import annotations
@@ -13,13 +13,11 @@ from typing import Any
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import linprog
 
 from mgmpc._arrays import as_matrix, as_vector
 from mgmpc._arrays import casadi_name as _cname
 from mgmpc.errors import DimensionError, ModelError
 from mgmpc.model import Model
-from mgmpc.sets import Polytope
 
 __all__ = ["Projection", "LinearProjection"]
 
@@ -169,34 +167,3 @@ class LinearProjection(Projection):
         rhs = np.concatenate([z, v]) - self.offset
         xu = np.linalg.pinv(self.matrix) @ rhs
         return xu[: self.source.nx], xu[self.source.nx:]
-
-    def lift_input(
-        self, x: ArrayLike, z: ArrayLike, v: ArrayLike, input_set: Polytope | None = None,
-        tol: float = 1e-7,
-    ) -> np.ndarray | None:
-        """Find ``u`` in ``input_set`` with ``Proj(x, u) = (z, v)`` for a *fixed* ``x``.
-
-        This is the step of the proof of Proposition 3.2 that finds the new detailed input at
-        the switch. Returns ``None`` when no such ``u`` exists (LP through HiGHS).
-        """
-        nx, nu = self.source.nx, self.source.nu
-        xv = as_vector(x, nx, "x")
-        target = np.concatenate([as_vector(z, self.target.nx, "z"), as_vector(v, self.target.nu, "v")])
-        Aeq = np.vstack([self.Pzu, self.Pvu])
-        beq = target - self.offset - np.vstack([self.Pzx, self.Pvx]) @ xv
-        U = input_set if input_set is not None else self.source.input_set
-        rows = np.isfinite(U.h)
-        # minimise the l1 residual so that a near-miss is measurable: r >= |Aeq u - beq|
-        m = Aeq.shape[0]
-        c = np.concatenate([np.zeros(nu), np.ones(m)])
-        A_ub = np.block([
-            [Aeq, -np.eye(m)],
-            [-Aeq, -np.eye(m)],
-            [U.H[rows], np.zeros((int(rows.sum()), m))],
-        ])
-        b_ub = np.concatenate([beq, -beq, U.h[rows]])
-        res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * nu + [(0, None)] * m,
-                      method="highs")
-        if res.status != 0 or res.fun > tol:
-            return None
-        return np.asarray(res.x[:nu])

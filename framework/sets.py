@@ -371,8 +371,11 @@ class Polytope:
         kind = type(self).__name__
         return f"{kind} '{self.name}'" if self.name else f"unnamed {kind}"
 
-    def _finite_rows(self) -> tuple[FloatArray, FloatArray]:
-        """The active rows (finite ``h``)."""
+    def finite_rows(self) -> tuple[FloatArray, FloatArray]:
+        """The active rows ``(H, h)`` (finite ``h``; a row with ``h = +inf`` constrains nothing).
+
+        Cached; the arrays are shared, do not modify them.
+        """
         if "finite" not in self._cache:
             mask = np.isfinite(self.h)
             self._cache["finite"] = (self.H[mask], self.h[mask])
@@ -550,7 +553,7 @@ class Polytope:
         return self._support(av)
 
     def _support(self, a: FloatArray) -> float:
-        A, b = self._finite_rows()
+        A, b = self.finite_rows()
         if A.shape[0] == 0:
             return 0.0 if not np.any(a) else np.inf
         r = _solve_lp(-a, A, b, _free(self.dim), f"{self._label()}.support")
@@ -601,7 +604,7 @@ class Polytope:
         bool
         """
         if "empty" not in self._cache:
-            A, b = self._finite_rows()
+            A, b = self.finite_rows()
             if A.shape[0] == 0:
                 self._cache["empty"] = False
             else:
@@ -671,7 +674,7 @@ class Polytope:
         UnboundedSetError
             If the set contains balls of every radius.
         """
-        A, b = self._finite_rows()
+        A, b = self.finite_rows()
         n = self.dim
         if A.shape[0] == 0:
             raise UnboundedSetError(
@@ -728,7 +731,7 @@ class Polytope:
                 "rays); intersect it with a box first."
             )
         V = _dedupe(self._enumerate_vertices(depth=0))
-        A, b = self._finite_rows()
+        A, b = self.finite_rows()
         viol = float(np.max(A @ V.T - b[:, None], initial=0.0)) if V.shape[0] else np.inf
         if V.shape[0] == 0 or viol > 1e-7 * (1.0 + float(np.max(np.abs(V)))):
             raise SetError(
@@ -741,7 +744,7 @@ class Polytope:
 
     def _enumerate_vertices(self, depth: int) -> FloatArray:
         """Vertices of a non-empty bounded set (reduce to the affine hull, then polar hull)."""
-        A, b = self._finite_rows()
+        A, b = self.finite_rows()
         norms = np.linalg.norm(A, axis=1)
         keep = norms > _ZERO_ROW
         A, b = A[keep] / norms[keep, None], b[keep] / norms[keep]
@@ -781,7 +784,7 @@ class Polytope:
         -------
         Polytope
         """
-        A, b = self._finite_rows()
+        A, b = self.finite_rows()
         n = self.dim
         if self.is_empty():
             return Polytope._empty(n, self.name)
@@ -955,7 +958,7 @@ class Polytope:
                 f"Pontryagin difference {self._label()} ⊖ {other._label()}: expected a "
                 f"non-empty subtrahend, found {other._label()} empty; check its constraints."
             )
-        A, b = self._finite_rows()
+        A, b = self.finite_rows()
         mask = np.isfinite(self.h)
         h = self.h.copy()
         if A.shape[0]:
@@ -1019,7 +1022,7 @@ class Polytope:
         self._check_dim(other, "Containment test")
         if other.is_empty():
             return True
-        A, b = self._finite_rows()
+        A, b = self.finite_rows()
         if A.shape[0] == 0:
             return True
         return bool(np.all(other.support_many(A) <= b + tol))
@@ -1235,7 +1238,7 @@ class Box(Polytope):
 
     def minimal(self, tol: float = 1e-9) -> Polytope:
         """Return the finite rows (none of them is redundant in a non-empty box)."""
-        A, b = self._finite_rows()
+        A, b = self.finite_rows()
         return Polytope(A, b, name=self.name)
 
     # ---------------------------------------------------------------- set operations

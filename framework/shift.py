@@ -45,11 +45,6 @@ class ShiftedCandidate:
         return not self.failures
 
 
-def _finite(P: Polytope) -> tuple[np.ndarray, np.ndarray]:
-    rows = np.isfinite(P.h)
-    return P.H[rows], P.h[rows]
-
-
 def find_input(model: Model, x: np.ndarray, input_set: Polytope, target: Polytope,
                u_ref: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """An input ``u`` in ``input_set`` with ``f(x, u)`` in ``target``, and the residual violation.
@@ -57,8 +52,8 @@ def find_input(model: Model, x: np.ndarray, input_set: Polytope, target: Polytop
     Linear models: one LP (HiGHS) minimising the largest violation; nonlinear: an IPOPT solve.
     Returns the best input found and its violation (0 when the target is reached).
     """
-    Hu, hu = _finite(input_set)
-    Ht, ht = _finite(target)
+    Hu, hu = input_set.finite_rows()
+    Ht, ht = target.finite_rows()
     nu = model.nu
     if model.is_linear:
         A, B, c = model.A, model.B, model.c  # type: ignore[attr-defined]
@@ -90,7 +85,7 @@ def lift_input(projection: Projection, x: np.ndarray, z: np.ndarray, v: np.ndarr
         Aeq = np.vstack([projection.Pzu, projection.Pvu])
         beq = (np.concatenate([z, v]) - projection.offset
                - np.vstack([projection.Pzx, projection.Pvx]) @ x)
-        Hu, hu = _finite(input_set)
+        Hu, hu = input_set.finite_rows()
         m = Aeq.shape[0]
         # min s  s.t. |Aeq u - beq| <= s (componentwise), Hu u <= hu
         obj = np.concatenate([np.zeros(nu), [1.0]])
@@ -105,7 +100,7 @@ def lift_input(projection: Projection, x: np.ndarray, z: np.ndarray, v: np.ndarr
     u = ca.SX.sym("u", nu)
     zz, vv = projection(ca.DM(x), u)
     r = ca.vertcat(zz - z, vv - v)
-    Hu, hu = _finite(input_set)
+    Hu, hu = input_set.finite_rows()
     solver = ca.nlpsol("lift", "ipopt", {"x": u, "f": ca.sumsqr(r), "g": ca.mtimes(ca.DM(Hu), u)},
                        {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
     sol = solver(x0=np.zeros(nu), lbg=-np.inf, ubg=hu)
@@ -136,8 +131,8 @@ def _lift_exact(model: Model, P: LinearProjection, x: np.ndarray, z0: np.ndarray
     E = np.block([[Pu, np.zeros_like(Pu)], [Px @ B, Pu]])
     e = np.concatenate([np.concatenate([z0, v0]) - P.offset - Px @ x,
                         np.concatenate([z1, v1]) - P.offset - Px @ xa_const])
-    Hx, hx = _finite(state_set)
-    Hu, hu = _finite(input_set)
+    Hx, hx = state_set.finite_rows()
+    Hu, hu = input_set.finite_rows()
     m = E.shape[0]
     one = np.ones((m, 1))
     A_ub = np.block([
@@ -168,7 +163,7 @@ def _lift_exact_nlp(model: Model, P: Projection, x: np.ndarray, z0: np.ndarray, 
     za, va = P(ca.DM(x), u)
     zb, vb = P(model.f(ca.DM(x), u), w)
     r = ca.vertcat(za - z0, va - v0, zb - z1, vb - v1)
-    Hu, hu = _finite(input_set)
+    Hu, hu = input_set.finite_rows()
     g = ca.vertcat(ca.mtimes(ca.DM(Hu), u), ca.mtimes(ca.DM(Hu), w))
     solver = ca.nlpsol("lift_exact", "ipopt", {"x": ca.vertcat(u, w), "f": ca.sumsqr(r), "g": g},
                        {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})

@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 
 from mgmpc.graph import PredictionGraph, Segment
-from mgmpc.sets import Polytope, TimeVaryingSet
+from mgmpc.sets import TimeVaryingSet
 
 __all__ = ["Transcription", "ConstraintBlock", "SegmentLayout", "TimeVaryingRows", "row_name"]
 
@@ -177,17 +177,16 @@ class Transcription:
             # input constraints
             Uset = s.input_set
             if Uset.n_constraints and U.shape[1]:
-                rows = np.isfinite(Uset.h)
-                Hu = Uset.H[rows]
-                self._ineq(ca.vec(ca.mtimes(ca.DM(Hu), U)), np.tile(Uset.h[rows], U.shape[1]),
+                Hu, hu = Uset.finite_rows()
+                self._ineq(ca.vec(ca.mtimes(ca.DM(Hu), U)), np.tile(hu, U.shape[1]),
                            "input", i, np.repeat(np.arange(U.shape[1]), Hu.shape[0]),
                            np.tile(Hu, (U.shape[1], 1)), names_u)
             # terminal set
             if s.terminal_set is not None and not graph.children(i):
                 Tf = s.terminal_set
-                rows = np.isfinite(Tf.h)
-                self._ineq(ca.mtimes(ca.DM(Tf.H[rows]), X[:, -1]), Tf.h[rows], "terminal", i,
-                           np.full(int(rows.sum()), N), Tf.H[rows], names_x)
+                Hf, hf = Tf.finite_rows()
+                self._ineq(ca.mtimes(ca.DM(Hf), X[:, -1]), hf, "terminal", i,
+                           np.full(hf.size, N), Hf, names_x)
             # cost
             c = s.cost
             seg_cost = ca.SX(0)
@@ -373,9 +372,3 @@ class Transcription:
         n_eq = int(np.sum(self.lbg == self.ubg))
         return {"variables": self.nw, "constraints": self.ng, "equalities": n_eq,
                 "inequalities": self.ng - n_eq}
-
-
-def polytope_rows(P: Polytope) -> tuple[np.ndarray, np.ndarray]:
-    """Finite rows of ``P`` (rows with ``h = inf`` carry no information)."""
-    rows = np.isfinite(P.h)
-    return P.H[rows], P.h[rows]

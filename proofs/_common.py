@@ -228,9 +228,8 @@ def chain_links(ctx: CheckContext, run: ObligationRun, single_stage: str,
 
 
 def finite_rows(P: Polytope) -> tuple[np.ndarray, np.ndarray]:
-    """The active rows (finite right-hand side) of ``P``."""
-    rows = np.isfinite(P.h)
-    return P.H[rows], P.h[rows]
+    """The active rows (finite right-hand side) of ``P`` (:meth:`mgmpc.sets.Polytope.finite_rows`)."""
+    return P.finite_rows()
 
 
 def product(*sets: Polytope) -> Polytope:

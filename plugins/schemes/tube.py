@@ -261,7 +261,7 @@ def _sum_block(AK: FloatArray, D: Polytope, s: int) -> Polytope:
 
 def _restrict(D: Polytope, idx: np.ndarray) -> Polytope | None:
     """``D`` restricted to the coordinates ``idx`` when no active row couples them to others."""
-    Hf, hf = D.H[np.isfinite(D.h)], D.h[np.isfinite(D.h)]
+    Hf, hf = D.finite_rows()
     inside = ~np.any(_nonzero(Hf)[:, np.setdiff1d(np.arange(D.dim), idx)], axis=1)
     touches = np.any(_nonzero(Hf)[:, idx], axis=1)
     if np.any(touches & ~inside):
@@ -275,7 +275,7 @@ def _blocks(AK: FloatArray, D: Polytope) -> list[np.ndarray]:
     """Independent coordinate blocks of ``e+ = AK e + d`` (coupled through ``AK`` or ``D``)."""
     n = AK.shape[0]
     adj = _nonzero(AK) | _nonzero(AK).T
-    Hf = D.H[np.isfinite(D.h)]
+    Hf, _ = D.finite_rows()
     for row in _nonzero(Hf):
         idx = np.flatnonzero(row)
         adj[np.ix_(idx, idx)] = True
@@ -329,7 +329,7 @@ def mrpi_outer(AK: FloatArray, D: Polytope, alpha: float = 0.05, max_s: int = 10
             f"{where}: the disturbance set D must be bounded, found it unbounded; give finite "
             f"half-widths or closing rows."
         )
-    Hf, hf = D.H[np.isfinite(D.h)], D.h[np.isfinite(D.h)]
+    Hf, hf = D.finite_rows()
     nrm = np.linalg.norm(Hf, axis=1)
     if Hf.shape[0] == 0 or np.any(hf <= 1e-12 * np.maximum(nrm, 1.0)):
         raise SchemeError(
