@@ -52,40 +52,53 @@ def plot_predictions(result: Result, path: Path | str, t: float = 1.5) -> Path:
     t0 = float(result.time[k])
     graph = result.controller.graph
     first = result.controller.problem.stages[0].state_set
-    ncol = len(graph.segments)
+    # one column per stage; the branches of a scenario tree are drawn over each other
+    stages = sorted({seg.stage for seg in graph.segments})
+    ncol = len(stages)
     nrow = max(s.model.nx for s in graph.segments) + 1
     fig, axes = plt.subplots(nrow, ncol, figsize=(5.2 * ncol, 2.1 * nrow), squeeze=False)
-    for c, (seg, (X, U)) in enumerate(zip(graph.segments, pred, strict=True)):
-        times = t0 + seg.node_times()
-        tightened = seg.meta.get("scheme") not in (None, "nominal")
-        for r in range(nrow - 1):
-            ax = axes[r, c]
-            if r >= seg.model.nx:
-                ax.axis("off")
-                continue
-            n = seg.model.states[r]
-            ax.plot(times, X[r], marker=".", color=f"C{r}")
-            if n in result.state_names:
-                _window_bands(ax, first, result.state_names.index(n), times[0], times[-1])
-                if tightened:
-                    _window_bands(ax, seg.state_set, r, times[0], times[-1], dashed=True)
-            ax.set_ylabel(n)
-            ax.grid(alpha=0.3)
-            if r == 0:
-                ax.set_title(f"stage {seg.stage + 1} ({seg.label}, {seg.model.name}) at t = {t0:g} s")
-        ax = axes[nrow - 1, c]
-        tu = times[: U.shape[1]]
-        for i, n in enumerate(seg.model.inputs):
-            ax.step(tu, U[i], where="post", label=n)
-        bb = seg.input_set.bounding_box()
-        for lo, hi in zip(bb.lb, bb.ub, strict=True):
-            for y in (lo, hi):
-                if np.isfinite(y):
-                    ax.axhline(y, color="k", ls="--" if tightened else ":", lw=1)
-        ax.set_ylabel("inputs")
-        ax.set_xlabel("t [s]")
-        ax.legend(loc="best", fontsize=8)
-        ax.grid(alpha=0.3)
+    for c, stage in enumerate(stages):
+        members = [(seg, XU) for seg, XU in zip(graph.segments, pred, strict=True)
+                   if seg.stage == stage]
+        alpha = 1.0 if len(members) == 1 else 0.5
+        span = np.concatenate([t0 + seg.node_times() for seg, _ in members])
+        t_lo, t_hi = float(span.min()), float(span.max())
+        for b, (seg, (X, U)) in enumerate(members):
+            times = t0 + seg.node_times()
+            tightened = seg.meta.get("scheme") not in (None, "nominal")
+            mark = "." if (alpha == 1 or X.shape[1] == 1) else None
+            for r in range(nrow - 1):
+                ax = axes[r, c]
+                if r >= seg.model.nx:
+                    ax.axis("off")
+                    continue
+                n = seg.model.states[r]
+                ax.plot(times, X[r], marker=mark, color=f"C{r}", alpha=alpha)
+                if b == 0 and n in result.state_names:
+                    _window_bands(ax, first, result.state_names.index(n), t_lo, t_hi)
+                    if tightened:
+                        _window_bands(ax, seg.state_set, r, t_lo, t_hi, dashed=True)
+                ax.set_ylabel(n)
+                ax.grid(alpha=0.3)
+                if r == 0 and b == 0:
+                    extra = f", {len(members)} branches" if len(members) > 1 else ""
+                    ax.set_title(f"stage {seg.stage + 1} ({seg.label}, {seg.model.name}{extra}) "
+                                 f"at t = {t0:g} s")
+            ax = axes[nrow - 1, c]
+            tu = times[: U.shape[1]]
+            for i, n in enumerate(seg.model.inputs):
+                ax.step(tu, U[i], where="post", color=f"C{i}", alpha=alpha,
+                        label=n if b == 0 else None)
+            if b == 0:
+                bb = seg.input_set.bounding_box()
+                for lo, hi in zip(bb.lb, bb.ub, strict=True):
+                    for y in (lo, hi):
+                        if np.isfinite(y):
+                            ax.axhline(y, color="k", ls="--" if tightened else ":", lw=1)
+                ax.set_ylabel("inputs")
+                ax.set_xlabel("t [s]")
+                ax.legend(loc="best", fontsize=8)
+                ax.grid(alpha=0.3)
     fig.suptitle(f"{result.controller.problem.name}: open-loop predictions (grey: obstacles; "
                  f"dashed: the stage's tightened constraints)")
     fig.tight_layout()
