@@ -134,3 +134,19 @@ def test_unknown_option_is_a_config_error(examples_dir: Path) -> None:
         built.controller("qp", solver="gurobi")
     with pytest.raises(ConfigError, match="rejected"):
         built.controller("qp", solver="osqp", options={"not_a_setting": 1})
+
+
+def test_fallback_solver_answers_when_osqp_fails(examples_dir: Path) -> None:
+    """OSQP stops at its iteration limit on the degenerate first OCP of the tube example; the
+    default fallback (DAQP) answers and the status says so."""
+    from mgmpc.errors import InfeasibleError
+
+    built = load(examples_dir / "robot_tube_first.toml")
+    r = built.controller("qp", solver="osqp").step(built.x0, 0.0)
+    assert r.success and r.status.startswith("daqp: optimal (after osqp: maximum iterations")
+    ref = built.controller("qp", solver="daqp").step(built.x0, 0.0)
+    np.testing.assert_allclose(r.u, ref.u, atol=1e-9)
+    with pytest.raises(InfeasibleError, match="maximum iterations"):
+        built.controller("qp", solver="osqp", fallback=None).step(built.x0, 0.0)
+    with pytest.raises(ConfigError, match="unknown fallback solver 'gurobi'"):
+        built.controller("qp", fallback="gurobi")
