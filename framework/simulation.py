@@ -10,6 +10,7 @@ import numpy as np
 
 from mgmpc.controller import Controller, StepResult
 from mgmpc.errors import ConfigError, InfeasibleError
+from mgmpc.sets import TimeVaryingSet
 from mgmpc.transcription import row_name
 
 __all__ = ["simulate", "Result", "Target"]
@@ -25,6 +26,16 @@ class Target:
     def reached(self, names: tuple[str, ...], x: np.ndarray) -> bool:
         """Whether ``x`` (ordered as ``names``) lies in the target region."""
         return all(abs(x[names.index(k)] - v) <= self.tol for k, v in self.values.items())
+
+
+def _row_violations(S: TimeVaryingSet, X: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Violation of every stacked row of ``S`` by the columns of ``X`` at ``times``, ``(T, M)``.
+
+    Rows inactive at a time have ``+inf`` bounds and so violation 0.
+    """
+    H_all, _, _ = S.stacked()
+    with np.errstate(invalid="ignore"):
+        return np.nan_to_num(np.maximum(X.T @ H_all.T - S.rhs(times), 0.0), nan=0.0)
 
 
 @dataclass
@@ -66,10 +77,7 @@ class Result:
         out: dict[str, float] = {}
         S = stage.state_set
         H_all, h_all, owner = S.stacked()
-        rhs = S.rhs(self.time)  # (T+1, M)
-        g = self.states.T @ H_all.T
-        with np.errstate(invalid="ignore"):
-            v = np.nan_to_num(np.maximum(g - rhs, 0.0), nan=0.0)
+        v = _row_violations(S, self.states, self.time)
         for r in range(H_all.shape[0]):
             nm = row_name(H_all[r], h_all[r], self.state_names)
             if owner[r] >= 0:
@@ -93,11 +101,7 @@ class Result:
         for k, pred in enumerate(self.predictions):
             t = float(self.time[k])
             for seg, (X, U) in zip(graph.segments, pred, strict=True):
-                times = t + seg.node_times()
-                H_all, _, _ = seg.state_set.stacked()
-                rhs = seg.state_set.rhs(times)
-                with np.errstate(invalid="ignore"):
-                    vx = np.nan_to_num(np.maximum(X.T @ H_all.T - rhs, 0.0), nan=0.0)
+                vx = _row_violations(seg.state_set, X, t + seg.node_times())
                 vu = np.maximum(U.T @ seg.input_set.H.T - seg.input_set.h, 0.0) if U.size else 0.0
                 vt = seg.terminal_set.violation(X[:, -1]) if seg.terminal_set is not None else 0.0
                 m = float(max(np.max(vx, initial=0.0), np.max(vu, initial=0.0), vt))
