@@ -14,7 +14,41 @@ import numpy as np
 from mgmpc.errors import UnsupportedProblemError
 from mgmpc.transcription import Transcription
 
-__all__ = ["Backend", "SolveResult"]
+__all__ = ["Backend", "SolveResult", "classify_status", "STATUS_KINDS"]
+
+#: Normalised kinds of a solver's answer (:func:`classify_status`).
+STATUS_KINDS = ("optimal", "iteration-limit", "time-limit", "infeasible", "invalid-option",
+                "numerical")
+
+
+def classify_status(status: str, success: bool) -> str:
+    """The normalised kind of a solver status string (one of :data:`STATUS_KINDS`).
+
+    Parameters
+    ----------
+    status : str
+        The solver's own status (``"Maximum_Iterations_Exceeded"``, ``"osqp: maximum iterations
+        reached"``, ``"daqp: iteration limit"``, ...).
+    success : bool
+        Whether the solver claims success.
+
+    Returns
+    -------
+    str
+        ``"optimal"`` for a claimed success; otherwise what the status says the solver hit.
+    """
+    if success:
+        return "optimal"
+    s = status.lower()
+    if "iter" in s:
+        return "iteration-limit"
+    if "time" in s or "cpu" in s:
+        return "time-limit"
+    if "infeasib" in s:
+        return "infeasible"
+    if "invalid_option" in s or "invalid option" in s:
+        return "invalid-option"
+    return "numerical"
 
 
 @dataclass
@@ -29,6 +63,13 @@ class SolveResult:
     iterations: int
     lam_g: np.ndarray | None = None
     extra: dict[str, object] = field(default_factory=dict)
+    #: ``g(w, x0)`` when the back end has it cheaply (the controller verifies with it).
+    g: np.ndarray | None = None
+
+    @property
+    def kind(self) -> str:
+        """Normalised kind of the status (:func:`classify_status`)."""
+        return classify_status(self.status, self.success)
 
 
 class Backend:
@@ -81,5 +122,61 @@ class Backend:
 
     def solve(self, x0: np.ndarray, t: float, w0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None) -> SolveResult:
-        """Solve the OCP at measured state ``x0`` and absolute time ``t``."""
+        """Solve the OCP at measured state ``x0`` and absolute time ``t``.
+
+        Parameters
+        ----------
+        x0 : numpy.ndarray
+            Measured state (finite; the controller validates it).
+        t : float
+            Absolute time.
+        w0 : numpy.ndarray, optional
+            Primal warm start (the shifted previous solution), None for a cold start.
+        lam_g0 : numpy.ndarray, optional
+            Multipliers of the previous solve, for back ends that use them.
+
+        Returns
+        -------
+        SolveResult
+            The solver's answer, *unverified*: the controller checks it against the OCP's rows
+            (:func:`mgmpc.verification.check_solution`) before using it.
+        """
         raise NotImplementedError
+
+    def fallback_solve(self, x0: np.ndarray, t: float) -> SolveResult | None:
+        """A second opinion from another solver, tried when :meth:`solve`'s answer fails
+        (by status or by verification); None when the back end has none.
+
+        Parameters
+        ----------
+        x0 : numpy.ndarray
+            Measured state.
+        t : float
+            Absolute time.
+
+        Returns
+        -------
+        SolveResult or None
+            The other solver's answer, unverified.
+        """
+        return None
+
+    def reset(self) -> None:
+        """Forget every warm start the back end keeps itself, so that the next solve behaves as
+        on a freshly built back end (:meth:`mgmpc.controller.Controller.reset` calls it)."""
+
+    def limit_hint(self, kind: str) -> str:
+        """How to raise the limit a failed solve hit (``kind`` from :func:`classify_status`),
+        e.g. ``"raise backend option 'ipopt.max_iter' (now 500)"``; empty when unknown.
+
+        Parameters
+        ----------
+        kind : str
+            ``"iteration-limit"`` or ``"time-limit"``.
+
+        Returns
+        -------
+        str
+            The advice, or ``""``.
+        """
+        return ""

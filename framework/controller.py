@@ -1,34 +1,78 @@
 """The receding-horizon controller: build once, then ``step(x, t)`` many times.
 
-Warm start: the previous solution shifted by one step (an index permutation computed once, so the
-hot path does no Python loops); a failed warm-started solve is retried once cold. Fallback: when
-the solve still fails, the shifted candidate constructed exactly as in the proof of Proposition
-3.2 (:func:`mgmpc.shift.shifted_candidate`) is applied if it is feasible for the current OCP, and
-the step says so. Otherwise the step raises :class:`~mgmpc.errors.InfeasibleError` naming the
-conflicting constraints; it never returns garbage silently.
+A step never applies an input it cannot stand behind. Every answer a solver gives is *verified*
+against the OCP's own rows before it is used (:func:`mgmpc.verification.check_solution`): a solver
+that says "optimal" for a solution that breaks a row is treated as failed, and the step's
+``rejected`` list says which check failed and by how much. The chain of answers tried, in order:
+
+1. the back end's warm-started solve (the previous solution shifted by one step, an index
+   permutation computed once, so the hot path does no Python loops);
+2. one cold solve (a warm start can mislead an interior-point method);
+3. the back end's other solver (:meth:`~mgmpc.backend.Backend.fallback_solve`), if it has one;
+4. the shifted candidate constructed exactly as in the proof of Proposition 3.2
+   (:func:`mgmpc.shift.shifted_candidate`), if it is feasible for the current OCP;
+5. an error: :class:`~mgmpc.errors.InfeasibleError` naming the conflicting constraints when an
+   elastic phase-1 solve confirms that the OCP is infeasible, :class:`~mgmpc.errors.SolverError`
+   saying what the solvers hit (an iteration limit: raise it) when it is feasible.
+
+The applied input is checked against the first stage's input set U as well (a tube's ancillary
+law ``u = v + K (x - z)`` included): outside U the step raises
+:class:`~mgmpc.errors.InputLimitError`. A non-finite or wrong-length measurement is refused
+(:class:`~mgmpc.errors.MeasurementError`, :class:`~mgmpc.errors.DimensionError`).
 """
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from mgmpc.backend import Backend, SolveResult
-from mgmpc.errors import InfeasibleError
+from mgmpc.errors import (
+    DimensionError,
+    InfeasibleError,
+    InputLimitError,
+    MeasurementError,
+    SolverError,
+)
+from mgmpc.interrupts import interrupt_guard
 from mgmpc.problem import Problem
 from mgmpc.shift import shifted_candidate
 from mgmpc.transcription import Transcription
+from mgmpc.verification import SolutionCheck, check_solution
 
-__all__ = ["Controller", "StepResult"]
+__all__ = ["Controller", "StepResult", "OUTCOMES"]
+
+#: What a step applied (:attr:`StepResult.outcome`).
+OUTCOMES = ("solved", "solved after a cold retry", "fallback solver", "shifted candidate")
 
 
 @dataclass
 class StepResult:
-    """One MPC step."""
+    """One MPC step.
+
+    Attributes
+    ----------
+    u : numpy.ndarray
+        The input to apply (verified to lie in the first stage's input set).
+    status : str
+        Readable: the answer used, and what was rejected before it.
+    success : bool
+        A solver's answer was used (False: the shifted candidate).
+    fallback : bool
+        The shifted candidate of Prop. 3.2 was used.
+    outcome : str
+        One of :data:`OUTCOMES`.
+    rejected : list of str
+        Every answer tried and not used, each with why (solver status, or the verification that
+        failed and by how much).
+    max_violation : float
+        Largest violation of the OCP's rows by the applied decision vector (unscaled).
+    """
 
     u: np.ndarray
     status: str
@@ -39,6 +83,9 @@ class StepResult:
     iterations: int
     objective: float
     w: np.ndarray
+    outcome: str = "solved"
+    rejected: list[str] = field(default_factory=list)
+    max_violation: float = 0.0
 
 
 def _warm_shift_index(tr: Transcription) -> np.ndarray:
@@ -64,7 +111,8 @@ class Controller:
     backend_options : dict, optional
         Passed to the back end; unknown options are an error.
     feas_tol : float
-        Constraint violation up to which a solution or a candidate counts as feasible.
+        Scaled violation (:mod:`mgmpc.verification`) up to which a solution or a candidate counts
+        as feasible; also the tolerance of the input-set check.
     """
 
     def __init__(self, problem: Problem, backend: type[Backend],
@@ -85,8 +133,10 @@ class Controller:
         self._K = None if root.initial_tube is None else np.asarray(root.initial_tube.K, float)
 
     def reset(self) -> None:
-        """Forget the warm start."""
+        """Forget every warm start, the back end's own included: the next step behaves exactly as
+        the first step of a freshly built controller."""
         self._w = self._lam = self._t_prev = None
+        self.backend.reset()
 
     def _elastic_solver(self) -> tuple[ca.Function, np.ndarray, np.ndarray]:
         """Phase-1 problem, built on first use: equalities hard, inequalities with slacks."""
@@ -110,77 +160,226 @@ class Controller:
         positive slack are the ones that cannot all hold; each is named by stage, step, time and
         constraint.
         """
+        lines, _ = self._phase1(x, t, top)
+        return "\n".join(lines) if lines else "  (no inequality needs relaxing: the solver failed " \
+            "numerically rather than on infeasibility)"
+
+    def _phase1(self, x: np.ndarray, t: float, top: int = 8) -> tuple[list[str], bool]:
+        """The elastic solve: ``(lines naming the rows that need relaxing, decided)``.
+
+        ``decided`` is False when the phase-1 solve itself did not converge, so that neither
+        feasibility nor infeasibility is confirmed."""
         tr = self.transcription
         solver, eq, ineq = self._elastic_solver()
         lbg, ubg = tr.bounds(t)
         w0 = tr.initial_guess(x)
-        sol = solver(x0=np.concatenate([w0, np.zeros(ineq.size)]), p=x,
-                     lbx=np.concatenate([np.full(tr.nw, -np.inf), np.zeros(ineq.size)]),
-                     lbg=np.concatenate([lbg[eq], np.full(ineq.size, -np.inf)]),
-                     ubg=np.concatenate([ubg[eq], ubg[ineq]]))
+        with interrupt_guard():
+            sol = solver(x0=np.concatenate([w0, np.zeros(ineq.size)]), p=x,
+                         lbx=np.concatenate([np.full(tr.nw, -np.inf), np.zeros(ineq.size)]),
+                         lbg=np.concatenate([lbg[eq], np.full(ineq.size, -np.inf)]),
+                         ubg=np.concatenate([ubg[eq], ubg[ineq]]))
+        decided = bool(solver.stats().get("success", False))
         slack = np.asarray(sol["x"], float).reshape(-1)[tr.nw:]
+        if not np.all(np.isfinite(slack)):
+            return [], False
         order = np.argsort(-slack)[:top]
+        scale = np.maximum(1.0, np.abs(np.where(np.isfinite(ubg[ineq]), ubg[ineq], 0.0)))
         lines = [f"  {tr.label(int(ineq[k]), t, ubg)}  (needs relaxing by {slack[k]:.3g})"
-                 for k in order if slack[k] > self.feas_tol]
-        return "\n".join(lines) if lines else "  (no inequality needs relaxing: the solver failed " \
-            "numerically rather than on infeasibility)"
+                 for k in order if slack[k] > self.feas_tol * scale[k]]
+        return lines, decided
+
+    def _measurement(self, x: Any, t: Any) -> tuple[np.ndarray, float]:
+        """``(x, t)`` as a finite vector of the first model's length and a finite float."""
+        model = self.problem.first_model
+        try:
+            xv = np.asarray(x, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise MeasurementError(
+                f"Controller.step: the measured state must be {model.nx} numbers "
+                f"{list(model.states)}, found {x!r} ({exc})."
+            ) from None
+        if xv.shape != (model.nx,):
+            raise DimensionError(
+                f"Controller.step: the measured state must have shape ({model.nx},) for the states "
+                f"{list(model.states)}, found shape {xv.shape}."
+            )
+        bad = [f"{n}={v}" for n, v in zip(model.states, xv.tolist(), strict=True)
+               if not math.isfinite(v)]
+        if bad:
+            raise MeasurementError(
+                f"Controller.step: the measured state has non-finite components ({', '.join(bad)}); "
+                f"no input is computed from it. Check the sensor or estimator that produced it."
+            )
+        try:
+            tv = float(t)
+        except (TypeError, ValueError):
+            raise MeasurementError(f"Controller.step: the time must be a number of seconds, "
+                                   f"found {t!r}.") from None
+        if not math.isfinite(tv):
+            raise MeasurementError(
+                f"Controller.step: the time must be a finite number of seconds, found {tv}; the "
+                f"time-varying constraints are evaluated at it."
+            )
+        return xv, tv
+
+    def _verify(self, res: SolveResult, x: np.ndarray, t: float) -> SolutionCheck:
+        """Check a solver's answer against the OCP's rows (a claimed failure is not checked)."""
+        if not res.success:
+            return SolutionCheck(False, math.inf, math.inf, -1, f"status '{res.status}'")
+        return check_solution(self.transcription, res.w, x, t, self.feas_tol, g=res.g,
+                              objective=res.objective)
 
     def step(self, x: np.ndarray, t: float) -> StepResult:
-        """Solve the OCP at state ``x`` and time ``t``; return the input to apply."""
+        """Solve the OCP at state ``x`` and time ``t``; return the input to apply.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            Measured state of the first stage's model.
+        t : float
+            Absolute time.
+
+        Returns
+        -------
+        StepResult
+            The input, verified, and how it was obtained.
+
+        Raises
+        ------
+        MeasurementError, DimensionError
+            ``x`` or ``t`` is non-finite or ``x`` has the wrong length.
+        InitialStateError
+            On the first step, ``x`` lies outside the first stage's state set.
+        InfeasibleError, SolverError, InputLimitError
+            No answer in the chain is usable (see the module docstring); nothing is applied.
+        """
         t_wall = time.perf_counter()
-        x = np.asarray(x, float)
+        x, t = self._measurement(x, t)
         w_prev = self._w
-        if w_prev is None:
+        first = w_prev is None
+        if first:
             self.problem.check_initial_state(x, t)
             w0 = None
         elif self.backend.self_warm_start:
             w0 = None  # the back end warm-starts from its own previous solve
         else:
-            w0 = w_prev[self._shift_idx]
+            w0 = w_prev[self._shift_idx]  # type: ignore[index]
+        rejected: list[str] = []
+        solve_time, iters = 0.0, 0
+        outcome = ""
         # the previous multipliers are passed unshifted: measured on robot / robot_full /
         # robot_tube_first (40 steps, IPOPT), shifting them node by node like the primal gave
         # 555 / 953 / 461 iterations in all against 507 / 969 / 420 unshifted, and none 636 / 1152 / 661
-        res: SolveResult = self.backend.solve(x, t, w0, self._lam)
-        retried = False
-        if not res.success and w_prev is not None:
-            # a warm start can mislead an interior-point method (IPOPT: Error_In_Step_Computation);
-            # one cold solve from the zero-input roll-out before declaring failure
-            cold = self.backend.solve(x, t, None, None)
-            cold.solve_time_s += res.solve_time_s
-            cold.iterations += res.iterations
-            res, retried = cold, True
-        fallback = False
-        w = res.w
-        objective = res.objective
-        if not res.success:
-            cand_ok = False
-            if self._w is not None and self._t_prev is not None:
-                cand = shifted_candidate(self.transcription, self._w, self._t_prev)
-                viol = float(self.transcription.violation(cand.w, x, t).max(initial=0.0))
-                cand_ok = viol <= self.feas_tol
-            if cand_ok:
-                w, fallback = cand.w, True
-                objective = self.transcription.objective(w, x)
-            else:
-                first = self._w is None
-                raise InfeasibleError(
-                    f"{'the first ' if first else ''}OCP at t={t:g} s from x={np.round(x, 6).tolist()} "
-                    f"could not be solved (solver status '{res.status}')"
-                    + ("" if first else " and the shifted candidate of Prop. 3.2 is not feasible")
-                    + ". Constraints that cannot hold together (elastic phase-1 solve):\n"
-                    + self.diagnose(x, t)
-                    + "\nRelax these bounds, move the initial state, or lengthen the horizon."
-                )
-        self._w, self._t_prev = w, t
-        self._lam = res.lam_g if res.success else None
+        attempts = [("solved", lambda: self.backend.solve(x, t, w0, self._lam))]
+        if not first:
+            attempts.append(("solved after a cold retry",
+                             lambda: self.backend.solve(x, t, None, None)))
+        attempts.append(("fallback solver", lambda: self.backend.fallback_solve(x, t)))
+        res: SolveResult | None = None
+        kinds: list[tuple[str, str]] = []
+        for label, attempt in attempts:
+            r = attempt()
+            if r is None:
+                continue
+            solve_time += r.solve_time_s
+            iters += max(r.iterations, 0)
+            chk = self._verify(r, x, t)
+            if chk.ok:
+                res, outcome, check = r, label, chk
+                break
+            kinds.append((r.status, r.kind))
+            rejected.append(f"{r.status}: {chk.reason}" if r.success else r.status)
+        if res is not None:
+            w, objective = res.w, res.objective
+            status = res.status
+        else:
+            cand_reason = "no previous solution to shift (first step)"
+            if not first and self._t_prev is not None:
+                try:
+                    cand = shifted_candidate(self.transcription, w_prev, self._t_prev)  # type: ignore[arg-type]
+                    check = check_solution(self.transcription, cand.w, x, t, self.feas_tol)
+                except (ValueError, ArithmeticError, RuntimeError) as exc:
+                    check = SolutionCheck(False, math.inf, math.inf, -1,
+                                          f"its construction failed ({type(exc).__name__}: {exc})")
+                if check.ok:
+                    w, outcome = cand.w, "shifted candidate"
+                    objective = self.transcription.objective(w, x)
+                    status = "fallback: shifted candidate (Prop. 3.2)"
+                else:
+                    cand_reason = f"the shifted candidate of Prop. 3.2 is not feasible: {check.reason}"
+            if not outcome:
+                raise self._failure(x, t, rejected, kinds, cand_reason)
         u = w[self._u_idx]
         if self._K is not None:
             u = u + self._K @ (x - w[self._x_idx])
-        status = "fallback: shifted candidate (Prop. 3.2)" if fallback else res.status
-        if retried and not fallback:
-            status += " (after a cold retry)"
+        self._check_input(u, x, t)
+        self._w, self._t_prev = w, t
+        self._lam = res.lam_g if res is not None else None
+        if outcome in ("solved after a cold retry", "fallback solver"):
+            status += f" ({outcome.removeprefix('solved ')})"
+        if rejected:
+            status += " [rejected: " + "; ".join(rejected) + "]"
         return StepResult(
-            u=u, status=status, success=res.success, fallback=fallback,
-            solve_time_s=res.solve_time_s, wall_time_s=time.perf_counter() - t_wall,
-            iterations=res.iterations, objective=objective, w=w,
+            u=u, status=status, success=res is not None, fallback=outcome == "shifted candidate",
+            solve_time_s=solve_time, wall_time_s=time.perf_counter() - t_wall,
+            iterations=iters, objective=objective, w=w, outcome=outcome, rejected=rejected,
+            max_violation=check.max_violation,
+        )
+
+    def _check_input(self, u: np.ndarray, x: np.ndarray, t: float) -> None:
+        """Raise :class:`InputLimitError` unless ``u`` is finite and inside the plant's U."""
+        stage = self.problem.stages[0]
+        U = stage.input_set
+        viol = U.violation(u) if np.all(np.isfinite(u)) else math.inf
+        if viol <= self.feas_tol * max(1.0, float(np.max(np.abs(U.h[np.isfinite(U.h)]),
+                                                          initial=1.0))):
+            return
+        names = stage.model.inputs
+        why = ("the tube's ancillary law u = v + K (x - z) left U: the measured state is outside "
+               "the tube around the nominal one, e.g. a disturbance larger than the scheme's D"
+               if self._K is not None else "the verified solution's first input is outside U")
+        raise InputLimitError(
+            f"at t={t:g} s from x={np.round(x, 6).tolist()} the input "
+            f"{dict(zip(names, np.round(u, 6).tolist(), strict=True))} lies outside the input set "
+            f"of stage 1 ('{stage.name}') by {viol:.3g}: {why}. Nothing was applied."
+        )
+
+    def _failure(self, x: np.ndarray, t: float, rejected: list[str],
+                 kinds: list[tuple[str, str]], cand_reason: str) -> Exception:
+        """The error of a step with no usable answer: infeasibility only if phase 1 confirms it."""
+        first = self._w is None
+        where = f"{'the first ' if first else 'the '}OCP at t={t:g} s from x={np.round(x, 6).tolist()}"
+        tried = "; ".join(rejected) if rejected else "no solver answered"
+        try:
+            lines, decided = self._phase1(x, t)
+        except RuntimeError as exc:  # CasADi failed to evaluate: non-finite data
+            lines, decided = [], False
+            tried += f"; the elastic phase-1 solve failed ({exc})"
+        if lines and decided:
+            return InfeasibleError(
+                f"{where} is infeasible: every solver answer was rejected ({tried}) and {cand_reason}. "
+                f"Constraints that cannot hold together (elastic phase-1 solve):\n"
+                + "\n".join(lines)
+                + "\nRelax these bounds, move the initial state, or lengthen the horizon."
+            )
+        hints = []
+        for _, kind in kinds:
+            if kind in ("iteration-limit", "time-limit"):
+                h = self.backend.limit_hint(kind)
+                hints.append(f"the solver stopped at its {kind.replace('-', ' ')}"
+                             + (f": {h}" if h else "; raise it"))
+        if not hints:
+            hints.append("try another solver or back end (--backend), or tighten the scaling of "
+                          "the problem")
+        S = self.problem.stages[0].state_set.at(t)
+        outside = S.violation(x)
+        if outside > self.feas_tol:
+            hints.insert(0, f"note that the measured state lies outside the state set of stage 1 "
+                            f"by {outside:.3g}")
+        feasible = ("an elastic phase-1 solve found a point that relaxes no constraint, so the OCP "
+                    "is feasible" if decided else
+                    "the elastic phase-1 solve did not converge either, so feasibility is undecided")
+        return SolverError(
+            f"{where} could not be solved: every solver answer was rejected ({tried}) and "
+            f"{cand_reason}; {feasible}. " + "; ".join(dict.fromkeys(hints)) + "."
         )

@@ -23,9 +23,12 @@ __all__ = [
     "SchemeError",
     "BackendError",
     "UnsupportedProblemError",
+    "MeasurementError",
+    "ControlStepError",
     "InfeasibleError",
     "InitialStateError",
     "SolverError",
+    "InputLimitError",
     "CheckError",
 ]
 
@@ -78,7 +81,20 @@ class UnsupportedProblemError(BackendError, TypeError):
     """A back end was asked to handle a problem outside its declared capabilities."""
 
 
-class InfeasibleError(MgmpcError, RuntimeError):
+class MeasurementError(MgmpcError, ValueError):
+    """A measured state or time handed to the controller is unusable (NaN, infinite)."""
+
+
+class ControlStepError(MgmpcError, RuntimeError):
+    """A control step produced no input the controller can stand behind; nothing was applied.
+
+    The subclasses say why: the OCP is infeasible (:class:`InfeasibleError`), the solvers failed
+    on an OCP that is feasible (:class:`SolverError`), or the input would leave the input set
+    (:class:`InputLimitError`).
+    """
+
+
+class InfeasibleError(ControlStepError):
     """An optimal control problem has no feasible point; the message names the conflicting constraints."""
 
 
@@ -86,8 +102,13 @@ class InitialStateError(InfeasibleError, ValueError):
     """The measured/initial state lies outside the first stage's state set."""
 
 
-class SolverError(MgmpcError, RuntimeError):
+class SolverError(ControlStepError):
     """A solver returned an unusable result and no feasible fallback was available."""
+
+
+class InputLimitError(ControlStepError):
+    """The input a step would apply lies outside the plant's input set (e.g. a tube's ancillary
+    law driven outside its tube by a disturbance larger than the scheme assumed)."""
 
 
 class CheckError(MgmpcError, AssertionError):

@@ -306,12 +306,12 @@ class Transcription:
         return float(self._eval_f(wv, x0))
 
     def violation(self, wv: np.ndarray, x0: np.ndarray, t: float) -> np.ndarray:
-        """Per-row violation ``max(lbg - g, g - ubg, 0)`` at time ``t``."""
+        """Per-row violation ``max(lbg - g, g - ubg, 0)`` at time ``t``; a NaN row value is a
+        violation of ``inf`` (never of 0)."""
+        from mgmpc.verification import row_violations
+
         lbg, ubg = self.bounds(t)
-        g = self.constraints(wv, x0)
-        with np.errstate(invalid="ignore"):
-            v = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
-        return np.nan_to_num(v, nan=0.0)
+        return row_violations(self.constraints(wv, x0), lbg, ubg)[0]
 
     def label(self, row: int, t: float, ubg: np.ndarray | None = None) -> str:
         """Describe constraint row ``row`` (stage, step, time, name)."""

@@ -10,6 +10,7 @@ import numpy as np
 
 from mgmpc.backend import Backend, SolveResult
 from mgmpc.errors import BackendError, ConfigError
+from mgmpc.interrupts import interrupt_guard
 from mgmpc.transcription import Transcription
 
 __all__ = ["CasadiBackend"]
@@ -59,8 +60,16 @@ class CasadiBackend(Backend):
         try:
             self._solver = ca.nlpsol("mgmpc_ocp", solver, nlp, opts)
         except RuntimeError as exc:
+            text = str(exc)
+            if "Invalid options" in text or "not a valid option" in text or "Unknown option" in text:
+                raise ConfigError(
+                    f"back end 'casadi': {solver} rejected an option (name or value); the options "
+                    f"were {options or {}}; check each against the solver's documentation "
+                    f"({text.splitlines()[-1].strip()})."
+                ) from None
             raise BackendError(f"back end 'casadi': could not build solver '{solver}': {exc}") from exc
         self.solver_name = solver
+        self._options = opts
 
     def solve(self, x0: np.ndarray, t: float, w0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None) -> SolveResult:
@@ -73,10 +82,17 @@ class CasadiBackend(Backend):
         if lam_g0 is not None:
             args["lam_g0"] = lam_g0
         t0 = time.perf_counter()
-        sol = self._solver(**args)
+        with interrupt_guard():  # IPOPT swallows Ctrl-C: raised again here, never a failed solve
+            sol = self._solver(**args)
         wall = time.perf_counter() - t0
         stats = self._solver.stats()
         status = str(stats.get("return_status", "unknown"))
+        if status == "Invalid_Option":
+            raise ConfigError(
+                f"back end 'casadi': {self.solver_name} rejected an option at its first solve "
+                f"(status Invalid_Option); the options were {self._user_options()}; check each "
+                f"name and value against the solver's documentation."
+            )
         w = np.asarray(sol["x"], float).reshape(-1)
         solver_time = float(stats.get("t_wall_total", wall))
         return SolveResult(
@@ -85,3 +101,17 @@ class CasadiBackend(Backend):
             iterations=int(stats.get("iter_count", -1)),
             lam_g=np.asarray(sol["lam_g"], float).reshape(-1),
         )
+
+    def _user_options(self) -> dict[str, Any]:
+        """The options that differ from mgmpc's defaults (what the user set)."""
+        return {k: v for k, v in self._options.items() if _DEFAULT_IPOPT.get(k, object()) != v}
+
+    def limit_hint(self, kind: str) -> str:
+        """Which IPOPT option to raise for an iteration or time limit."""
+        if self.solver_name != "ipopt":
+            return ""
+        key = {"iteration-limit": "ipopt.max_iter", "time-limit": "ipopt.max_wall_time"}.get(kind)
+        if key is None:
+            return ""
+        now = self._options.get(key)
+        return f"raise backend option '{key}'" + (f" (now {now})" if now is not None else "")

@@ -113,6 +113,8 @@ class QPData:
         J_csr = _csc(Jn).tocsr()
         g0v = np.asarray(g0, float).reshape(-1)
         Ap = np.asarray(Jpn, float)
+        # the OCP's own rows g(w, x0) = J w + Jp x0 + g0, unreduced (for verifying solutions)
+        self._J, self._Jp, self._gc = J_csr, Ap, g0v
         self._reduce(tr, J_csr, g0v, Ap)
 
     # ------------------------------------------------------------------ build helpers
@@ -197,6 +199,11 @@ class QPData:
         ``t``), as a dictionary key; the comparisons are the ones of ``Transcription.bounds``."""
         return (self._pat_sign * t + self._pat_off >= self._pat_bnd).tobytes()
 
+    def rows(self, w: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """``g(w, x0)``: the transcription's own rows (not the merged ones), evaluated exactly
+        because they are affine."""
+        return self._J @ w + self._Jp @ x0 + self._gc
+
     def q(self, x0: np.ndarray) -> np.ndarray:
         """Linear cost term at measured state ``x0``."""
         return self.q0 + self.Gq @ x0 if self.q_depends_on_p else self.q0
@@ -250,6 +257,9 @@ class _Solver:
         self._cache: dict[bytes, np.ndarray] = {}
         self._S = np.vstack([qp.G, qp.G, qp.Gq])  # rows of [l; u; q] (Gq = 0: q constant)
 
+    def reset(self) -> None:
+        """Forget the solver's own warm start (iterates, active set, adapted step sizes)."""
+
     def _prepare(self, l0: np.ndarray, u0: np.ndarray) -> np.ndarray:
         """Constant part of :meth:`_data` for one pattern, from the bounds at ``x0 = 0``."""
         return np.concatenate([l0, u0, self.qp.q0])
@@ -293,10 +303,17 @@ class _OSQP(_Solver):
         import osqp
 
         super().__init__(qp, settings)
+        self._osqp = osqp
         self._ok = {osqp.SolverStatus.OSQP_SOLVED}
-        self._s = osqp.OSQP()
+        self._P = sp.triu(qp.P, format="csc")
+        self.reset()
+
+    def reset(self) -> None:
+        """A new OSQP workspace: OSQP keeps its iterates and its adapted rho between solves."""
+        qp = self.qp
+        self._s = self._osqp.OSQP()
         l0, u0 = np.full(qp.m, -np.inf), np.full(qp.m, np.inf)
-        self._s.setup(sp.triu(qp.P, format="csc"), qp.q0, qp.A, l0, u0, **self.settings)
+        self._s.setup(self._P, qp.q0, qp.A, l0, u0, **self.settings)
 
     def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, w0: np.ndarray | None
               ) -> tuple[np.ndarray, str, bool, float, float, int]:
@@ -336,6 +353,10 @@ class _PIQP(_Solver):
         self._s = s
         self._inf_pattern: np.ndarray | None = None
         self.setups = 0
+
+    def reset(self) -> None:
+        """Set PIQP up again at the next solve (it keeps its iterates otherwise)."""
+        self._inf_pattern = None
 
     def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, w0: np.ndarray | None
               ) -> tuple[np.ndarray, str, bool, float, float, int]:
@@ -433,8 +454,9 @@ class _Condensed(_Solver):
         w = self.Z @ y
         w += v[sw]
         # not DAQP's value: with a singular H (scenario trees) it is that of a regularised QP
-        f += self._Hh @ y
-        obj = float(y @ f) + self._r0 + float(x0 @ v[sw.stop:])
+        with np.errstate(over="ignore", invalid="ignore"):  # absurd x0: verification rejects it
+            f += self._Hh @ y
+            obj = float(y @ f) + self._r0 + float(x0 @ v[sw.stop:])
         return w, _daqp_status(flag), flag in _DAQP_OK, obj, st, it
 
     def _run(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -465,13 +487,18 @@ class _DAQP(_Condensed):
         import daqp
 
         super().__init__(qp, settings)
+        self._daqp = daqp
+        self._f = np.zeros(self.H.shape[0])
+        self.reset()
+
+    def reset(self) -> None:
+        """A new DAQP workspace: DAQP starts each solve from the previous active set."""
         m = self.C.shape[0]
-        self._d = daqp.Model()
+        self._d = self._daqp.Model()
         st = self._d.settings
         for k, v in self.settings.items():
             st[k] = v
         self._d.settings = st
-        self._f = np.zeros(self.H.shape[0])
         flag, _ = self._d.setup(np.ascontiguousarray(self.H), self._f,
                                 np.ascontiguousarray(self.C), np.full(m, self.inf),
                                 np.full(m, -self.inf), np.zeros(m, dtype=np.int32))
@@ -564,17 +591,38 @@ class QPBackend(Backend):
         self.fallback_name = None if fallback == solver else fallback
         self._fallback: _Solver | None = None
 
+    def _result(self, answer: tuple[np.ndarray, str, bool, float, float, int], x0: np.ndarray,
+                name: str) -> SolveResult:
+        w, status, ok, obj, st, it = answer
+        w = np.array(w, dtype=float)  # a copy: PIQP returns a view that its next solve overwrites
+        if not status.startswith(name):
+            status = f"{name}: {status}"
+        g = self.qp.rows(w, x0) if w.shape == (self.transcription.nw,) else None
+        return SolveResult(w=w, status=status, success=ok, objective=obj + self.qp.constant(x0),
+                           solve_time_s=st, iterations=it, g=g)
+
     def solve(self, x0: np.ndarray, t: float, w0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None) -> SolveResult:
-        qp = self.qp
-        w, status, ok, obj, st, it = self._solver.solve_at(x0, t, w0)
-        if not ok and self.fallback_name is not None:
-            if self._fallback is None:
-                self._fallback = _ADAPTERS[self.fallback_name](self.qp, {})
-            w2, status2, ok2, obj2, st2, it2 = self._fallback.solve_at(x0, t, None)
-            if ok2:
-                status = f"{status2} (after {self.solver_name}: {status})"
-                w, ok, obj, st, it = w2, ok2, obj2, st + st2, it + it2
-        return SolveResult(w=w, status=status, success=ok, objective=obj + qp.constant(x0),
-                           solve_time_s=st, iterations=it)
+        return self._result(self._solver.solve_at(x0, t, w0), x0, self.solver_name)
 
+    def fallback_solve(self, x0: np.ndarray, t: float) -> SolveResult | None:
+        """The fallback solver's answer (built on first use), or None without one."""
+        if self.fallback_name is None:
+            return None
+        if self._fallback is None:
+            self._fallback = _ADAPTERS[self.fallback_name](self.qp, {})
+        return self._result(self._fallback.solve_at(x0, t, None), x0, self.fallback_name)
+
+    def reset(self) -> None:
+        """Reset the main and the fallback solver's own warm starts."""
+        self._solver.reset()
+        if self._fallback is not None:
+            self._fallback.reset()
+
+    def limit_hint(self, kind: str) -> str:
+        """Which setting of the main solver to raise for an iteration limit."""
+        key = {"osqp": "max_iter", "piqp": "max_iter", "daqp": "iter_limit"}[self.solver_name]
+        if kind != "iteration-limit":
+            return "raise the solver's time limit" if kind == "time-limit" else ""
+        now = self._solver.settings.get(key)
+        return f"raise backend option 'options.{key}'" + (f" (now {now})" if now is not None else "")

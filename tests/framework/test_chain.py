@@ -161,7 +161,9 @@ def test_failed_warm_start_is_retried_cold(monkeypatch) -> None:
     r1 = ctrl.step(x1, 0.5)
     assert calls == [False, True]  # warm, then cold
     assert r1.success and not r1.fallback
-    assert r1.status.endswith("(after a cold retry)")
+    assert r1.outcome == "solved after a cold retry"
+    assert r1.status == "Solve_Succeeded (after a cold retry) [rejected: Error_In_Step_Computation]"
+    assert r1.rejected == ["Error_In_Step_Computation"]
 
 
 def test_exact_shift_rows_are_labelled_at_the_finer_stage(examples_dir) -> None:

@@ -139,14 +139,19 @@ def test_unknown_option_is_a_config_error(examples_dir: Path) -> None:
 def test_fallback_solver_answers_when_osqp_fails(examples_dir: Path) -> None:
     """OSQP stops at its iteration limit on the degenerate first OCP of the tube example; the
     default fallback (DAQP) answers and the status says so."""
-    from mgmpc.errors import InfeasibleError
+    from mgmpc.errors import SolverError
 
     built = load(examples_dir / "robot_tube_first.toml")
     r = built.controller("qp", solver="osqp").step(built.x0, 0.0)
-    assert r.success and r.status.startswith("daqp: optimal (after osqp: maximum iterations")
+    assert r.success and r.outcome == "fallback solver"
+    assert r.status == "daqp: optimal (fallback solver) [rejected: osqp: maximum iterations reached]"
     ref = built.controller("qp", solver="daqp").step(built.x0, 0.0)
     np.testing.assert_allclose(r.u, ref.u, atol=1e-9)
-    with pytest.raises(InfeasibleError, match="maximum iterations"):
+    # no fallback: the OCP is feasible (phase 1 says so), so the error is the iteration limit with
+    # the setting to raise, not infeasibility advice
+    with pytest.raises(SolverError, match=r"iteration limit: raise backend option "
+                       r"'options.max_iter' \(now 4000\)") as err:
         built.controller("qp", solver="osqp", fallback=None).step(built.x0, 0.0)
+    assert "Relax these bounds" not in str(err.value)
     with pytest.raises(ConfigError, match="unknown fallback solver 'gurobi'"):
         built.controller("qp", fallback="gurobi")
