@@ -28,7 +28,8 @@ from mgmpc.projection import LinearProjection, Projection
 from mgmpc.sets import Polytope
 from mgmpc.transcription import Transcription
 
-__all__ = ["ShiftedCandidate", "shifted_candidate", "find_input", "lift_input"]
+__all__ = ["ShiftedCandidate", "shifted_candidate", "find_input", "lift_input", "held_disturbance",
+           "realised_combination", "repair"]
 
 
 @dataclass
@@ -46,14 +47,32 @@ class ShiftedCandidate:
 
 
 def find_input(model: Model, x: np.ndarray, input_set: Polytope, target: Polytope,
-               u_ref: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-    """An input ``u`` in ``input_set`` with ``f(x, u)`` in ``target``, and the residual violation.
+               u_ref: np.ndarray | None = None, *, offset: np.ndarray | None = None
+               ) -> tuple[np.ndarray, float]:
+    """An input ``u`` in ``input_set`` with ``f(x, u) + offset`` in ``target``, and the residual.
 
     Linear models: one LP (HiGHS) minimising the largest violation; nonlinear: an IPOPT solve.
     Returns the best input found and its violation (0 when the target is reached).
+
+    Parameters
+    ----------
+    model : Model
+        The model ``f``.
+    x : numpy.ndarray
+        The state.
+    input_set : Polytope
+        Where ``u`` must lie.
+    target : Polytope
+        Where the successor must lie.
+    u_ref : numpy.ndarray, optional
+        Returned when the LP fails (default zeros).
+    offset : numpy.ndarray, optional
+        Added to ``f(x, u)``: the held disturbance of a scenario-tree leaf (default zero).
     """
     Hu, hu = input_set.finite_rows()
     Ht, ht = target.finite_rows()
+    if offset is not None:
+        ht = ht - Ht @ np.asarray(offset, float)  # f + d in T  <=>  f in T - d
     nu = model.nu
     if model.is_linear:
         A, B, c = model.A, model.B, model.c  # type: ignore[attr-defined]
@@ -114,10 +133,11 @@ def _linear_pair(model: Model, projection: Projection | None) -> bool:
 
 
 def _lift_exact(model: Model, P: LinearProjection, x: np.ndarray, z0: np.ndarray, v0: np.ndarray,
-                z1: np.ndarray, v1: np.ndarray, input_set: Polytope, state_set: Polytope
-                ) -> tuple[np.ndarray, np.ndarray, float]:
+                z1: np.ndarray, v1: np.ndarray, input_set: Polytope, state_set: Polytope,
+                d: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Switch input ``u`` and auxiliary input ``w`` (both in ``input_set``) with
-    ``Proj(x, u) = (z0, v0)``, ``f(x, u)`` in ``state_set`` and ``Proj(f(x, u), w) = (z1, v1)``.
+    ``Proj(x, u) = (z0, v0)``, ``f(x, u) + d`` in ``state_set`` and
+    ``Proj(f(x, u) + d, w) = (z1, v1)`` (``d``: the segment's held disturbance, often zero).
 
     One LP (HiGHS) minimising the largest residual; returns ``(u, w, residual)``.
     """
@@ -125,7 +145,7 @@ def _lift_exact(model: Model, P: LinearProjection, x: np.ndarray, z0: np.ndarray
     nu = model.nu
     Px = np.vstack([P.Pzx, P.Pvx])
     Pu = np.vstack([P.Pzu, P.Pvu])
-    xa_const = A @ x + c  # f(x, u) = xa_const + B u
+    xa_const = A @ x + c + d  # f(x, u) + d = xa_const + B u
     # equalities in (u, w): Pu u = (z0, v0) - off - Px x,
     #                       Px B u + Pu w = (z1, v1) - off - Px xa_const
     E = np.block([[Pu, np.zeros_like(Pu)], [Px @ B, Pu]])
@@ -153,15 +173,15 @@ def _lift_exact(model: Model, P: LinearProjection, x: np.ndarray, z0: np.ndarray
 
 
 def _lift_exact_nlp(model: Model, P: Projection, x: np.ndarray, z0: np.ndarray, v0: np.ndarray,
-                    z1: np.ndarray, v1: np.ndarray, input_set: Polytope
+                    z1: np.ndarray, v1: np.ndarray, input_set: Polytope, d: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, float]:
     """Nonlinear counterpart of :func:`_lift_exact` (least squares, IPOPT); the residual is the
-    largest component of ``(Proj(x, u) - (z0, v0), Proj(f(x, u), w) - (z1, v1))``."""
+    largest component of ``(Proj(x, u) - (z0, v0), Proj(f(x, u) + d, w) - (z1, v1))``."""
     nu = model.nu
     u = ca.SX.sym("u", nu)
     w = ca.SX.sym("w", nu)
     za, va = P(ca.DM(x), u)
-    zb, vb = P(model.f(ca.DM(x), u), w)
+    zb, vb = P(model.f(ca.DM(x), u) + ca.DM(d), w)
     r = ca.vertcat(za - z0, va - v0, zb - z1, vb - v1)
     Hu, hu = input_set.finite_rows()
     g = ca.vertcat(ca.mtimes(ca.DM(Hu), u), ca.mtimes(ca.DM(Hu), w))
@@ -173,75 +193,75 @@ def _lift_exact_nlp(model: Model, P: Projection, x: np.ndarray, z0: np.ndarray, 
     return y[:nu], y[nu:], float(np.max(np.abs(res), initial=0.0))
 
 
-def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1e-7
-                      ) -> ShiftedCandidate:
-    """Build the candidate for the OCP at ``t + dt`` from the solution ``w`` at ``t``.
+def held_disturbance(s: Segment) -> np.ndarray:
+    """The disturbance a segment adds to its last step's successor (zeros when it has none).
+
+    Along a scenario-tree leaf the realisation is held, so the successor of its last node (the
+    next OCP's new last node, and the exact-shift rows of the transcription) carries it too.
 
     Parameters
     ----------
-    tr : Transcription
-        The OCP (the same one is used at every time).
-    w : numpy.ndarray
-        Solution at time ``t``.
-    t : float
-        Absolute time of that solution.
-    tol : float
-        Residual below which a lift or terminal step counts as exact.
+    s : Segment
+        The segment.
     """
-    g = tr.graph
-    segs = g.segments
-    trajs = tr.unpack(w)
-    failures: list[str] = []
-    if not g.is_path:
-        failures.append("the prediction graph branches (scenario tree): the shift of Prop. 3.2 is "
-                        "defined for chains; the candidate reuses the first branch only")
-    dt0 = segs[0].dt
-    if any(abs(s.dt - dt0) > 1e-12 for s in segs):
-        failures.append("stages have different sampling times: shifting by one step of stage 1 is "
-                        "not one step of the later stages, so the candidate is only approximate")
-    path = g.path_to_leaf()
+    if s.disturbance is None:
+        return np.zeros(s.model.nx)
+    return np.asarray(s.disturbance, float).reshape(s.model.nx, -1)[:, -1].copy()
+
+
+def _shift_path(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], path: list[int],
+                t1: float, tol: float, failures: list[str]
+                ) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]], dict[int, np.ndarray]]:
+    """Steps 1-3 of the proof along a chain of segments ``path`` (each linked to the previous).
+
+    Returns the new ``(X, U)`` per segment of the path and the exact-shift auxiliary inputs;
+    appends to ``failures`` every step that does not go through.
+    """
+    segs = tr.graph.segments
     new: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    aux: list[np.ndarray | None] = [None] * len(segs)
-    t1 = t + dt0
+    aux: dict[int, np.ndarray] = {}
     for pos in range(len(path) - 1, -1, -1):
         i = path[pos]
         s: Segment = segs[i]
         X, U = trajs[i]
         N = s.steps
+        d = held_disturbance(s)
         if pos == len(path) - 1:
             # step 3: reuse v(1..N-1), close with an input keeping the final state in Z_f
             target = s.state_set.at(t1 + s.t_offset + s.dt * N)
             if s.terminal_set is not None:
                 target = target.intersect(s.terminal_set)
-            v_new, res = find_input(s.model, X[:, N], s.input_set, target, s.cost.u_ref)
+            v_new, res = find_input(s.model, X[:, N], s.input_set, target, s.cost.u_ref, offset=d)
             if res > tol:
                 failures.append(
                     f"step 3 (terminal set, (4f)) of stage {s.stage + 1} ('{s.label}'): no input in "
                     f"the input set keeps z(N)={np.round(X[:, N], 6).tolist()} in the terminal set "
                     f"at the next time; smallest violation {res:.3g}"
                 )
-            Xn = np.column_stack([X[:, 1:], s.model.f(X[:, N], v_new)])
+            Xn = np.column_stack([X[:, 1:], s.model.f(X[:, N], v_new) + d])
             Un = np.column_stack([U[:, 1:], v_new]) if N > 0 else v_new.reshape(-1, 1)
         else:
             child_i = path[pos + 1]
             child = segs[child_i]
-            xN1 = s.model.f(X[:, N], U[:, N])  # step 1: reuse u(1..N)
+            xN1 = s.model.f(X[:, N], U[:, N]) + d  # step 1: reuse u(1..N)
             zc, vc = new[child_i][0][:, 0], new[child_i][1][:, 0]
             exact = child.exact_shift and child.steps >= 2
-            w_aux: np.ndarray | None = None
-            if child.projection is None:  # 'continue' link of a scenario tree (reported above)
+            if child.projection is None:  # 'continue' link: a tree inside a later stage
                 u_sw, res = U[:, N].copy(), 0.0
+                failures.append(f"segment '{child.label}' branches inside a later stage: its "
+                                f"switch input is reused without a check")
             elif exact:
                 # with exact_shift the new switch input must also realise the child's new node 1
                 # through the finer model (the next OCP's exact-shift rows): one joint LP
                 Xc, Uc = new[child_i]
                 if _linear_pair(s.model, child.projection):
                     X_after = s.state_set.at(t1 + s.t_offset + s.dt * (N + 1))
-                    u_sw, w_aux, res = _lift_exact(s.model, child.projection, xN1, zc, vc,  # type: ignore[arg-type]
-                                                   Xc[:, 1], Uc[:, 1], s.input_set, X_after)
+                    u_sw, aux[child_i], res = _lift_exact(
+                        s.model, child.projection, xN1, zc, vc,  # type: ignore[arg-type]
+                        Xc[:, 1], Uc[:, 1], s.input_set, X_after, d)
                 else:
-                    u_sw, w_aux, res = _lift_exact_nlp(s.model, child.projection, xN1, zc, vc,
-                                                       Xc[:, 1], Uc[:, 1], s.input_set)
+                    u_sw, aux[child_i], res = _lift_exact_nlp(s.model, child.projection, xN1, zc,
+                                                              vc, Xc[:, 1], Uc[:, 1], s.input_set, d)
                 if res > tol:
                     failures.append(
                         f"step 2 (new detailed piece at the switch, exact shift) between stage "
@@ -268,10 +288,351 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
                 )
             Xn = np.column_stack([X[:, 1:], xN1])
             Un = np.column_stack([U[:, 1:], u_sw])
-            if exact and child.projection is not None:
-                aux[child_i] = w_aux
         new[i] = (Xn, Un)
+    return new, aux
+
+
+def _chain_below(tr: Transcription, i: int) -> list[int]:
+    """Segment ``i`` and the chain of later-stage segments below it (first child each time)."""
+    path = [i]
+    while kids := tr.graph.children(path[-1]):
+        path.append(kids[0])
+    return path
+
+
+def _tree_supported(tr: Transcription) -> str | None:
+    """None when the candidate for trees applies, else why not."""
+    g = tr.graph
+    segs = g.segments
+    root = segs[0]
+    if root.meta.get("scheme") != "scenario-tree":
+        return "the tree does not start at the first stage"
+    for i, s in enumerate(segs):
+        if s.stage == root.stage:
+            if s.meta.get("scheme") != "scenario-tree":
+                return f"segment '{s.label}' of the tree stage is not a scenario-tree node"
+            if not g.children(i) and tr.layouts[i].U.shape[1] == 0:
+                return (f"the tree's leaf '{s.label}' has no input (robust_horizon equals the "
+                        f"stage's steps and nothing follows it)")
+        elif len(g.children(i)) > 1:
+            return f"segment '{s.label}' of a later stage branches (a second tree)"
+    return None
+
+
+def _mix(parts: list[tuple[float, np.ndarray]]) -> np.ndarray:
+    """``sum_k lam_k A_k``."""
+    out = np.zeros_like(parts[0][1], dtype=float)
+    for lam, a in parts:
+        out = out + lam * a
+    return out
+
+
+def realised_combination(model: Model, realisations: np.ndarray, d: np.ndarray
+                         ) -> tuple[np.ndarray, float]:
+    """Weights ``lam`` (``lam >= 0``, sum 1) with ``sum_j lam_j d_j`` closest to ``d``, and the
+    distance (inf-norm).
+
+    For a linear model, any convex combination (one LP, HiGHS): the affine dynamics carry the
+    combination of the branches' subtrees over exactly. For a nonlinear model only a single
+    realisation can be reused: the nearest one.
+
+    Parameters
+    ----------
+    model : Model
+        The tree stage's model.
+    realisations : numpy.ndarray, shape (r, nx)
+        The realisations ``d_j``.
+    d : numpy.ndarray
+        The realised disturbance ``x(1) - f(x(0), u(0))``.
+    """
+    Dm = np.asarray(realisations, float)
+    r = Dm.shape[0]
+    gaps = np.max(np.abs(Dm - d), axis=1)
+    j = int(np.argmin(gaps))
+    lam = np.zeros(r)
+    lam[j] = 1.0
+    if not model.is_linear or r == 1 or gaps[j] == 0.0:
+        return lam, float(gaps[j])
+    # variables (lam, s): min s  s.t. |D^T lam - d| <= s, sum lam = 1, lam >= 0
+    nx = Dm.shape[1]
+    one = np.ones((nx, 1))
+    A_ub = np.block([[Dm.T, -one], [-Dm.T, -one]])
+    b_ub = np.concatenate([d, -d])
+    res = linprog(np.r_[np.zeros(r), 1.0], A_ub=A_ub, b_ub=b_ub,
+                  A_eq=np.r_[np.ones(r), 0.0].reshape(1, -1), b_eq=[1.0],
+                  bounds=[(0, None)] * (r + 1), method="highs")
+    if res.status != 0 or res.x[-1] >= gaps[j]:
+        return lam, float(gaps[j])
+    lam = np.clip(np.asarray(res.x[:r], float), 0.0, None)
+    return lam / lam.sum(), float(np.max(np.abs(Dm.T @ (lam / lam.sum()) - d)))
+
+
+_JACOBIANS: dict[int, tuple[Transcription, ca.Function]] = {}
+
+
+def _jacobian(tr: Transcription) -> ca.Function | None:
+    """``w -> dg/dw`` when the constraints are affine in ``w`` (built once per transcription)."""
+    hit = _JACOBIANS.get(id(tr))
+    if hit is not None and hit[0] is tr:
+        return hit[1]
+    if not ca.is_linear(tr.g, tr.w):
+        return None
+    fun = ca.Function("mgmpc_jac_g", [tr.w, tr.p], [ca.jacobian(tr.g, tr.w)])
+    _JACOBIANS.clear()  # one transcription at a time is enough (the controller's)
+    _JACOBIANS[id(tr)] = (tr, fun)
+    return fun
+
+
+def repair(tr: Transcription, wc: np.ndarray, x0: np.ndarray, t: float, columns: np.ndarray
+           ) -> tuple[np.ndarray, float]:
+    """Change only ``wc[columns]`` so that the rows they enter hold at time ``t``.
+
+    Affine constraints only (linear models and projections): one LP (HiGHS) minimising the
+    largest violation ``s`` of those rows, then, if ``s`` is 0 up to 1e-9, one LP for the
+    smallest change (1-norm) with those rows satisfied. Returns the repaired vector and ``s``
+    (``inf`` when the constraints are not affine or the LP fails).
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP.
+    wc : numpy.ndarray
+        The vector to repair (the other entries are kept).
+    x0 : numpy.ndarray
+        The measured state (the parameter of the OCP).
+    t : float
+        Absolute time of the OCP.
+    columns : numpy.ndarray
+        Indices of ``w`` that may change.
+    """
+    jac = _jacobian(tr)
+    if jac is None:
+        return wc, float("inf")
+    from scipy import sparse  # local: only the tree fallback needs it
+
+    G = sparse.csc_matrix(jac(wc, x0).sparse())[:, columns]
+    rows = np.unique(G.nonzero()[0])
+    lbg, ubg = tr.bounds(t)
+    g0 = tr.constraints(wc, x0)[rows]
+    lo, hi = lbg[rows], ubg[rows]
+    Gr = sparse.csr_matrix(G[rows])
+    n = columns.size
+    up, dn = np.isfinite(hi), np.isfinite(lo)
+    # G d - s <= hi - g0 (finite hi), -G d - s <= g0 - lo (finite lo)
+    A = sparse.vstack([Gr[up], -Gr[dn]]).tocsr()
+    b = np.concatenate([hi[up] - g0[up], g0[dn] - lo[dn]])
+    col_s = sparse.csr_matrix(-np.ones((A.shape[0], 1)))
+    res = linprog(np.r_[np.zeros(n), 1.0], A_ub=sparse.hstack([A, col_s]), b_ub=b,
+                  bounds=[(None, None)] * n + [(0, None)], method="highs")
+    if res.status != 0:
+        return wc, float("inf")
+    s = float(max(res.x[-1], 0.0))
+    step = np.asarray(res.x[:n], float)
+    if s <= 1e-9:
+        # smallest change: variables (d, a) with |d| <= a, min sum a
+        eye = sparse.identity(n, format="csr")
+        A2 = sparse.vstack([sparse.hstack([A, sparse.csr_matrix((A.shape[0], n))]),
+                            sparse.hstack([eye, -eye]), sparse.hstack([-eye, -eye])])
+        b2 = np.concatenate([b, np.zeros(2 * n)])
+        res2 = linprog(np.r_[np.zeros(n), np.ones(n)], A_ub=A2, b_ub=b2,
+                       bounds=[(None, None)] * n + [(0, None)] * n, method="highs")
+        if res2.status == 0:
+            step = np.asarray(res2.x[:n], float)
+    out = wc.copy()
+    out[columns] += step
+    viol = np.maximum(np.maximum(lo - (g0 + Gr @ step), (g0 + Gr @ step) - hi), 0.0)
+    return out, float(viol.max(initial=0.0))
+
+
+def _rows_of(tr: Transcription, segments: list[int]) -> np.ndarray:
+    """Indices of the constraint rows owned by the given segments."""
+    keep = set(segments)
+    parts = [np.arange(b.start, b.start + b.size) for b in tr.blocks if b.segment in keep]
+    return np.concatenate(parts).astype(int) if parts else np.zeros(0, int)
+
+
+def _reroll(tr: Transcription, wc: np.ndarray, paths: list[list[int]]) -> np.ndarray:
+    """Recompute the states of each chain in ``paths`` from its parent with the inputs in ``wc``
+    (links and dynamics with their disturbances; exact-shift auxiliary inputs are kept)."""
+    segs = tr.graph.segments
+    trajs = [(X.copy(), U.copy()) for X, U in tr.unpack(wc)]
+    for path in paths:
+        for i in path:
+            s = segs[i]
+            X, U = trajs[i]
+            Xp, Up = trajs[s.parent]  # type: ignore[index]
+            if s.link == "project":
+                z, v = s.projection(Xp[:, -1], Up[:, -1])  # type: ignore[misc]
+                X[:, 0] = np.asarray(z, float).reshape(-1)
+                U[:, 0] = np.asarray(v, float).reshape(-1)
+            else:
+                X[:, 0] = segs[s.parent].model.f(Xp[:, -1], Up[:, -1]) + held_disturbance(s)  # type: ignore[index]
+            d = held_disturbance(s)
+            for k in range(s.steps):
+                X[:, k + 1] = s.model.f(X[:, k], U[:, k]) + d
+    return tr.pack(trajs, [wc[L.W] if L.W is not None else None for L in tr.layouts])
+
+
+def _segment_columns(tr: Transcription, path: list[int]) -> np.ndarray:
+    cols = []
+    for i in path:
+        L = tr.layouts[i]
+        cols += [L.X.ravel(), L.U.ravel()] + ([] if L.W is None else [L.W.ravel()])
+    return np.concatenate(cols).astype(int)
+
+
+def _tree_candidate(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], t1: float,
+                    tol: float, x_meas: np.ndarray | None, failures: list[str]
+                    ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray | None]]:
+    """The candidate for a scenario tree on the first stage (see docs/proof.md, "Scenario trees").
+
+    1. the realised disturbance ``x_meas - f(x(0), u(0))`` as a convex combination ``lam`` of the
+       realisations (linear models; the nearest one otherwise);
+    2. levels ``0 .. R-1`` of the new tree: the ``lam``-combination of the old subtrees below the
+       level-1 nodes (exact for affine dynamics and convex sets);
+    3. each new leaf and the later stages below it: the combination of the old leaves' chains
+       shifted by steps 1-3 of the proof, exact where the new leaf holds the realisation its old
+       leaf held; a *re-branched* leaf (the new tree branches where the old one held its
+       realisation) is repaired by :func:`repair` on that leaf and the chain below it.
+    """
+    g = tr.graph
+    segs = g.segments
+    root = segs[0]
+    R = int(root.meta["robust_horizon"])
+    Dm = np.asarray(root.meta["realisations"], float)
+    by_branch = {s.meta["branch"]: i for i, s in enumerate(segs) if s.stage == root.stage}
+    X0, U0 = trajs[0]
+    m = root.model
+    x_nom = m.f(X0[:, 0], U0[:, 0])
+    d_real = np.zeros(m.nx) if x_meas is None else np.asarray(x_meas, float) - x_nom
+    lam, gap = realised_combination(m, Dm, d_real)
+    active = [j for j in range(Dm.shape[0]) if lam[j] > 1e-12]
+    how = "convex combination" if m.is_linear else "single realisation"
+    if gap > tol:
+        failures.append(
+            f"scenario tree: the realised disturbance x(1) - f(x(0), u(0)) = "
+            f"{np.round(d_real, 6).tolist()} is no {how} of the realisations "
+            f"{np.round(Dm, 6).tolist()} (distance {gap:.3g}); the candidate's root state is "
+            f"the closest one, not the measured state, so no subtree of the solution covers it"
+        )
+    new: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    aux: list[np.ndarray | None] = [None] * len(segs)
+    for b, i in by_branch.items():
+        if len(b) < R:  # steps-0 node: one state, one input
+            src = [(float(lam[j]), trajs[by_branch[(j, *b)]]) for j in active]
+            new[i] = (_mix([(la, X[:, :1]) for la, (X, _) in src]),
+                      _mix([(la, U[:, :1]) for la, (_, U) in src]))
+    shifted: dict[int, tuple[list[int], dict[int, tuple[np.ndarray, np.ndarray]],
+                             dict[int, np.ndarray], list[str]]] = {}
+    for b, i in by_branch.items():
+        if len(b) == R and b[0] in active:
+            path = _chain_below(tr, i)
+            local: list[str] = []
+            nd, ax = _shift_path(tr, trajs, path, t1, tol, local)
+            shifted[i] = (path, nd, ax, local)
+    rebranched: dict[int, list[int]] = {}  # new level-(R-1) node -> its re-branched leaves
+    for b, i in by_branch.items():
+        if len(b) != R:
+            continue
+        path = _chain_below(tr, i)
+        olds = [by_branch[(j, *b[:-1])] for j in active]
+        for k, seg_i in enumerate(path):
+            parts = [(float(lam[j]), shifted[o][1][shifted[o][0][k]])
+                     for j, o in zip(active, olds, strict=True)]
+            new[seg_i] = (_mix([(la, XU[0]) for la, XU in parts]),
+                          _mix([(la, XU[1]) for la, XU in parts]))
+            axs = [(float(lam[j]), shifted[o][2].get(shifted[o][0][k]))
+                   for j, o in zip(active, olds, strict=True)]
+            if all(a is not None for _, a in axs):
+                aux[seg_i] = _mix([(la, a) for la, a in axs if a is not None])
+        held = {segs[o].meta["branch"][-1] for o in olds}
+        if held == {b[-1]}:
+            for o in olds:
+                failures.extend(shifted[o][3])
+        else:
+            rebranched.setdefault(by_branch[b[:-1]], []).append(i)
     full = [new.get(i, trajs[i]) for i in range(len(segs))]
+    wc = tr.pack(full, aux)
+    x0 = full[0][0][:, 0] if x_meas is None else np.asarray(x_meas, float)
+    for node, leaves in rebranched.items():
+        # first re-roll each re-branched leaf and the stages below it with the reused inputs,
+        # then (affine constraints) repair those leaves alone, keeping everything the proof's
+        # construction reused; if that is not enough, also the node's input and all its subtrees
+        wc = _reroll(tr, wc, [_chain_below(tr, leaf) for leaf in leaves])
+        rows = _rows_of(tr, [k for leaf in leaves for k in _chain_below(tr, leaf)])
+        viol = float(tr.violation(wc, x0, t1)[rows].max(initial=0.0))
+        wc_try = wc
+        if viol > tol:
+            viols = []
+            for leaf in leaves:
+                wc_try, v = repair(tr, wc_try, x0, t1, _segment_columns(tr, _chain_below(tr, leaf)))
+                viols.append(v)
+            viol = max(viols)
+        if viol > tol and np.isfinite(viol):
+            cols = np.concatenate([tr.layouts[node].U.ravel()]
+                                  + [_segment_columns(tr, _chain_below(tr, c))
+                                     for c in g.children(node)])
+            wc_try, viol = repair(tr, wc, x0, t1, cols)
+        wc = wc_try
+        if viol > tol:
+            names = ", ".join(f"'{segs[leaf].label}'" for leaf in leaves)
+            if not np.isfinite(viol):
+                viol = float(tr.violation(wc, x0, t1)[rows].max(initial=0.0))
+                worst = rows[int(np.argmax(tr.violation(wc, x0, t1)[rows]))]
+                why = (f"re-rolled with the reused inputs they violate their rows by {viol:.3g} "
+                       f"({tr.label(int(worst), t1)}), and the constraints are not affine "
+                       f"(nonlinear model or projection), so there is no repair LP")
+            else:
+                why = (
+                       f"no change of those leaves, of the input of the node '{segs[node].label}' "
+                       f"they hang from and of the stages below satisfies their rows; smallest "
+                       f"violation {viol:.3g}")
+            failures.append(
+                f"scenario tree, re-branched leaves {names}: the new tree branches at its last "
+                f"level where the old one held a single realisation, so the reused subtree is not "
+                f"robust there; {why}"
+            )
+    return tr.unpack(wc), [wc[L.W] if L.W is not None else None for L in tr.layouts]
+
+
+def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1e-7, *,
+                      x_meas: np.ndarray | None = None) -> ShiftedCandidate:
+    """Build the candidate for the OCP at ``t + dt`` from the solution ``w`` at ``t``.
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP (the same one is used at every time).
+    w : numpy.ndarray
+        Solution at time ``t``.
+    t : float
+        Absolute time of that solution.
+    tol : float
+        Residual below which a lift or terminal step counts as exact.
+    x_meas : numpy.ndarray, optional
+        The measured state at ``t + dt``. A scenario tree on the first stage uses it to select
+        (or, for linear models, combine) the realised branch; without it the plant is assumed
+        nominal (``x_meas = f(x(0), u(0))``). Chains do not need it.
+    """
+    g = tr.graph
+    segs = g.segments
+    trajs = tr.unpack(w)
+    failures: list[str] = []
+    dt0 = segs[0].dt
+    if any(abs(s.dt - dt0) > 1e-12 for s in segs):
+        failures.append("stages have different sampling times: shifting by one step of stage 1 is "
+                        "not one step of the later stages, so the candidate is only approximate")
+    t1 = t + dt0
+    why_not = None if g.is_path else _tree_supported(tr)
+    if g.is_path or why_not is not None:
+        if why_not is not None:
+            failures.append(f"the prediction graph branches and the candidate for scenario trees "
+                            f"does not apply ({why_not}); the candidate reuses the first branch only")
+        new, aux_d = _shift_path(tr, trajs, g.path_to_leaf(), t1, tol, failures)
+        full = [new.get(i, trajs[i]) for i in range(len(segs))]
+        aux: list[np.ndarray | None] = [aux_d.get(i) for i in range(len(segs))]
+    else:
+        full, aux = _tree_candidate(tr, trajs, t1, tol, x_meas, failures)
     wc = tr.pack(full, aux)
     X0, U0 = trajs[0]
     # nominal plant successor: x(1) of the first segment, or f(x(0), u(0)) when the first segment

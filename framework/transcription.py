@@ -146,7 +146,10 @@ class Transcription:
                              names_x + names_u)
                     if s.exact_shift:
                         Wv = w[self.layouts[i].W]  # type: ignore[index]
-                        xs = p_seg.model.f(Xp[:, -1], Up[:, -1])
+                        # the finer model's successor of the switch state: along a scenario-tree
+                        # leaf the realisation is held, so it carries the leaf's disturbance like
+                        # every other step of the leaf (zero for an undisturbed parent)
+                        xs = p_seg.model.f(Xp[:, -1], Up[:, -1]) + self._dist(p_seg, p_seg.steps)
                         z1, v1 = s.projection(xs, Wv)  # type: ignore[misc]
                         self._eq(ca.vertcat(X[:, 1] - z1, U[:, 1] - v1), "exact-shift", i, 1,
                                  names_x + names_u)
