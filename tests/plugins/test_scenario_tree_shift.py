@@ -1,0 +1,218 @@
+"""Scenario trees (issue 14): the leaf -> coarse link carries the leaf's disturbance, and the
+shifted candidate for trees (realised branch, subtree reuse, re-branched last level)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import mgmpc.controller as controller_module
+from mgmpc import Box, Controller, Problem, QuadraticCost, Stage
+from mgmpc.build import BuiltProblem, load
+from mgmpc.model import Model
+from mgmpc.plugins.backends.casadi_nlp import CasadiBackend
+from mgmpc.plugins.schemes.scenario_tree import ScenarioTreeScheme
+from mgmpc.shift import realised_combination, repair, shifted_candidate
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+FEAS = 1e-6
+
+
+@pytest.fixture(scope="module")
+def solved() -> tuple[BuiltProblem, Controller, Any, np.ndarray]:
+    built = load(EXAMPLES / "robot_scenario.toml")
+    ctrl = built.controller()
+    r = ctrl.step(built.x0, 0.0)
+    assert r.success
+    x_nom = ctrl.graph.root.model.f(built.x0, r.u)
+    return built, ctrl, r, x_nom
+
+
+def _realisations(ctrl: Controller) -> np.ndarray:
+    return np.asarray(ctrl.graph.root.meta["realisations"], float)
+
+
+# ---------------------------------------------------------------- (a) the leaf's disturbance
+def test_exact_shift_rows_carry_the_leaf_disturbance(
+        solved: tuple[BuiltProblem, Controller, Any, np.ndarray]) -> None:
+    """Along a leaf the realisation is held, so the successor of its switch state that the
+    exact-shift rows project is ``f(x(N), u(N)) + d``; evaluated at an arbitrary ``w``."""
+    _, ctrl, _, _ = solved
+    tr, g = ctrl.transcription, ctrl.graph
+    w = np.random.default_rng(0).normal(size=tr.nw)
+    gv = tr.constraints(w, np.zeros(4))
+    trajs = tr.unpack(w)
+    checked = 0
+    for b in tr.blocks:
+        seg = g.segments[b.segment]
+        if b.kind != "exact-shift" or seg.link != "project":
+            continue
+        leaf = g.segments[seg.parent]  # type: ignore[index]
+        (Xp, Up), (X, U) = trajs[seg.parent], trajs[b.segment]  # type: ignore[index]
+        xs = leaf.model.f(Xp[:, -1], Up[:, -1]) + leaf.disturbance
+        z1, v1 = seg.projection(xs, w[tr.layouts[b.segment].W])  # type: ignore[misc]
+        expected = np.concatenate([X[:, 1] - z1, U[:, 1] - v1])
+        np.testing.assert_allclose(gv[b.start:b.start + b.size], expected, atol=1e-12)
+        checked += int(np.any(leaf.disturbance != 0))
+    assert checked == 6  # the six leaves whose last realisation is not the zero one
+
+
+def test_switch_input_absorbs_the_leaf_disturbance(
+        solved: tuple[BuiltProblem, Controller, Any, np.ndarray]) -> None:
+    """In the solved OCP the detailed successor of every leaf's switch state, with the leaf's
+    disturbance, projects onto the coarse copy's second node."""
+    _, ctrl, r, _ = solved
+    tr, g = ctrl.transcription, ctrl.graph
+    trajs = tr.unpack(r.w)
+    for i, seg in enumerate(g.segments):
+        if seg.link == "project" and seg.exact_shift:
+            leaf = g.segments[seg.parent]  # type: ignore[index]
+            Xp, Up = trajs[seg.parent]  # type: ignore[index]
+            vx_next = leaf.model.f(Xp[:, -1], Up[:, -1])[[1, 3]] + leaf.disturbance[[1, 3]]
+            np.testing.assert_allclose(trajs[i][1][:, 1], vx_next, atol=FEAS)
+
+
+# ---------------------------------------------------------------- (b) the candidate for trees
+@pytest.mark.parametrize("lam", [[1, 0, 0], [0, 1, 0], [0, 0, 1], [0.5, 0.5, 0], [0, 0.3, 0.7]])
+def test_candidate_is_feasible_inside_the_hull_of_the_realisations(
+        solved: tuple[BuiltProblem, Controller, Any, np.ndarray], lam: list[float]) -> None:
+    _, ctrl, r, x_nom = solved
+    tr = ctrl.transcription
+    x1 = x_nom + np.asarray(lam) @ _realisations(ctrl)
+    cand = shifted_candidate(tr, r.w, 0.0, x_meas=x1)
+    assert cand.failures == []
+    assert float(tr.violation(cand.w, x1, 0.5).max()) <= FEAS
+
+
+def test_candidate_reuses_the_subtree_of_the_realised_branch(
+        solved: tuple[BuiltProblem, Controller, Any, np.ndarray]) -> None:
+    _, ctrl, r, x_nom = solved
+    tr, g = ctrl.transcription, ctrl.graph
+    D = _realisations(ctrl)
+    by_branch = {s.meta["branch"]: i for i, s in enumerate(g.segments) if s.stage == 0}
+    old, new = tr.unpack(r.w), tr.unpack(shifted_candidate(tr, r.w, 0.0, x_meas=x_nom + D[1]).w)
+    # the new root is the old node of branch 1: its state is the measurement, its input is reused
+    np.testing.assert_allclose(new[0][0][:, 0], x_nom + D[1], atol=1e-7)
+    np.testing.assert_allclose(new[0][1][:, 0], old[by_branch[(1,)]][1][:, 0], atol=1e-12)
+    for k in range(3):  # the new level-1 nodes are the old level-2 nodes below branch 1
+        np.testing.assert_allclose(new[by_branch[(k,)]][0][:, 0], old[by_branch[(1, k)]][0][:, 0],
+                                   atol=1e-12)
+
+
+def test_candidate_outside_the_hull_says_why(
+        solved: tuple[BuiltProblem, Controller, Any, np.ndarray]) -> None:
+    _, ctrl, r, x_nom = solved
+    tr = ctrl.transcription
+    x1 = x_nom + 1.2 * _realisations(ctrl)[1]
+    cand = shifted_candidate(tr, r.w, 0.0, x_meas=x1)
+    assert len(cand.failures) == 1
+    assert "is no convex combination of the realisations" in cand.failures[0]
+    assert "distance 0.01" in cand.failures[0]
+    assert float(tr.violation(cand.w, x1, 0.5).max()) == pytest.approx(0.01, abs=1e-6)
+
+
+def test_candidate_without_a_measurement_assumes_the_nominal_plant(
+        solved: tuple[BuiltProblem, Controller, Any, np.ndarray]) -> None:
+    _, ctrl, r, x_nom = solved
+    cand = shifted_candidate(ctrl.transcription, r.w, 0.0)
+    assert cand.failures == []
+    np.testing.assert_allclose(cand.x_next, x_nom, atol=1e-8)
+    assert float(ctrl.transcription.violation(cand.w, x_nom, 0.5).max()) <= FEAS
+
+
+def test_realised_combination() -> None:
+    lin = load(EXAMPLES / "robot_scenario.toml").problem.first_model
+    D = np.array([[0, 0, 0, 0], [0, 0.05, 0, 0.05], [0, -0.05, 0, -0.05]], float)
+    lam, gap = realised_combination(lin, D, 0.25 * D[1] + 0.75 * D[2])
+    assert gap <= 1e-12
+    np.testing.assert_allclose(lam @ D, 0.25 * D[1] + 0.75 * D[2], atol=1e-12)
+    assert np.all(lam >= 0) and lam.sum() == pytest.approx(1.0)
+    lam, gap = realised_combination(lin, D, np.array([0, 0.06, 0, 0.06]))
+    assert gap == pytest.approx(0.01)
+    pend = _pendulum()
+    lam, gap = realised_combination(pend, np.array([[0, 0.02], [0, -0.02]]), np.array([0, 0.01]))
+    np.testing.assert_allclose(lam, [1, 0])  # nonlinear: the nearest realisation only
+    assert gap == pytest.approx(0.01)
+
+
+def _pendulum() -> Model:
+    return Model("pendulum", ("th", "om"), ("tau",), 0.1,
+                 lambda x, u: ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * (-ca.sin(x[0]) + u[0])),
+                 state_set=Box([-1, -2], [1, 2]), input_set=Box([-1], [1]))
+
+
+@pytest.mark.parametrize("robust_horizon", [1, 2])
+def test_nonlinear_tree_candidate(robust_horizon: int) -> None:
+    pend = _pendulum()
+    sch = ScenarioTreeScheme([{"om": 0.02}, {"om": -0.02}], robust_horizon=robust_horizon)
+    ctrl = Controller(Problem([Stage(pend, 8, QuadraticCost.build(2, 1, [1, 1], [0.1]),
+                                     scheme=sch)]), CasadiBackend)
+    x = np.array([0.5, 0.0])
+    r = ctrl.step(x, 0.0)
+    tr = ctrl.transcription
+    x1 = pend.f(x, r.u) + np.array([0.0, -0.02])  # the second realisation
+    cand = shifted_candidate(tr, r.w, 0.0, x_meas=x1)
+    assert cand.failures == []  # re-branched leaves re-rolled with the reused inputs
+    assert float(tr.violation(cand.w, x1, 0.1).max()) <= FEAS
+    x_mid = pend.f(x, r.u)  # between the two realisations: no single one covers it
+    cand = shifted_candidate(tr, r.w, 0.0, x_meas=x_mid)
+    assert "is none of the realisations" in cand.failures[0]
+    wc, s = repair(tr, cand.w, x_mid, 0.1, np.arange(tr.nw))
+    assert s == float("inf") and wc is cand.w  # constraints not affine: no repair LP
+
+
+# ---------------------------------------------------------------- closed loop, one failure
+def _fail_once_at(monkeypatch: pytest.MonkeyPatch, ctrl: Controller, t_fail: float,
+                  pass_x: bool) -> None:
+    """The back end fails (warm and cold) at ``t_fail`` only; with ``pass_x`` the controller's
+    fallback gets the measured state as ``x_meas``."""
+    real = ctrl.backend.solve
+    seen: dict[str, np.ndarray] = {}
+
+    def flaky(x, t, w0=None, lam=None):  # noqa: ANN001, ANN202
+        seen["x"] = np.asarray(x, float)
+        res = real(x, t, w0, lam)
+        if abs(t - t_fail) < 1e-9:
+            res.success, res.status = False, "Maximum_Iterations_Exceeded"
+        return res
+
+    monkeypatch.setattr(ctrl.backend, "solve", flaky)
+    if pass_x:
+        monkeypatch.setattr(controller_module, "shifted_candidate",
+                            lambda tr, w, t, **kw: shifted_candidate(
+                                tr, w, t, **{"x_meas": seen["x"], **kw}))
+
+
+@pytest.mark.parametrize(("scale", "pass_x"), [(None, False), (1, True), (0.5, True)])
+def test_one_solver_failure_mid_run_falls_back(monkeypatch: pytest.MonkeyPatch,
+                                               scale: float | None, pass_x: bool) -> None:
+    """The plant's disturbance: none, realisation 1 at every step, or half of it."""
+    built = load(EXAMPLES / "robot_scenario.toml")
+    ctrl = built.controller()
+    _fail_once_at(monkeypatch, ctrl, 3.0, pass_x)
+    d = None if scale is None else scale * _realisations(ctrl)[1]
+    from mgmpc.simulation import simulate
+
+    out = simulate(ctrl, built.x0, 12, disturbance=None if d is None else (lambda k, x: d))
+    assert out.failure is None
+    assert [s["k"] for s in out.steps if s["fallback"]] == [6]
+    assert out.steps[6]["status"].startswith("fallback: shifted candidate")
+    assert all(s["success"] for k, s in enumerate(out.steps) if k != 6)
+    assert max(out.constraint_violations().values()) <= FEAS
+
+
+def test_one_solver_failure_outside_the_hull_stops_with_the_reason(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    built = load(EXAMPLES / "robot_scenario.toml")
+    ctrl = built.controller()
+    _fail_once_at(monkeypatch, ctrl, 3.0, True)
+    d = 1.2 * _realisations(ctrl)[1]
+    from mgmpc.simulation import simulate
+
+    out = simulate(ctrl, built.x0, 12, disturbance=lambda k, x: d, on_infeasible="stop")
+    assert out.failure is not None and out.failure["k"] == 6
+    assert "shifted candidate" in out.failure["message"]
