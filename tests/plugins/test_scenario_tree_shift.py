@@ -216,3 +216,22 @@ def test_one_solver_failure_outside_the_hull_stops_with_the_reason(
     out = simulate(ctrl, built.x0, 12, disturbance=lambda k, x: d, on_infeasible="stop")
     assert out.failure is not None and out.failure["k"] == 6
     assert "shifted candidate" in out.failure["message"]
+
+
+def test_tree_on_a_later_stage_reuses_the_first_branch_and_says_so() -> None:
+    from mgmpc import Transition
+    from mgmpc.plugins.robot.models import coarse_model, detailed_model
+    from mgmpc.plugins.robot.projection import RobotProjection
+
+    fine, coarse = detailed_model(), coarse_model()
+    proj = RobotProjection.create(RobotProjection.Params(), fine, coarse)
+    tree = ScenarioTreeScheme([{"px": 0.01}, {"px": -0.01}])
+    stages = [Stage(fine, 3, QuadraticCost.build(4, 2, [1, 0, 1, 0], [0.1, 0.1]),
+                    state_set=Box([0, -3, -1, -3], [30, 3, 1, 3]), input_set=Box([-3, -3], [3, 3])),
+              Stage(coarse, 4, QuadraticCost.build(2, 2, [1, 1], [1, 1]), scheme=tree,
+                    state_set=Box([0, -1], [30, 1]), input_set=Box([-1.5, -1.5], [1.5, 1.5]))]
+    ctrl = Controller(Problem(stages, [Transition(proj)]), CasadiBackend)
+    r = ctrl.step(np.zeros(4), 0.0)
+    cand = shifted_candidate(ctrl.transcription, r.w, 0.0, x_meas=fine.f(np.zeros(4), r.u))
+    assert any("the tree does not start at the first stage" in f and "first branch only" in f
+               for f in cand.failures)
