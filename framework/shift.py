@@ -507,13 +507,15 @@ def _tree_candidate(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]
     d_real = np.zeros(m.nx) if x_meas is None else np.asarray(x_meas, float) - x_nom
     lam, gap = realised_combination(m, Dm, d_real)
     active = [j for j in range(Dm.shape[0]) if lam[j] > 1e-12]
-    how = "convex combination" if m.is_linear else "single realisation"
+    how = ("is no convex combination of the realisations" if m.is_linear else
+           "is none of the realisations (for a nonlinear model only one realisation's subtree "
+           "carries over)")
     if gap > tol:
         failures.append(
             f"scenario tree: the realised disturbance x(1) - f(x(0), u(0)) = "
-            f"{np.round(d_real, 6).tolist()} is no {how} of the realisations "
-            f"{np.round(Dm, 6).tolist()} (distance {gap:.3g}); the candidate's root state is "
-            f"the closest one, not the measured state, so no subtree of the solution covers it"
+            f"{np.round(d_real, 6).tolist()} {how} {np.round(Dm, 6).tolist()} (distance "
+            f"{gap:.3g}); the candidate's root state is the closest one, not the measured state, "
+            f"so no subtree of the solution covers it"
         )
     new: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     aux: list[np.ndarray | None] = [None] * len(segs)
