@@ -22,6 +22,8 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import linprog
 
+from mgmpc._arrays import as_vector
+from mgmpc.errors import ConfigError
 from mgmpc.graph import Segment
 from mgmpc.model import Model
 from mgmpc.projection import LinearProjection, Projection
@@ -618,6 +620,15 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
     """
     g = tr.graph
     segs = g.segments
+    if x_meas is not None:
+        m0 = segs[0].model
+        x_meas = as_vector(x_meas, m0.nx, f"shifted_candidate: x_meas (the measured state "
+                                          f"{list(m0.states)} at t + dt)")
+        if not np.all(np.isfinite(x_meas)):
+            raise ConfigError(
+                f"shifted_candidate: x_meas must be finite, found {x_meas.tolist()}; pass the "
+                f"measured state {list(m0.states)} at t + dt, or None for a nominal plant."
+            )
     trajs = tr.unpack(w)
     failures: list[str] = []
     dt0 = segs[0].dt

@@ -13,6 +13,7 @@ import pytest
 import mgmpc.controller as controller_module
 from mgmpc import Box, Controller, Problem, QuadraticCost, Stage
 from mgmpc.build import BuiltProblem, load
+from mgmpc.errors import ConfigError, DimensionError
 from mgmpc.model import Model
 from mgmpc.plugins.backends.casadi_nlp import CasadiBackend
 from mgmpc.plugins.schemes.scenario_tree import ScenarioTreeScheme
@@ -235,3 +236,16 @@ def test_tree_on_a_later_stage_reuses_the_first_branch_and_says_so() -> None:
     cand = shifted_candidate(ctrl.transcription, r.w, 0.0, x_meas=fine.f(np.zeros(4), r.u))
     assert any("the tree does not start at the first stage" in f and "first branch only" in f
                for f in cand.failures)
+
+
+@pytest.mark.parametrize(("x_meas", "error", "match"), [
+    ([0.0, 3.0, 0.0], DimensionError, "expected a vector of length 4 but found shape \\(3,\\)"),
+    ([0.0, np.nan, 0.0, 0.0], ConfigError, "x_meas must be finite"),
+    ([0.0, np.inf, 0.0, 0.0], ConfigError, "x_meas must be finite"),
+])
+def test_bad_measured_state_is_refused(solved: tuple[BuiltProblem, Controller, Any, np.ndarray],
+                                       x_meas: list[float], error: type[Exception],
+                                       match: str) -> None:
+    _, ctrl, r, _ = solved
+    with pytest.raises(error, match=match):
+        shifted_candidate(ctrl.transcription, r.w, 0.0, x_meas=np.array(x_meas))
