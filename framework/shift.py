@@ -369,17 +369,16 @@ def realised_combination(model: Model, realisations: np.ndarray, d: np.ndarray
     return lam / lam.sum(), float(np.max(np.abs(Dm.T @ (lam / lam.sum()) - d)))
 
 
-_JACOBIANS: dict[int, tuple[Transcription, ca.Function]] = {}
+_JACOBIANS: dict[int, tuple[Transcription, ca.Function | None]] = {}
 
 
 def _jacobian(tr: Transcription) -> ca.Function | None:
-    """``w -> dg/dw`` when the constraints are affine in ``w`` (built once per transcription)."""
+    """``w -> dg/dw`` when the constraints are affine in ``w``, else None (once per transcription)."""
     hit = _JACOBIANS.get(id(tr))
     if hit is not None and hit[0] is tr:
         return hit[1]
-    if not ca.is_linear(tr.g, tr.w):
-        return None
-    fun = ca.Function("mgmpc_jac_g", [tr.w, tr.p], [ca.jacobian(tr.g, tr.w)])
+    fun = (ca.Function("mgmpc_jac_g", [tr.w, tr.p], [ca.jacobian(tr.g, tr.w)])
+           if ca.is_linear(tr.g, tr.w) else None)
     _JACOBIANS.clear()  # one transcription at a time is enough (the controller's)
     _JACOBIANS[id(tr)] = (tr, fun)
     return fun
@@ -391,8 +390,9 @@ def repair(tr: Transcription, wc: np.ndarray, x0: np.ndarray, t: float, columns:
 
     Affine constraints only (linear models and projections): one LP (HiGHS) minimising the
     largest violation ``s`` of those rows, then, if ``s`` is 0 up to 1e-9, one LP for the
-    smallest change (1-norm) with those rows satisfied. Returns the repaired vector and ``s``
-    (``inf`` when the constraints are not affine or the LP fails).
+    smallest change (1-norm) with those rows satisfied. Returns the repaired vector and the
+    largest violation of those rows after the change (``inf``, and ``wc`` unchanged, when the
+    constraints are not affine or the LP fails).
 
     Parameters
     ----------
