@@ -296,8 +296,13 @@ class Controller:
             cand_reason = "no previous solution to shift (first step)"
             if not first and self._t_prev is not None:
                 try:
-                    cand = shifted_candidate(self.transcription, w_prev, self._t_prev)  # type: ignore[arg-type]
+                    cand = shifted_candidate(self.transcription, w_prev,  # type: ignore[arg-type]
+                                             self._t_prev, x_meas=x)
                     check = check_solution(self.transcription, cand.w, x, t, self.feas_tol)
+                    if not check.ok and cand.failures:
+                        check = SolutionCheck(False, check.max_violation, check.max_scaled,
+                                              check.worst_row, check.reason + " (its construction: "
+                                              + "; ".join(cand.failures) + ")")
                 except (ValueError, ArithmeticError, RuntimeError) as exc:
                     check = SolutionCheck(False, math.inf, math.inf, -1,
                                           f"its construction failed ({type(exc).__name__}: {exc})")

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from mgmpc.controller import Controller, StepResult
-from mgmpc.errors import ConfigError, InfeasibleError
+from mgmpc.errors import ConfigError, ControlStepError
 from mgmpc.sets import TimeVaryingSet
 from mgmpc.transcription import row_name
 
@@ -201,9 +201,10 @@ def simulate(
     on_step : callable, optional
         Called after every step (progress bars).
     on_infeasible : {"raise", "stop"}
-        What to do when an OCP after the first cannot be solved and no fallback exists: raise the
-        :class:`~mgmpc.errors.InfeasibleError`, or stop and return the steps done so far with
-        :attr:`Result.failure` set. An infeasible *first* OCP always raises.
+        What to do when a step after the first yields no input the controller stands behind (a
+        :class:`~mgmpc.errors.ControlStepError`: infeasible OCP, failed solvers, an input outside
+        U): raise it, or stop and return the steps done so far with :attr:`Result.failure` set
+        (its ``error`` names the kind). A failed *first* step always raises.
     """
     if not isinstance(steps, (int, np.integer)) or steps < 1:
         raise ConfigError(f"simulate: steps must be an integer >= 1, found {steps!r}.")
@@ -222,10 +223,11 @@ def simulate(
         t = t0 + k * dt
         try:
             r = controller.step(X[:, k], t)
-        except InfeasibleError as exc:
+        except ControlStepError as exc:
             if k == 0 or on_infeasible == "raise":
                 raise
-            failure = {"k": k, "t": t, "x": X[:, k].tolist(), "message": str(exc)}
+            failure = {"k": k, "t": t, "x": X[:, k].tolist(), "message": str(exc),
+                       "error": type(exc).__name__}
             X, U = X[:, : k + 1], U[:, :k]
             break
         U[:, k] = r.u
@@ -235,6 +237,7 @@ def simulate(
         X[:, k + 1] = xn
         records.append({
             "k": k, "t": t, "status": r.status, "success": r.success, "fallback": r.fallback,
+            "outcome": r.outcome, "rejected": r.rejected, "max_violation": r.max_violation,
             "solve_time_s": r.solve_time_s, "wall_time_s": r.wall_time_s,
             "iterations": r.iterations, "objective": r.objective,
         })

@@ -217,6 +217,7 @@ def test_one_solver_failure_outside_the_hull_stops_with_the_reason(
     out = simulate(ctrl, built.x0, 12, disturbance=lambda k, x: d, on_infeasible="stop")
     assert out.failure is not None and out.failure["k"] == 6
     assert "shifted candidate" in out.failure["message"]
+    assert "no convex combination of the realisations" in out.failure["message"]
 
 
 def test_tree_on_a_later_stage_reuses_the_first_branch_and_says_so() -> None:
