@@ -131,6 +131,8 @@ class Controller:
         self._u_idx = self.transcription.layouts[0].U[:, 0]
         self._x_idx = self.transcription.layouts[0].X[:, 0]
         self._K = None if root.initial_tube is None else np.asarray(root.initial_tube.K, float)
+        Hu, hu = problem.stages[0].input_set.finite_rows()
+        self._U_rows = (Hu, hu, feas_tol * max(1.0, float(np.max(np.abs(hu), initial=1.0))))
 
     def reset(self) -> None:
         """Forget every warm start, the back end's own included: the next step behaves exactly as
@@ -333,12 +335,12 @@ class Controller:
 
     def _check_input(self, u: np.ndarray, x: np.ndarray, t: float) -> None:
         """Raise :class:`InputLimitError` unless ``u`` is finite and inside the plant's U."""
-        stage = self.problem.stages[0]
-        U = stage.input_set
-        viol = U.violation(u) if np.all(np.isfinite(u)) else math.inf
-        if viol <= self.feas_tol * max(1.0, float(np.max(np.abs(U.h[np.isfinite(U.h)]),
-                                                          initial=1.0))):
+        H, h, tol = self._U_rows
+        viol = float(np.max(H @ u - h, initial=0.0))
+        if viol <= tol:  # NaN compares False: refused below
             return
+        stage = self.problem.stages[0]
+        viol = viol if np.all(np.isfinite(u)) else math.inf
         names = stage.model.inputs
         why = ("the tube's ancillary law u = v + K (x - z) left U: the measured state is outside "
                "the tube around the nominal one, e.g. a disturbance larger than the scheme's D"

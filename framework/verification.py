@@ -69,14 +69,21 @@ def row_violations(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray
     tuple of numpy.ndarray
         ``(violation, scaled violation)``, both ``>= 0``.
     """
-    with np.errstate(invalid="ignore"):
-        below = lbg - g
-        above = g - ubg
-        viol = np.maximum(np.maximum(below, above), 0.0)
-        bound = np.where(above >= below, ubg, lbg)
-    viol = np.where(np.isnan(g), np.inf, np.nan_to_num(viol, nan=0.0))
-    scale = np.maximum(1.0, np.abs(np.where(np.isfinite(bound), bound, 0.0)))
-    return viol, viol / scale
+    if not np.isfinite(g).all():  # slow path: NaN rows are violated by inf
+        with np.errstate(invalid="ignore"):
+            viol = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+        viol = np.where(np.isnan(g), np.inf, np.nan_to_num(viol, nan=0.0))
+    else:
+        viol = np.maximum(lbg - g, g - ubg)  # finite g: no inf - inf
+        np.maximum(viol, 0.0, out=viol)
+    scaled = viol.copy()
+    pos = np.flatnonzero(viol > 0.0)
+    if pos.size:  # scale by the violated bound (few rows: the hot path stays cheap)
+        gp = g[pos]
+        bound = np.where(gp > ubg[pos], ubg[pos], lbg[pos])
+        bound = np.where(np.isfinite(bound), np.abs(bound), 0.0)
+        scaled[pos] = viol[pos] / np.maximum(1.0, bound)
+    return viol, scaled
 
 
 def check_solution(tr: Transcription, w: np.ndarray, x0: np.ndarray, t: float, tol: float,
