@@ -4,7 +4,8 @@ representative times."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,15 +23,108 @@ from mgmpc.proofs.verdict import Status, Verdict
 from mgmpc.sets import Polytope, TimeVaryingSet
 
 __all__ = ["CheckContext", "ObligationRun", "Link", "links", "chain_links", "feasibility_lp",
-           "argmax", "product", "signature_times", "finite_rows", "DEFAULT_EXAMPLES",
-           "DEFAULT_SEED", "TOL"]
+           "argmax", "product", "signature_times", "finite_rows", "located", "link_sets",
+           "Tolerances",
+           "TOLERANCES", "DEFAULT_EXAMPLES", "DEFAULT_SEED", "TOL"]
 
 #: Default number of sampled examples per sampled obligation.
 DEFAULT_EXAMPLES = 40
 #: Default seed of the sampled obligations.
 DEFAULT_SEED = 0
-#: Residual below which an LP certificate counts as exact.
-TOL = 1e-7
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """The one tolerance table of the checker; every obligation reads its tolerances here.
+
+    Parameters
+    ----------
+    feasibility : float
+        Largest constraint violation of an OCP point (a solver's solution, the proof's shifted
+        candidate, a re-solve) that still counts as feasible.
+    equality : float
+        Largest mismatch of an equality that holds by construction (a coarse successor inside its
+        set, equal sampling times, a point inside a set before it is used).
+    lp : float
+        Largest residual (or excess of a support function) of an LP certificate that still counts
+        as exact: every "exact" verdict holds up to this absolute amount.
+    """
+
+    feasibility: float = 1e-6
+    equality: float = 1e-9
+    lp: float = 1e-7
+
+
+#: The default tolerance table.
+TOLERANCES = Tolerances()
+#: Residual below which an LP certificate counts as exact (``TOLERANCES.lp``).
+TOL = TOLERANCES.lp
+
+
+class _Falsified(Exception):  # noqa: N818 (private signal, not an error)
+    """Private: carries a counterexample out of a hypothesis test function of a sampled check.
+
+    Only this type is caught around ``@given`` functions; any other exception (an
+    ``AssertionError`` in a model, a :class:`~mgmpc.errors.CheckError`) propagates and becomes
+    the obligation's ``error`` verdict, never a pass.
+    """
+
+
+def _unbounded(sets: dict[str, Any]) -> list[str]:
+    """The names of the sets in ``sets`` that are unbounded (a time-varying set: its base)."""
+    out = []
+    for name, S in sets.items():
+        P = S.base if isinstance(S, TimeVaryingSet) else S
+        try:
+            if isinstance(P, Polytope) and not P.is_bounded():
+                out.append(name)
+        except Exception:  # noqa: S112 (a set that cannot even be tested is named elsewhere)
+            continue
+    return out
+
+
+@contextmanager
+def located(where: str, sets: dict[str, Any] | None = None) -> Iterator[None]:
+    """Label the exceptions raised inside with ``where`` (the innermost label wins).
+
+    The runner names that place (obligation, transition or stage, set) in the ``error`` verdict
+    of an unexpected exception.
+
+    Parameters
+    ----------
+    where : str
+        E.g. ``"transition 1: vertices of Z x V (stage 2's state and input sets)"``.
+    sets : dict, optional
+        Named sets used there (``{"stage 2 ('coarse') input set V": V}``); on an exception the
+        unbounded ones are named in the label.
+
+    Yields
+    ------
+    None
+    """
+    try:
+        yield
+    except _Falsified:
+        raise
+    except Exception as exc:
+        if not hasattr(exc, "_mgmpc_where"):
+            bad = _unbounded(sets or {})
+            exc._mgmpc_where = where + (  # type: ignore[attr-defined]
+                f" [unbounded: {', '.join(bad)}]" if bad else "")
+        raise
+
+
+def link_sets(lk: Link) -> dict[str, Any]:
+    """The named state and input sets of a transition's two stages (for :func:`located`)."""
+    out: dict[str, Any] = {}
+    for seg, (xs, us) in ((lk.parent, ("X", "U")), (lk.child, ("Z", "V"))):
+        nm = f"stage {seg.stage + 1} ('{seg.label}')"
+        out[f"{nm} state set {xs}"] = seg.state_set
+        out[f"{nm} input set {us}"] = seg.input_set
+        for key, sym in (("original_state_set", xs), ("original_input_set", us)):
+            if key in seg.meta:
+                out[f"{nm} declared {'state' if sym in 'XZ' else 'input'} set {sym}"] = seg.meta[key]
+    return out
 
 Progress = Callable[[str, int, int], None]
 
@@ -60,7 +154,13 @@ class CheckContext:
     progress : callable, optional
         ``progress(obligation, done, total)`` while sampling.
     disturbance : callable, optional
-        The file's plant disturbance ``d(k, x)`` (used only with a robust first stage).
+        The file's plant disturbance ``d(k, x)`` (added to the plant's successor in the closed
+        loop).
+    disturbance_set : Polytope, optional
+        The set the file's plant disturbance is drawn from (``[simulation].disturbance``: a box),
+        compared with the first stage's ``D`` by ``tube-feasible``.
+    tol : Tolerances
+        The tolerance table (feasibility, equality, LP) of every obligation.
     """
 
     problem: Problem
@@ -73,7 +173,8 @@ class CheckContext:
     seed: int = DEFAULT_SEED
     progress: Progress | None = None
     disturbance: Callable[[int, np.ndarray], np.ndarray] | None = None
-    feas_tol: float = 1e-6
+    disturbance_set: Polytope | None = None
+    tol: Tolerances = TOLERANCES
     _controller: Controller | None = field(default=None, repr=False)
 
     @classmethod
@@ -95,7 +196,12 @@ class CheckContext:
         return cls(problem=built.problem, backend=built.backend,
                    backend_options=dict(built.backend_options), x0=np.asarray(built.x0, float),
                    t0=float(sim.t0), sim_steps=int(sim.steps), disturbance=built.disturbance(),
-                   **kw)
+                   disturbance_set=_disturbance_box(built), **kw)
+
+    @property
+    def feas_tol(self) -> float:
+        """The feasibility tolerance of the table (``tol.feasibility``)."""
+        return self.tol.feasibility
 
     @property
     def graph(self) -> PredictionGraph:
@@ -137,6 +243,18 @@ class CheckContext:
             self.progress(name, done, total)
 
 
+def _disturbance_box(built: BuiltProblem) -> Polytope | None:
+    """The box ``[-half, half]`` of the file's ``[simulation].disturbance``, or None."""
+    from mgmpc.sets import Box
+
+    d = built.spec.simulation.disturbance
+    if d is None:
+        return None
+    names = built.problem.first_model.states
+    half = np.array([float(d.states.get(n, 0.0)) for n in names])
+    return Box(-half, half)
+
+
 class ObligationRun:
     """One run of an obligation's check: its name, its reference in the paper and when it started.
 
@@ -169,9 +287,18 @@ class ObligationRun:
         """The obligation is violated, with plain numbers in ``counterexample``."""
         return self._verdict(method, "violated", message, counterexample)
 
-    def not_applicable(self, message: str, method: str = "exact: nothing to check") -> Verdict:
-        """The obligation does not apply (nothing to check, or no exact check for it)."""
-        return self._verdict(method, "not-applicable", message)
+    def not_applicable(self, reason: str, message: str,
+                       method: str = "exact: nothing to check") -> Verdict:
+        """The obligation does not apply: there is nothing to check (``reason``: "no tube", ...)."""
+        v = self._verdict(method, "not-applicable", message)
+        v.reason = reason
+        return v
+
+    def unchecked(self, reason: str, message: str) -> Verdict:
+        """There is something to check but no method for it here; never counts as a pass."""
+        v = self._verdict("none", "unchecked", message)
+        v.reason = reason
+        return v
 
 
 @dataclass(frozen=True)
@@ -214,16 +341,16 @@ def chain_links(ctx: CheckContext, run: ObligationRun, single_stage: str,
     links : list of Link
         Empty when the verdict is given.
     verdict : Verdict or None
-        Not-applicable (method ``exact: nothing to check`` without links, ``none`` for a link
-        it cannot check), or None when every link can be checked.
+        Not-applicable (reason "no transition") without links, unchecked for a link it cannot
+        check, or None when every link can be checked.
     """
     lks = links(ctx.graph)
     if not lks:
-        return [], run.not_applicable(single_stage)
+        return [], run.not_applicable("no transition", single_stage)
     for lk in lks:
         why = not_checkable(lk)
         if why is not None:
-            return [], run.not_applicable(why, method="none")
+            return [], run.unchecked(f"transition {lk.index}", why)
     return lks, None
 
 

@@ -1,5 +1,5 @@
-"""Obligation ``model-consistency`` (Assumption 2.5): the coarse model plus ``D`` over-approximates
-the detailed one.
+"""Obligation ``model-consistency`` (Assumption 2.5): the detailed model realises every nominal
+coarse step exactly (the ``D = {0}`` condition: the disturbance set of a tube does not enter it).
 
 For every transition and every triple ``(z, v, v')`` the nominal coarse OCP can use at a switch
 (``z`` in ``Z_n(t)``, ``v`` and ``v'`` in ``V_n``, ``g(z, v)`` in ``Z_n(t + dt)``) there must be
@@ -21,13 +21,14 @@ import numpy as np
 
 from mgmpc.projection import LinearProjection
 from mgmpc.proofs._common import (
-    TOL,
     CheckContext,
     Link,
     ObligationRun,
     chain_links,
     feasibility_lp,
     finite_rows,
+    link_sets,
+    located,
     require_linear,
     round_list,
     signature_times,
@@ -159,14 +160,20 @@ def check_model_consistency(ctx: CheckContext) -> Verdict:
         nz, nv = lk.child.model.nx, lk.child.model.nu
         count = 0
         for t in times:
-            verts = _triples(lk, t, with_next)
+            with located(f"transition {lk.index} at t={t:g} s: vertices of the coarse triples "
+                         f"(z, v, v') of stage {lk.child.stage + 1}'s state set Z_n and input set "
+                         f"V_n", link_sets(lk)):
+                verts = _triples(lk, t, with_next)
             for vert in verts:
                 z, v = vert[:nz], vert[nz:nz + nv]
                 vn = vert[nz + nv:] if with_next else None
-                r, wit = consistent_pair(lk, t, z, v, vn)
+                with located(f"transition {lk.index} at t={t:g} s: the consistency LP of one "
+                             f"triple (stage {lk.parent.stage + 1}'s model, state set X and input "
+                             "set U)", link_sets(lk)):
+                    r, wit = consistent_pair(lk, t, z, v, vn)
                 n_lp += 1
                 count += 1
-                if r > TOL:
+                if r > ctx.tol.lp:
                     ce: dict[str, Any] = {"transition": lk.index, "t": t, "z": round_list(z),
                                           "v": round_list(v), "residual": r}
                     if vn is not None:

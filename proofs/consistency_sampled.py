@@ -12,7 +12,6 @@ message says.
 
 from __future__ import annotations
 
-import contextlib
 from typing import Any
 
 import casadi as ca
@@ -21,7 +20,15 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import seed as hypothesis_seed
 from hypothesis import strategies as st
 
-from mgmpc.proofs._common import TOL, CheckContext, Link, ObligationRun, finite_rows, round_list
+from mgmpc.proofs._common import (
+    CheckContext,
+    Link,
+    ObligationRun,
+    _Falsified,
+    finite_rows,
+    located,
+    round_list,
+)
 from mgmpc.proofs.strategies import points_in
 from mgmpc.proofs.verdict import Verdict
 
@@ -88,7 +95,10 @@ class ConsistencyNLP:
 
 def _check_link(ctx: CheckContext, lk: Link, ts: list[float]) -> tuple[int, dict[str, Any]]:
     """Run hypothesis on one transition: (examples used, counterexample or empty)."""
-    nlp = ConsistencyNLP(lk)
+    with located(f"transition {lk.index}: building the consistency NLP (model "
+                 f"'{lk.parent.model.name}', projection, state set X and input set U of stage "
+                 f"{lk.parent.stage + 1})"):
+        nlp = ConsistencyNLP(lk)
     Zs, V, g = lk.child.state_set, lk.child.input_set, lk.child.model
     triple = st.sampled_from(ts).flatmap(
         lambda t: st.tuples(st.just(t), points_in(Zs, t=t), points_in(V), points_in(V)))
@@ -98,23 +108,27 @@ def _check_link(ctx: CheckContext, lk: Link, ts: list[float]) -> tuple[int, dict
     @hypothesis_seed(ctx.seed)
     @settings(max_examples=ctx.examples, database=None, deadline=None, derandomize=False,
               phases=(Phase.generate, Phase.shrink), print_blob=False,
-              suppress_health_check=list(HealthCheck))
+              report_multiple_bugs=False, suppress_health_check=list(HealthCheck))
     @given(triple)
     def prop(tr: tuple[float, np.ndarray, np.ndarray, np.ndarray]) -> None:
         t, z, v, vn = tr
-        if not Zs.contains(g.f(z, v), t + lk.child.dt, 1e-9):
+        if not Zs.contains(g.f(z, v), t + lk.child.dt, ctx.tol.equality):
             return  # not a pair the coarse OCP can use
         count["n"] += 1
         ctx.tick("model-consistency", min(count["n"], ctx.examples), ctx.examples)
         r, wit = nlp.residual(t, z, v, vn)
-        if r > TOL:
+        if r > ctx.tol.lp:
             found.clear()
             found.update(transition=lk.index, t=t, z=round_list(z), v=round_list(v),
                          v_next=round_list(vn), residual=r, closest=wit)
-            raise AssertionError(r)
+            raise _Falsified(r)
 
-    with contextlib.suppress(AssertionError):  # the counterexample is in `found`
-        prop()
+    try:
+        with located(f"transition {lk.index}: sampled coarse triples (z, v, v') of stage "
+                     f"{lk.child.stage + 1}'s state set Z_n and input set V_n"):
+            prop()
+    except _Falsified:  # the counterexample is in `found`; anything else is an error verdict
+        pass
     return count["n"], found
 
 
@@ -138,10 +152,12 @@ def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
     total = 0
     notes = []
     for lk in lks:
-        if abs(lk.parent.dt - lk.child.dt) > 1e-12:
-            return run.not_applicable(
+        if abs(lk.parent.dt - lk.child.dt) > ctx.tol.equality:
+            return run.unchecked(
+                "different sampling times",
                 f"transition {lk.index}: different sampling times and a nonlinear model: the "
-                f"sampled check follows one coarse step with one detailed step.", method="none")
+                "sampled check follows one coarse step with one detailed step, so this transition "
+                "is not checked. Fix: give both stages the same sampling time, or linear models.")
         ts = [float(t) for t in times_of(lk)]
         n, found = _check_link(ctx, lk, ts)
         if found:

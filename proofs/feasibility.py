@@ -23,7 +23,7 @@ from hypothesis.errors import Unsatisfiable
 
 from mgmpc.controller import Controller
 from mgmpc.errors import InfeasibleError, InitialStateError
-from mgmpc.proofs._common import CheckContext, ObligationRun, round_list
+from mgmpc.proofs._common import CheckContext, ObligationRun, _Falsified, located, round_list
 from mgmpc.proofs.strategies import InitialState, feasible_initial_states, times
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.shift import shifted_candidate
@@ -37,8 +37,79 @@ def _diagnose_lines(ctrl: Controller, x: np.ndarray, t: float) -> list[str]:
     return [ln.strip() for ln in text.splitlines() if ln.strip()]
 
 
+def affine_rows(tr: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The OCP's constraints as ``g(w, x0) = G w + P x0 + g0`` when they are affine, else None.
+
+    Parameters
+    ----------
+    tr : Transcription
+        The transcribed OCP.
+
+    Returns
+    -------
+    (G, P, g0) or None
+        Dense Jacobians and the constant term; None when some row is nonlinear.
+    """
+    import casadi as ca
+
+    wp = ca.vertcat(tr.w, tr.p)
+    J = ca.jacobian(tr.g, wp)
+    if J.shape[0] and ca.depends_on(J, wp):
+        return None
+    Jf = ca.Function("mgmpc_affine_rows", [tr.w, tr.p], [J, tr.g])
+    Jv, g0 = Jf(np.zeros(tr.nw), np.zeros(tr.nx0))
+    Jd = np.asarray(ca.DM(Jv).full(), float)
+    return Jd[:, :tr.nw], Jd[:, tr.nw:], np.asarray(ca.DM(g0).full(), float).reshape(-1)
+
+
+def lp_phase1(tr: Any, x0: np.ndarray, t: float) -> tuple[float, np.ndarray] | None:
+    """LP phase 1 (HiGHS) of a linear OCP: the smallest uniform slack ``s`` on all its rows.
+
+    ``min s`` subject to ``lbg - s <= G w + P x0 + g0 <= ubg(t) + s`` (equalities included):
+    ``s = 0`` certifies a feasible point, ``s > 0`` certifies that none exists (up to the LP
+    tolerance).
+
+    Parameters
+    ----------
+    tr : Transcription
+        The transcribed OCP.
+    x0 : numpy.ndarray
+        Initial state.
+    t : float
+        Absolute time.
+
+    Returns
+    -------
+    (s, w) or None
+        The optimal slack and point, or None when the OCP is not affine (or the LP failed).
+    """
+    from scipy.optimize import linprog
+
+    rows = affine_rows(tr)
+    if rows is None:
+        return None
+    G, P, g0 = rows
+    lbg, ubg = tr.bounds(t)
+    c0 = P @ x0 + g0
+    hi, lo = np.isfinite(ubg), np.isfinite(lbg)
+    ones = np.ones((G.shape[0], 1))
+    A = np.vstack([np.hstack([G[hi], -ones[hi]]), np.hstack([-G[lo], -ones[lo]])])
+    b = np.concatenate([ubg[hi] - c0[hi], c0[lo] - lbg[lo]])
+    cost = np.zeros(tr.nw + 1)
+    cost[-1] = 1.0
+    res = linprog(cost, A_ub=A, b_ub=b, bounds=[(None, None)] * tr.nw + [(0, None)],
+                  method="highs")
+    if res.status != 0:
+        return None
+    return float(res.x[-1]), np.asarray(res.x[:-1], float)
+
+
 def check_initial_feasibility(ctx: CheckContext) -> Verdict:
     """Assumption 3.1: the first OCP is feasible at the problem's initial state.
+
+    For a linear OCP (affine constraints) an LP phase 1 (HiGHS) certifies the answer either way
+    (method ``exact``); otherwise the verdict is the file's solver's point with its status and
+    largest violation (method ``numerical``).
 
     Parameters
     ----------
@@ -52,12 +123,27 @@ def check_initial_feasibility(ctx: CheckContext) -> Verdict:
     """
     run = ObligationRun("initial-feasibility", "Assumption 3.1")
     if ctx.x0 is None:
-        return run.not_applicable("no initial state given.", method="none")
+        return run.unchecked("no initial state", "no initial state given, so Assumption 3.1 is "
+                             "not checked. Fix: give the problem an initial state.")
     x0 = np.asarray(ctx.x0, float)
     ctrl = ctx.controller(fresh=True)
     be = ctrl.backend.name
-    method = f"exact: OCP solve ({be}) + elastic phase-1 diagnosis"
+    tr = ctrl.transcription
+    tol = ctx.tol
     ce: dict[str, Any] = {"x0": round_list(x0), "t": ctx.t0}
+    with located("the first OCP at the initial state: LP phase 1 of its constraints (every "
+                 "stage's state and input sets)"):
+        phase1 = lp_phase1(tr, x0, ctx.t0)
+    solve = f"OCP solve ({be})"
+    if phase1 is not None:
+        s, _ = phase1
+        method = f"exact: LP phase 1 (HiGHS, slack {s:.2g}) + {solve}"
+        lp_note = (f"LP phase 1 (HiGHS) of the linear OCP: smallest uniform slack {s:.3g} "
+                   f"({'<=' if s <= tol.lp else '>'} {tol.lp:g}, "
+                   f"{'a feasible point exists' if s <= tol.lp else 'no feasible point exists'})")
+    else:
+        method = f"numerical: {solve}, tolerance {tol.feasibility:g}"
+        lp_note = ""
     try:
         r = ctrl.step(x0, ctx.t0)
     except InitialStateError as exc:
@@ -66,21 +152,40 @@ def check_initial_feasibility(ctx: CheckContext) -> Verdict:
                             f"{exc}", ce)
     except InfeasibleError:
         ce["constraints"] = _diagnose_lines(ctrl, x0, ctx.t0)
+        if phase1 is not None:
+            ce["phase1_slack"] = phase1[0]
+        if phase1 is not None and phase1[0] <= tol.lp:
+            return run.violated(
+                method, f"the solver found no feasible point of the first OCP at t={ctx.t0:g} s "
+                f"from x0={ce['x0']}, yet the {lp_note}: the solver failed on a feasible OCP. "
+                "Fix: check the back end's options (iterations, tolerances).", ce)
         return run.violated(method,
-                            f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is infeasible; "
-                            "these constraints cannot hold together: "
+                            f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is infeasible"
+                            + (f" ({lp_note})" if lp_note else "")
+                            + "; these constraints cannot hold together: "
                             + "; ".join(ce["constraints"])
                             + ". Fix: move the initial state, relax these bounds or lengthen the "
                             "horizon.", ce)
-    viol = float(ctrl.transcription.violation(r.w, x0, ctx.t0).max(initial=0.0))
-    if viol > ctx.feas_tol:
+    viol = float(tr.violation(r.w, x0, ctx.t0).max(initial=0.0))
+    ce.update(solver_status=str(r.status), residual=viol)
+    if phase1 is not None and phase1[0] > tol.lp:
+        ce["phase1_slack"] = phase1[0]
         ce["constraints"] = _diagnose_lines(ctrl, x0, ctx.t0)
-        ce["violation"] = viol
+        return run.violated(method, f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is "
+                            f"infeasible: {lp_note}; the solver returned '{r.status}' with largest "
+                            f"violation {viol:.3g}. Fix: move the initial state, relax the "
+                            "conflicting bounds or lengthen the horizon.", ce)
+    if viol > tol.feasibility and phase1 is None:
+        ce["constraints"] = _diagnose_lines(ctrl, x0, ctx.t0)
         return run.violated(method, f"the solver returned '{r.status}' but its point violates "
-                            f"the constraints by {viol:.3g}.", ce)
-    return run.holds(method.replace(" + elastic phase-1 diagnosis", ""),
-                     f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is feasible "
-                     f"(solver status '{r.status}', largest violation {viol:.2g}).")
+                            f"the constraints by {viol:.3g} (> {tol.feasibility:g}).", ce)
+    return run.holds(method,
+                     f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is feasible: "
+                     + (f"{lp_note}; " if lp_note else "")
+                     + f"the solver ({be}) returned status '{r.status}' with largest violation "
+                     f"{viol:.2g}" + ("" if phase1 is not None else
+                                      f" (a numerical point, feasible up to {tol.feasibility:g})")
+                     + ".")
 
 
 @dataclass
@@ -96,11 +201,12 @@ class ShiftOutcome:
     candidate_rows: list[str] = field(default_factory=list)
     resolved: bool = True
     resolve_status: str = ""
+    tol: float = 1e-6  # the feasibility tolerance the outcome was judged with
 
     @property
     def candidate_ok(self) -> bool:
-        """The candidate was built without failures and satisfies the next OCP."""
-        return not self.failures and self.candidate_violation <= 1e-6
+        """The candidate was built without failures and satisfies the next OCP (up to ``tol``)."""
+        return not self.failures and self.candidate_violation <= self.tol
 
     @property
     def ok(self) -> bool:
@@ -148,7 +254,7 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
     if w is None:
         res = ctrl.backend.solve(x0, t)
         if not res.success or tr.violation(res.w, x0, t).max(initial=0.0) > tol:
-            return ShiftOutcome(x0, t, feasible=False)
+            return ShiftOutcome(x0, t, feasible=False, tol=tol)
         w = res.w
     t1 = t + ctrl.problem.dt
     if not ctrl.graph.is_path:  # the proof's shift is defined for chains: re-solve only
@@ -156,7 +262,7 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
         xn = ctrl.problem.first_model.f(x0, u0) if x_next is None else np.asarray(x_next, float)
         nxt = ctrl.backend.solve(xn, t1)
         ok = bool(nxt.success) and tr.violation(nxt.w, xn, t1).max(initial=0.0) <= tol
-        return ShiftOutcome(x0, t, True, xn, resolved=ok, resolve_status=nxt.status)
+        return ShiftOutcome(x0, t, True, xn, resolved=ok, resolve_status=nxt.status, tol=tol)
     cand = shifted_candidate(tr, w, t, tol=tol)
     xn = cand.x_next if x_next is None else np.asarray(x_next, float)
     viol = tr.violation(cand.w, xn, t1)
@@ -166,7 +272,7 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
     nxt = ctrl.backend.solve(xn, t1, cand.w)
     resolved = bool(nxt.success) and tr.violation(nxt.w, xn, t1).max(initial=0.0) <= tol
     return ShiftOutcome(x0, t, True, xn, list(cand.failures), float(viol.max(initial=0.0)),
-                        rows, resolved, nxt.status)
+                        rows, resolved, nxt.status, tol)
 
 
 def _sampled(ctx: CheckContext, ctrl: Controller) -> tuple[int, ShiftOutcome | None, str]:
@@ -183,7 +289,7 @@ def _sampled(ctx: CheckContext, ctrl: Controller) -> tuple[int, ShiftOutcome | N
     @hypothesis_seed(ctx.seed)
     @settings(max_examples=ctx.examples, database=None, deadline=None, derandomize=False,
               phases=(Phase.explicit, Phase.generate, Phase.shrink), print_blob=False,
-              suppress_health_check=list(HealthCheck))
+              report_multiple_bugs=False, suppress_health_check=list(HealthCheck))
     @given(strat)
     def prop(s: InitialState) -> None:
         key = (*np.round(s.x0, 12).tolist(), s.t)
@@ -200,12 +306,14 @@ def _sampled(ctx: CheckContext, ctrl: Controller) -> tuple[int, ShiftOutcome | N
             if state["deadline"] is None:
                 state["deadline"] = time.perf_counter() + budget_s
             state["last_fail"] = out
-            raise AssertionError(out.counterexample())
+            raise _Falsified(out.counterexample())
 
     note = ""
     try:
-        prop()
-    except AssertionError:
+        with located("sampled feasible states: the OCP, the proof's shifted candidate and the "
+                     "next OCP (every stage's state and input sets)"):
+            prop()
+    except _Falsified:  # the shrunk failure is in state["last_fail"]; anything else: an error
         pass
     except Unsatisfiable:
         note = " (hypothesis found too few feasible states)"
@@ -231,7 +339,8 @@ def _closed_loop(ctx: CheckContext) -> tuple[int, ShiftOutcome | None, str]:
                 return 0, None, " (not run: the first OCP is infeasible, see initial-feasibility)"
             out = ShiftOutcome(x_prev, t_prev, True, x, resolved=False,
                                resolve_status="infeasible", failures=[
-                                   f"the OCP at step {k} (t={t:g} s) is infeasible"])
+                                   f"the OCP at step {k} (t={t:g} s) is infeasible"],
+                               tol=ctx.tol.feasibility)
             return k, out, ""
         if w_prev is not None:
             out = shift_outcome(ctrl, x_prev, t_prev, w=w_prev, x_next=x, tol=ctx.feas_tol)
@@ -263,18 +372,23 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
     run = ObligationRun("recursive-feasibility", "Proposition 3.2")
     ctrl = ctx.controller(fresh=True)
     n, fail, note = _sampled(ctx, ctrl)
-    n_cl, fail_cl, note_cl = _closed_loop(ctx)
-    sampled = (f"sampled: counterexample after {n} of {ctx.examples} examples, seed {ctx.seed}"
-               if fail is not None else f"sampled: {n} examples, seed {ctx.seed}")
+    with located("the file's closed loop (every stage's state and input sets)"):
+        n_cl, fail_cl, note_cl = _closed_loop(ctx)
+    tree = not ctx.graph.is_path
+    kind = "re-solve only" if tree else "sampled"
+    sampled = (f"{kind}: counterexample after {n} of {ctx.examples} examples, seed {ctx.seed}"
+               if fail is not None else f"{kind}: {n} examples, seed {ctx.seed}")
     method = f"{sampled}{note}; closed loop: {n_cl} steps{note_cl}"
-    if not ctx.graph.is_path:
-        method += " (tree: re-solves only)"
+    if tree:
+        method += " (scenario tree: no candidate of the proof, the next OCP re-solved)"
     if fail is None and fail_cl is None:
+        what = ("the next OCP was re-solved successfully every time (a scenario tree has no "
+                "shifted candidate of the proof here: this is not the proof's step)" if tree else
+                "the shifted candidate of the proof, built from the solver's solution, was "
+                "feasible for the next OCP every time, and so was the re-solve")
         return run.holds(method,
                          f"no counterexample in {n} sampled feasible states (seed {ctx.seed}) nor "
-                         f"along the {n_cl}-step closed loop: the shifted candidate of the proof "
-                         "was feasible for the next OCP every time, and so was the re-solve. "
-                         "(Sampled: not a proof.)")
+                         f"along the {n_cl}-step closed loop: {what}. (Sampled: not a proof.)")
     which: ShiftOutcome = fail if fail is not None else fail_cl  # type: ignore[assignment]
     ce = which.counterexample()
     ce["source"] = "sampled state" if fail is not None else "closed loop of the file"

@@ -3,7 +3,9 @@
 
 Both are exact for linear projections and polytopic sets: the image of a convex set under a
 linear map is convex, so a convex set lies inside it exactly when its vertices do, and each
-vertex is one LP (HiGHS) asking for a preimage in ``X x U``.
+vertex is one LP (HiGHS) asking for a preimage in ``X x U``. A nonlinear projection is sampled
+(:mod:`mgmpc.proofs.projection_sampled`: vertices, then hypothesis, one IPOPT NLP per transition
+re-solved per pair); never "not applicable".
 """
 
 from __future__ import annotations
@@ -19,10 +21,13 @@ from mgmpc.proofs._common import (
     chain_links,
     feasibility_lp,
     finite_rows,
+    link_sets,
+    located,
     product,
     round_list,
     signature_times,
 )
+from mgmpc.proofs.projection_sampled import sampled_preimages
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.sets import Polytope
 
@@ -57,14 +62,14 @@ def preimage(P: LinearProjection, X: Polytope, U: Polytope, z: np.ndarray, v: np
     return y[:nx], y[nx:], r
 
 
-def _worst_vertex(lk: Link, X: Polytope, U: Polytope, Z: Polytope, V: Polytope
+def _worst_vertex(lk: Link, X: Polytope, U: Polytope, Z: Polytope, V: Polytope, tol: float = TOL
                   ) -> tuple[int, dict[str, object] | None]:
     """LP per vertex of ``Z x V``; the vertex with the largest preimage residual (or None)."""
     P: LinearProjection = lk.child.projection  # type: ignore[assignment]
     nz = Z.dim
     verts = product(Z, V).vertices()
     worst: dict[str, object] | None = None
-    worst_r = TOL
+    worst_r = tol
     for vert in verts:
         x, u, r = preimage(P, X, U, vert[:nz], vert[nz:])
         if r > worst_r:
@@ -78,17 +83,34 @@ def _worst_vertex(lk: Link, X: Polytope, U: Polytope, Z: Polytope, V: Polytope
     return len(verts), worst
 
 
-def _nonlinear_projection(lk: Link) -> str | None:
-    if isinstance(lk.child.projection, LinearProjection):
-        return None
-    return (f"projection '{lk.child.projection.name}' is not linear; the exact check "  # type: ignore[union-attr]
-            "needs a LinearProjection (sample it with mgmpc.proofs.properties and your own "
-            "strategy).")
+def _links(ctx: CheckContext, run: ObligationRun) -> tuple[list[Link], Verdict | None]:
+    """The links, or a not-applicable verdict (a single stage: no projection)."""
+    return chain_links(ctx, run, "a single stage: there is no projection.", lambda lk: None)
 
 
-def _linear_links(ctx: CheckContext, run: ObligationRun) -> tuple[list[Link], Verdict | None]:
-    """The links, or a not-applicable verdict (no projection, or a nonlinear one)."""
-    return chain_links(ctx, run, "a single stage: there is no projection.", _nonlinear_projection)
+def _is_linear(lk: Link) -> bool:
+    return isinstance(lk.child.projection, LinearProjection)
+
+
+def _method(exact: str, n_lp: int, n_sampled: int, seed: int) -> str:
+    """The method of a verdict over exact and sampled transitions (sampled first: the weaker)."""
+    parts = []
+    if n_sampled:
+        parts.append(f"sampled: {n_sampled} examples, seed {seed} (IPOPT per example, nonlinear "
+                     "projection)")
+    if n_lp or not n_sampled:
+        parts.append(f"exact: {exact} ({n_lp} LPs)")
+    return "; ".join(parts)
+
+
+def _sampled_violation(lk: Link, found: dict[str, object], what: str) -> str:
+    P = lk.child.projection
+    t = f" at t={found['t']:g} s" if "t" in found else ""
+    return (f"transition {lk.index} ('{getattr(P, 'name', '?')}', nonlinear){t}: the pair "
+            f"z={found['z']}, v={found['v']} of {what} has no preimage in X x U that IPOPT could "
+            f"find (closest at distance {found['residual']:.3g}, at x={found['closest_x']}, "
+            f"u={found['closest_u']}; the projection is nonlinear, so this may also be a local "
+            "minimum). Fix: shrink the coarse sets to Proj(X x U), or correct the projection.")
 
 
 def _original_sets(seg: object) -> tuple[object, Polytope]:
@@ -114,19 +136,35 @@ def check_projection_surjective(ctx: CheckContext) -> Verdict:
     Verdict
     """
     run = ObligationRun("projection-surjective", "Assumption 2.1")
-    lin, skip = _linear_links(ctx, run)
+    lks, skip = _links(ctx, run)
     if skip is not None:
         return skip
-    n_lp = 0
+    n_lp = n_sampled = 0
     notes = []
-    for lk in lin:
+    exact = "rank + LP per vertex of Z x V"
+    for lk in lks:
+        if not _is_linear(lk):
+            X, U = _original_sets(lk.parent)
+            Z, V = _original_sets(lk.child)
+            n, found = sampled_preimages(ctx, lk, X, U, Z, V, [None],  # type: ignore[arg-type]
+                                         "projection-surjective")
+            n_sampled += n
+            if found:
+                return run.violated(_method(exact, n_lp, n_sampled, ctx.seed),
+                                    _sampled_violation(lk, found, "Z x V"), found)
+            notes.append(f"transition {lk.index} (nonlinear projection): no counterexample in "
+                         f"{n} pairs of Z x V (vertices first, seed {ctx.seed})")
+            continue
         P: LinearProjection = lk.child.projection  # type: ignore[assignment]
         M = P.matrix
         rank = int(np.linalg.matrix_rank(M, tol=1e-9))
         need = M.shape[0]
         X, U = _original_sets(lk.parent)
         Z, V = _original_sets(lk.child)
-        nv, worst = _worst_vertex(lk, X.base, U, Z.base, V)  # type: ignore[attr-defined]
+        with located(f"transition {lk.index}: vertices of Z x V (stage {lk.child.stage + 1}'s "
+                     f"state set Z and input set V) and preimages in X x U (stage "
+                     f"{lk.parent.stage + 1}'s state and input sets)", link_sets(lk)):
+            nv, worst = _worst_vertex(lk, X.base, U, Z.base, V, ctx.tol.lp)  # type: ignore[attr-defined]
         n_lp += nv
         if rank < need or worst is not None:
             ce: dict[str, object] = {"transition": lk.index, "projection": P.name,
@@ -147,11 +185,10 @@ def check_projection_surjective(ctx: CheckContext) -> Verdict:
             msg += (". Fix: map every coarse state and input from a distinct combination of "
                     "detailed states and inputs (check the projection's z/v lists), or shrink "
                     "Z x V to Proj(X x U).")
-            return run.violated(f"exact: rank + LP per vertex of Z x V ({n_lp} LPs)", msg, ce)
+            return run.violated(_method(exact, n_lp, n_sampled, ctx.seed), msg, ce)
         notes.append(f"transition {lk.index}: rank {rank} = nz + nv, {nv} vertices of Z x V "
                      "have preimages")
-    return run.holds(f"exact: rank + LP per vertex of Z x V ({n_lp} LPs)",
-                     "; ".join(notes) + ".")
+    return run.holds(_method(exact, n_lp, n_sampled, ctx.seed), "; ".join(notes) + ".")
 
 
 def check_constraint_projection(ctx: CheckContext) -> Verdict:
@@ -171,42 +208,55 @@ def check_constraint_projection(ctx: CheckContext) -> Verdict:
     Verdict
     """
     run = ObligationRun("constraint-projection", "Assumption 2.3")
-    lin, skip = _linear_links(ctx, run)
+    lks, skip = _links(ctx, run)
     if skip is not None:
         return skip
-    n_lp = 0
+    n_lp = n_sampled = 0
     notes = []
-    for lk in lin:
-        P: LinearProjection = lk.child.projection  # type: ignore[assignment]
+    exact = "LP per vertex of Z_n(t) x V_n"
+    for lk in lks:
         Xs, U = lk.parent.state_set, lk.parent.input_set
         Zs, V = lk.child.state_set, lk.child.input_set
-        Zo, Vo = _original_sets(lk.child)
         times = signature_times(ctx.segment_times(lk.child), [(Xs, 0.0), (Zs, 0.0)])
+        if not _is_linear(lk):
+            n, found = sampled_preimages(ctx, lk, Xs, U, Zs, V, times, "constraint-projection")
+            n_sampled += n
+            if found:
+                return run.violated(_method(exact, n_lp, n_sampled, ctx.seed),
+                                    _sampled_violation(lk, found, "Z_n(t) x V_n"), found)
+            notes.append(f"transition {lk.index} (nonlinear projection): no counterexample in "
+                         f"{n} pairs of Z_n(t) x V_n at {len(times)} window patterns (vertices "
+                         f"first, seed {ctx.seed})")
+            continue
+        P: LinearProjection = lk.child.projection  # type: ignore[assignment]
+        Zo, Vo = _original_sets(lk.child)
         equal_all = True
         for t in times:
-            X, Z = Xs.at(t), Zs.at(t)
-            nv, worst = _worst_vertex(lk, X, U, Z, V)
-            n_lp += nv
-            if worst is not None:
-                worst["t"] = t
-                msg = (f"transition {lk.index} ('{P.name}') at t={t:g} s: the coarse sets the "
-                       f"optimiser uses are not inside Proj(X(t) x U): the vertex z={worst['z']}, "
-                       f"v={worst['v']} has no detailed preimage (distance "
-                       f"{worst['residual']:.3g}). Fix: derive the coarse sets (and their time "
-                       "windows) from the detailed ones by the projection, then tighten them "
-                       "inward, never outward.")
-                return run.violated(f"exact: LP per vertex of Z_n(t) x V_n ({n_lp} LPs, "
-                                    f"{len(times)} window patterns)", msg, worst)
-            # do the declared sets equal the image? support of the image on the rows of Zo x Vo
-            ZV = product(Zo.at(t), Vo)  # type: ignore[attr-defined]
-            G, g = finite_rows(ZV)
-            XU = product(X, U)
-            img_support = XU.support_many(G @ P.matrix) + G @ P.offset
-            if np.any(img_support < g - 1e-7):
-                equal_all = False
+            with located(f"transition {lk.index} at t={t:g} s: vertices of Z_n(t) x V_n "
+                         f"(stage {lk.child.stage + 1}'s state and input sets) and preimages in "
+                         f"X(t) x U (stage {lk.parent.stage + 1}'s state and input sets)",
+                         link_sets(lk)):
+                X, Z = Xs.at(t), Zs.at(t)
+                nv, worst = _worst_vertex(lk, X, U, Z, V, ctx.tol.lp)
+                n_lp += nv
+                if worst is not None:
+                    worst["t"] = t
+                    msg = (f"transition {lk.index} ('{P.name}') at t={t:g} s: the coarse sets the "
+                           f"optimiser uses are not inside Proj(X(t) x U): the vertex z={worst['z']}, "
+                           f"v={worst['v']} has no detailed preimage (distance "
+                           f"{worst['residual']:.3g}). Fix: derive the coarse sets (and their time "
+                           "windows) from the detailed ones by the projection, then tighten them "
+                           "inward, never outward.")
+                    return run.violated(_method(exact, n_lp, n_sampled, ctx.seed), msg, worst)
+                # do the declared sets equal the image? support of the image on the rows of Zo x Vo
+                ZV = product(Zo.at(t), Vo)  # type: ignore[attr-defined]
+                G, g = finite_rows(ZV)
+                XU = product(X, U)
+                img_support = XU.support_many(G @ P.matrix) + G @ P.offset
+                if np.any(img_support < g - ctx.tol.lp):
+                    equal_all = False
         notes.append(f"transition {lk.index}: Z_n(t) x V_n ⊆ Proj(X(t) x U) at {len(times)} "
                      "window patterns; the declared coarse sets "
                      + ("equal the image" if equal_all else "are larger than the image in some "
                         "direction, but the tightened ones lie inside it"))
-    return run.holds(f"exact: LP per vertex of Z_n(t) x V_n ({n_lp} LPs)",
-                     "; ".join(notes) + ".")
+    return run.holds(_method(exact, n_lp, n_sampled, ctx.seed), "; ".join(notes) + ".")

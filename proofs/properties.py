@@ -103,7 +103,7 @@ def context(problem: Any, *, x0: Any = None, t0: float | None = None, examples: 
 
 
 def assert_obligation(problem: Any, name: str, **kw: Any) -> Verdict:
-    """Run obligation ``name`` and raise :class:`CheckError` when it is violated.
+    """Run obligation ``name`` and raise :class:`CheckError` when it is violated or unchecked.
 
     Parameters
     ----------
@@ -121,13 +121,14 @@ def assert_obligation(problem: Any, name: str, **kw: Any) -> Verdict:
     Raises
     ------
     CheckError
-        With ``.counterexample`` when the obligation is violated.
+        With ``.counterexample`` when the obligation is violated, or when it is unchecked (no
+        method for it here: not a pass).
     """
     if name not in OBLIGATIONS:
         raise CheckError(f"unknown obligation '{name}'; expected one of {list(OBLIGATIONS)}.", {})
     v = OBLIGATIONS[name].check(context(problem, **kw))
-    if v.status == "violated":
-        raise CheckError(f"{v.obligation} ({v.reference}) violated: {v.message}",
+    if v.status in ("violated", "unchecked"):
+        raise CheckError(f"{v.obligation} ({v.reference}) {v.status}: {v.message}",
                          v.to_dict()["counterexample"])
     return v
 

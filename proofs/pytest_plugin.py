@@ -6,8 +6,8 @@ CasADi with it) is imported when a test first uses it.
 * ``--mgmpc-examples N``: examples per sampled obligation (default 40).
 * ``--mgmpc-seed S``: seed of the sampled obligations (default 0).
 * marker ``@pytest.mark.mgmpc_obligations(path, only=None)``: before the test body runs, the
-  obligations (all, or those named) are checked for the problem file; a violated one fails the
-  test with its message and counterexample. The verdicts are available to the test through the
+  obligations (all, or those named) are checked for the problem file; a violated, unchecked or
+  error one fails the test with its message and counterexample. The verdicts are available to the test through the
   ``mgmpc_verdicts`` fixture.
 * fixture ``mgmpc_problem``: a factory ``mgmpc_problem(path)`` returning the loaded
   :class:`~mgmpc.build.BuiltProblem` (cached per session).
@@ -45,7 +45,7 @@ def pytest_configure(config: pytest.Config) -> None:
     """Register the marker."""
     config.addinivalue_line(
         "markers", "mgmpc_obligations(path, only=None): check the proof obligations of the "
-        "problem file before the test runs; a violated one fails the test")
+        "problem file before the test runs; a violated, unchecked or error one fails the test")
 
 
 def _examples(config: pytest.Config) -> int:
@@ -80,16 +80,17 @@ def _verdicts(item: pytest.Item) -> list[Any]:
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_call(item: pytest.Item) -> None:
-    """Check the obligations of a marked test before its body runs; fail on a violation."""
+    """Check the obligations of a marked test before its body runs; fail unless each holds or does
+    not apply."""
     if item.get_closest_marker("mgmpc_obligations") is None:
         return
     from mgmpc.errors import CheckError
 
-    bad = [v for v in _verdicts(item) if v.status == "violated"]
+    bad = [v for v in _verdicts(item) if v.status in ("violated", "error", "unchecked")]
     if bad:
         v = bad[0]
         marker = item.get_closest_marker("mgmpc_obligations")
-        raise CheckError(f"{marker.args[0]}: {v.obligation} ({v.reference}) violated: "  # type: ignore[union-attr]
+        raise CheckError(f"{marker.args[0]}: {v.obligation} ({v.reference}) {v.status}: "  # type: ignore[union-attr]
                          f"{v.message}", v.to_dict()["counterexample"])
 
 

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import time
+import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from mgmpc.build import BuiltProblem, load
-from mgmpc.errors import ConfigError
+from mgmpc.errors import CheckError, ConfigError, MgmpcError
 from mgmpc.proofs._common import DEFAULT_EXAMPLES, DEFAULT_SEED, CheckContext
 from mgmpc.proofs.consistency import check_model_consistency
 from mgmpc.proofs.feasibility import check_initial_feasibility, check_recursive_feasibility
@@ -18,7 +19,8 @@ from mgmpc.proofs.terminal import check_terminal_invariance
 from mgmpc.proofs.tightening import check_tube_feasible
 from mgmpc.proofs.verdict import Verdict
 
-__all__ = ["Obligation", "OBLIGATIONS", "check_problem", "check_file", "obligation_names"]
+__all__ = ["Obligation", "OBLIGATIONS", "check_problem", "check_file", "obligation_names",
+           "error_verdict"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,44 @@ OBLIGATIONS: dict[str, Obligation] = {o.name: o for o in [
 def obligation_names() -> list[str]:
     """The obligation names in the paper's order."""
     return list(OBLIGATIONS)
+
+
+def error_verdict(ob: Obligation, exc: BaseException, time_s: float = 0.0) -> Verdict:
+    """The ``error`` verdict of an obligation whose check raised ``exc``: never a pass.
+
+    Parameters
+    ----------
+    ob : Obligation
+        The obligation whose check raised.
+    exc : BaseException
+        The exception; the innermost :func:`mgmpc.proofs._common.located` label names the
+        transition or stage and the set being used.
+    time_s : float
+        Time spent before the exception.
+
+    Returns
+    -------
+    Verdict
+        Status ``error``; ``error_kind`` ``input`` for an :class:`~mgmpc.errors.MgmpcError`
+        (the problem cannot be checked as given), ``internal`` otherwise; the counterexample holds
+        the exception type, the place and the last frames of the traceback.
+    """
+    where = getattr(exc, "_mgmpc_where", "") or "the obligation's own code"
+    kind = "input" if isinstance(exc, MgmpcError) and not isinstance(exc, CheckError) else "internal"
+    frames = traceback.extract_tb(exc.__traceback__)[-4:]
+    text = (str(exc) or repr(exc)).rstrip(". ")
+    fix = ("The problem cannot be checked as given: fix the set or parameter named above (bound "
+           "the set, give it the right dimension) and run the check again." if kind == "input" else
+           "This is an internal error of the checker or of a plugin it calls (model, projection, "
+           "scheme), not a pass. Fix the code at the last frame of the traceback in the "
+           "counterexample, or report it.")
+    msg = (f"{ob.name} ({ob.reference}) could not be checked: {type(exc).__name__} raised at "
+           f"{where}: {text}. {fix} The other obligations still ran.")
+    ce = {"obligation": ob.name, "where": where, "exception": type(exc).__name__,
+          "error": text,
+          "traceback": [f"{f.filename}:{f.lineno} in {f.name}" for f in frames]}
+    return Verdict(ob.name, ob.reference, "none", "error", time_s, msg, ce, reason=where,
+                   error_kind=kind)  # type: ignore[arg-type]
 
 
 def _select(only: Sequence[str] | None) -> list[Obligation]:
@@ -102,7 +142,8 @@ def check_problem(built: BuiltProblem | CheckContext, *, only: Sequence[str] | N
     Returns
     -------
     list of Verdict
-        In the paper's order.
+        In the paper's order. An exception in one obligation's check becomes that obligation's
+        ``error`` verdict (see :func:`error_verdict`); the other obligations still run.
 
     Raises
     ------
@@ -130,7 +171,10 @@ def check_problem(built: BuiltProblem | CheckContext, *, only: Sequence[str] | N
     out = []
     for ob in chosen:
         t0 = time.perf_counter()
-        v = ob.check(ctx)
+        try:
+            v = ob.check(ctx)
+        except Exception as exc:  # one obligation's failure is its verdict; the others still run
+            v = error_verdict(ob, exc)
         v.time_s = time.perf_counter() - t0
         out.append(v)
         if on_verdict is not None:

@@ -14,14 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from mgmpc.proofs._common import CheckContext, ObligationRun, round_list, signature_times
+from mgmpc.proofs._common import CheckContext, ObligationRun, located, round_list, signature_times
 from mgmpc.proofs.tightening import inclusion_counterexample
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.shift import find_input
 
 __all__ = ["check_terminal_invariance"]
-
-_TOL = 1e-7
 
 
 def check_terminal_invariance(ctx: CheckContext) -> Verdict:
@@ -39,8 +37,10 @@ def check_terminal_invariance(ctx: CheckContext) -> Verdict:
     g = ctx.graph
     leaves = [g.segments[i] for i in g.leaves() if g.segments[i].terminal_set is not None]
     if not leaves:
-        return run.not_applicable("the problem has no terminal set; without one the last step of "
-                                  "the proof of Proposition 3.2 (a new v(k_f)) has no guarantee.")
+        return run.unchecked("no terminal set",
+                             "the problem has no terminal set; without one the last step of the "
+                             "proof of Proposition 3.2 (a new v(k_f)) has no guarantee. Fix: add "
+                             "a [terminal] set that is control invariant for the last stage.")
     n_lp = 0
     notes = []
     exact = all(s.model.is_linear for s in leaves)
@@ -49,7 +49,8 @@ def check_terminal_invariance(ctx: CheckContext) -> Verdict:
         if Zf is None:  # filtered above; keeps the type checker informed
             continue
         where = f"stage {seg.stage + 1} ('{seg.label}')"
-        ce0 = inclusion_counterexample(Zf, seg.state_set.base)
+        with located(f"{where}: Z_f ⊆ Z_n (terminal set and state set of the stage)"):
+            ce0 = inclusion_counterexample(Zf, seg.state_set.base, tol=ctx.tol.lp)
         if ce0 is not None:
             ce0.update(stage=seg.stage + 1, step="Z_f ⊆ Z_n")
             return run.violated("exact: support functions",
@@ -62,38 +63,40 @@ def check_terminal_invariance(ctx: CheckContext) -> Verdict:
         taus = np.concatenate([taus, taus + seg.dt])
         times = signature_times(taus, [(seg.state_set, 0.0), (seg.state_set, seg.dt)])
         for tau in times:
-            S = Zf.intersect(seg.state_set.at(tau))
-            T = Zf.intersect(seg.state_set.at(tau + seg.dt))
-            if S.is_empty():
-                ce = {"stage": seg.stage + 1, "t": float(tau), "step": "Z_f ∩ Z_n(t) empty"}
-                return run.violated("exact: LP",
-                                    f"{where}: at t={tau:g} s the terminal set has no point "
-                                    "inside the state set (an obstacle window covers it), so the "
-                                    "OCP is infeasible whenever its terminal node falls there. "
-                                    "Fix: choose Z_f inside every window that the terminal node "
-                                    "can meet.", ce)
-            pts = S.vertices()
-            if not exact:
-                rng = np.random.default_rng(ctx.seed)
-                lam = rng.dirichlet(np.ones(pts.shape[0]), size=ctx.examples)
-                pts = np.vstack([pts, lam @ pts])
-            for z in pts:
-                v, res = find_input(seg.model, z, seg.input_set, T, seg.cost.u_ref)
-                n_lp += 1
-                if res > _TOL:
-                    ce2: dict[str, Any] = {"stage": seg.stage + 1, "t": float(tau),
-                                           "z": round_list(z), "closest_v": round_list(v),
-                                           "successor": round_list(seg.model.f(z, v)),
-                                           "violation": float(res)}
-                    return run.violated(
-                        "exact: LP per vertex of Z_f ∩ Z_n(t)" if exact else
-                        f"sampled: vertices + {ctx.examples} points, seed {ctx.seed}",
-                        f"{where}: Z_f is not control invariant at t={tau:g} s: from the "
-                        f"vertex z={ce2['z']} no input in V_n keeps g(z, v) in Z_f ∩ "
-                        f"Z_n(t + dt) (best v={ce2['closest_v']} gives {ce2['successor']}, "
-                        f"violation {res:.3g}). Fix: choose Z_f control invariant for the "
-                        "last stage's model (e.g. states at rest for a double integrator, a "
-                        "box of positions for a single integrator).", ce2)
+            with located(f"{where}: Z_f ∩ Z_n(t) at t={tau:g} s (terminal set, state set "
+                         "and input set V_n of the stage)"):
+                S = Zf.intersect(seg.state_set.at(tau))
+                T = Zf.intersect(seg.state_set.at(tau + seg.dt))
+                if S.is_empty():
+                    ce = {"stage": seg.stage + 1, "t": float(tau), "step": "Z_f ∩ Z_n(t) empty"}
+                    return run.violated("exact: LP",
+                                        f"{where}: at t={tau:g} s the terminal set has no point "
+                                        "inside the state set (an obstacle window covers it), so the "
+                                        "OCP is infeasible whenever its terminal node falls there. "
+                                        "Fix: choose Z_f inside every window that the terminal node "
+                                        "can meet.", ce)
+                pts = S.vertices()
+                if not exact:
+                    rng = np.random.default_rng(ctx.seed)
+                    lam = rng.dirichlet(np.ones(pts.shape[0]), size=ctx.examples)
+                    pts = np.vstack([pts, lam @ pts])
+                for z in pts:
+                    v, res = find_input(seg.model, z, seg.input_set, T, seg.cost.u_ref)
+                    n_lp += 1
+                    if res > ctx.tol.lp:
+                        ce2: dict[str, Any] = {"stage": seg.stage + 1, "t": float(tau),
+                                               "z": round_list(z), "closest_v": round_list(v),
+                                               "successor": round_list(seg.model.f(z, v)),
+                                               "violation": float(res)}
+                        return run.violated(
+                            "exact: LP per vertex of Z_f ∩ Z_n(t)" if exact else
+                            f"sampled: vertices + {ctx.examples} points, seed {ctx.seed}",
+                            f"{where}: Z_f is not control invariant at t={tau:g} s: from the "
+                            f"vertex z={ce2['z']} no input in V_n keeps g(z, v) in Z_f ∩ "
+                            f"Z_n(t + dt) (best v={ce2['closest_v']} gives {ce2['successor']}, "
+                            f"violation {res:.3g}). Fix: choose Z_f control invariant for the "
+                            "last stage's model (e.g. states at rest for a double integrator, a "
+                            "box of positions for a single integrator).", ce2)
         notes.append(f"{where}: Z_f ⊆ Z_n and control invariant at {len(times)} window "
                      "patterns of the terminal node")
     method = ("exact: LP per vertex of Z_f ∩ Z_n(t)" if exact else

@@ -7,9 +7,37 @@ from typing import Any, Literal
 
 import numpy as np
 
-__all__ = ["Verdict", "Status", "plain"]
+__all__ = ["Verdict", "Status", "STATUSES", "ErrorKind", "method_kind", "plain"]
 
-Status = Literal["holds", "violated", "not-applicable"]
+Status = Literal["holds", "violated", "not-applicable", "unchecked", "error"]
+#: Every status, in the order the summary line counts them.
+STATUSES: tuple[Status, ...] = ("holds", "violated", "not-applicable", "unchecked", "error")
+#: What an ``error`` verdict comes from: ``input`` (an :class:`~mgmpc.errors.MgmpcError` raised
+#: while checking, e.g. an unbounded set) or ``internal`` (any other exception: a bug).
+ErrorKind = Literal["", "input", "internal"]
+
+
+def method_kind(method: str) -> str:
+    """The kind of a verdict's method: ``exact``, ``sampled``, ``numerical``, ``re-solve only``
+    or ``none``.
+
+    Parameters
+    ----------
+    method : str
+        A verdict's method, e.g. ``"exact: LP per vertex (720 LPs)"``.
+
+    Returns
+    -------
+    str
+        The word before the first colon when it is one of the kinds, else ``"none"``.
+
+    Examples
+    --------
+    >>> method_kind("sampled: 40 examples, seed 0")
+    'sampled'
+    """
+    head = method.split(":", 1)[0].strip()
+    return head if head in ("exact", "sampled", "numerical", "re-solve only") else "none"
 
 
 def plain(obj: Any) -> Any:
@@ -60,16 +88,27 @@ class Verdict:
     reference : str
         Where the paper states it (``Assumption 2.1``, ``Proposition 3.2``, ...).
     method : str
-        ``"exact: <certificate>"`` or ``"sampled: N examples, seed S"``; a sampled pass means
-        "no counterexample in N examples", never "proved".
-    status : {"holds", "violated", "not-applicable"}
-        The outcome.
+        ``"exact: <certificate>"``, ``"sampled: N examples, seed S"``, ``"numerical: ..."``
+        (a solver's point, up to its tolerance), ``"re-solve only: ..."`` (no candidate of the
+        proof, only re-solved OCPs) or ``"none"``; a sampled pass means "no counterexample in N
+        examples", never "proved".
+    status : {"holds", "violated", "not-applicable", "unchecked", "error"}
+        The outcome. ``not-applicable``: nothing to check (``reason`` says why: no tube, no
+        transition, ...). ``unchecked``: there is something to check but no method for it here
+        (``reason`` says what). ``error``: the check itself failed (``message`` names the
+        obligation, the stage and the set; ``error_kind`` says whether from the input or a bug).
     time_s : float
         Wall-clock time of the check.
     message : str
         One paragraph: what was checked, and when violated which step fails and how to fix it.
     counterexample : dict
-        Plain numbers (lists, floats, strings) a user can paste into a test; empty unless violated.
+        Plain numbers (lists, floats, strings) a user can paste into a test; empty unless violated
+        (for an error: the exception, where it was raised and the last frames).
+    reason : str
+        Short reason of a not-applicable or unchecked verdict (``"no tube"``); empty otherwise.
+    error_kind : {"", "input", "internal"}
+        For an error verdict: ``input`` when a :class:`~mgmpc.errors.MgmpcError` was raised (the
+        problem cannot be checked as given), ``internal`` for any other exception.
     """
 
     obligation: str
@@ -79,11 +118,18 @@ class Verdict:
     time_s: float
     message: str
     counterexample: dict[str, Any] = field(default_factory=dict)
+    reason: str = ""
+    error_kind: ErrorKind = ""
 
     @property
     def ok(self) -> bool:
-        """``True`` unless the obligation is violated (not-applicable counts as ok)."""
-        return self.status != "violated"
+        """``True`` when the obligation holds or does not apply (unchecked and error are not ok)."""
+        return self.status in ("holds", "not-applicable")
+
+    @property
+    def kind(self) -> str:
+        """The kind of the method (:func:`method_kind`)."""
+        return method_kind(self.method)
 
     def to_dict(self) -> dict[str, Any]:
         """The verdict as a JSON-ready dictionary.
@@ -94,6 +140,7 @@ class Verdict:
         """
         return {
             "obligation": self.obligation, "reference": self.reference, "method": self.method,
-            "status": self.status, "time_s": round(float(self.time_s), 4),
+            "kind": self.kind, "status": self.status, "reason": self.reason,
+            "error_kind": self.error_kind, "time_s": round(float(self.time_s), 4),
             "message": self.message, "counterexample": plain(self.counterexample),
         }

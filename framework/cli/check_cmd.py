@@ -1,17 +1,23 @@
 """``mgmpc check FILE``: one verdict per assumption of the paper, counterexamples below the table.
 
-Exit status: 0 when every obligation holds (not-applicable counts as holding), 1 when one is
-violated, 2 for unusable input (an :class:`~mgmpc.errors.MgmpcError` such as a bad file or an
-unknown obligation name).
+Exit status (:func:`exit_code`): 0 only when every applicable obligation holds and none is
+unchecked or an error (``--allow-unchecked`` lets unchecked ones pass); 1 when one is violated;
+2 for unusable input (an :class:`~mgmpc.errors.MgmpcError` such as a bad file, an unknown
+obligation name, or an error verdict caused by one, e.g. an unbounded set); 3 for an internal
+error (an error verdict from any other exception); 4 when some obligation is unchecked and
+``--allow-unchecked`` is not given.
 """
 
 from __future__ import annotations
 
 import json
+from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -25,7 +31,20 @@ from rich.table import Table
 from mgmpc.cli import app
 
 _STYLE = {"holds": "[green]holds[/green]", "violated": "[bold red]VIOLATED[/bold red]",
-          "not-applicable": "[dim]not applicable[/dim]"}
+          "not-applicable": "[dim]not applicable[/dim]", "unchecked": "[yellow]UNCHECKED[/yellow]",
+          "error": "[bold magenta]ERROR[/bold magenta]"}
+_WORDS = {"holds": "hold", "violated": "violated", "not-applicable": "not applicable",
+          "unchecked": "unchecked", "error": "error"}
+
+
+def _result(v: Any) -> str:
+    """The result cell: the status, with the reason of a not-applicable or unchecked verdict."""
+    cell = _STYLE[v.status]
+    if v.status in ("not-applicable", "unchecked") and v.reason:
+        cell += f" [dim]({escape(v.reason)})[/dim]"
+    elif v.status == "error" and v.error_kind:
+        cell += f" [dim]({v.error_kind})[/dim]"
+    return cell
 
 
 def verdict_table(verdicts: list, title: str) -> Table:
@@ -37,8 +56,59 @@ def verdict_table(verdicts: list, title: str) -> Table:
     t.add_column("result")
     t.add_column("time", justify="right")
     for v in verdicts:
-        t.add_row(v.obligation, v.reference, v.method, _STYLE[v.status], f"{v.time_s:.2f} s")
+        t.add_row(v.obligation, v.reference, escape(v.method), _result(v), f"{v.time_s:.2f} s")
     return t
+
+
+def summary_line(verdicts: list) -> str:
+    """One count per status, e.g. ``7 obligations: 5 hold, 1 not applicable, 1 unchecked``.
+
+    Parameters
+    ----------
+    verdicts : list of Verdict
+        The verdicts of one check.
+
+    Returns
+    -------
+    str
+        The number of obligations, then every status that occurs with its count, in the order
+        holds, violated, not applicable, unchecked, error.
+    """
+    from mgmpc.proofs.verdict import STATUSES
+
+    counts = Counter(v.status for v in verdicts)
+    parts = [f"{counts[s]} {_WORDS[s]}" for s in STATUSES if counts[s]]
+    return f"{len(verdicts)} obligations: " + ", ".join(parts)
+
+
+def exit_code(verdicts: list, allow_unchecked: bool = False) -> int:
+    """The exit status of ``mgmpc check`` for these verdicts.
+
+    Parameters
+    ----------
+    verdicts : list of Verdict
+        The verdicts of one check.
+    allow_unchecked : bool
+        Let unchecked obligations pass (``--allow-unchecked``).
+
+    Returns
+    -------
+    int
+        3 when an error verdict comes from an internal error; else 2 when one comes from unusable
+        input; else 1 when an obligation is violated; else 4 when one is unchecked and
+        ``allow_unchecked`` is false; else 0.
+    """
+    st = {v.status for v in verdicts}
+    kinds = {v.error_kind for v in verdicts if v.status == "error"}
+    if "internal" in kinds:
+        return 3
+    if kinds:
+        return 2
+    if "violated" in st:
+        return 1
+    if "unchecked" in st and not allow_unchecked:
+        return 4
+    return 0
 
 
 @app.command("check")
@@ -51,6 +121,9 @@ def check(
     seed: int = typer.Option(0, "--seed", help="Seed of the sampled obligations."),
     json_path: Path | None = typer.Option(None, "--json", help="Write the verdicts as JSON here."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Print every verdict's message."),
+    allow_unchecked: bool = typer.Option(
+        False, "--allow-unchecked", help="Exit 0 even when some obligations are unchecked (no "
+        "method for them here); violated and error verdicts still fail."),
 ) -> None:
     """Check the assumptions of the recursive-feasibility proof (Prop. 3.2) for a problem file."""
     from mgmpc.build import load
@@ -73,12 +146,13 @@ def check(
                                  progress=progress)
     console.print(verdict_table(verdicts, f"mgmpc check {file}"))
     for v in verdicts:
-        if v.status == "violated":
-            console.print(f"\n[bold red]{v.obligation}[/bold red] ({v.reference}) violated:")
+        if v.status in ("violated", "error"):
+            head = "violated" if v.status == "violated" else f"error ({v.error_kind})"
+            console.print(f"\n[bold red]{v.obligation}[/bold red] ({v.reference}) {head}:")
             console.print(v.message, highlight=False, markup=False)
             console.print("counterexample:", json.dumps(v.to_dict()["counterexample"], indent=2),
                           highlight=False, markup=False)
-        elif verbose:
+        elif v.status == "unchecked" or verbose:
             console.print(f"\n[bold]{v.obligation}[/bold] ({v.reference}) {v.status}:")
             console.print(v.message, highlight=False, markup=False)
     if json_path is not None:
@@ -87,8 +161,9 @@ def check(
                                          "verdicts": [v.to_dict() for v in verdicts]},
                                         indent=2))
         console.print(f"JSON written to {json_path}")
-    n_bad = sum(1 for v in verdicts if v.status == "violated")
-    console.print(f"{len(verdicts) - n_bad} of {len(verdicts)} obligations hold"
-                  + (f", {n_bad} violated" if n_bad else ""))
-    if n_bad:
-        raise typer.Exit(1)
+    code = exit_code(verdicts, allow_unchecked)
+    console.print(summary_line(verdicts) + f" (exit {code}"
+                  + (", unchecked allowed" if allow_unchecked else "") + ")",
+                  highlight=False, markup=False)
+    if code:
+        raise typer.Exit(code)

@@ -25,9 +25,14 @@ def test_robot_exits_0_with_every_obligation(tmp_path: Path) -> None:
                  "model-consistency", "terminal-invariance", "initial-feasibility",
                  "recursive-feasibility"):
         assert name in p.stdout
-    assert "7 of 7 obligations hold" in p.stdout
+    # robot-granularity tightens without a tube: Assumption 2.4 does not apply, and the summary
+    # line says so instead of "7 of 7 hold"
+    assert "7 obligations: 6 hold, 1 not applicable (exit 0)" in p.stdout
     data = json.loads(out.read_text())
-    assert [v["status"] for v in data["verdicts"]] == ["holds"] * 7
+    assert [v["status"] for v in data["verdicts"]] == ["holds"] * 2 + ["not-applicable"] + \
+        ["holds"] * 4
+    assert data["verdicts"][2]["reason"] == "no tube"
+    assert [v["kind"] for v in data["verdicts"]] == ["exact"] * 6 + ["sampled"]
     assert data["examples"] == 3 and data["seed"] == 0
 
 
