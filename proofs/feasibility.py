@@ -145,7 +145,9 @@ def check_initial_feasibility(ctx: CheckContext) -> Verdict:
         method = f"numerical: {solve}, tolerance {tol.feasibility:g}"
         lp_note = ""
     try:
-        r = ctrl.step(x0, ctx.t0)
+        with located(f"the first OCP at the initial state: the solve of back end '{be}' (every "
+                     "stage's model, state and input sets)"):
+            r = ctrl.step(x0, ctx.t0)
     except InitialStateError as exc:
         ce["constraints"] = [str(exc)]
         return run.violated(method, "the initial state lies outside the first stage's state set: "

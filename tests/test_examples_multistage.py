@@ -26,14 +26,16 @@ def test_three_level_runs_to_target(examples_dir) -> None:
 def test_three_level_is_certified(examples_dir) -> None:
     verdicts = check_file(examples_dir / "robot_three_level.toml", examples=8, seed=0)
     assert len(verdicts) == 7
-    assert {v.obligation: v.status for v in verdicts} == {v.obligation: "holds" for v in verdicts}
+    assert {v.obligation: v.status for v in verdicts} == {
+        v.obligation: "not-applicable" if v.obligation == "tube-feasible" else "holds"
+        for v in verdicts}
 
 
 def test_multi_rate_three_stage_is_not_certified_and_says_why(examples_dir) -> None:
     verdicts = {v.obligation: v for v in check_file(examples_dir / "robot_three_stage.toml",
                                                     examples=4, seed=0)}
     rf = verdicts.pop("recursive-feasibility")
-    assert all(v.status == "holds" for v in verdicts.values()), {
+    assert all(v.ok for v in verdicts.values()), {
         k: (v.status, v.message) for k, v in verdicts.items()}
     assert rf.status == "violated"
     assert "different sampling times" in str(rf.counterexample)

@@ -78,7 +78,8 @@ def summary_line(verdicts: list) -> str:
 
     counts = Counter(v.status for v in verdicts)
     parts = [f"{counts[s]} {_WORDS[s]}" for s in STATUSES if counts[s]]
-    return f"{len(verdicts)} obligations: " + ", ".join(parts)
+    n = len(verdicts)
+    return f"{n} obligation{'' if n == 1 else 's'}: " + ", ".join(parts)
 
 
 def exit_code(verdicts: list, allow_unchecked: bool = False) -> int:

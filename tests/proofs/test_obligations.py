@@ -32,8 +32,10 @@ def test_robot_every_obligation_holds(robot: BuiltProblem) -> None:
                         "model-consistency", "terminal-invariance", "initial-feasibility",
                         "recursive-feasibility"]
     for v in vs.values():
-        assert v.status == "holds", (v.obligation, v.message)
+        expected = "not-applicable" if v.obligation == "tube-feasible" else "holds"
+        assert v.status == expected, (v.obligation, v.message)
         assert v.counterexample == {}
+    assert vs["tube-feasible"].reason == "no tube"  # robot-granularity tightens without a tube
     assert vs["model-consistency"].method.startswith("exact")
     assert vs["recursive-feasibility"].method.startswith("sampled: 6 examples, seed 1")
     assert "closed loop: 40 steps" in vs["recursive-feasibility"].method
@@ -42,7 +44,7 @@ def test_robot_every_obligation_holds(robot: BuiltProblem) -> None:
 
 def test_robot_paper_recursive_feasibility_fails_at_step_2(robot_paper: BuiltProblem) -> None:
     vs = _by_name(check_problem(robot_paper, examples=4, seed=0))
-    assert all(v.status == "holds" for k, v in vs.items() if k != "recursive-feasibility")
+    assert all(v.ok for k, v in vs.items() if k != "recursive-feasibility")
     v = vs["recursive-feasibility"]
     assert v.status == "violated"
     ce = v.counterexample
