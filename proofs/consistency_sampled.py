@@ -168,6 +168,12 @@ def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
                    f"hands over to (g(z, v), v') (smallest slack {found['residual']:.3g}; the model "
                    f"is nonlinear, so this may also be a local minimum). Fix: tighten V_n.")
             return run.violated(method, msg, found)
+        if n == 0:
+            return run.unchecked(
+                f"transition {lk.index}: no triple drawn",
+                f"transition {lk.index}: hypothesis drew no coarse triple (z, v, v') whose coarse "
+                "successor g(z, v) stays in Z_n, so nothing was checked. Fix: raise --examples, "
+                "or check that Z_n and V_n admit a coarse step.")
         total += n
         notes.append(f"transition {lk.index}: no counterexample in {n} sampled coarse "
                      f"triples at {len(ts)} window patterns")

@@ -328,8 +328,7 @@ def _closed_loop(ctx: CheckContext) -> tuple[int, ShiftOutcome | None, str]:
         return 0, None, "no initial state"
     ctrl = ctx.controller(fresh=True)
     model = ctx.problem.first_model
-    robust = ctrl.graph.root.initial_tube is not None
-    dist = ctx.disturbance if robust else None
+    dist = ctx.disturbance  # the plant's: tube-feasible compares it with the first stage's D
     x, t = np.asarray(ctx.x0, float), ctx.t0
     w_prev: np.ndarray | None = None
     x_prev, t_prev = x, t
@@ -383,6 +382,11 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
     method = f"{sampled}{note}; closed loop: {n_cl} steps{note_cl}"
     if tree:
         method += " (scenario tree: no candidate of the proof, the next OCP re-solved)"
+    if fail is None and fail_cl is None and n == 0 and n_cl == 0:
+        return run.unchecked("no state checked",
+                             f"no sampled feasible state{note} and no closed-loop step"
+                             f"{note_cl}: nothing was checked. Fix: give an initial state from "
+                             "which the first OCP is feasible, or raise --examples.")
     if fail is None and fail_cl is None:
         what = ("the next OCP was re-solved successfully every time (a scenario tree has no "
                 "shifted candidate of the proof here: this is not the proof's step)" if tree else

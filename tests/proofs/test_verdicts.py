@@ -248,3 +248,13 @@ def test_initial_feasibility_of_a_nonlinear_problem_is_numerical() -> None:
     (v,) = check_problem(load(ROOT / "examples" / "robot_drag.toml"), only=["initial-feasibility"])
     assert v.status == "holds" and v.kind == "numerical"
     assert "feasible up to 1e-06" in v.message
+
+
+# ---------------------------------------------------------------------------- scenario trees
+def test_tree_recursive_feasibility_is_re_solve_only() -> None:
+    ctx = CheckContext.from_built(load(ROOT / "examples" / "robot_scenario.toml"))
+    ctx.sim_steps = 3
+    (v,) = check_problem(ctx, only=["recursive-feasibility"], examples=2)
+    assert v.status == "holds" and v.kind == "re-solve only"
+    assert "shifted candidate of the proof was feasible" not in v.message
+    assert "not the proof's step" in v.message
