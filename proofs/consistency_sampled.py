@@ -19,6 +19,7 @@ import numpy as np
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import seed as hypothesis_seed
 from hypothesis import strategies as st
+from hypothesis.errors import Unsatisfiable
 
 from mgmpc.proofs._common import (
     CheckContext,
@@ -128,6 +129,8 @@ def _check_link(ctx: CheckContext, lk: Link, ts: list[float]) -> tuple[int, dict
                      f"{lk.child.stage + 1}'s state set Z_n and input set V_n"):
             prop()
     except _Falsified:  # the counterexample is in `found`; anything else is an error verdict
+        pass
+    except Unsatisfiable:  # too few triples drawn: the count says how many were checked
         pass
     return count["n"], found
 

@@ -119,6 +119,17 @@ def _original_sets(seg: object) -> tuple[object, Polytope]:
             meta.get("original_input_set", seg.input_set))  # type: ignore[attr-defined]
 
 
+def _image_relation(image_inside: bool, declared_inside: bool) -> str:
+    """How the declared coarse sets relate to ``Proj(X x U)`` (both inclusions tested)."""
+    if image_inside and declared_inside:
+        return "equal the image"
+    if image_inside:
+        return "are larger than the image in some direction, but the tightened ones lie inside it"
+    if declared_inside:
+        return "lie inside the image, which reaches beyond them"
+    return "neither contain nor lie inside the image, but the tightened ones lie inside it"
+
+
 def check_projection_surjective(ctx: CheckContext) -> Verdict:
     """Assumption 2.1: ``Proj`` is surjective, and every ``(z, v)`` in ``Z x V`` has a preimage
     in ``X x U``.
@@ -230,7 +241,7 @@ def check_constraint_projection(ctx: CheckContext) -> Verdict:
             continue
         P: LinearProjection = lk.child.projection  # type: ignore[assignment]
         Zo, Vo = _original_sets(lk.child)
-        equal_all = True
+        image_inside = declared_inside = True
         for t in times:
             with located(f"transition {lk.index} at t={t:g} s: vertices of Z_n(t) x V_n "
                          f"(stage {lk.child.stage + 1}'s state and input sets) and preimages in "
@@ -248,15 +259,19 @@ def check_constraint_projection(ctx: CheckContext) -> Verdict:
                            "windows) from the detailed ones by the projection, then tighten them "
                            "inward, never outward.")
                     return run.violated(_method(exact, n_lp, n_sampled, ctx.seed), msg, worst)
-                # do the declared sets equal the image? support of the image on the rows of Zo x Vo
+                # do the declared sets equal the image? both inclusions: the image inside them
+                # (support of the image on their rows) and their vertices inside the image (LPs)
                 ZV = product(Zo.at(t), Vo)  # type: ignore[attr-defined]
                 G, g = finite_rows(ZV)
                 XU = product(X, U)
                 img_support = XU.support_many(G @ P.matrix) + G @ P.offset
-                if np.any(img_support < g - ctx.tol.lp):
-                    equal_all = False
+                if np.any(img_support > g + ctx.tol.lp):
+                    image_inside = False
+                nvd, worst_d = _worst_vertex(lk, X, U, Zo.at(t), Vo, ctx.tol.lp)  # type: ignore[attr-defined]
+                n_lp += nvd
+                if worst_d is not None:
+                    declared_inside = False
         notes.append(f"transition {lk.index}: Z_n(t) x V_n ⊆ Proj(X(t) x U) at {len(times)} "
                      "window patterns; the declared coarse sets "
-                     + ("equal the image" if equal_all else "are larger than the image in some "
-                        "direction, but the tightened ones lie inside it"))
+                     + _image_relation(image_inside, declared_inside))
     return run.holds(_method(exact, n_lp, n_sampled, ctx.seed), "; ".join(notes) + ".")

@@ -22,6 +22,7 @@ import numpy as np
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import seed as hypothesis_seed
 from hypothesis import strategies as st
+from hypothesis.errors import Unsatisfiable
 
 from mgmpc.errors import MgmpcError
 from mgmpc.proofs._common import (
@@ -215,5 +216,7 @@ def sampled_preimages(ctx: CheckContext, lk: Link, X: TimeVaryingSet | Polytope,
         with located(f"{where} (sampled pairs of Z x V)", link_sets(lk)):
             prop()
     except _Falsified:  # the counterexample is in `found`; anything else is an error verdict
+        pass
+    except Unsatisfiable:  # too few pairs drawn: the count says how many were checked
         pass
     return count["n"], found

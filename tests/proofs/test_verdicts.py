@@ -258,3 +258,13 @@ def test_tree_recursive_feasibility_is_re_solve_only() -> None:
     assert v.status == "holds" and v.kind == "re-solve only"
     assert "shifted candidate of the proof was feasible" not in v.message
     assert "not the proof's step" in v.message
+
+
+@pytest.mark.parametrize(("image_inside", "declared_inside", "words"), [
+    (True, True, "equal the image"), (True, False, "larger than the image"),
+    (False, True, "lie inside the image"), (False, False, "neither contain nor lie inside")])
+def test_equal_image_note_tests_both_inclusions(image_inside: bool, declared_inside: bool,
+                                                words: str) -> None:
+    from mgmpc.proofs.projection import _image_relation
+
+    assert words in _image_relation(image_inside, declared_inside)
