@@ -221,20 +221,42 @@ class CheckContext:
         """Absolute times of the closed loop's OCPs, ``t0 + k dt`` for ``k = 0..steps``."""
         return self.t0 + self.problem.dt * np.arange(self.sim_steps + 1)
 
-    def node_times(self) -> np.ndarray:
-        """Every absolute time a prediction node can take along the closed loop.
+    def last_window_time(self) -> float:
+        """The latest finite end (or, for a window without end, start) of any time window of any
+        stage's state set (declared or tightened); ``t0`` without windows."""
+        last = self.t0
+        for seg in self.graph.segments:
+            for S in (seg.state_set, seg.meta.get("original_state_set")):
+                for w in getattr(S, "windows", ()):
+                    end = float(w.t_end) if np.isfinite(w.t_end) else float(w.t_start)
+                    if np.isfinite(end):
+                        last = max(last, end)
+        return last
 
-        ``t0 + k dt + j dt`` for the closed-loop steps ``k`` and the nodes ``j`` of the horizon:
-        the candidates from which :func:`signature_times` picks one time per window pattern.
+    def ocp_times(self) -> np.ndarray:
+        """Absolute times ``t0 + k dt`` of every OCP whose window pattern can differ: every
+        ``k >= 0`` up to the closed loop's end or one step after the last window ends, whichever
+        is later. After that every node of every OCP lies past every window, so the patterns
+        found here are all the patterns of all times ``t0 + k dt``, ``k >= 0``."""
+        dt = self.problem.dt
+        k_windows = int(np.ceil((self.last_window_time() - self.t0) / dt)) + 2
+        return self.t0 + dt * np.arange(max(self.sim_steps, k_windows) + 1)
+
+    def node_times(self) -> np.ndarray:
+        """Every absolute time a prediction node can take at the OCP times of :meth:`ocp_times`.
+
+        ``t0 + k dt + j dt`` for the OCP times ``k`` and the nodes ``j`` of the horizon: the
+        candidates from which :func:`signature_times` picks one time per window pattern.
         """
         dt = self.problem.dt
         horizon = self.graph.horizon_steps * dt
-        return np.concatenate([self.sim_times() + s for s in np.arange(0.0, horizon + dt + 1e-9,
+        return np.concatenate([self.ocp_times() + s for s in np.arange(0.0, horizon + dt + 1e-9,
                                                                        dt)])
 
     def segment_times(self, seg: Segment, extra: float = 0.0) -> np.ndarray:
-        """Absolute times the nodes of ``seg`` take along the closed loop (plus ``extra``)."""
-        t = self.sim_times()[:, None] + seg.node_times()[None, :]
+        """Absolute times the nodes of ``seg`` take at the OCP times of :meth:`ocp_times` (plus
+        ``extra``): every window pattern those nodes can meet for ``t >= t0``."""
+        t = self.ocp_times()[:, None] + seg.node_times()[None, :]
         return np.concatenate([t.ravel(), t.ravel() + extra]) if extra else t.ravel()
 
     def tick(self, name: str, done: int, total: int) -> None:

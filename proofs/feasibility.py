@@ -280,7 +280,7 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
 def _sampled(ctx: CheckContext, ctrl: Controller) -> tuple[int, ShiftOutcome | None, str]:
     """Hypothesis over feasible (x0, t); returns (examples run, shrunk failure, note)."""
     dt = ctx.problem.dt
-    sim_t = ctx.sim_times()
+    sim_t = ctx.ocp_times()  # every window pattern, not only the file's simulated span
     strat = feasible_initial_states(ctx.problem, t=times(start=float(sim_t[0]),
                                                          stop=float(sim_t[-1]), dt=dt),
                                     backend=ctx.backend, backend_options=ctx.backend_options)

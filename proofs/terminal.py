@@ -2,7 +2,8 @@
 nominal model of the last stage inside its (tightened, time-varying) state set.
 
 Checked: ``Z_f ⊆ Z_n`` (the base set) and, at every absolute time ``tau`` the terminal node can
-take along the closed loop of the file (``t0 + k dt + t_offset + N dt``), that every point ``z``
+take (``t0 + k dt + t_offset + N dt`` for every ``k >= 0``: :meth:`CheckContext.ocp_times` covers
+every window pattern), that every point ``z``
 of ``Z_f ∩ Z_n(tau)`` has an input ``v`` in ``V_n`` with ``g(z, v)`` in ``Z_f ∩ Z_n(tau + dt)``.
 For a linear model the set of such ``z`` is convex, so the vertices suffice (one LP each, exact);
 for a nonlinear model the vertices and sampled points are tried (IPOPT), a sampled verdict.
@@ -59,7 +60,7 @@ def check_terminal_invariance(ctx: CheckContext) -> Verdict:
                                 f"<= {ce0['bound']:.6g} by {ce0['excess']:.3g}. Fix: intersect "
                                 "Z_f with Z_n.", ce0)
         t_end = seg.t_offset + seg.dt * seg.steps
-        taus = ctx.sim_times() + t_end
+        taus = ctx.ocp_times() + t_end
         taus = np.concatenate([taus, taus + seg.dt])
         times = signature_times(taus, [(seg.state_set, 0.0), (seg.state_set, seg.dt)])
         for tau in times:

@@ -268,3 +268,20 @@ def test_equal_image_note_tests_both_inclusions(image_inside: bool, declared_ins
     from mgmpc.proofs.projection import _image_relation
 
     assert words in _image_relation(image_inside, declared_inside)
+
+
+# ---------------------------------------------------------------------------- every window pattern
+def test_a_window_after_the_simulated_span_is_examined(tmp_path: Path) -> None:
+    """robot.toml (40 steps = 20 s) plus a wall px <= 5 at t in [60, 60.5]: the terminal node meets
+    it at t = 59.5 s, outside the simulated span; the exact check must still see it."""
+    text = ROBOT.read_text()
+    f = tmp_path / "late_window.toml"
+    f.write_text(text.replace("[terminal]", '[[obstacles]]\nname = "late wall"\nt = [60.0, 60.5]\n'
+                              'states = { px = [0.0, 5.0] }\n\n[terminal]', 1))
+    built = load(f)
+    ctx = CheckContext.from_built(built)
+    assert ctx.sim_times()[-1] == pytest.approx(20.0) and ctx.ocp_times()[-1] >= 60.5
+    (v,) = check_problem(ctx, only=["terminal-invariance"])
+    assert v.status == "violated" and v.kind == "exact"
+    assert v.counterexample["t"] == pytest.approx(59.5)
+    assert v.counterexample["violation"] == pytest.approx(24.4, abs=0.1)
