@@ -12,6 +12,10 @@ obligation                  paper                module
 ``recursive-feasibility``   Proposition 3.2      :mod:`mgmpc.proofs.feasibility`
 ==========================  ===================  ===========================================
 
+Each obligation returns a :class:`~mgmpc.proofs.verdict.Verdict`: holds, violated,
+not-applicable (with its reason), unchecked (with its reason) or error (an exception in the check,
+naming the obligation, the transition or stage and the set); see docs/verdicts.md.
+
 This package module is light on purpose (the pytest plugin imports it): the checker is loaded on
 first attribute access, e.g. ``mgmpc.proofs.check_problem``.
 """

@@ -128,6 +128,7 @@ def check(
 ) -> None:
     """Check the assumptions of the recursive-feasibility proof (Prop. 3.2) for a problem file."""
     from mgmpc.build import load
+    from mgmpc.errors import MgmpcError
     from mgmpc.proofs.runner import check_problem
 
     console = Console()
@@ -143,8 +144,19 @@ def check(
                 tasks[name] = prog.add_task(f"{built.spec.name}: {name}", total=total)
             prog.update(tasks[name], completed=done, total=total)
 
-        verdicts = check_problem(built, only=only, examples=examples, seed=seed,
-                                 progress=progress)
+        try:
+            verdicts = check_problem(built, only=only, examples=examples, seed=seed,
+                                     progress=progress)
+        except MgmpcError:  # unusable input: the CLI's handler prints it, exit 2
+            raise
+        except Exception as exc:  # outside every obligation (their own errors are verdicts)
+            import traceback
+
+            traceback.print_exc()
+            typer.secho(f"internal error: {type(exc).__name__}: {exc} (while preparing the "
+                        f"check of {file}; no obligation was checked). Report it with the "
+                        "traceback above.", fg="red", err=True)
+            raise typer.Exit(3) from exc
     console.print(verdict_table(verdicts, f"mgmpc check {file}"))
     for v in verdicts:
         if v.status in ("violated", "error"):

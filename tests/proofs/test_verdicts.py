@@ -285,3 +285,22 @@ def test_a_window_after_the_simulated_span_is_examined(tmp_path: Path) -> None:
     assert v.status == "violated" and v.kind == "exact"
     assert v.counterexample["t"] == pytest.approx(59.5)
     assert v.counterexample["violation"] == pytest.approx(24.4, abs=0.1)
+
+
+_PATCHED_CONTEXT = """
+import sys
+from mgmpc.proofs import _common
+def boom(*a, **k):
+    raise ZeroDivisionError("a bug outside every obligation")
+_common.CheckContext.from_built = classmethod(boom)
+from mgmpc.cli import main
+sys.argv = ["mgmpc", "check", "examples/robot.toml"]
+main()
+"""
+
+
+def test_an_internal_error_outside_the_obligations_exits_3() -> None:
+    p = subprocess.run([sys.executable, "-c", _PATCHED_CONTEXT], capture_output=True, text=True,
+                       cwd=ROOT, timeout=300)
+    assert p.returncode == 3, p.stdout + p.stderr
+    assert "internal error: ZeroDivisionError" in p.stderr
