@@ -156,11 +156,11 @@ def check_initial_feasibility(ctx: CheckContext) -> Verdict:
         ce["constraints"] = _diagnose_lines(ctrl, x0, ctx.t0)
         if phase1 is not None:
             ce["phase1_slack"] = phase1[0]
-        if phase1 is not None and phase1[0] <= tol.lp:
-            return run.violated(
-                method, f"the solver found no feasible point of the first OCP at t={ctx.t0:g} s "
-                f"from x0={ce['x0']}, yet the {lp_note}: the solver failed on a feasible OCP. "
-                "Fix: check the back end's options (iterations, tolerances).", ce)
+        if phase1 is not None and phase1[0] <= tol.lp:  # the certificate decides Assumption 3.1
+            return run.holds(
+                method, f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is feasible by the "
+                f"{lp_note}; but the back end '{be}' found no feasible point of it (the controller "
+                "will fail there). Fix: check the back end's options (iterations, tolerances).")
         return run.violated(method,
                             f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is infeasible"
                             + (f" ({lp_note})" if lp_note else "")
