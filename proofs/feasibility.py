@@ -416,8 +416,20 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
            + f". {resolved}, so " + ("the OCP stayed feasible here but the proof's argument "
                                      "does not cover this formulation." if which.resolved else
                                      "recursive feasibility itself fails.")
-           + exact_hint)
+           + exact_hint + _disturbance_hint(ctx, ce))
     return run.violated(method, msg, ce)
+
+
+def _disturbance_hint(ctx: CheckContext, ce: dict[str, Any]) -> str:
+    """When the plant's disturbance leaves the first stage's D: say so, with the direction."""
+    from mgmpc.proofs.tightening import _plant_disturbance
+
+    _, bad, _ = _plant_disturbance(ctx)
+    if bad is None:
+        return ""
+    ce["plant_disturbance"] = {k: bad[k] for k in ("direction", "d") if k in bad}
+    return (f" The closed loop's plant disturbance is not covered: {bad['why']} (see "
+            "tube-feasible).")
 
 
 def _exact_flags(ctx: CheckContext) -> list[bool]:

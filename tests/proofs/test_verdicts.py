@@ -304,3 +304,14 @@ def test_an_internal_error_outside_the_obligations_exits_3() -> None:
                        cwd=ROOT, timeout=300)
     assert p.returncode == 3, p.stdout + p.stderr
     assert "internal error: ZeroDivisionError" in p.stderr
+
+
+def test_recursive_feasibility_names_a_plant_disturbance_outside_d(tmp_path: Path) -> None:
+    f = tmp_path / "nominal_disturbed.toml"
+    f.write_text(ROBOT.read_text() + "\n[simulation.disturbance]\nstates = { vy = 0.05 }\n")
+    ctx = CheckContext.from_built(load(f))
+    ctx.sim_steps = 4
+    (v,) = check_problem(ctx, only=["recursive-feasibility"], examples=1)
+    assert v.status == "violated"
+    assert "plant disturbance" in v.message and "direction vy" in v.message
+    assert v.counterexample["plant_disturbance"]["direction"] == "vy"
