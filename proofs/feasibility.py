@@ -22,7 +22,7 @@ from hypothesis import seed as hypothesis_seed
 from hypothesis.errors import Unsatisfiable
 
 from mgmpc.controller import Controller
-from mgmpc.errors import InfeasibleError, InitialStateError
+from mgmpc.errors import ControlStepError, InfeasibleError, InitialStateError, SolverError
 from mgmpc.proofs._common import CheckContext, ObligationRun, _Falsified, located, round_list
 from mgmpc.proofs.strategies import InitialState, feasible_initial_states, times
 from mgmpc.proofs.verdict import Verdict
@@ -152,6 +152,18 @@ def check_initial_feasibility(ctx: CheckContext) -> Verdict:
         ce["constraints"] = [str(exc)]
         return run.violated(method, "the initial state lies outside the first stage's state set: "
                             f"{exc}", ce)
+    except SolverError as exc:
+        if phase1 is None or phase1[0] > tol.lp:
+            # the solvers failed, and the controller's elastic phase 1 did not confirm
+            # infeasibility: neither a pass nor a counterexample
+            return run.unchecked(
+                "solver failed",
+                f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} could not be decided: the "
+                f"solvers of back end '{be}' failed and no certificate is available: {exc}")
+        return run.holds(
+            method, f"the first OCP at t={ctx.t0:g} s from x0={ce['x0']} is feasible by the "
+            f"{lp_note}; but the back end '{be}' failed on it (the controller will fail there): "
+            f"{exc}")
     except InfeasibleError:
         ce["constraints"] = _diagnose_lines(ctrl, x0, ctx.t0)
         if phase1 is not None:
@@ -335,12 +347,15 @@ def _closed_loop(ctx: CheckContext) -> tuple[int, ShiftOutcome | None, str]:
     for k in range(ctx.sim_steps):
         try:
             r = ctrl.step(x, t)
-        except InfeasibleError:
+        except ControlStepError as exc:
             if k == 0:  # Assumption 3.1 fails: Proposition 3.2 presupposes it
                 return 0, None, " (not run: the first OCP is infeasible, see initial-feasibility)"
+            what = ("is infeasible" if isinstance(exc, InfeasibleError) else
+                    f"gave no usable input ({type(exc).__name__}: {str(exc)[:300]})")
             out = ShiftOutcome(x_prev, t_prev, True, x, resolved=False,
-                               resolve_status="infeasible", failures=[
-                                   f"the OCP at step {k} (t={t:g} s) is infeasible"],
+                               resolve_status="infeasible" if isinstance(exc, InfeasibleError)
+                               else type(exc).__name__,
+                               failures=[f"the OCP at step {k} (t={t:g} s) {what}"],
                                tol=ctx.tol.feasibility)
             return k, out, ""
         if w_prev is not None:
