@@ -77,7 +77,7 @@ def _stressed_loop(ctrl: Controller, built: BuiltProblem, half: np.ndarray, seed
 
 
 # ------------------------------------------------------------------ 1. verified solutions
-@pytest.mark.parametrize(("backend", "opts"), BACKENDS[:3], ids=BACKEND_IDS[:3])
+@pytest.mark.parametrize(("backend", "opts"), BACKENDS, ids=BACKEND_IDS)
 def test_tree_with_disturbances_past_its_realisations(tree: BuiltProblem, backend: str,
                                                       opts: dict) -> None:
     """1.2x the realisations: every applied input is in U and every applied decision vector
@@ -87,7 +87,7 @@ def test_tree_with_disturbances_past_its_realisations(tree: BuiltProblem, backen
     half = 1.2 * _realisation_box(tree)
     U = tree.problem.stages[0].input_set
     stopped = 0
-    runs = 3 if backend == "casadi" else 6
+    runs = 6 if opts.get("solver") in ("osqp", "daqp") else 3
     for seed in range(runs):
         steps, err, states = _stressed_loop(ctrl, tree, half, seed, 30)
         stopped += err is not None
