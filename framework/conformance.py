@@ -58,7 +58,7 @@ def check_model_plugin(plugin: Any, params: dict[str, Any] | None = None, **kw: 
     except Exception as exc:
         raise PluginError(f"model plugin {plugin!r}: its Params do not validate {params or {}}: "
                           f"{exc}") from exc
-    model = plugin.create(p)
+    model = plugin.create(params=p)
     if not isinstance(model, Model):
         raise PluginError(f"model plugin {plugin!r}: create() must return a mgmpc.model.Model, "
                           f"found {type(model).__name__}.")
@@ -92,7 +92,8 @@ def check_projection(proj: Projection, *, samples: int = 8, seed: int = 0, atol:
 def check_projection_plugin(plugin: Any, source: Model, target: Model,
                             params: dict[str, Any] | None = None, **kw: Any) -> Projection:
     """Build the projection between ``source`` and ``target`` and check it."""
-    proj = plugin.create(plugin.Params.model_validate(params or {}), source, target)
+    proj = plugin.create(params=plugin.Params.model_validate(params or {}), source=source,
+                         target=target)
     if not isinstance(proj, Projection):
         raise PluginError(f"projection plugin {plugin!r}: create() must return a "
                           f"mgmpc.projection.Projection, found {type(proj).__name__}.")

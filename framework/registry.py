@@ -14,6 +14,12 @@ projection
     ``Params`` and ``create(params, source, target) -> Projection``.
 scheme
     ``Params`` and ``create(params) -> Scheme``.
+
+``create`` is validated by its parameter *names*, as pluggy validates hook implementations, and
+called with keyword arguments (:meth:`Registry.create`): a plugin may name its parameters only as the
+protocol does, may leave out none, and may add only parameters with defaults. A plugin whose import
+or validation failed is remembered: asking for it by name says why it failed, not that it does not
+exist.
 backend
     a subclass of :class:`mgmpc.backend.Backend`.
 example
@@ -36,11 +42,14 @@ from pydantic import BaseModel
 from mgmpc.backend import Backend
 from mgmpc.errors import PluginError, UnknownPluginError
 
-__all__ = ["Registry", "PluginInfo", "registry", "KINDS", "ENTRY_POINT_GROUP"]
+__all__ = ["Registry", "PluginInfo", "registry", "KINDS", "ENTRY_POINT_GROUP", "CREATE_SPEC",
+           "check_create_signature", "validate_plugin"]
 
 ENTRY_POINT_GROUP = "mgmpc.plugins"
 KINDS = ("model", "projection", "scheme", "backend", "example")
-_CREATE_ARGS = {"model": 1, "projection": 3, "scheme": 1}
+#: The parameter names of ``create`` per kind (the protocol, as pluggy's hook specifications).
+CREATE_SPEC: dict[str, tuple[str, ...]] = {
+    "model": ("params",), "projection": ("params", "source", "target"), "scheme": ("params",)}
 AUTOLOAD_ENV = "MGMPC_DISABLE_PLUGIN_AUTOLOAD"
 
 
@@ -86,15 +95,44 @@ def validate_plugin(kind: str, name: str, obj: Any, where: str) -> None:
     create = getattr(obj, "create", None)
     if not callable(create):
         raise PluginError(f"{where}: {kind} plugin '{name}' needs a callable 'create'.")
+    check_create_signature(kind, name, create, where)
+
+
+def check_create_signature(kind: str, name: str, create: Any, where: str) -> None:
+    """Raise :class:`PluginError` unless ``create`` takes the protocol's parameters by name.
+
+    Parameters
+    ----------
+    kind : str
+        Plugin kind (a key of :data:`CREATE_SPEC`).
+    name : str
+        Plugin name, for the message.
+    create : callable
+        The plugin's ``create``.
+    where : str
+        Where the plugin comes from (entry point and distribution), for the message.
+    """
+    spec = CREATE_SPEC[kind]
     try:
-        n = len(inspect.signature(create).parameters)
+        sig = inspect.signature(create)
     except (TypeError, ValueError):
-        return
-    if n != _CREATE_ARGS[kind]:
-        expected = {"model": "create(params)", "projection": "create(params, source, target)",
-                    "scheme": "create(params)"}[kind]
-        raise PluginError(f"{where}: {kind} plugin '{name}': expected signature {expected}, "
-                          f"found create{inspect.signature(create)}.")
+        return  # a builtin or C callable: nothing to inspect
+    params = sig.parameters
+    has_var_kw = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    named = {n for n, p in params.items()
+             if p.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)}
+    missing = [n for n in spec if n not in named and not has_var_kw]
+    extra = [n for n, p in params.items()
+             if n not in spec and p.default is inspect.Parameter.empty
+             and p.kind not in (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD)]
+    if missing or extra:
+        expected = f"create({', '.join(spec)})"
+        parts = ([f"missing {missing}"] if missing else []) + (
+            [f"unexpected required {extra}"] if extra else [])
+        raise PluginError(
+            f"{where}: {kind} plugin '{name}': expected signature {expected}, found "
+            f"create{sig} ({'; '.join(parts)}); mgmpc calls create with these keyword arguments, "
+            f"so the names must match.")
 
 
 def split_entry_point_name(name: str) -> tuple[str, str]:
@@ -112,6 +150,7 @@ class Registry:
 
     def __init__(self) -> None:
         self._plugins: dict[tuple[str, str], PluginInfo] = {}
+        self._failed: dict[tuple[str, str], tuple[str, str]] = {}  # (kind, name) -> (dist, why)
         self._loaded = False
 
     def load(self, *, force: bool = False) -> None:
@@ -136,6 +175,9 @@ class Registry:
             except Exception as exc:  # a broken third-party plugin must not break the rest
                 warnings.warn(f"mgmpc: skipping plugin from '{dist}': {exc}", RuntimeWarning,
                               stacklevel=2)
+                k, n = split_entry_point_name(ep.name)
+                if k in KINDS and n:
+                    self._failed[(k, n)] = (dist, f"{type(exc).__name__}: {exc}")
                 continue
             self._plugins[(kind, name)] = PluginInfo(kind, name, obj, dist, version, ep.value)
 
@@ -151,8 +193,31 @@ class Registry:
 
     def get(self, kind: str, name: str) -> Any:
         """The plugin object; :class:`UnknownPluginError` with the closest names otherwise."""
+        return self.info(kind, name).obj
+
+    def info(self, kind: str, name: str) -> PluginInfo:
+        """The plugin with its distribution; the same errors as :meth:`get`.
+
+        Parameters
+        ----------
+        kind : str
+            Plugin kind.
+        name : str
+            Plugin name.
+
+        Returns
+        -------
+        PluginInfo
+            The plugin and where it came from.
+        """
         self.load()
         info = self._plugins.get((kind, name))
+        if info is None and (kind, name) in self._failed:
+            dist, why = self._failed[(kind, name)]
+            raise PluginError(
+                f"the {kind} plugin '{name}' of distribution '{dist}' is installed but failed to "
+                f"load: {why}. Fix or reinstall '{dist}' (`mgmpc plugins` lists every failure)."
+            )
         if info is None:
             names = self.names(kind)
             close = difflib.get_close_matches(name, names, n=3, cutoff=0.4)
@@ -161,7 +226,48 @@ class Registry:
                 f"no {kind} plugin named '{name}'.{hint} Installed {kind} plugins: "
                 f"{', '.join(names) or '(none)'}."
             )
-        return info.obj
+        return info
+
+    def create(self, kind: str, name: str, **kwargs: Any) -> Any:
+        """Call the plugin's ``create`` with keyword arguments (the names of :data:`CREATE_SPEC`).
+
+        An :class:`~mgmpc.errors.MgmpcError` from the plugin passes through; any other exception
+        becomes a :class:`PluginError` naming the plugin, its distribution and what it raised, so
+        a bug in a plugin is a one-paragraph message, not a traceback into its code.
+
+        Parameters
+        ----------
+        kind : str
+            ``"model"``, ``"projection"`` or ``"scheme"``.
+        name : str
+            Plugin name.
+        **kwargs
+            The protocol's arguments (``params``; for projections also ``source``, ``target``).
+
+        Returns
+        -------
+        object
+            What ``create`` returned.
+        """
+        from mgmpc.errors import MgmpcError
+
+        info = self.info(kind, name)
+        try:
+            return info.obj.create(**kwargs)
+        except MgmpcError:
+            raise
+        except Exception as exc:
+            raise PluginError(
+                f"the {kind} plugin '{name}' (distribution '{info.distribution}' "
+                f"{info.version}, {info.entry_point}) failed in create(): "
+                f"{type(exc).__name__}: {exc}. This is a bug in the plugin or a parameter it does "
+                f"not validate; report it to its authors."
+            ) from exc
+
+    def failures(self) -> list[tuple[str, str, str, str]]:
+        """Plugins that failed to load: ``(kind, name, distribution, why)``, sorted."""
+        self.load()
+        return sorted((k, n, d, why) for (k, n), (d, why) in self._failed.items())
 
     def names(self, kind: str) -> list[str]:
         """Sorted names of one kind."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from mgmpc.cli import app
@@ -19,4 +20,8 @@ def plugins() -> None:
     for p in registry.all():
         obj = p.entry_point if p.kind != "example" else f"{p.obj.description} ({p.obj.path.name})"
         table.add_row(p.kind, p.name, p.distribution, p.version, obj)
-    Console().print(table)
+    console = Console()
+    console.print(table)
+    for kind, name, dist, why in registry.failures():
+        console.print(f"[red]failed to load[/red]: {kind} plugin {escape(repr(name))} of "
+                      f"{escape(repr(dist))}: {escape(why)}", highlight=False)

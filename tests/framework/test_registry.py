@@ -174,3 +174,78 @@ def test_example_plugin_protocol() -> None:
 
     with pytest.raises(PluginError, match="does not exist"):
         validate_plugin("example", "x", Missing, "here")
+
+
+def test_a_plugin_that_failed_to_load_says_why_when_asked_for(monkeypatch) -> None:
+    reg = _with_fake_entry_points(monkeypatch, [
+        _EP("model:importfail", None, dist="crashy-dist", fail="No module named 'numpyy'")])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(PluginError) as exc:
+            reg.get("model", "importfail")
+    msg = str(exc.value)
+    assert not isinstance(exc.value, UnknownPluginError)
+    assert "of distribution 'crashy-dist' is installed but failed to load" in msg
+    assert "ImportError: No module named 'numpyy'" in msg
+    assert reg.failures() == [("model", "importfail", "crashy-dist",
+                               "ImportError: No module named 'numpyy'")]
+
+
+def test_create_is_validated_by_parameter_names() -> None:
+    class WrongName:
+        Params = GoodModel.Params
+
+        @staticmethod
+        def create(p):  # noqa: ANN001, ANN205
+            return None
+
+    class ExtraWithDefault:
+        Params = GoodModel.Params
+
+        @staticmethod
+        def create(params, verbose=False):  # noqa: ANN001, ANN205
+            return None
+
+    class ProjectionSwapped:
+        Params = GoodModel.Params
+
+        @staticmethod
+        def create(params, target, src):  # noqa: ANN001, ANN205
+            return None
+
+    with pytest.raises(PluginError, match=r"expected signature create\(params\), found "
+                       r"create\(p\) \(missing \['params'\]; unexpected required \['p'\]\)"):
+        validate_plugin("model", "wrong", WrongName, "here")
+    validate_plugin("model", "ok", ExtraWithDefault, "here")  # optional extras are fine
+    with pytest.raises(PluginError, match=r"missing \['source'\]; unexpected required \['src'\]"):
+        validate_plugin("projection", "swapped", ProjectionSwapped, "here")
+
+
+def test_create_that_raises_is_a_plugin_error_naming_it() -> None:
+    from mgmpc.errors import ConfigError
+
+    class Crashes:
+        Params = GoodModel.Params
+
+        @staticmethod
+        def create(params):  # noqa: ANN001, ANN205
+            return {}["missing"]
+
+    class Refuses:
+        Params = GoodModel.Params
+
+        @staticmethod
+        def create(params):  # noqa: ANN001, ANN205
+            raise ConfigError("k must be positive")
+
+    reg = Registry()
+    reg.register("model", "crashes", Crashes, distribution="tests")
+    reg.register("model", "refuses", Refuses, distribution="tests")
+    with pytest.raises(PluginError) as exc:
+        reg.create("model", "crashes", params=Crashes.Params())
+    assert "the model plugin 'crashes' (distribution 'tests'" in str(exc.value)
+    assert "failed in create(): KeyError: 'missing'" in str(exc.value)
+    with pytest.raises(ConfigError, match="k must be positive"):  # mgmpc errors pass through
+        reg.create("model", "refuses", params=Refuses.Params())
+    model = reg.create("model", "robot-coarse", params=reg.get("model", "robot-coarse").Params())
+    assert model.nx == 2
