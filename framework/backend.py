@@ -6,11 +6,13 @@ problem outside them with a sentence saying which requirement failed (the CVXPY 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
 
+from mgmpc.backend_options import Opt
 from mgmpc.errors import UnsupportedProblemError
 from mgmpc.transcription import Transcription
 
@@ -46,15 +48,37 @@ class Backend:
         The back end warm-starts itself from its previous solve, so the controller passes
         ``w0=None`` instead of building the shifted previous solution (a back end may set it per
         instance, e.g. per solver).
+    solvers : tuple of str
+        The solver names the back end accepts (a plain registered name only; the name decides
+        which library is loaded).
+    allowed_options : mapping of str to mapping of str to Opt
+        Per solver, the solver options a problem file may set (see
+        :mod:`mgmpc.backend_options`); anything else is refused unless ``allow_unsafe=True``.
+    unsafe_options : mapping of str to str
+        Options known to write files, compile or load code, with the reason given in the refusal.
+
+    Parameters
+    ----------
+    transcription : Transcription
+        The OCP.
+    allow_unsafe : bool
+        Accept options outside the allow-list (the escape hatch for trusted files).
+    **options
+        Back-end specific.
     """
 
     name: ClassVar[str] = "backend"
     linear_only: ClassVar[bool] = False
     supports_trees: ClassVar[bool] = True
+    solvers: ClassVar[tuple[str, ...]] = ()
+    allowed_options: ClassVar[Mapping[str, Mapping[str, Opt]]] = {}
+    unsafe_options: ClassVar[Mapping[str, str]] = {}
     self_warm_start: bool = False
 
-    def __init__(self, transcription: Transcription, **options: object) -> None:
+    def __init__(self, transcription: Transcription, *, allow_unsafe: bool = False,
+                 **options: object) -> None:
         self.transcription = transcription
+        self.allow_unsafe = allow_unsafe
         self.check(transcription)
 
     @classmethod

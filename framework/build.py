@@ -12,6 +12,10 @@ from pydantic import BaseModel, ValidationError
 
 from mgmpc.backend import Backend
 from mgmpc.config import (
+    LIMITS_DOC,
+    MAX_DISTURBANCE,
+    MAX_PREDICTION_NODES,
+    MAX_SCENARIOS,
     ConstraintsSpec,
     CostSpec,
     PluginRef,
@@ -34,7 +38,11 @@ __all__ = ["BuiltProblem", "build_problem", "load", "resolve_problem_path", "run
 
 @dataclass
 class BuiltProblem:
-    """Everything a problem file describes, as objects."""
+    """Everything a problem file describes, as objects.
+
+    ``allow_unsafe`` (from :func:`load`) is the default of :meth:`controller`: whether the back end
+    may accept solver options outside its allow-list.
+    """
 
     spec: ProblemSpec
     problem: Problem
@@ -44,14 +52,34 @@ class BuiltProblem:
     backend_options: dict[str, Any]
     target: Target | None
     source: str
+    allow_unsafe: bool = False
+    disturbance_half_width: np.ndarray | None = None
 
     def controller(self, backend: str | None = None, registry_: Registry = registry,
-                   **options: Any) -> Controller:
-        """A controller on the file's back end (or another one by name)."""
+                   allow_unsafe: bool | None = None, **options: Any) -> Controller:
+        """A controller on the file's back end (or another one by name).
+
+        Parameters
+        ----------
+        backend : str, optional
+            Another back end by registry name (then ``options`` replace the file's).
+        registry_ : Registry
+            Where to look ``backend`` up.
+        allow_unsafe : bool, optional
+            Accept solver options outside the back end's allow-list (files, code loading);
+            default: what :func:`load` was given.
+        **options
+            Options of ``backend``.
+
+        Returns
+        -------
+        Controller
+        """
         cls = self.backend if backend is None else registry_.get("backend", backend)
         opts = self.backend_options if backend is None else options
+        unsafe = self.allow_unsafe if allow_unsafe is None else bool(allow_unsafe)
         try:
-            return Controller(self.problem, cls, opts)
+            return Controller(self.problem, cls, opts, allow_unsafe=unsafe)
         except ConfigError as exc:
             where = "backend.options" if backend is None else f"options of back end '{backend}'"
             raise ConfigError(f"{self.source}: {where}: {exc}") from None
@@ -59,10 +87,9 @@ class BuiltProblem:
     def disturbance(self) -> Any:
         """The file's plant disturbance as ``d(k, x)``, or None."""
         d = self.spec.simulation.disturbance
-        if d is None:
+        if d is None or self.disturbance_half_width is None:
             return None
-        names = self.problem.first_model.states
-        half = _vector(d.states, names, "simulation.disturbance.states", self.source, fill=0.0)
+        half = self.disturbance_half_width
         rng = np.random.default_rng(d.seed)
         return lambda k, x: rng.uniform(-half, half)
 
@@ -167,9 +194,76 @@ def _cost(c: CostSpec, m: Model, where: str, source: str) -> QuadraticCost:
         raise ConfigError(str(exc)) from None
 
 
+def _check_tree_size(stages: list[Stage], source: str) -> None:
+    """Refuse, before the graph is built, a prediction tree beyond the documented limits."""
+    paths, nodes = 1, 0
+    for i, st in enumerate(stages):
+        paths *= st.scheme.branches(st.steps)
+        nodes += paths * (st.steps + 1)
+        if paths > MAX_SCENARIOS:
+            raise ConfigError(
+                f"{source}: stages[{i}].scheme: the prediction tree would have {paths} scenarios "
+                f"(leaves; realisations ** robust_horizon over the stages up to this one), more "
+                f"than the limit of {MAX_SCENARIOS} (MAX_SCENARIOS, {LIMITS_DOC}); use fewer "
+                f"realisations or a shorter robust_horizon."
+            )
+        if nodes > MAX_PREDICTION_NODES:
+            raise ConfigError(
+                f"{source}: stages[{i}]: the prediction graph would have {nodes} nodes (steps + 1 "
+                f"per stage and scenario), more than the limit of {MAX_PREDICTION_NODES} "
+                f"(MAX_PREDICTION_NODES, {LIMITS_DOC}); use fewer steps or scenarios."
+            )
+
+
+def _disturbance_half_width(spec: ProblemSpec, stage: Stage, source: str) -> np.ndarray | None:
+    """The disturbance half-widths, finite and within the extent of the first stage's state set."""
+    d = spec.simulation.disturbance
+    if d is None:
+        return None
+    names = stage.model.states
+    where = "simulation.disturbance.states"
+    half = _vector(d.states, names, where, source, fill=0.0)
+    X = stage.state_set.base
+    n = len(names)
+    s = X.support_many(np.vstack([np.eye(n), -np.eye(n)]))
+    extent = s[:n] + s[n:]
+    for i, name in enumerate(names):
+        limit = extent[i] if np.isfinite(extent[i]) else MAX_DISTURBANCE
+        if half[i] > limit:
+            what = (f"the extent {extent[i]:g} of the state set along '{name}'"
+                    if np.isfinite(extent[i]) else
+                    f"the limit of {MAX_DISTURBANCE:g} (MAX_DISTURBANCE, {LIMITS_DOC})")
+            raise ConfigError(
+                f"{source}: {where}.{name}: the half-width {half[i]:g} exceeds {what}; a "
+                f"disturbance that large leaves no admissible state; give a smaller one."
+            )
+    return half
+
+
 def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
-                  registry_: Registry = registry) -> BuiltProblem:
-    """Instantiate every plugin named in ``spec`` and chain the stages."""
+                  registry_: Registry = registry, allow_unsafe: bool = False) -> BuiltProblem:
+    """Instantiate every plugin named in ``spec`` and chain the stages.
+
+    Parameters
+    ----------
+    spec : ProblemSpec
+        A validated problem file.
+    source : str
+        Its path, for messages.
+    registry_ : Registry
+        Where plugins are looked up.
+    allow_unsafe : bool
+        Stored on the result as the default of :meth:`BuiltProblem.controller`.
+
+    Returns
+    -------
+    BuiltProblem
+
+    Raises
+    ------
+    ConfigError
+        Unknown names, bad values, or sizes beyond the limits (checked before the graph is built).
+    """
     stages: list[Stage] = []
     used_obstacles: set[int] = set()
     for i, st in enumerate(spec.stages):
@@ -214,6 +308,7 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
                    f"no single stage has all of {list(ob.states)}; ")
                 + f"the states are {list(all_states)}."
             )
+    _check_tree_size(stages, source)
     transitions = []
     for i, tr in enumerate(spec.transitions):
         pplug = registry_.get("projection", tr.projection.plugin)
@@ -234,7 +329,8 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
         target = Target(dict(spec.simulation.target.states), spec.simulation.target.tol)
     backend = registry_.get("backend", spec.backend.plugin)
     return BuiltProblem(spec, problem, x0, backend, spec.backend.plugin,
-                        dict(spec.backend.options), target, source)
+                        dict(spec.backend.options), target, source, allow_unsafe,
+                        _disturbance_half_width(spec, stages[0], source))
 
 
 def resolve_problem_path(path: str | Path, *, registry_: Registry = registry) -> Path:
@@ -249,11 +345,27 @@ def resolve_problem_path(path: str | Path, *, registry_: Registry = registry) ->
     return Path(registry_.get("example", str(path)).path)
 
 
-def load(path: str | Path, *, registry_: Registry = registry) -> BuiltProblem:
-    """Read and build a problem file (a path, or the name of an installed example)."""
+def load(path: str | Path, *, registry_: Registry = registry,
+         allow_unsafe: bool = False) -> BuiltProblem:
+    """Read and build a problem file (a path, or the name of an installed example).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A problem file, or the name of an installed example.
+    registry_ : Registry
+        Where plugins are looked up.
+    allow_unsafe : bool
+        Let the back end accept solver options outside its allow-list (options that write
+        files, compile or load code); only for files you trust.
+
+    Returns
+    -------
+    BuiltProblem
+    """
     p = resolve_problem_path(path, registry_=registry_)
     spec = load_problem_file(p)
-    return build_problem(spec, source=str(p), registry_=registry_)
+    return build_problem(spec, source=str(p), registry_=registry_, allow_unsafe=allow_unsafe)
 
 
 def run_file(path: str | Path, **kw: Any) -> Result:

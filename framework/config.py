@@ -2,11 +2,18 @@
 
 A misspelt key, a wrong type or a missing field is a :class:`~mgmpc.errors.ConfigError` naming
 the file, the key path (``stages[1].cost.Qq``) and, for a misspelt key, the closest valid one.
+
+A problem file is data from anyone: bytes that are not UTF-8, nesting deeper than
+:data:`MAX_NESTING`, a file larger than :data:`MAX_FILE_BYTES` and sizes beyond the documented
+limits (:data:`MAX_STAGES`, :data:`MAX_STAGE_STEPS`, :data:`MAX_HORIZON`,
+:data:`MAX_SIMULATION_STEPS`) are :class:`~mgmpc.errors.ConfigError` s too, raised before
+anything is built.
 """
 
 from __future__ import annotations
 
 import difflib
+import math
 import typing
 from pathlib import Path
 from typing import Annotated, Any
@@ -20,11 +27,43 @@ from mgmpc.errors import ConfigError
 __all__ = [
     "ProblemSpec", "StageSpec", "TransitionSpec", "PluginRef", "ConstraintsSpec", "CostSpec",
     "WindowSpec", "TerminalSpec", "SimulationSpec", "TargetSpec", "BackendSpec", "RowSpec",
-    "load_problem_file", "validation_error_to_config_error",
+    "load_problem_file", "validation_error_to_config_error", "MAX_STAGES", "MAX_STAGE_STEPS",
+    "MAX_HORIZON", "MAX_SIMULATION_STEPS", "MAX_SCENARIOS", "MAX_PREDICTION_NODES",
+    "MAX_DISTURBANCE", "MAX_NESTING", "MAX_FILE_BYTES", "LIMITS_DOC",
 ]
+
+#: Most stages in a chain.
+MAX_STAGES = 16
+#: Most prediction steps of one stage.
+MAX_STAGE_STEPS = 10_000
+#: Most prediction steps of the whole chain (the sum over the stages).
+MAX_HORIZON = 10_000
+#: Most scenarios (leaves of the prediction tree: realisations ** robust_horizon, over all stages).
+MAX_SCENARIOS = 10_000
+#: Most prediction nodes (states) of the whole OCP, over every branch of the tree.
+MAX_PREDICTION_NODES = 200_000
+#: Largest disturbance half-width along a coordinate the state set leaves unbounded.
+MAX_DISTURBANCE = 1e100
+#: Most closed-loop steps of a simulation.
+MAX_SIMULATION_STEPS = 100_000
+#: Deepest nesting of tables and arrays in a problem file.
+MAX_NESTING = 32
+#: Largest problem file read.
+MAX_FILE_BYTES = 10_000_000
+#: Where the limits are documented (quoted in the messages).
+LIMITS_DOC = "docs/problem-files.md, section Limits"
 
 Interval = tuple[float, float]
 HalfWidth = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+def _at_most(value: int, limit: int, what: str, name: str) -> int:
+    """``value`` when it is within ``limit``, else a ValueError naming the size and the limit."""
+    if value > limit:
+        raise ValueError(f"{value} {what} exceed the limit of {limit} ({name}, {LIMITS_DOC}); "
+                         f"give a smaller number")
+    return value
 
 
 class Strict(BaseModel):
@@ -80,6 +119,11 @@ class StageSpec(Strict):
     cost: CostSpec
     scheme: PluginRef = Field(default_factory=lambda: PluginRef(plugin="nominal"))
 
+    @field_validator("steps")
+    @classmethod
+    def _steps_limit(cls, n: int) -> int:
+        return _at_most(n, MAX_STAGE_STEPS, "prediction steps in one stage", "MAX_STAGE_STEPS")
+
 
 class TransitionSpec(Strict):
     """The projection from stage i to stage i+1."""
@@ -98,7 +142,6 @@ class WindowSpec(Strict):
     @field_validator("t")
     @classmethod
     def _ordered_finite(cls, t: Interval) -> Interval:
-        import math
 
         if not all(math.isfinite(x) for x in t):
             raise ValueError(f"window times must be finite numbers of seconds, found {list(t)}")
@@ -117,24 +160,32 @@ class TerminalSpec(Strict):
 class TargetSpec(Strict):
     """Where the closed loop should end up (for the summary)."""
 
-    states: dict[str, float]
-    tol: float = Field(default=0.05, gt=0)
+    states: dict[str, Finite] = Field(min_length=1)
+    tol: float = Field(default=0.05, gt=0, allow_inf_nan=False)
 
 
 class DisturbanceSpec(Strict):
-    """Additive plant disturbance, uniform in a box (for robust first stages)."""
+    """Additive plant disturbance, uniform in a box (for robust first stages).
+
+    The half-widths are checked against the state set's extent when the problem is built.
+    """
 
     states: dict[str, HalfWidth]
-    seed: int = 0
+    seed: int = Field(default=0, ge=0)
 
 
 class SimulationSpec(Strict):
     """Closed-loop settings."""
 
     steps: int = Field(default=40, ge=1)
-    t0: float = 0.0
+    t0: Finite = 0.0
     target: TargetSpec | None = None
     disturbance: DisturbanceSpec | None = None
+
+    @field_validator("steps")
+    @classmethod
+    def _steps_limit(cls, n: int) -> int:
+        return _at_most(n, MAX_SIMULATION_STEPS, "closed-loop steps", "MAX_SIMULATION_STEPS")
 
 
 class BackendSpec(Strict):
@@ -143,6 +194,15 @@ class BackendSpec(Strict):
     plugin: str = "casadi"
     options: dict[str, Any] = Field(default_factory=dict)
 
+    @field_validator("options")
+    @classmethod
+    def _no_escape_hatch(cls, options: dict[str, Any]) -> dict[str, Any]:
+        if "allow_unsafe" in options:
+            raise ValueError("'allow_unsafe' cannot be set by a problem file; whoever runs the "
+                             "file decides (--allow-unsafe-options, or allow_unsafe=True in "
+                             "Python); remove the key")
+        return options
+
 
 class ProblemSpec(Strict):
     """A whole problem file."""
@@ -150,6 +210,13 @@ class ProblemSpec(Strict):
     name: str
     description: str = ""
     stages: list[StageSpec] = Field(min_length=1)
+
+    @field_validator("stages", mode="before")
+    @classmethod
+    def _stages_limit(cls, stages: Any) -> Any:
+        if isinstance(stages, list):
+            _at_most(len(stages), MAX_STAGES, "stages", "MAX_STAGES")
+        return stages
     transitions: list[TransitionSpec] = Field(default_factory=list)
     obstacles: list[WindowSpec] = Field(default_factory=list)
     terminal: TerminalSpec | None = None
@@ -159,6 +226,8 @@ class ProblemSpec(Strict):
 
     @model_validator(mode="after")
     def _chain(self) -> ProblemSpec:
+        _at_most(sum(st.steps for st in self.stages), MAX_HORIZON,
+                 "prediction steps in the chain (the sum of stages[i].steps)", "MAX_HORIZON")
         if len(self.transitions) != len(self.stages) - 1:
             raise ValueError(
                 f"{len(self.stages)} stages need {len(self.stages) - 1} [[transitions]] entries, "
@@ -227,29 +296,101 @@ def validation_error_to_config_error(exc: ValidationError, source: str,
             lines.append(f"{path or 'top level'}: {msg}")
         else:
             found = err.get("input")
-            found_s = repr(found) if not isinstance(found, dict) else "a table"
+            found_s = _short_repr(found) if not isinstance(found, dict) else "a table"
             lines.append(f"{path}: {err['msg']} (found {found_s})")
     return ConfigError(f"{source}: invalid problem file:\n  " + "\n  ".join(lines))
 
 
-def load_problem_file(path: str | Path) -> ProblemSpec:
-    """Parse and validate a problem file; every failure is a :class:`ConfigError`."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"{p}: no such problem file; give the path to a .toml or .yaml file.")
-    text = p.read_text(encoding="utf-8")
-    suffix = p.suffix.lower()
+def _short_repr(value: Any, limit: int = 120) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a huge array in a message helps no one)."""
+    r = repr(value)
+    return r if len(r) <= limit else r[: limit - 5] + " ...]"
+
+
+def _nesting_depth(data: Any, limit: int) -> int:
+    """Depth of nested tables/arrays in ``data``, counting no further than ``limit + 1``.
+
+    Level by level, each container visited once per level (YAML aliases can share and even
+    contain themselves), so neither recursion nor shared sub-trees can blow up.
+    """
+    level, depth = [data], 0
+    while level and depth <= limit:
+        nxt: dict[int, Any] = {}
+        for obj in level:
+            items = obj.values() if isinstance(obj, dict) else obj
+            for child in items:
+                if isinstance(child, (dict, list)):
+                    nxt[id(child)] = child
+        depth += 1
+        level = list(nxt.values())
+    return depth
+
+
+def _decode(raw: bytes, p: Path) -> str:
+    """The text of a problem file, which must be UTF-8 (a UTF-8 byte-order mark is allowed)."""
+    for bom, enc in ((b"\xff\xfe", "UTF-16 (little-endian)"), (b"\xfe\xff", "UTF-16 (big-endian)")):
+        if raw.startswith(bom):
+            raise ConfigError(f"{p}: the file is encoded as {enc} (byte-order mark at byte offset "
+                              f"0), expected UTF-8; re-save it as UTF-8.")
     try:
-        if suffix == ".toml":
-            data = tomllib.loads(text)
-        elif suffix in (".yaml", ".yml"):
-            data = yaml.safe_load(text)
-        else:
-            raise ConfigError(f"{p}: unknown file type '{suffix}'; use .toml, .yaml or .yml.")
-    except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{p}: not valid {suffix[1:].upper()}: {exc}") from exc
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(
+            f"{p}: not valid UTF-8: byte 0x{raw[exc.start]:02x} at byte offset {exc.start} "
+            f"(line {line}) cannot be decoded ({exc.reason}); problem files must be UTF-8: re-save "
+            f"it as UTF-8 (e.g. iconv -f latin1 -t utf-8)."
+        ) from None
+
+
+def load_problem_file(path: str | Path) -> ProblemSpec:
+    """Parse and validate a problem file; every failure is a :class:`ConfigError`.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A ``.toml``, ``.yaml`` or ``.yml`` file, UTF-8, at most :data:`MAX_FILE_BYTES`.
+
+    Returns
+    -------
+    ProblemSpec
+
+    Raises
+    ------
+    ConfigError
+        Missing or unreadable file, unknown suffix, not UTF-8 (with the byte offset), not valid
+        TOML/YAML, nesting deeper than :data:`MAX_NESTING`, or an invalid problem.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in (".toml", ".yaml", ".yml"):
+        if not p.is_file():
+            raise ConfigError(f"{p}: no such problem file; give the path to a .toml or .yaml file.")
+        raise ConfigError(f"{p}: unknown file type '{suffix}'; use .toml, .yaml or .yml.")
+    try:
+        if not p.is_file():
+            raise ConfigError(f"{p}: no such problem file; give the path to a .toml or .yaml file.")
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ConfigError(f"{p}: {size} bytes exceed the limit of {MAX_FILE_BYTES} for a "
+                              f"problem file (MAX_FILE_BYTES, {LIMITS_DOC}).")
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read the problem file ({exc.strerror}); check the path "
+                          f"and its permissions.") from None
+    text = _decode(raw, p)
+    deep = ConfigError(f"{p}: tables or arrays are nested deeper than the limit of {MAX_NESTING} "
+                       f"levels (MAX_NESTING, {LIMITS_DOC}); a problem file needs a few levels.")
+    try:
+        data = tomllib.loads(text) if suffix == ".toml" else yaml.safe_load(text)
+    except RecursionError:
+        raise deep from None
+    except (yaml.YAMLError, ValueError, OverflowError) as exc:  # TOMLDecodeError is a ValueError
+        raise ConfigError(f"{p}: not valid {suffix[1:].upper()}: {exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{p}: the top level must be a table of keys, found {type(data).__name__}.")
+    if _nesting_depth(data, MAX_NESTING) > MAX_NESTING:
+        raise deep
     try:
         return ProblemSpec.model_validate(data)
     except ValidationError as exc:

@@ -65,14 +65,19 @@ class Controller:
         Passed to the back end; unknown options are an error.
     feas_tol : float
         Constraint violation up to which a solution or a candidate counts as feasible.
+    allow_unsafe : bool
+        Let the back end accept solver options outside its allow-list (files, code loading);
+        for trusted problems only (see :mod:`mgmpc.backend_options`).
     """
 
     def __init__(self, problem: Problem, backend: type[Backend],
-                 backend_options: dict[str, Any] | None = None, feas_tol: float = 1e-6) -> None:
+                 backend_options: dict[str, Any] | None = None, feas_tol: float = 1e-6,
+                 allow_unsafe: bool = False) -> None:
         self.problem = problem
         self.graph = problem.graph()
         self.transcription = Transcription(self.graph)
-        self.backend = backend(self.transcription, **(backend_options or {}))
+        self.backend = backend(self.transcription, **(backend_options or {}),
+                               allow_unsafe=allow_unsafe)
         self.feas_tol = feas_tol
         self._shift_idx = _warm_shift_index(self.transcription)
         self._w: np.ndarray | None = None

@@ -10,10 +10,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mgmpc.outputs import output_file, slug  # noqa: E402
 from mgmpc.sets import TimeVaryingSet  # noqa: E402
 from mgmpc.simulation import Result  # noqa: E402
 
-__all__ = ["plot_predictions", "plot_closed_loop"]
+__all__ = ["plot_predictions", "plot_closed_loop", "figure_paths"]
 
 
 def _window_bands(ax: plt.Axes, S: TimeVaryingSet, state: int, t_lo: float, t_hi: float,
@@ -38,6 +39,29 @@ def _window_bands(ax: plt.Axes, S: TimeVaryingSet, state: int, t_lo: float, t_hi
                 ax.fill_between([w.t_start, w.t_end], base_lo, lo, color=color, alpha=0.35)
             if np.isfinite(base_hi) and hi < base_hi:
                 ax.fill_between([w.t_start, w.t_end], hi, base_hi, color=color, alpha=0.35)
+
+
+def figure_paths(directory: Path | str, problem_name: str) -> tuple[Path, Path]:
+    """The two figure files of a run inside ``directory``, named from the problem's name.
+
+    The name comes from the problem file, so it goes through :func:`mgmpc.outputs.slug`:
+    ``"../x"`` or ``"/abs/x"`` still give files inside ``directory``.
+
+    Parameters
+    ----------
+    directory : pathlib.Path or str
+        The folder the user named (``--plot``).
+    problem_name : str
+        The problem's ``name``.
+
+    Returns
+    -------
+    tuple of pathlib.Path
+        ``(<slug>_predictions.png, <slug>_closed_loop.png)``.
+    """
+    stem = slug(problem_name)
+    return (output_file(directory, f"{stem}_predictions.png"),
+            output_file(directory, f"{stem}_closed_loop.png"))
 
 
 def plot_predictions(result: Result, path: Path | str, t: float = 1.5) -> Path:

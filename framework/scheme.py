@@ -78,6 +78,13 @@ class Scheme:
         self.check(stage, ctx)
         return [self.segment(stage, ctx)]
 
+    def branches(self, steps: int) -> int:
+        """How many leaves one path entering a stage of ``steps`` steps fans out to (1: no tree).
+
+        Used to check the size of the prediction graph before it is built.
+        """
+        return 1
+
     def segment(self, stage: Stage, ctx: SchemeContext, **overrides: object) -> Segment:
         """A segment with the stage's data; keyword arguments replace fields."""
         fields: dict[str, object] = dict(

@@ -8,12 +8,13 @@ from typing import Any
 
 import numpy as np
 
+from mgmpc.config import LIMITS_DOC, MAX_SIMULATION_STEPS
 from mgmpc.controller import Controller, StepResult
-from mgmpc.errors import ConfigError, InfeasibleError
+from mgmpc.errors import ConfigError, DimensionError, InfeasibleError
 from mgmpc.sets import TimeVaryingSet
 from mgmpc.transcription import row_name
 
-__all__ = ["simulate", "Result", "Target"]
+__all__ = ["simulate", "Result", "Target", "Interrupted"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,7 @@ class Result:
     predictions: list[list[tuple[np.ndarray, np.ndarray]]] = field(default_factory=list)
     target: Target | None = None
     failure: dict[str, Any] | None = None  # set when the run stopped on an infeasible OCP
+    interrupted: bool = False  # the run was stopped by KeyboardInterrupt (Ctrl-C)
 
     # ---------------------------------------------------------------- summary figures
     @property
@@ -139,6 +141,7 @@ class Result:
             "statuses": statuses,
             "fallbacks": sum(1 for s in self.steps if s["fallback"]),
             "failure": self.failure,
+            "interrupted": self.interrupted,
         }
 
     def to_json(self) -> dict[str, Any]:
@@ -158,6 +161,7 @@ class Result:
             preds.append({"t": t, "stages": stages})
         return {
             "problem": self.controller.problem.name,
+            "interrupted": self.interrupted,
             "time": self.time.tolist(),
             "states": {n: self.states[i].tolist() for i, n in enumerate(self.state_names)},
             "inputs": {n: self.inputs[i].tolist() for i, n in enumerate(self.input_names)},
@@ -165,6 +169,44 @@ class Result:
             "predictions": preds,
             "summary": self.summary(),
         }
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`simulate` (with ``on_interrupt="raise"``): the partial run is kept.
+
+    It is a :class:`KeyboardInterrupt`, so a script still stops; ``exc.result`` holds the steps
+    done so far (``result.interrupted`` is True).
+
+    Parameters
+    ----------
+    result : Result
+        The partial run.
+    """
+
+    def __init__(self, result: Result) -> None:
+        super().__init__(f"closed loop interrupted after {len(result.steps)} step(s)")
+        self.result = result
+
+
+def _check_initial(controller: Controller, x0: Any, t0: Any) -> tuple[np.ndarray, float]:
+    """``x0`` as a finite vector of the plant's dimension and ``t0`` as a finite time."""
+    names = controller.problem.first_model.states
+    try:
+        x = np.asarray(x0, dtype=float)
+    except (TypeError, ValueError):
+        raise DimensionError(f"simulate: x0 must be a vector of {len(names)} numbers "
+                             f"{list(names)}, found {x0!r}.") from None
+    if x.shape != (len(names),):
+        raise DimensionError(f"simulate: x0 must have shape ({len(names)},) (the states "
+                             f"{list(names)}), but found shape {x.shape}.")
+    if not np.all(np.isfinite(x)):
+        bad = [names[i] for i in np.flatnonzero(~np.isfinite(x))]
+        raise ConfigError(f"simulate: x0 must be finite, found {x.tolist()} (not finite: {bad}); "
+                          f"give the measured state as numbers.")
+    if isinstance(t0, bool) or not isinstance(t0, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(t0):
+        raise ConfigError(f"simulate: t0 must be a finite number of seconds, found {t0!r}.")
+    return x, float(t0)
 
 
 def simulate(
@@ -178,6 +220,7 @@ def simulate(
     record_predictions: bool = True,
     on_step: Callable[[int, StepResult], None] | None = None,
     on_infeasible: str = "raise",
+    on_interrupt: str = "raise",
 ) -> Result:
     """Run the closed loop on the first stage's model (no model-plant mismatch unless a
     ``disturbance(k, x)`` is given, added to the successor).
@@ -204,11 +247,32 @@ def simulate(
         What to do when an OCP after the first cannot be solved and no fallback exists: raise the
         :class:`~mgmpc.errors.InfeasibleError`, or stop and return the steps done so far with
         :attr:`Result.failure` set. An infeasible *first* OCP always raises.
+    on_interrupt : {"raise", "stop"}
+        What Ctrl-C (KeyboardInterrupt) does: raise :class:`Interrupted` (a KeyboardInterrupt
+        carrying the partial :class:`Result`), or stop and return the partial result. Either way
+        the result has :attr:`Result.interrupted` set and holds every completed step.
+
+    Returns
+    -------
+    Result
+
+    Raises
+    ------
+    ConfigError
+        Bad ``steps`` (beyond :data:`~mgmpc.config.MAX_SIMULATION_STEPS` too), ``t0``, mode
+        names, or a non-finite ``x0``.
+    DimensionError
+        ``x0`` of the wrong length.
     """
-    if not isinstance(steps, (int, np.integer)) or steps < 1:
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
         raise ConfigError(f"simulate: steps must be an integer >= 1, found {steps!r}.")
-    if on_infeasible not in ("raise", "stop"):
-        raise ConfigError(f"simulate: on_infeasible must be 'raise' or 'stop', found {on_infeasible!r}.")
+    if steps > MAX_SIMULATION_STEPS:
+        raise ConfigError(f"simulate: {steps} steps exceed the limit of {MAX_SIMULATION_STEPS} "
+                          f"closed-loop steps (MAX_SIMULATION_STEPS, {LIMITS_DOC}); run fewer.")
+    for name, value in (("on_infeasible", on_infeasible), ("on_interrupt", on_interrupt)):
+        if value not in ("raise", "stop"):
+            raise ConfigError(f"simulate: {name} must be 'raise' or 'stop', found {value!r}.")
+    x0, t0 = _check_initial(controller, x0, t0)
     plant = controller.problem.first_model
     dt = plant.dt
     X = np.zeros((plant.nx, steps + 1))
@@ -218,28 +282,42 @@ def simulate(
     preds: list[list[tuple[np.ndarray, np.ndarray]]] = []
     controller.reset()
     failure: dict[str, Any] | None = None
-    for k in range(steps):
-        t = t0 + k * dt
-        try:
-            r = controller.step(X[:, k], t)
-        except InfeasibleError as exc:
-            if k == 0 or on_infeasible == "raise":
-                raise
-            failure = {"k": k, "t": t, "x": X[:, k].tolist(), "message": str(exc)}
-            X, U = X[:, : k + 1], U[:, :k]
-            break
-        U[:, k] = r.u
-        xn = plant.f(X[:, k], r.u)
-        if disturbance is not None:
-            xn = xn + disturbance(k, X[:, k])
-        X[:, k + 1] = xn
-        records.append({
-            "k": k, "t": t, "status": r.status, "success": r.success, "fallback": r.fallback,
-            "solve_time_s": r.solve_time_s, "wall_time_s": r.wall_time_s,
-            "iterations": r.iterations, "objective": r.objective,
-        })
-        if record_predictions:
-            preds.append(controller.transcription.unpack(r.w))
-        if on_step is not None:
-            on_step(k, r)
-    return Result(controller, t0 + dt * np.arange(X.shape[1]), X, U, records, preds, target, failure)
+    interrupted = False
+    done = 0  # completed steps: X[:, :done + 1], U[:, :done], records, preds
+    try:
+        for k in range(steps):
+            t = t0 + k * dt
+            try:
+                r = controller.step(X[:, k], t)
+            except InfeasibleError as exc:
+                if k == 0 or on_infeasible == "raise":
+                    raise
+                failure = {"k": k, "t": t, "x": X[:, k].tolist(), "message": str(exc)}
+                break
+            xn = plant.f(X[:, k], r.u)
+            if disturbance is not None:
+                xn = xn + disturbance(k, X[:, k])
+            pred = controller.transcription.unpack(r.w) if record_predictions else None
+            # the step is committed only once everything about it is known
+            U[:, k] = r.u
+            X[:, k + 1] = xn
+            records.append({
+                "k": k, "t": t, "status": r.status, "success": r.success, "fallback": r.fallback,
+                "solve_time_s": r.solve_time_s, "wall_time_s": r.wall_time_s,
+                "iterations": r.iterations, "objective": r.objective,
+            })
+            if pred is not None:
+                preds.append(pred)
+            done = k + 1
+            if on_step is not None:
+                on_step(k, r)
+    except KeyboardInterrupt:
+        interrupted = True
+    # a KeyboardInterrupt between the appends above leaves at most one extra entry
+    del records[done:], preds[done:]
+    X, U = X[:, : done + 1], U[:, :done]
+    result = Result(controller, t0 + dt * np.arange(X.shape[1]), X, U, records, preds, target,
+                    failure, interrupted)
+    if interrupted and on_interrupt == "raise":
+        raise Interrupted(result)
+    return result

@@ -61,6 +61,10 @@ class CheckContext:
         ``progress(obligation, done, total)`` while sampling.
     disturbance : callable, optional
         The file's plant disturbance ``d(k, x)`` (used only with a robust first stage).
+    feas_tol : float
+        Constraint violation up to which a point counts as feasible.
+    allow_unsafe : bool
+        Let the back end accept options outside its allow-list (``load(..., allow_unsafe=True)``).
     """
 
     problem: Problem
@@ -74,6 +78,7 @@ class CheckContext:
     progress: Progress | None = None
     disturbance: Callable[[int, np.ndarray], np.ndarray] | None = None
     feas_tol: float = 1e-6
+    allow_unsafe: bool = False
     _controller: Controller | None = field(default=None, repr=False)
 
     @classmethod
@@ -95,7 +100,7 @@ class CheckContext:
         return cls(problem=built.problem, backend=built.backend,
                    backend_options=dict(built.backend_options), x0=np.asarray(built.x0, float),
                    t0=float(sim.t0), sim_steps=int(sim.steps), disturbance=built.disturbance(),
-                   **kw)
+                   allow_unsafe=built.allow_unsafe, **kw)
 
     @property
     def graph(self) -> PredictionGraph:
@@ -105,10 +110,11 @@ class CheckContext:
     def controller(self, fresh: bool = False) -> Controller:
         """A controller on the context's back end (cached unless ``fresh``)."""
         if fresh:
-            return Controller(self.problem, self.backend, self.backend_options, self.feas_tol)
+            return Controller(self.problem, self.backend, self.backend_options, self.feas_tol,
+                              allow_unsafe=self.allow_unsafe)
         if self._controller is None:
             self._controller = Controller(self.problem, self.backend, self.backend_options,
-                                          self.feas_tol)
+                                          self.feas_tol, allow_unsafe=self.allow_unsafe)
         return self._controller
 
     def sim_times(self) -> np.ndarray:

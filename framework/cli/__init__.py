@@ -1,7 +1,8 @@
 """The ``mgmpc`` command line: ``run``, ``plugins``, ``check``, ``bench``.
 
 Each command lives in its own module and registers itself on :data:`app`. Exit status: 0 success,
-1 a failed verdict or run, 2 unusable input (any :class:`~mgmpc.errors.MgmpcError` before work).
+1 a failed verdict or run, 2 unusable input (any :class:`~mgmpc.errors.MgmpcError` before work),
+130 interrupted (Ctrl-C; ``run`` and ``check`` first write what was done, marked interrupted).
 """
 
 from __future__ import annotations
@@ -16,6 +17,9 @@ app = typer.Typer(
          "assumptions, benchmark back ends.",
 )
 
+#: Exit status after Ctrl-C (128 + SIGINT, the shell's convention; typer maps a
+#: KeyboardInterrupt that no command handled to it too).
+EXIT_INTERRUPTED = 130
 
 
 def _register_commands() -> None:

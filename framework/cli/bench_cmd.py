@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -72,9 +71,12 @@ def bench_command(
     """Benchmark FILE against --baseline in one process, interleaved step by step."""
     from mgmpc.bench import bench
     from mgmpc.build import load
+    from mgmpc.outputs import check_output_file, write_json
 
     console = Console(width=max(Console().width, 110))
     kfs = _parse_sweep(sweep)
+    if json_path is not None:  # before any work
+        check_output_file(json_path, "--json")
     n = steps or load(file).spec.simulation.steps
     total = n * repeats * len(backend) * (1 + len(kfs or []))
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -87,6 +89,5 @@ def bench_command(
     for row in out.get("sweep", []):
         console.print(bench_table(row["results"], f"sweep: kf = {row['kf']}"))
     if json_path is not None:
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps(out, indent=2))
+        write_json(json_path, out, indent=2)
         console.print(f"JSON written to {json_path}")

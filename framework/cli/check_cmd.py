@@ -22,7 +22,8 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from mgmpc.cli import app
+from mgmpc.cli import EXIT_INTERRUPTED, app
+from mgmpc.outputs import check_output_file, write_json
 
 _STYLE = {"holds": "[green]holds[/green]", "violated": "[bold red]VIOLATED[/bold red]",
           "not-applicable": "[dim]not applicable[/dim]"}
@@ -41,6 +42,14 @@ def verdict_table(verdicts: list, title: str) -> Table:
     return t
 
 
+def _write_json(path: Path, file: Path, examples: int, seed: int, verdicts: list, *,
+                interrupted: bool) -> None:
+    """The verdicts as strict JSON, written atomically (see docs/cli.md)."""
+    write_json(path, {"file": str(file), "examples": examples, "seed": seed,
+                      "interrupted": interrupted, "verdicts": [v.to_dict() for v in verdicts]},
+               indent=2)
+
+
 @app.command("check")
 def check(
     file: Path = typer.Argument(..., help="Problem file (.toml / .yaml)."),
@@ -51,26 +60,45 @@ def check(
     seed: int = typer.Option(0, "--seed", help="Seed of the sampled obligations."),
     json_path: Path | None = typer.Option(None, "--json", help="Write the verdicts as JSON here."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Print every verdict's message."),
+    allow_unsafe_options: bool = typer.Option(
+        False, "--allow-unsafe-options",
+        help="Pass back-end options outside the allow-list (files, code loading) to the solver; "
+             "only for problem files you trust."),
 ) -> None:
-    """Check the assumptions of the recursive-feasibility proof (Prop. 3.2) for a problem file."""
+    """Check the assumptions of the recursive-feasibility proof (Prop. 3.2) for a problem file.
+
+    Ctrl-C stops the check: the verdicts known so far are written to --json (marked
+    "interrupted": true) and the exit status is 130.
+    """
     from mgmpc.build import load
     from mgmpc.proofs.runner import check_problem
 
     console = Console()
     if not console.is_terminal:  # pipes and CI logs: wide enough for the table
         console = Console(width=160)
-    built = load(file)
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=console, transient=True) as prog:
-        tasks: dict[str, TaskID] = {}
+    if json_path is not None:  # before any work
+        check_output_file(json_path, "--json")
+    built = load(file, allow_unsafe=allow_unsafe_options)
+    finished: list = []
+    try:
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                      TimeElapsedColumn(), console=console, transient=True) as prog:
+            tasks: dict[str, TaskID] = {}
 
-        def progress(name: str, done: int, total: int) -> None:
-            if name not in tasks:
-                tasks[name] = prog.add_task(f"{built.spec.name}: {name}", total=total)
-            prog.update(tasks[name], completed=done, total=total)
+            def progress(name: str, done: int, total: int) -> None:
+                if name not in tasks:
+                    tasks[name] = prog.add_task(f"{built.spec.name}: {name}", total=total)
+                prog.update(tasks[name], completed=done, total=total)
 
-        verdicts = check_problem(built, only=only, examples=examples, seed=seed,
-                                 progress=progress)
+            verdicts = check_problem(built, only=only, examples=examples, seed=seed,
+                                     progress=progress, on_verdict=finished.append)
+    except KeyboardInterrupt:
+        if json_path is not None:
+            _write_json(json_path, file, examples, seed, finished, interrupted=True)
+        typer.secho(f"interrupted after {len(finished)} verdict(s)"
+                    + (f"; they are in {json_path}" if json_path is not None else ""),
+                    fg="yellow", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED) from None
     console.print(verdict_table(verdicts, f"mgmpc check {file}"))
     for v in verdicts:
         if v.status == "violated":
@@ -82,10 +110,7 @@ def check(
             console.print(f"\n[bold]{v.obligation}[/bold] ({v.reference}) {v.status}:")
             console.print(v.message, highlight=False, markup=False)
     if json_path is not None:
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps({"file": str(file), "examples": examples, "seed": seed,
-                                         "verdicts": [v.to_dict() for v in verdicts]},
-                                        indent=2))
+        _write_json(json_path, file, examples, seed, verdicts, interrupted=False)
         console.print(f"JSON written to {json_path}")
     n_bad = sum(1 for v in verdicts if v.status == "violated")
     console.print(f"{len(verdicts) - n_bad} of {len(verdicts)} obligations hold"

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from mgmpc.cli import app
+from mgmpc.cli import EXIT_INTERRUPTED, app
 
 
 def summary_table(summary: dict, title: str) -> Table:
@@ -43,13 +41,27 @@ def run(
     plot: Path | None = typer.Option(None, "--plot", help="Write PNG figures into this folder."),
     backend: str | None = typer.Option(None, "--backend", help="Override the file's back end."),
     steps: int | None = typer.Option(None, "--steps", min=1, help="Override the simulation length."),
+    allow_unsafe_options: bool = typer.Option(
+        False, "--allow-unsafe-options",
+        help="Pass back-end options outside the allow-list (files, code loading) to the solver; "
+             "only for problem files you trust."),
 ) -> None:
-    """Run the closed loop of a problem file."""
+    """Run the closed loop of a problem file.
+
+    Ctrl-C stops the loop: the summary and the JSON of the steps done so far are written (marked
+    "interrupted": true) and the exit status is 130.
+    """
     from mgmpc.build import load
+    from mgmpc.outputs import check_output_dir, check_output_file, write_json
     from mgmpc.simulation import simulate
 
     console = Console()
-    built = load(file)
+    # output locations first: a bad one is an error before any work
+    if json_path is not None:
+        check_output_file(json_path, "--json")
+    if plot is not None:
+        check_output_dir(plot, "--plot")
+    built = load(file, allow_unsafe=allow_unsafe_options)
     ctrl = built.controller(backend)
     n = steps if steps is not None else built.spec.simulation.steps
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -57,30 +69,27 @@ def run(
         task = prog.add_task(f"{built.spec.name}: MPC steps", total=n)
         result = simulate(ctrl, built.x0, n, t0=built.spec.simulation.t0, target=built.target,
                           disturbance=built.disturbance(), on_infeasible="stop",
-                          on_step=lambda k, r: prog.advance(task))
+                          on_interrupt="stop", on_step=lambda k, r: prog.advance(task))
     summary = result.summary()
+    if json_path is not None:  # first: a second Ctrl-C during the figures loses nothing
+        write_json(json_path, result.to_json())
     console.print(summary_table(summary, f"{built.spec.name} ({ctrl.backend.name})"))
     if json_path is not None:
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps(result.to_json(), default=_jsonable))
         console.print(f"JSON written to {json_path}")
-    if plot is not None:
-        from mgmpc.plotting import plot_closed_loop, plot_predictions
+    if result.interrupted:
+        typer.secho(f"interrupted after {len(result.steps)} of {n} steps"
+                    + (f"; the partial run is in {json_path}" if json_path is not None else ""),
+                    fg="yellow", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED)
+    if plot is not None and result.steps:
+        from mgmpc.plotting import figure_paths, plot_closed_loop, plot_predictions
 
-        plot.mkdir(parents=True, exist_ok=True)
-        f3 = plot_predictions(result, plot / f"{built.spec.name}_predictions.png")
-        f4 = plot_closed_loop(result, plot / f"{built.spec.name}_closed_loop.png")
+        p3, p4 = figure_paths(plot, built.spec.name)
+        f3 = plot_predictions(result, p3)
+        f4 = plot_closed_loop(result, p4)
         console.print(f"figures written: {f3}, {f4}")
     if result.failure is not None:
         f = result.failure
         typer.secho(f"the run stopped at step {f['k']} (t = {f['t']:g} s): {f['message']}",
                     fg="red", err=True)
         raise typer.Exit(1)
-
-
-def _jsonable(o: object) -> object:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))

@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 
 from mgmpc.backend import Backend, SolveResult
+from mgmpc.backend_options import Opt, check_options, check_solver_name
 from mgmpc.errors import BackendError, ConfigError
 from mgmpc.transcription import Transcription
 
@@ -29,6 +30,61 @@ _DEFAULT_IPOPT = {
 
 _OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
+_NUM, _POS, _FLAG, _YESNO = Opt("number"), Opt("number", lo=0.0), Opt("bool"), Opt("yesno")
+_COUNT = Opt("int", lo=0)
+#: nlpsol options of CasADi that every solver takes (no file, code or library among them)
+_NLPSOL_OPTIONS: dict[str, Opt] = {
+    **dict.fromkeys(("print_time", "record_time", "error_on_fail", "verbose", "verbose_init",
+                     "warn_initial_bounds", "calc_lam_x", "calc_lam_p", "calc_f", "calc_g",
+                     "calc_multipliers", "bound_consistency", "eval_errors_fatal", "print_in",
+                     "print_out", "regularity_check", "inputs_check", "show_eval_warnings"), _FLAG),
+    "min_lam": _POS, "max_num_dir": _COUNT,
+}
+#: IPOPT options a problem file may set: tolerances, limits, printing, warm start, barrier
+_IPOPT_OPTIONS: dict[str, Opt] = {f"ipopt.{k}": v for k, v in {
+    **dict.fromkeys(("tol", "acceptable_tol", "acceptable_constr_viol_tol",
+                     "acceptable_dual_inf_tol", "acceptable_compl_inf_tol",
+                     "acceptable_obj_change_tol", "dual_inf_tol", "constr_viol_tol",
+                     "compl_inf_tol", "max_cpu_time", "max_wall_time", "warm_start_bound_push",
+                     "warm_start_bound_frac", "warm_start_slack_bound_push",
+                     "warm_start_slack_bound_frac", "warm_start_mult_bound_push",
+                     "warm_start_mult_init_max", "mu_init", "mu_min", "mu_max", "mu_target",
+                     "mu_linear_decrease_factor", "mu_superlinear_decrease_power", "bound_push",
+                     "bound_frac", "bound_relax_factor", "nlp_scaling_max_gradient",
+                     "mumps_pivtol", "tiny_step_tol", "diverging_iterates_tol"), _POS),
+    **dict.fromkeys(("obj_scaling_factor", "nlp_lower_bound_inf", "nlp_upper_bound_inf"), _NUM),
+    **dict.fromkeys(("max_iter", "acceptable_iter", "print_frequency_iter",
+                     "limited_memory_max_history", "max_soc", "max_resto_iter",
+                     "mumps_mem_percent"), _COUNT),
+    "print_level": Opt("int", lo=0, hi=12), "file_print_level": Opt("int", lo=0, hi=12),
+    **dict.fromkeys(("sb", "print_user_options", "print_timing_statistics", "print_info_string",
+                     "timing_statistics", "warm_start_init_point", "warm_start_same_structure",
+                     "warm_start_entire_iterate", "honor_original_bounds", "hessian_constant",
+                     "jac_c_constant", "jac_d_constant", "recalc_y", "expect_infeasible_problem",
+                     "start_with_resto", "least_square_init_primal", "least_square_init_duals",
+                     "check_derivatives_for_naninf", "accept_every_trial_step",
+                     "mehrotra_algorithm"), _YESNO),
+    "mu_strategy": Opt("choice", choices=("monotone", "adaptive")),
+    "mu_oracle": Opt("choice", choices=("probing", "loqo", "quality-function")),
+    "nlp_scaling_method": Opt("choice", choices=("none", "user-scaling", "gradient-based",
+                                                 "equilibration-based")),
+    "hessian_approximation": Opt("choice", choices=("exact", "limited-memory")),
+    "fixed_variable_treatment": Opt("choice", choices=("make_parameter", "make_parameter_nodual",
+                                                       "make_constraint", "relax_bounds")),
+    "linear_solver": Opt("choice", choices=("mumps", "ma27", "ma57", "ma77", "ma86", "ma97",
+                                            "pardisomkl", "spral")),
+}.items()}
+#: sqpmethod options (CasADi's SQP); its QP solver from a fixed set of plugin names
+_SQP_OPTIONS: dict[str, Opt] = {
+    **dict.fromkeys(("max_iter", "max_iter_ls", "lbfgs_memory"), _COUNT),
+    **dict.fromkeys(("tol_pr", "tol_du", "min_step_size", "convexify_margin", "c1", "beta"), _POS),
+    **dict.fromkeys(("print_header", "print_iteration", "print_status", "elastic_mode"), _FLAG),
+    "hessian_approximation": Opt("choice", choices=("exact", "limited-memory")),
+    "convexify_strategy": Opt("choice", choices=("none", "regularize", "eigen-reflect",
+                                                 "eigen-clip")),
+    "qpsol": Opt("choice", choices=("qrqp", "qpoases", "osqp", "highs", "proxqp")),
+}
+
 
 class CasadiBackend(Backend):
     """Any model; the NLP is built once per controller.
@@ -40,21 +96,51 @@ class CasadiBackend(Backend):
     solver : str
         ``nlpsol`` plugin, default ``"ipopt"``.
     options : dict
-        Solver options merged over the defaults (keys as CasADi expects them).
+        Solver options merged over the defaults (keys as CasADi expects them, ``"ipopt.tol"``, or
+        grouped, ``{"ipopt": {"tol": 1e-8}}``); checked against :attr:`allowed_options`.
+    allow_unsafe : bool
+        Accept options outside the allow-list and any solver name (trusted files only).
+
+    Raises
+    ------
+    ConfigError
+        Unknown or unsafe option, unknown solver, or a value of the wrong kind.
     """
 
     name: ClassVar[str] = "casadi"
+    solvers: ClassVar[tuple[str, ...]] = (
+        "ipopt", "sqpmethod", "feasiblesqpmethod", "blocksqp", "bonmin", "knitro", "snopt",
+        "worhp", "fatrop", "madnlp")
+    allowed_options: ClassVar[dict[str, dict[str, Opt]]] = {
+        "ipopt": {**_NLPSOL_OPTIONS, **_IPOPT_OPTIONS},
+        "sqpmethod": {**_NLPSOL_OPTIONS, **_SQP_OPTIONS},
+    }
+    unsafe_options: ClassVar[dict[str, str]] = {
+        "ipopt.output_file": "writes IPOPT's log to a file of the problem file's choosing",
+        "ipopt.option_file_name": "reads an IPOPT options file",
+        "ipopt.hsllib": "loads the HSL linear-solver library from a path",
+        "ipopt.pardisolib": "loads the Pardiso linear-solver library from a path",
+        "compiler": "chooses the program that compiles generated code (it runs as a shell command)",
+        "jit_options": "configures the compilation of generated code (e.g. the compiler command)",
+    }
 
     def __init__(self, transcription: Transcription, solver: str = "ipopt",
-                 options: dict[str, Any] | None = None, **unknown: object) -> None:
+                 options: dict[str, Any] | None = None, *, allow_unsafe: bool = False,
+                 **unknown: object) -> None:
         if unknown:
             raise ConfigError(
                 f"back end 'casadi': unknown option(s) {sorted(unknown)}; accepted: solver, options."
             )
-        super().__init__(transcription)
+        solver = check_solver_name(solver, self.solvers, who="back end 'casadi'",
+                                   allow_unsafe=allow_unsafe)
+        checked = check_options(
+            options, self.allowed_options.get(solver, _NLPSOL_OPTIONS), self.unsafe_options,
+            who=f"back end 'casadi', solver '{solver}'", nested=(solver,),
+            allow_unsafe=allow_unsafe)
+        super().__init__(transcription, allow_unsafe=allow_unsafe)
         tr = transcription
         opts = dict(_DEFAULT_IPOPT) if solver == "ipopt" else {}
-        opts.update(options or {})
+        opts.update(checked)
         nlp = {"x": tr.w, "p": tr.p, "f": tr.f, "g": tr.g}
         try:
             self._solver = ca.nlpsol("mgmpc_ocp", solver, nlp, opts)

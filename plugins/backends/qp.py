@@ -32,6 +32,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from mgmpc.backend import Backend, SolveResult
+from mgmpc.backend_options import Opt, check_options, check_solver_name
 from mgmpc.errors import BackendError, ConfigError, UnsupportedProblemError
 from mgmpc.transcription import Transcription
 
@@ -503,6 +504,40 @@ _ADAPTERS: dict[str, type[_Solver]] = {
 
 
 # --------------------------------------------------------------------------- the back end
+_TOL, _FLAG, _ITER = Opt("number", lo=0.0), Opt("bool"), Opt("int", lo=1)
+#: Per solver, the settings a problem file may give: tolerances, iteration limits, verbosity,
+#: polishing, warm starting, step parameters (none of these solvers' settings write files).
+_QP_OPTIONS: dict[str, dict[str, Opt]] = {
+    "osqp": {
+        **dict.fromkeys(("eps_abs", "eps_rel", "eps_prim_inf", "eps_dual_inf", "time_limit",
+                         "adaptive_rho_tolerance", "adaptive_rho_fraction", "delta"), _TOL),
+        **dict.fromkeys(("rho", "sigma"), Opt("number", lo=1e-12)),
+        "alpha": Opt("number", lo=1e-6, hi=2.0),
+        **dict.fromkeys(("max_iter", "polish_refine_iter", "check_termination",
+                         "adaptive_rho_interval", "scaling"), Opt("int", lo=0)),
+        **dict.fromkeys(("verbose", "polishing", "warm_starting", "adaptive_rho",
+                         "scaled_termination", "check_dualgap"), _FLAG),
+    },
+    "piqp": {
+        **dict.fromkeys(("eps_abs", "eps_rel", "eps_duality_gap_abs", "eps_duality_gap_rel",
+                         "eps_primal_inf", "eps_dual_inf", "rho_init", "delta_init",
+                         "reg_lower_limit", "reg_finetune_lower_limit", "tau",
+                         "infeasibility_threshold"), _TOL),
+        **dict.fromkeys(("max_iter", "max_factor_retires", "preconditioner_iter",
+                         "reg_finetune_primal_update_threshold",
+                         "reg_finetune_dual_update_threshold"), Opt("int", lo=0)),
+        **dict.fromkeys(("verbose", "check_duality_gap", "preconditioner_scale_cost",
+                         "preconditioner_reuse_on_update", "compute_timings"), _FLAG),
+    },
+    "daqp": {
+        **dict.fromkeys(("primal_tol", "dual_tol", "zero_tol", "pivot_tol", "progress_tol",
+                         "rho_soft", "rel_subopt", "abs_subopt", "time_limit"), _TOL),
+        **dict.fromkeys(("fval_bound", "eps_prox", "eta_prox"), Opt("number")),
+        **dict.fromkeys(("iter_limit", "cycle_tol"), _ITER),
+    },
+}
+
+
 class QPBackend(Backend):
     """Linear stages, polytopic sets, quadratic costs: a QP built once, updated per step.
 
@@ -520,6 +555,8 @@ class QPBackend(Backend):
         A second solver (default ``"daqp"`` when the main one is not DAQP) tried when the main
         one fails, e.g. OSQP at its iteration limit on a degenerate QP; built on first use; the
         step's status says which solver answered. ``None``: no fallback.
+    allow_unsafe : bool
+        Hand settings outside :attr:`allowed_options` to the solver unchecked.
 
     Raises
     ------
@@ -532,10 +569,12 @@ class QPBackend(Backend):
     name: ClassVar[str] = "qp"
     linear_only: ClassVar[bool] = True
     supports_trees: ClassVar[bool] = True
+    solvers: ClassVar[tuple[str, ...]] = tuple(sorted(SOLVERS))
+    allowed_options: ClassVar[dict[str, dict[str, Opt]]] = _QP_OPTIONS
 
     def __init__(self, transcription: Transcription, solver: str = DEFAULT_SOLVER,
                  options: dict[str, Any] | None = None, fallback: str | None = "daqp",
-                 **unknown: object) -> None:
+                 *, allow_unsafe: bool = False, **unknown: object) -> None:
         if unknown:
             raise ConfigError(
                 f"back end 'qp': unknown option(s) {sorted(unknown)}; accepted: solver, options, "
@@ -546,16 +585,16 @@ class QPBackend(Backend):
                 f"back end 'qp': unknown fallback solver {fallback!r}; expected one of "
                 f"{sorted(_ADAPTERS)} or none."
             )
-        if solver not in _ADAPTERS:
-            raise ConfigError(
-                f"back end 'qp': unknown solver {solver!r}; expected one of {sorted(_ADAPTERS)}."
-            )
-        super().__init__(transcription)
+        solver = check_solver_name(solver, self.solvers, who="back end 'qp'")
+        checked = check_options(options, self.allowed_options[solver], self.unsafe_options,
+                                who=f"back end 'qp', solver '{solver}'",
+                                allow_unsafe=allow_unsafe)
+        super().__init__(transcription, allow_unsafe=allow_unsafe)
         self.qp = QPData(transcription)
         self.solver_name = solver
         self.self_warm_start = _ADAPTERS[solver].self_warm_start
         try:
-            self._solver = _ADAPTERS[solver](self.qp, dict(options or {}))
+            self._solver = _ADAPTERS[solver](self.qp, checked)
         except (AttributeError, TypeError, KeyError, ValueError) as exc:
             raise ConfigError(
                 f"back end 'qp', solver '{solver}': the settings {dict(options or {})} were "

@@ -135,6 +135,10 @@ class ScenarioTreeScheme(Scheme):
         """The scheme object from validated parameters."""
         return cls(params.realisations, params.weights, params.robust_horizon)
 
+    def branches(self, steps: int) -> int:
+        """``realisations ** robust_horizon`` leaves per path entering the stage."""
+        return len(self.realisations) ** min(self.robust_horizon, steps)
+
     def expand(self, stage: Stage, ctx: SchemeContext) -> list[Segment]:
         """The stage as a tree: root (steps 0, shared ``u(0)``), ``robust_horizon`` branching levels.
 

@@ -132,7 +132,7 @@ def test_unknown_option_is_a_config_error(examples_dir: Path) -> None:
         built.controller("qp", solvr="osqp")
     with pytest.raises(ConfigError, match="expected one of"):
         built.controller("qp", solver="gurobi")
-    with pytest.raises(ConfigError, match="rejected"):
+    with pytest.raises(ConfigError, match="not an allowed option"):
         built.controller("qp", solver="osqp", options={"not_a_setting": 1})
 
 
