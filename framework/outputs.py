@@ -40,8 +40,9 @@ _RESERVED = {"CON", "PRN", "AUX", "NUL", *(f"COM{i}" for i in range(10)),
 def slug(name: str, default: str = "problem") -> str:
     """A safe file-name stem made from ``name``.
 
-    Letters, digits, ``.``, ``-`` and ``_`` of ASCII are kept, every other run of characters
-    (path separators, spaces, control characters, non-ASCII) becomes one ``_``; leading and trailing
+    Accents are dropped (``ü`` -> ``u``); letters, digits, ``.``, ``-`` and ``_`` of ASCII are
+    kept, every other run of characters (path separators, spaces, control characters, other
+    non-ASCII) becomes one ``_``, together with the dots next to it; leading and trailing
     ``.``, ``-`` and ``_`` are stripped (no hidden files, no ``..``), runs of dots collapse to one,
     the result is cut to :data:`MAX_SLUG_LENGTH` characters and Windows device names get a ``_``.
 
@@ -62,8 +63,10 @@ def slug(name: str, default: str = "problem") -> str:
     >>> slug("../escaped"), slug("/etc/passwd"), slug("robot v2"), slug("..")
     ('escaped', 'etc_passwd', 'robot_v2', 'problem')
     """
-    s = unicodedata.normalize("NFKC", str(name))
+    s = unicodedata.normalize("NFKD", str(name))  # "ü" -> "u" + combining mark, dropped below
+    s = "".join(c for c in s if not unicodedata.combining(c))
     s = re.sub(r"[^A-Za-z0-9._-]+", "_", s)
+    s = re.sub(r"[._-]*_[._-]*", "_", s)  # "_.._" (from "/../") -> "_"
     s = re.sub(r"\.{2,}", ".", s)
     s = s.strip("._-")[:MAX_SLUG_LENGTH].strip("._-")
     if not s:

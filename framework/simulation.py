@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import signal
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -14,7 +17,7 @@ from mgmpc.errors import ConfigError, DimensionError, InfeasibleError
 from mgmpc.sets import TimeVaryingSet
 from mgmpc.transcription import row_name
 
-__all__ = ["simulate", "Result", "Target", "Interrupted"]
+__all__ = ["simulate", "Result", "Target", "Interrupted", "deferred_interrupt"]
 
 
 @dataclass(frozen=True)
@@ -188,6 +191,31 @@ class Interrupted(KeyboardInterrupt):
         self.result = result
 
 
+@contextmanager
+def deferred_interrupt() -> Iterator[Callable[[], bool]]:
+    """Ctrl-C that a loop checks between its steps: the first SIGINT sets a flag, read by the
+    yielded ``requested()`` (a solver that handles signals itself then cannot swallow it); a
+    second SIGINT raises KeyboardInterrupt at once. Active only in the main thread while Python's
+    default handler is installed (so nested uses and custom handlers are left alone); otherwise
+    ``requested()`` is always False and Ctrl-C behaves as usual."""
+    flag = {"n": 0}
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield lambda: False
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        flag["n"] += 1
+        if flag["n"] > 1:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield lambda: flag["n"] > 0
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _check_initial(controller: Controller, x0: Any, t0: Any) -> tuple[np.ndarray, float]:
     """``x0`` as a finite vector of the plant's dimension and ``t0`` as a finite time."""
     names = controller.problem.first_model.states
@@ -285,32 +313,35 @@ def simulate(
     interrupted = False
     done = 0  # completed steps: X[:, :done + 1], U[:, :done], records, preds
     try:
-        for k in range(steps):
-            t = t0 + k * dt
-            try:
-                r = controller.step(X[:, k], t)
-            except InfeasibleError as exc:
-                if k == 0 or on_infeasible == "raise":
-                    raise
-                failure = {"k": k, "t": t, "x": X[:, k].tolist(), "message": str(exc)}
-                break
-            xn = plant.f(X[:, k], r.u)
-            if disturbance is not None:
-                xn = xn + disturbance(k, X[:, k])
-            pred = controller.transcription.unpack(r.w) if record_predictions else None
-            # the step is committed only once everything about it is known
-            U[:, k] = r.u
-            X[:, k + 1] = xn
-            records.append({
-                "k": k, "t": t, "status": r.status, "success": r.success, "fallback": r.fallback,
-                "solve_time_s": r.solve_time_s, "wall_time_s": r.wall_time_s,
-                "iterations": r.iterations, "objective": r.objective,
-            })
-            if pred is not None:
-                preds.append(pred)
-            done = k + 1
-            if on_step is not None:
-                on_step(k, r)
+        with deferred_interrupt() as requested:
+            for k in range(steps):
+                t = t0 + k * dt
+                try:
+                    r = controller.step(X[:, k], t)
+                except InfeasibleError as exc:
+                    if k == 0 or on_infeasible == "raise":
+                        raise
+                    failure = {"k": k, "t": t, "x": X[:, k].tolist(), "message": str(exc)}
+                    break
+                xn = plant.f(X[:, k], r.u)
+                if disturbance is not None:
+                    xn = xn + disturbance(k, X[:, k])
+                pred = controller.transcription.unpack(r.w) if record_predictions else None
+                # the step is committed only once everything about it is known
+                U[:, k] = r.u
+                X[:, k + 1] = xn
+                records.append({
+                    "k": k, "t": t, "status": r.status, "success": r.success, "fallback": r.fallback,
+                    "solve_time_s": r.solve_time_s, "wall_time_s": r.wall_time_s,
+                    "iterations": r.iterations, "objective": r.objective,
+                })
+                if pred is not None:
+                    preds.append(pred)
+                done = k + 1
+                if on_step is not None:
+                    on_step(k, r)
+                if requested():  # Ctrl-C arrived during this step
+                    raise KeyboardInterrupt
     except KeyboardInterrupt:
         interrupted = True
     # a KeyboardInterrupt between the appends above leaves at most one extra entry

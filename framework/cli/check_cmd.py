@@ -72,6 +72,7 @@ def check(
     """
     from mgmpc.build import load
     from mgmpc.proofs.runner import check_problem
+    from mgmpc.simulation import deferred_interrupt
 
     console = Console()
     if not console.is_terminal:  # pipes and CI logs: wide enough for the table
@@ -81,17 +82,25 @@ def check(
     built = load(file, allow_unsafe=allow_unsafe_options)
     finished: list = []
     try:
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                      TimeElapsedColumn(), console=console, transient=True) as prog:
+        with deferred_interrupt() as requested, Progress(
+                TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                TimeElapsedColumn(), console=console, transient=True) as prog:
             tasks: dict[str, TaskID] = {}
 
             def progress(name: str, done: int, total: int) -> None:
+                if requested():  # Ctrl-C: stop at the next sampled example
+                    raise KeyboardInterrupt
                 if name not in tasks:
                     tasks[name] = prog.add_task(f"{built.spec.name}: {name}", total=total)
                 prog.update(tasks[name], completed=done, total=total)
 
+            def on_verdict(v: object) -> None:
+                finished.append(v)
+                if requested():
+                    raise KeyboardInterrupt
+
             verdicts = check_problem(built, only=only, examples=examples, seed=seed,
-                                     progress=progress, on_verdict=finished.append)
+                                     progress=progress, on_verdict=on_verdict)
     except KeyboardInterrupt:
         if json_path is not None:
             _write_json(json_path, file, examples, seed, finished, interrupted=True)

@@ -1,0 +1,300 @@
+"""A fuzzer of problem files: every mutation of the examples is accepted or an mgmpc error.
+
+Each example draws one of the example problem files, applies 0 to 3 structural mutations (drop
+a key, add a key, a wrong type, NaN/inf/huge numbers, huge and empty arrays, reversed intervals,
+unicode and path-like strings, deep nesting), writes it as TOML or YAML, optionally mutates the
+bytes (Latin-1 or UTF-16 encoding, a stray 0xFF, truncation, deeply nested text) and then loads
+it, builds its controller and runs two closed-loop steps. The outcome must be "accepted" or an
+:class:`~mgmpc.errors.MgmpcError`; any other exception fails the test.
+
+Example counts: ``HYPOTHESIS_PROFILE=ci`` (``make test``) runs :data:`CI_EXAMPLES`, fixed seed;
+``HYPOTHESIS_PROFILE=deep`` runs :data:`DEEP_EXAMPLES`. Counting mode, for before/after figures:
+``MGMPC_FUZZ_RECORD=out.jsonl`` records every outcome instead of failing (with
+``MGMPC_FUZZ_EXAMPLES`` and ``MGMPC_FUZZ_SEED``), e.g.::
+
+    MGMPC_FUZZ_RECORD=/tmp/after.jsonl MGMPC_FUZZ_EXAMPLES=2000 MGMPC_FUZZ_SEED=10 \\
+        .venv/bin/python -m pytest tests/framework/test_problem_fuzz.py -k fuzz -q
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import signal
+import tempfile
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomllib
+import yaml
+from hypothesis import HealthCheck, given, seed, settings
+from hypothesis import strategies as st
+
+from mgmpc.build import load
+from mgmpc.errors import MgmpcError
+from mgmpc.simulation import simulate
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+BASES: dict[str, dict[str, Any]] = {
+    p.name: tomllib.loads(p.read_text()) for p in sorted(EXAMPLES.glob("*.toml"))
+}
+CI_EXAMPLES = 200
+DEEP_EXAMPLES = 2500
+RECORD = os.environ.get("MGMPC_FUZZ_RECORD")
+PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "dev")
+N_EXAMPLES = int(os.environ.get("MGMPC_FUZZ_EXAMPLES", 0)) or {
+    "ci": CI_EXAMPLES, "deep": DEEP_EXAMPLES}.get(PROFILE, 30)
+SEED = int(os.environ.get("MGMPC_FUZZ_SEED", 0))
+SIM_STEPS = 2
+TIMEOUT_S = 60  # counting mode only: a mutation that runs longer counts as a hang
+
+# ------------------------------------------------------------------ writing TOML and YAML
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v == math.inf else
+                                            "-inf" if v == -math.inf else repr(v))
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v if x is not None) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{json.dumps(str(k), ensure_ascii=False)} = {_toml_value(x)}"
+                               for k, x in v.items() if x is not None) + "}"
+    raise TypeError(type(v))
+
+
+def to_toml(data: dict[str, Any]) -> str:
+    """``data`` as TOML, every top-level value inline (None, which TOML lacks, is left out)."""
+    return "".join(f"{json.dumps(str(k), ensure_ascii=False)} = {_toml_value(v)}\n"
+                   for k, v in data.items() if v is not None)
+
+
+# ------------------------------------------------------------------ mutations
+
+
+def _paths(data: Any, prefix: tuple = ()) -> list[tuple]:
+    """Every key path into ``data`` (dict keys and list indices)."""
+    out = []
+    items = data.items() if isinstance(data, dict) else enumerate(data) \
+        if isinstance(data, list) else ()
+    for k, v in items:
+        out.append((*prefix, k))
+        out.extend(_paths(v, (*prefix, k)))
+    return out
+
+
+def _get(data: Any, path: tuple) -> Any:
+    for k in path:
+        data = data[k]
+    return data
+
+
+DEEP = "@@deep:"
+
+
+def _deep_text(text: str, suffix: str) -> str:
+    """Expand the placeholders of deep values into nested arrays or tables, as text."""
+    import re
+
+    def expand(m: re.Match[str]) -> str:
+        n, table = int(m.group(1)), m.group(2) == "1"
+        opener = ("{a = " if suffix == ".toml" else "{a: ") if table else "["
+        return opener * n + "1" + ("}" if table else "]") * n
+
+    return re.sub(r"['\"]?" + re.escape(DEEP) + r"(\d+):([01])['\"]?", expand, text)
+
+
+def _nested(depth: int, table: bool) -> Any:
+    v: Any = 1.0
+    for _ in range(depth):
+        v = {"a": v} if table else [v]
+    return v
+
+
+NUMBERS = [math.nan, math.inf, -math.inf, 1e308, -1e308, 1e9, 10**30, -1, 0, -0.0, 1e-320,
+           2**63, 0.5, 3]
+STRINGS = ["", "../escaped", "/tmp/abs", "ü", "💥", "\u202eevil", "a" * 300, "1e9", "nan",
+           "casadi", "qp", "os.system", "mgmpc:app", "true"]
+KEYS = ["stpes", "allow_unsafe", "__class__", "ü", "jit", "ipopt.output_file", "steps",
+        "options", "seed", "t0", "plugin", "params", "", "x" * 100]
+
+
+@st.composite
+def value_mutation(draw: st.DrawFn, old: Any) -> tuple[Any, str]:
+    kind = draw(st.sampled_from(["number", "string", "type", "empty", "huge", "deep",
+                                 "reverse", "scale"]))
+    if kind == "number":
+        v = draw(st.sampled_from(NUMBERS))
+    elif kind == "string":
+        v = draw(st.one_of(st.sampled_from(STRINGS), st.text(max_size=20)))
+    elif kind == "type":
+        v = draw(st.sampled_from([True, None, {}, [], {"a": 1}, [[1.0, 2.0]], "x", 7]))
+    elif kind == "empty":
+        v = draw(st.sampled_from([[], {}, "", [[]]]))
+    elif kind == "huge":
+        v = draw(st.sampled_from([[0.1] * 10_000, [[1.0] * 200] * 200,
+                                  {f"k{i}": 1.0 for i in range(2000)}]))
+    elif kind == "deep":  # beyond 40 levels: a placeholder, expanded in the text (see _deep_text)
+        n, table = draw(st.sampled_from([40, 300, 3000])), draw(st.booleans())
+        v = _nested(n, table) if n <= 40 else f"{DEEP}{n}:{int(table)}"
+    elif kind == "reverse" and isinstance(old, list):
+        v = list(reversed(old))
+    elif kind == "scale" and isinstance(old, (int, float)) and not isinstance(old, bool):
+        v = old * draw(st.sampled_from([-1, 0, 1e6, 1e300, 0.5]))
+        v = int(v) if isinstance(old, int) and math.isfinite(v) else v
+    else:
+        v = draw(st.sampled_from(NUMBERS))
+    return v, kind
+
+
+@st.composite
+def structural(draw: st.DrawFn, data: dict[str, Any]) -> str:
+    """Mutate ``data`` in place at a random path; a description."""
+    paths = _paths(data)
+    op = draw(st.sampled_from(["drop", "add", "value", "value", "value"]))
+    path = draw(st.sampled_from(paths)) if paths else ()
+    parent = _get(data, path[:-1]) if path else data
+    if op == "drop" and path:
+        del parent[path[-1]]
+        return f"drop {path}"
+    if op == "add":
+        target = _get(data, path) if path else data
+        if not isinstance(target, dict):
+            target = parent if isinstance(parent, dict) else data
+        key = draw(st.one_of(st.sampled_from(KEYS), st.text(max_size=10)))
+        v, kind = draw(value_mutation(None))
+        target[key] = v
+        return f"add {key!r} ({kind}) under {path}"
+    if not path:
+        return "none"
+    v, kind = draw(value_mutation(parent[path[-1]]))
+    parent[path[-1]] = v
+    return f"value {path} <- {kind}"
+
+
+@st.composite
+def byte_mutation(draw: st.DrawFn, raw: bytes, suffix: str) -> tuple[bytes, str]:
+    kind = draw(st.sampled_from(["none"] * 6 + ["latin1", "utf16", "ff", "truncate", "deep-text",
+                                                 "flip"]))
+    if kind == "latin1":
+        return raw.decode().replace('"', '"é', 1).encode("latin-1", "replace"), kind
+    if kind == "utf16":
+        return raw.decode().encode("utf-16"), kind
+    if kind == "ff":
+        i = draw(st.integers(0, len(raw)))
+        return raw[:i] + b"\xff" + raw[i:], kind
+    if kind == "truncate":
+        return raw[: draw(st.integers(0, len(raw)))], kind
+    if kind == "deep-text":
+        n = draw(st.sampled_from([50, 500, 5000]))
+        opener, closer = draw(st.sampled_from([("[", "]"), ("{a = ", "}") if suffix == ".toml"
+                                               else ("{a: ", "}")]))
+        sep = " = " if suffix == ".toml" else ": "
+        return raw + f"\ndeep{sep}{opener * n}1{closer * n}\n".encode(), f"{kind} {n}"
+    if kind == "flip" and raw:
+        i = draw(st.integers(0, len(raw) - 1))
+        b = draw(st.integers(0, 255))
+        return raw[:i] + bytes([b]) + raw[i + 1:], kind
+    return raw, "none"
+
+
+@st.composite
+def mutated_problem(draw: st.DrawFn) -> tuple[str, bytes, list[str]]:
+    """``(suffix, bytes, what was done)``: a mutated example problem file."""
+    name = draw(st.sampled_from(sorted(BASES)))
+    data = copy.deepcopy(BASES[name])
+    what = [name]
+    for _ in range(draw(st.integers(0, 3))):
+        what.append(draw(structural(data)))
+    suffix = draw(st.sampled_from([".toml", ".yaml"]))
+    text = to_toml(data) if suffix == ".toml" else yaml.safe_dump(data, allow_unicode=True)
+    text = _deep_text(text, suffix)
+    raw, kind = draw(byte_mutation(text.encode("utf-8"), suffix))
+    what.append(f"{suffix} bytes: {kind}")
+    return suffix, raw, what
+
+
+# ------------------------------------------------------------------ running one file
+
+
+class _HangError(Exception):
+    pass
+
+
+def _alarm(signum: int, frame: Any) -> None:
+    raise _HangError
+
+
+def outcome(suffix: str, raw: bytes) -> tuple[str, BaseException | None]:
+    """``("accepted" | "mgmpc error" | "other: <type>", exception)`` for one file."""
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / f"problem{suffix}"
+        f.write_bytes(raw)
+        try:
+            built = load(f)
+            ctrl = built.controller()
+            n = min(SIM_STEPS, built.spec.simulation.steps)
+            res = simulate(ctrl, built.x0, n, t0=built.spec.simulation.t0, target=built.target,
+                           disturbance=built.disturbance(), record_predictions=False,
+                           on_infeasible="stop")
+            json.dumps(res.summary(), default=float)
+            return "accepted", None
+        except MgmpcError as exc:
+            return "mgmpc error", exc
+        except _HangError as exc:
+            return f"other: hang > {TIMEOUT_S} s", exc
+        except Exception as exc:  # noqa: BLE001 - what the fuzzer is looking for
+            return f"other: {type(exc).__name__}", exc
+
+
+_fuzz_settings = settings(
+    max_examples=N_EXAMPLES, deadline=None, print_blob=True,
+    suppress_health_check=list(HealthCheck),
+    **({"database": None, "derandomize": False} if RECORD else {}),
+)
+
+
+@seed(SEED)
+@_fuzz_settings
+@given(case=mutated_problem())
+def test_fuzz_problem_files_give_mgmpc_errors_only(case: tuple[str, bytes, list[str]]) -> None:
+    suffix, raw, what = case
+    if RECORD:
+        old = signal.signal(signal.SIGALRM, _alarm)
+        signal.alarm(TIMEOUT_S)
+    try:
+        result, exc = outcome(suffix, raw)
+    finally:
+        if RECORD:
+            signal.alarm(0)
+            signal.signal(signal.SIGALRM, old)
+    if RECORD:
+        with open(RECORD, "a") as fh:
+            fh.write(json.dumps({"outcome": result, "what": what,
+                                 "error": None if exc is None else f"{type(exc).__name__}: {str(exc)[:300]}"}) + "\n")
+        return
+    assert not result.startswith("other"), f"{result} for {what}: {exc!r}"
+
+
+def summarise(path: str) -> Counter[str]:
+    """Counts by outcome of a counting run (``MGMPC_FUZZ_RECORD``)."""
+    with open(path) as fh:
+        return Counter(json.loads(line)["outcome"] for line in fh)
+
+
+def test_writer_round_trips_the_examples() -> None:
+    """The fuzzer's TOML writer is faithful: every example reads back equal (so the mutations,
+    not the writer, decide the outcome)."""
+    for name, data in BASES.items():
+        assert tomllib.loads(to_toml(data)) == data, name
+    assert np.isnan(tomllib.loads(to_toml({"x": math.nan}))["x"])
