@@ -144,6 +144,16 @@ def test_qp_settings_are_checked_per_solver(examples_dir) -> None:
         built.controller("qp", solver="../osqp")
 
 
+def test_every_allowed_option_is_documented(examples_dir) -> None:
+    from mgmpc.plugins.backends.casadi_nlp import CasadiBackend
+    from mgmpc.plugins.backends.qp import QPBackend
+
+    doc = (examples_dir.parent / "docs" / "problem-files.md").read_text()
+    missing = [k for cls in (CasadiBackend, QPBackend) for opts in cls.allowed_options.values()
+               for k in opts if f"`{k}`" not in doc]
+    assert missing == []
+
+
 def test_cli_refuses_unsafe_option_and_accepts_it_with_the_flag(tmp_path, examples_dir) -> None:
     log = tmp_path / "ipopt.log"
     f = with_options(tmp_path, examples_dir,
@@ -223,6 +233,17 @@ def test_output_directory_checked_before_any_work(tmp_path, examples_dir) -> Non
     r = subprocess.run([EXE, "run", str(examples_dir / "robot.toml"), "--plot", str(a_file)],
                        capture_output=True, text=True, timeout=120, env=ENV)
     assert r.returncode == 2 and "expected a directory, found a file" in r.stderr
+
+
+@pytest.mark.parametrize("command", ["check", "bench"])
+def test_check_and_bench_json_locations_checked_before_any_work(tmp_path, examples_dir,
+                                                               command) -> None:
+    f = str(examples_dir / "robot.toml")
+    extra = ["--baseline", str(examples_dir / "robot_full.toml")] if command == "bench" else []
+    r = subprocess.run([EXE, command, f, *extra, "--json", str(tmp_path / "no" / "x" / "o.json")],
+                       capture_output=True, text=True, timeout=120, env=ENV)
+    assert r.returncode == 2 and "--json" in r.stderr and "does not exist" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "no").exists()
 
 
 def test_check_output_dir_cases(tmp_path) -> None:

@@ -10,7 +10,7 @@ it, builds its controller and runs two closed-loop steps. The outcome must be "a
 Example counts: ``HYPOTHESIS_PROFILE=ci`` (``make test``) runs :data:`CI_EXAMPLES`, fixed seed;
 ``HYPOTHESIS_PROFILE=deep`` runs :data:`DEEP_EXAMPLES`. Counting mode, for before/after figures:
 ``MGMPC_FUZZ_RECORD=out.jsonl`` records every outcome instead of failing (with
-``MGMPC_FUZZ_EXAMPLES`` and ``MGMPC_FUZZ_SEED``), e.g.::
+``MGMPC_FUZZ_EXAMPLES`` and ``MGMPC_FUZZ_SEED``; ``MGMPC_FUZZ_SKIP=K`` resumes after K), e.g.::
 
     MGMPC_FUZZ_RECORD=/tmp/after.jsonl MGMPC_FUZZ_EXAMPLES=2000 MGMPC_FUZZ_SEED=10 \\
         .venv/bin/python -m pytest tests/framework/test_problem_fuzz.py -k fuzz -q
@@ -49,6 +49,9 @@ PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "dev")
 N_EXAMPLES = int(os.environ.get("MGMPC_FUZZ_EXAMPLES", 0)) or {
     "ci": CI_EXAMPLES, "deep": DEEP_EXAMPLES}.get(PROFILE, 30)
 SEED = int(os.environ.get("MGMPC_FUZZ_SEED", 0))
+SKIP = int(os.environ.get("MGMPC_FUZZ_SKIP", 0))  # counting mode: resume after this many
+SAVE = os.environ.get("MGMPC_FUZZ_SAVE")  # counting mode: also save each file here (a corpus)
+_calls = [0]
 SIM_STEPS = 2
 TIMEOUT_S = 60  # counting mode only: a mutation that runs longer counts as a hang
 
@@ -269,6 +272,11 @@ _fuzz_settings = settings(
 @given(case=mutated_problem())
 def test_fuzz_problem_files_give_mgmpc_errors_only(case: tuple[str, bytes, list[str]]) -> None:
     suffix, raw, what = case
+    _calls[0] += 1
+    if SAVE:
+        Path(SAVE, f"{_calls[0]:05d}{suffix}").write_bytes(raw)
+    if RECORD and _calls[0] <= SKIP:  # generated (the sequence stays the same), not run
+        return
     if RECORD:
         old = signal.signal(signal.SIGALRM, _alarm)
         signal.alarm(TIMEOUT_S)
@@ -287,9 +295,38 @@ def test_fuzz_problem_files_give_mgmpc_errors_only(case: tuple[str, bytes, list[
 
 
 def summarise(path: str) -> Counter[str]:
-    """Counts by outcome of a counting run (``MGMPC_FUZZ_RECORD``)."""
+    """Counts by outcome of a counting run (``MGMPC_FUZZ_RECORD`` or :func:`replay`)."""
     with open(path) as fh:
         return Counter(json.loads(line)["outcome"] for line in fh)
+
+
+def replay(corpus: str, out: str) -> Counter[str]:
+    """Run every file of a saved corpus (``MGMPC_FUZZ_SAVE``) through :func:`outcome`, recording
+    to ``out`` (JSON lines, resumable): the same mutations for two versions of the code, e.g.::
+
+        python -c "import sys; sys.path.insert(0, 'tests/framework'); import test_problem_fuzz as f;
+                   print(f.replay('/tmp/corpus', '/tmp/out.jsonl'))"
+    """
+    done = set()
+    if os.path.exists(out):
+        with open(out) as fh:
+            done = {json.loads(line)["file"] for line in fh}
+    old = signal.signal(signal.SIGALRM, _alarm)
+    try:
+        for f in sorted(Path(corpus).iterdir()):
+            if f.name in done:
+                continue
+            signal.alarm(TIMEOUT_S)
+            try:
+                result, exc = outcome(f.suffix, f.read_bytes())
+            finally:
+                signal.alarm(0)
+            with open(out, "a") as fh:
+                fh.write(json.dumps({"file": f.name, "outcome": result, "error": None if exc is None
+                                     else f"{type(exc).__name__}: {str(exc)[:300]}"}) + "\n")
+    finally:
+        signal.signal(signal.SIGALRM, old)
+    return summarise(out)
 
 
 def test_writer_round_trips_the_examples() -> None:
