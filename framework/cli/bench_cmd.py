@@ -90,4 +90,4 @@ def bench_command(
         console.print(bench_table(row["results"], f"sweep: kf = {row['kf']}"))
     if json_path is not None:
         write_json(json_path, out, indent=2)
-        console.print(f"JSON written to {json_path}")
+        console.print(f"JSON written to {json_path}", markup=False, highlight=False)

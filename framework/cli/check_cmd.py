@@ -12,6 +12,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -91,7 +92,7 @@ def check(
                 if requested():  # Ctrl-C: stop at the next sampled example
                     raise KeyboardInterrupt
                 if name not in tasks:
-                    tasks[name] = prog.add_task(f"{built.spec.name}: {name}", total=total)
+                    tasks[name] = prog.add_task(f"{escape(built.spec.name)}: {name}", total=total)
                 prog.update(tasks[name], completed=done, total=total)
 
             def on_verdict(v: object) -> None:
@@ -120,7 +121,7 @@ def check(
             console.print(v.message, highlight=False, markup=False)
     if json_path is not None:
         _write_json(json_path, file, examples, seed, verdicts, interrupted=False)
-        console.print(f"JSON written to {json_path}")
+        console.print(f"JSON written to {json_path}", markup=False, highlight=False)
     n_bad = sum(1 for v in verdicts if v.status == "violated")
     console.print(f"{len(verdicts) - n_bad} of {len(verdicts)} obligations hold"
                   + (f", {n_bad} violated" if n_bad else ""))

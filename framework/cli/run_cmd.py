@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -13,8 +14,8 @@ from mgmpc.cli import EXIT_INTERRUPTED, app
 
 
 def summary_table(summary: dict, title: str) -> Table:
-    """The run summary as a rich table."""
-    t = Table(title=title, show_header=True)
+    """The run summary as a rich table (names from the file are shown literally, not as markup)."""
+    t = Table(title=escape(title), show_header=True)
     t.add_column("figure")
     t.add_column("value", justify="right")
     t.add_row("MPC steps", str(summary["steps"]))
@@ -30,7 +31,7 @@ def summary_table(summary: dict, title: str) -> Table:
     for stage, v in summary["prediction_violation_per_stage"].items():
         t.add_row(f"largest violation, stage {stage} predictions (its own sets)", f"{v:.2e}")
     for name, v in summary["largest_violation"].items():
-        t.add_row(f"largest violation: {name}", f"{v:.2e}")
+        t.add_row(f"largest violation: {escape(name)}", f"{v:.2e}")
     return t
 
 
@@ -66,7 +67,7 @@ def run(
     n = steps if steps is not None else built.spec.simulation.steps
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), console=console, transient=True) as prog:
-        task = prog.add_task(f"{built.spec.name}: MPC steps", total=n)
+        task = prog.add_task(f"{escape(built.spec.name)}: MPC steps", total=n)
         result = simulate(ctrl, built.x0, n, t0=built.spec.simulation.t0, target=built.target,
                           disturbance=built.disturbance(), on_infeasible="stop",
                           on_interrupt="stop", on_step=lambda k, r: prog.advance(task))
@@ -75,7 +76,7 @@ def run(
         write_json(json_path, result.to_json())
     console.print(summary_table(summary, f"{built.spec.name} ({ctrl.backend.name})"))
     if json_path is not None:
-        console.print(f"JSON written to {json_path}")
+        console.print(f"JSON written to {json_path}", markup=False, highlight=False)
     if result.interrupted:
         typer.secho(f"interrupted after {len(result.steps)} of {n} steps"
                     + (f"; the partial run is in {json_path}" if json_path is not None else ""),
@@ -87,7 +88,7 @@ def run(
         p3, p4 = figure_paths(plot, built.spec.name)
         f3 = plot_predictions(result, p3)
         f4 = plot_closed_loop(result, p4)
-        console.print(f"figures written: {f3}, {f4}")
+        console.print(f"figures written: {f3}, {f4}", markup=False, highlight=False)
     if result.failure is not None:
         f = result.failure
         typer.secho(f"the run stopped at step {f['k']} (t = {f['t']:g} s): {f['message']}",

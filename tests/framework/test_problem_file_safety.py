@@ -222,6 +222,16 @@ def test_run_plot_keeps_figures_inside_the_directory(tmp_path, examples_dir, nam
     assert not list(tmp_path.glob("escaped*")) and not Path(f"{name}_predictions.png").exists()
 
 
+def test_names_are_shown_literally_not_as_markup(tmp_path, examples_dir) -> None:
+    f = variant(tmp_path, examples_dir, 'name = "robot"', 'name = "[/oops] [bold]x"')
+    out = tmp_path / "[bold]j"
+    out.mkdir()
+    r = subprocess.run([EXE, "run", str(f), "--steps", "2", "--json", str(out / "r.json")],
+                       capture_output=True, text=True, timeout=300, env=ENV)
+    assert r.returncode == 0, r.stderr
+    assert "[/oops] [bold]x (casadi)" in r.stdout and "[bold]j/r.json" in r.stdout
+
+
 def test_output_directory_checked_before_any_work(tmp_path, examples_dir) -> None:
     missing = tmp_path / "no" / "such" / "run.json"
     r = subprocess.run([EXE, "run", str(examples_dir / "robot.toml"), "--json", str(missing)],
