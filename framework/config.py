@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import reprlib
 import typing
 from pathlib import Path
 from typing import Annotated, Any
@@ -29,7 +30,7 @@ __all__ = [
     "WindowSpec", "TerminalSpec", "SimulationSpec", "TargetSpec", "BackendSpec", "RowSpec",
     "load_problem_file", "validation_error_to_config_error", "MAX_STAGES", "MAX_STAGE_STEPS",
     "MAX_HORIZON", "MAX_SIMULATION_STEPS", "MAX_SCENARIOS", "MAX_PREDICTION_NODES",
-    "MAX_DISTURBANCE", "MAX_NESTING", "MAX_FILE_BYTES", "LIMITS_DOC",
+    "MAX_DISTURBANCE", "MAX_NESTING", "MAX_VALUES", "MAX_FILE_BYTES", "LIMITS_DOC",
 ]
 
 #: Most stages in a chain.
@@ -48,6 +49,9 @@ MAX_DISTURBANCE = 1e100
 MAX_SIMULATION_STEPS = 100_000
 #: Deepest nesting of tables and arrays in a problem file.
 MAX_NESTING = 32
+#: Most values (numbers, strings, tables, arrays) in a problem file, counting every use of a
+#: YAML alias (an alias repeats its target: a small file can stand for a huge one).
+MAX_VALUES = 1_000_000
 #: Largest problem file read.
 MAX_FILE_BYTES = 10_000_000
 #: Where the limits are documented (quoted in the messages).
@@ -301,10 +305,38 @@ def validation_error_to_config_error(exc: ValidationError, source: str,
     return ConfigError(f"{source}: invalid problem file:\n  " + "\n  ".join(lines))
 
 
-def _short_repr(value: Any, limit: int = 120) -> str:
-    """``repr(value)``, cut to ``limit`` characters (a huge array in a message helps no one)."""
-    r = repr(value)
-    return r if len(r) <= limit else r[: limit - 5] + " ...]"
+_REPR = reprlib.Repr()
+_REPR.maxlist = _REPR.maxdict = 6
+_REPR.maxlevel = 3
+_REPR.maxstring = _REPR.maxother = 60
+
+
+def _short_repr(value: Any) -> str:
+    """A short ``repr`` of a value from a file (a huge or deeply shared array stays short)."""
+    return _REPR.repr(value)
+
+
+def _expanded_size(data: Any, limit: int) -> int:
+    """How many values ``data`` holds with every shared container counted at each use (as a
+    consumer sees it); stops counting beyond ``limit``. ``data`` must be at most
+    :data:`MAX_NESTING` deep (checked first), so the recursion is shallow."""
+    memo: dict[int, int] = {}
+
+    def size(obj: Any) -> int:
+        if not isinstance(obj, (dict, list)):
+            return 1
+        hit = memo.get(id(obj))
+        if hit is not None:
+            return hit
+        n = 1
+        for child in (obj.values() if isinstance(obj, dict) else obj):
+            n += size(child)
+            if n > limit:
+                break
+        memo[id(obj)] = n
+        return n
+
+    return size(data)
 
 
 def _nesting_depth(data: Any, limit: int) -> int:
@@ -391,6 +423,11 @@ def load_problem_file(path: str | Path) -> ProblemSpec:
         raise ConfigError(f"{p}: the top level must be a table of keys, found {type(data).__name__}.")
     if _nesting_depth(data, MAX_NESTING) > MAX_NESTING:
         raise deep
+    n = _expanded_size(data, MAX_VALUES)
+    if n > MAX_VALUES:
+        raise ConfigError(f"{p}: the file holds more than {MAX_VALUES} values (MAX_VALUES, "
+                          f"{LIMITS_DOC}), counting each use of a YAML alias; a problem file "
+                          f"needs a few hundred.")
     try:
         return ProblemSpec.model_validate(data)
     except ValidationError as exc:

@@ -347,14 +347,18 @@ def test_deep_nesting_names_the_limit(tmp_path, suffix, text) -> None:
     assert f"nested deeper than the limit of {MAX_NESTING} levels" in str(exc.value)
 
 
-def test_shared_yaml_aliases_are_not_expanded(tmp_path) -> None:
-    """Nine levels of nine aliases: 9**9 leaves if expanded; checked level by level instead."""
+def test_shared_yaml_aliases_count_at_each_use(tmp_path) -> None:
+    """Nine levels of nine aliases: 9**9 values if expanded; refused, counted without expanding."""
     lines = ["a0: &a0 [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]"]
     lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]" for i in range(1, 10)]
     f = tmp_path / "laughs.yaml"
     f.write_text("\n".join(lines) + "\n")
-    with pytest.raises(ConfigError, match="unknown key 'a0'"):
+    with pytest.raises(ConfigError, match="more than 1000000 values \\(MAX_VALUES"):
         load_problem_file(f)
+    f.write_text("\n".join(lines[:4]) + "\n")  # 9**4 values: within the limit, unknown keys
+    with pytest.raises(ConfigError, match="unknown key 'a0'") as exc:
+        load_problem_file(f)
+    assert len(str(exc.value)) < 2000
 
 
 # ------------------------------------------------------------------ numbers and sizes
