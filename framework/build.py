@@ -53,7 +53,6 @@ class BuiltProblem:
     target: Target | None
     source: str
     allow_unsafe: bool = False
-    disturbance_half_width: np.ndarray | None = None
 
     def controller(self, backend: str | None = None, registry_: Registry = registry,
                    allow_unsafe: bool | None = None, **options: Any) -> Controller:
@@ -87,9 +86,9 @@ class BuiltProblem:
     def disturbance(self) -> Any:
         """The file's plant disturbance as ``d(k, x)``, or None."""
         d = self.spec.simulation.disturbance
-        if d is None or self.disturbance_half_width is None:
+        half = _disturbance_half_width(self.spec, self.problem.stages[0], self.source)
+        if d is None or half is None:
             return None
-        half = self.disturbance_half_width
         rng = np.random.default_rng(d.seed)
         return lambda k, x: rng.uniform(-half, half)
 
@@ -235,7 +234,8 @@ def _disturbance_half_width(spec: ProblemSpec, stage: Stage, source: str) -> np.
                     f"the limit of {MAX_DISTURBANCE:g} (MAX_DISTURBANCE, {LIMITS_DOC})")
             raise ConfigError(
                 f"{source}: {where}.{name}: the half-width {half[i]:g} exceeds {what}; a "
-                f"disturbance that large leaves no admissible state; give a smaller one."
+                f"disturbance that large moves the state across the whole set; give a smaller "
+                f"one."
             )
     return half
 
@@ -327,10 +327,10 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
         for k in spec.simulation.target.states:
             _index(stages[0].model.states, k, "simulation.target.states", source)
         target = Target(dict(spec.simulation.target.states), spec.simulation.target.tol)
+    _disturbance_half_width(spec, stages[0], source)  # refuse a bad one now, not in the loop
     backend = registry_.get("backend", spec.backend.plugin)
     return BuiltProblem(spec, problem, x0, backend, spec.backend.plugin,
-                        dict(spec.backend.options), target, source, allow_unsafe,
-                        _disturbance_half_width(spec, stages[0], source))
+                        dict(spec.backend.options), target, source, allow_unsafe)
 
 
 def resolve_problem_path(path: str | Path, *, registry_: Registry = registry) -> Path:

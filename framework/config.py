@@ -4,10 +4,11 @@ A misspelt key, a wrong type or a missing field is a :class:`~mgmpc.errors.Confi
 the file, the key path (``stages[1].cost.Qq``) and, for a misspelt key, the closest valid one.
 
 A problem file is data from anyone: bytes that are not UTF-8, nesting deeper than
-:data:`MAX_NESTING`, a file larger than :data:`MAX_FILE_BYTES` and sizes beyond the documented
-limits (:data:`MAX_STAGES`, :data:`MAX_STAGE_STEPS`, :data:`MAX_HORIZON`,
-:data:`MAX_SIMULATION_STEPS`) are :class:`~mgmpc.errors.ConfigError` s too, raised before
-anything is built.
+:data:`MAX_NESTING`, more than :data:`MAX_VALUES` values (YAML aliases counted at each use), a
+file larger than :data:`MAX_FILE_BYTES` and sizes beyond the documented limits (:data:`MAX_STAGES`,
+:data:`MAX_STAGE_STEPS`, :data:`MAX_HORIZON`, :data:`MAX_SIMULATION_STEPS`; the tree limits
+:data:`MAX_SCENARIOS` and :data:`MAX_PREDICTION_NODES` are checked by :mod:`mgmpc.build`) are
+:class:`~mgmpc.errors.ConfigError` s too, raised before anything is built.
 """
 
 from __future__ import annotations
