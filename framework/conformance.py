@@ -122,7 +122,7 @@ def check_backend(backend: type[Backend], options: dict[str, Any] | None = None,
     tr = Transcription(prob.graph())
     x0 = np.array([1.0, 0.5, 0.3, -0.2])
     ref = CasadiBackend(tr).solve(x0, 0.0)
-    got = backend(tr, **(options or {})).solve(x0, 0.0)
+    got = backend(tr, **(options or {}), allow_unsafe=False).solve(x0, 0.0)  # as Controller does
     if not got.success:
         raise PluginError(f"back end '{backend.name}' failed on the conformance OCP: {got.status}.")
     if not np.isclose(got.objective, ref.objective, rtol=rtol, atol=1e-6):
