@@ -12,6 +12,10 @@ from pydantic import BaseModel, ValidationError
 
 from mgmpc.backend import Backend
 from mgmpc.config import (
+    LIMITS_DOC,
+    MAX_DISTURBANCE,
+    MAX_PREDICTION_NODES,
+    MAX_SCENARIOS,
     ConstraintsSpec,
     CostSpec,
     PluginRef,
@@ -22,7 +26,7 @@ from mgmpc.config import (
 )
 from mgmpc.controller import Controller
 from mgmpc.cost import QuadraticCost
-from mgmpc.errors import ConfigError, MgmpcError
+from mgmpc.errors import ConfigError, MgmpcError, PluginError
 from mgmpc.model import Model
 from mgmpc.problem import Problem, Stage, Transition
 from mgmpc.registry import Registry, registry
@@ -34,7 +38,11 @@ __all__ = ["BuiltProblem", "build_problem", "load", "resolve_problem_path", "run
 
 @dataclass
 class BuiltProblem:
-    """Everything a problem file describes, as objects."""
+    """Everything a problem file describes, as objects.
+
+    ``allow_unsafe`` (from :func:`load`) is the default of :meth:`controller`: whether the back end
+    may accept solver options outside its allow-list.
+    """
 
     spec: ProblemSpec
     problem: Problem
@@ -44,14 +52,33 @@ class BuiltProblem:
     backend_options: dict[str, Any]
     target: Target | None
     source: str
+    allow_unsafe: bool = False
 
     def controller(self, backend: str | None = None, registry_: Registry = registry,
-                   **options: Any) -> Controller:
-        """A controller on the file's back end (or another one by name)."""
+                   allow_unsafe: bool | None = None, **options: Any) -> Controller:
+        """A controller on the file's back end (or another one by name).
+
+        Parameters
+        ----------
+        backend : str, optional
+            Another back end by registry name (then ``options`` replace the file's).
+        registry_ : Registry
+            Where to look ``backend`` up.
+        allow_unsafe : bool, optional
+            Accept solver options outside the back end's allow-list (files, code loading);
+            default: what :func:`load` was given.
+        **options
+            Options of ``backend``.
+
+        Returns
+        -------
+        Controller
+        """
         cls = self.backend if backend is None else registry_.get("backend", backend)
         opts = self.backend_options if backend is None else options
+        unsafe = self.allow_unsafe if allow_unsafe is None else bool(allow_unsafe)
         try:
-            return Controller(self.problem, cls, opts)
+            return Controller(self.problem, cls, opts, allow_unsafe=unsafe)
         except ConfigError as exc:
             where = "backend.options" if backend is None else f"options of back end '{backend}'"
             raise ConfigError(f"{self.source}: {where}: {exc}") from None
@@ -59,10 +86,9 @@ class BuiltProblem:
     def disturbance(self) -> Any:
         """The file's plant disturbance as ``d(k, x)``, or None."""
         d = self.spec.simulation.disturbance
-        if d is None:
+        half = _disturbance_half_width(self.spec, self.problem.stages[0], self.source)
+        if d is None or half is None:
             return None
-        names = self.problem.first_model.states
-        half = _vector(d.states, names, "simulation.disturbance.states", self.source, fill=0.0)
         rng = np.random.default_rng(d.seed)
         return lambda k, x: rng.uniform(-half, half)
 
@@ -167,15 +193,93 @@ def _cost(c: CostSpec, m: Model, where: str, source: str) -> QuadraticCost:
         raise ConfigError(str(exc)) from None
 
 
+def _check_tree_size(stages: list[Stage], source: str) -> None:
+    """Refuse, before the graph is built, a prediction tree beyond the documented limits."""
+    paths, nodes = 1, 0
+    for i, st in enumerate(stages):
+        paths *= st.scheme.branches(st.steps)
+        nodes += paths * (st.steps + 1)
+        if paths > MAX_SCENARIOS:
+            raise ConfigError(
+                f"{source}: stages[{i}].scheme: the prediction tree would have {paths} scenarios "
+                f"(leaves; realisations ** robust_horizon over the stages up to this one), more "
+                f"than the limit of {MAX_SCENARIOS} (MAX_SCENARIOS, {LIMITS_DOC}); use fewer "
+                f"realisations or a shorter robust_horizon."
+            )
+        if nodes > MAX_PREDICTION_NODES:
+            raise ConfigError(
+                f"{source}: stages[{i}]: the prediction graph would have {nodes} nodes (steps + 1 "
+                f"per stage and scenario), more than the limit of {MAX_PREDICTION_NODES} "
+                f"(MAX_PREDICTION_NODES, {LIMITS_DOC}); use fewer steps or scenarios."
+            )
+
+
+def _disturbance_half_width(spec: ProblemSpec, stage: Stage, source: str) -> np.ndarray | None:
+    """The disturbance half-widths, finite and within the extent of the first stage's state set."""
+    d = spec.simulation.disturbance
+    if d is None:
+        return None
+    names = stage.model.states
+    where = "simulation.disturbance.states"
+    half = _vector(d.states, names, where, source, fill=0.0)
+    X = stage.state_set.base
+    n = len(names)
+    s = X.support_many(np.vstack([np.eye(n), -np.eye(n)]))
+    extent = s[:n] + s[n:]
+    for i, name in enumerate(names):
+        limit = extent[i] if np.isfinite(extent[i]) else MAX_DISTURBANCE
+        if half[i] > limit:
+            what = (f"the extent {extent[i]:g} of the state set along '{name}'"
+                    if np.isfinite(extent[i]) else
+                    f"the limit of {MAX_DISTURBANCE:g} (MAX_DISTURBANCE, {LIMITS_DOC})")
+            raise ConfigError(
+                f"{source}: {where}.{name}: the half-width {half[i]:g} exceeds {what}; a "
+                f"disturbance that large moves the state across the whole set; give a smaller "
+                f"one."
+            )
+    return half
+
+
+def _create(registry_: Registry, kind: str, name: str, where: str, file: str, /,
+            **kwargs: Any) -> Any:
+    """``registry_.create(kind, name, **kwargs)`` with the file and key path in a plugin's error."""
+    try:
+        return registry_.create(kind, name, **kwargs)
+    except PluginError as exc:
+        raise PluginError(f"{file}: {where}.plugin: {exc}") from exc.__cause__
+
+
 def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
-                  registry_: Registry = registry) -> BuiltProblem:
-    """Instantiate every plugin named in ``spec`` and chain the stages."""
+                  registry_: Registry = registry, allow_unsafe: bool = False) -> BuiltProblem:
+    """Instantiate every plugin named in ``spec`` and chain the stages.
+
+    Parameters
+    ----------
+    spec : ProblemSpec
+        A validated problem file.
+    source : str
+        Its path, for messages.
+    registry_ : Registry
+        Where plugins are looked up.
+    allow_unsafe : bool
+        Stored on the result as the default of :meth:`BuiltProblem.controller`.
+
+    Returns
+    -------
+    BuiltProblem
+
+    Raises
+    ------
+    ConfigError
+        Unknown names, bad values, or sizes beyond the limits (checked before the graph is built).
+    """
     stages: list[Stage] = []
     used_obstacles: set[int] = set()
     for i, st in enumerate(spec.stages):
         where = f"stages[{i}]"
         plugin = registry_.get("model", st.model.plugin)
-        model: Model = plugin.create(_params(plugin, st.model, f"{where}.model", source))
+        model: Model = _create(registry_, "model", st.model.plugin, f"{where}.model", source,
+                               params=_params(plugin, st.model, f"{where}.model", source))
         cons: ConstraintsSpec = st.constraints
         X = model.state_set.intersect(
             _set(cons.states, cons.state_rows, model.states, f"{where}.constraints.states", source))
@@ -190,13 +294,15 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
                     raise ConfigError(
                         f"{source}: obstacles[{j}].states: {dict(ob.states)} does not intersect the "
                         f"state set of stages[{i}] ('{st.name or model.name}'): no state would be "
-                        f"admissible during t in {list(ob.t)}; give the band the robot must stay in."
+                        f"admissible during t in {list(ob.t)}; give the region the state must stay in "
+                        f"during the window."
                     )
                 windows.append(TimeWindow(ob.t[0], ob.t[1], Wset))
                 used_obstacles.add(j)
         model = model.with_sets(X, U)
         splug = registry_.get("scheme", st.scheme.plugin)
-        scheme = splug.create(_params(splug, st.scheme, f"{where}.scheme", source))
+        scheme = _create(registry_, "scheme", st.scheme.plugin, f"{where}.scheme", source,
+                         params=_params(splug, st.scheme, f"{where}.scheme", source))
         stages.append(Stage(
             model=model, steps=st.steps,
             cost=_cost(st.cost, model, f"{where}.cost", source),
@@ -214,11 +320,14 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
                    f"no single stage has all of {list(ob.states)}; ")
                 + f"the states are {list(all_states)}."
             )
+    _check_tree_size(stages, source)
     transitions = []
     for i, tr in enumerate(spec.transitions):
         pplug = registry_.get("projection", tr.projection.plugin)
         params = _params(pplug, tr.projection, f"transitions[{i}].projection", source)
-        proj = pplug.create(params, stages[i].model, stages[i + 1].model)
+        proj = _create(registry_, "projection", tr.projection.plugin,
+                       f"transitions[{i}].projection", source, params=params,
+                       source=stages[i].model, target=stages[i + 1].model)
         transitions.append(Transition(proj, tr.exact_shift))
     last = stages[-1].model
     terminal = None
@@ -232,9 +341,10 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
         for k in spec.simulation.target.states:
             _index(stages[0].model.states, k, "simulation.target.states", source)
         target = Target(dict(spec.simulation.target.states), spec.simulation.target.tol)
+    _disturbance_half_width(spec, stages[0], source)  # refuse a bad one now, not in the loop
     backend = registry_.get("backend", spec.backend.plugin)
     return BuiltProblem(spec, problem, x0, backend, spec.backend.plugin,
-                        dict(spec.backend.options), target, source)
+                        dict(spec.backend.options), target, source, allow_unsafe)
 
 
 def resolve_problem_path(path: str | Path, *, registry_: Registry = registry) -> Path:
@@ -249,11 +359,27 @@ def resolve_problem_path(path: str | Path, *, registry_: Registry = registry) ->
     return Path(registry_.get("example", str(path)).path)
 
 
-def load(path: str | Path, *, registry_: Registry = registry) -> BuiltProblem:
-    """Read and build a problem file (a path, or the name of an installed example)."""
+def load(path: str | Path, *, registry_: Registry = registry,
+         allow_unsafe: bool = False) -> BuiltProblem:
+    """Read and build a problem file (a path, or the name of an installed example).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A problem file, or the name of an installed example.
+    registry_ : Registry
+        Where plugins are looked up.
+    allow_unsafe : bool
+        Let the back end accept solver options outside its allow-list (options that write
+        files, compile or load code); only for files you trust.
+
+    Returns
+    -------
+    BuiltProblem
+    """
     p = resolve_problem_path(path, registry_=registry_)
     spec = load_problem_file(p)
-    return build_problem(spec, source=str(p), registry_=registry_)
+    return build_problem(spec, source=str(p), registry_=registry_, allow_unsafe=allow_unsafe)
 
 
 def run_file(path: str | Path, **kw: Any) -> Result:

@@ -161,6 +161,8 @@ class CheckContext:
         compared with the first stage's ``D`` by ``tube-feasible``.
     tol : Tolerances
         The tolerance table (feasibility, equality, LP) of every obligation.
+    allow_unsafe : bool
+        Let the back end accept options outside its allow-list (``load(..., allow_unsafe=True)``).
     """
 
     problem: Problem
@@ -175,6 +177,7 @@ class CheckContext:
     disturbance: Callable[[int, np.ndarray], np.ndarray] | None = None
     disturbance_set: Polytope | None = None
     tol: Tolerances = TOLERANCES
+    allow_unsafe: bool = False
     _controller: Controller | None = field(default=None, repr=False)
 
     @classmethod
@@ -196,7 +199,8 @@ class CheckContext:
         return cls(problem=built.problem, backend=built.backend,
                    backend_options=dict(built.backend_options), x0=np.asarray(built.x0, float),
                    t0=float(sim.t0), sim_steps=int(sim.steps), disturbance=built.disturbance(),
-                   disturbance_set=_disturbance_box(built), **kw)
+                   disturbance_set=_disturbance_box(built), allow_unsafe=built.allow_unsafe,
+                   **kw)
 
     @property
     def feas_tol(self) -> float:
@@ -211,10 +215,11 @@ class CheckContext:
     def controller(self, fresh: bool = False) -> Controller:
         """A controller on the context's back end (cached unless ``fresh``)."""
         if fresh:
-            return Controller(self.problem, self.backend, self.backend_options, self.feas_tol)
+            return Controller(self.problem, self.backend, self.backend_options, self.feas_tol,
+                              allow_unsafe=self.allow_unsafe)
         if self._controller is None:
             self._controller = Controller(self.problem, self.backend, self.backend_options,
-                                          self.feas_tol)
+                                          self.feas_tol, allow_unsafe=self.allow_unsafe)
         return self._controller
 
     def sim_times(self) -> np.ndarray:

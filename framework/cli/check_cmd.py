@@ -28,7 +28,8 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from mgmpc.cli import app
+from mgmpc.cli import EXIT_INTERRUPTED, app
+from mgmpc.outputs import check_output_file, write_json
 
 _STYLE = {"holds": "[green]holds[/green]", "violated": "[bold red]VIOLATED[/bold red]",
           "not-applicable": "[dim]not applicable[/dim]", "unchecked": "[yellow]UNCHECKED[/yellow]",
@@ -112,6 +113,14 @@ def exit_code(verdicts: list, allow_unchecked: bool = False) -> int:
     return 0
 
 
+def _write_json(path: Path, file: Path, examples: int, seed: int, verdicts: list, *,
+                interrupted: bool) -> None:
+    """The verdicts as strict JSON, written atomically (see docs/cli.md)."""
+    write_json(path, {"file": str(file), "examples": examples, "seed": seed,
+                      "interrupted": interrupted, "verdicts": [v.to_dict() for v in verdicts]},
+               indent=2)
+
+
 @app.command("check")
 def check(
     file: Path = typer.Argument(..., help="Problem file (.toml / .yaml)."),
@@ -125,38 +134,66 @@ def check(
     allow_unchecked: bool = typer.Option(
         False, "--allow-unchecked", help="Exit 0 even when some obligations are unchecked (no "
         "method for them here); violated and error verdicts still fail."),
+    allow_unsafe_options: bool = typer.Option(
+        False, "--allow-unsafe-options",
+        help="Pass back-end options outside the allow-list (files, code loading) to the solver; "
+             "only for problem files you trust."),
 ) -> None:
-    """Check the assumptions of the recursive-feasibility proof (Prop. 3.2) for a problem file."""
+    """Check the assumptions of the recursive-feasibility proof (Prop. 3.2) for a problem file.
+
+    Ctrl-C stops the check: the verdicts known so far are written to --json (marked
+    "interrupted": true) and the exit status is 130.
+    """
     from mgmpc.build import load
     from mgmpc.errors import MgmpcError
     from mgmpc.proofs.runner import check_problem
+    from mgmpc.simulation import deferred_interrupt
 
     console = Console()
     if not console.is_terminal:  # pipes and CI logs: wide enough for the table
         console = Console(width=160)
-    built = load(file)
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=console, transient=True) as prog:
-        tasks: dict[str, TaskID] = {}
+    if json_path is not None:  # before any work
+        check_output_file(json_path, "--json")
+    built = load(file, allow_unsafe=allow_unsafe_options)
+    finished: list = []
+    try:
+        with deferred_interrupt() as requested, Progress(
+                TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                TimeElapsedColumn(), console=console, transient=True) as prog:
+            tasks: dict[str, TaskID] = {}
 
-        def progress(name: str, done: int, total: int) -> None:
-            if name not in tasks:
-                tasks[name] = prog.add_task(f"{built.spec.name}: {name}", total=total)
-            prog.update(tasks[name], completed=done, total=total)
+            def progress(name: str, done: int, total: int) -> None:
+                if requested():  # Ctrl-C: stop at the next sampled example
+                    raise KeyboardInterrupt
+                if name not in tasks:
+                    tasks[name] = prog.add_task(f"{escape(built.spec.name)}: {name}", total=total)
+                prog.update(tasks[name], completed=done, total=total)
 
-        try:
-            verdicts = check_problem(built, only=only, examples=examples, seed=seed,
-                                     progress=progress)
-        except MgmpcError:  # unusable input: the CLI's handler prints it, exit 2
-            raise
-        except Exception as exc:  # outside every obligation (their own errors are verdicts)
-            import traceback
+            def on_verdict(v: object) -> None:
+                finished.append(v)
+                if requested():
+                    raise KeyboardInterrupt
 
-            traceback.print_exc()
-            typer.secho(f"internal error: {type(exc).__name__}: {exc} (while preparing the "
-                        f"check of {file}; no obligation was checked). Report it with the "
-                        "traceback above.", fg="red", err=True)
-            raise typer.Exit(3) from exc
+            try:
+                verdicts = check_problem(built, only=only, examples=examples, seed=seed,
+                                         progress=progress, on_verdict=on_verdict)
+            except MgmpcError:  # unusable input: the CLI's handler prints it, exit 2
+                raise
+            except Exception as exc:  # outside every obligation (their own errors are verdicts)
+                import traceback
+
+                traceback.print_exc()
+                typer.secho(f"internal error: {type(exc).__name__}: {exc} (while preparing the "
+                            f"check of {file}; no obligation was checked). Report it with the "
+                            "traceback above.", fg="red", err=True)
+                raise typer.Exit(3) from exc
+    except KeyboardInterrupt:
+        if json_path is not None:
+            _write_json(json_path, file, examples, seed, finished, interrupted=True)
+        typer.secho(f"interrupted after {len(finished)} verdict(s)"
+                    + (f"; they are in {json_path}" if json_path is not None else ""),
+                    fg="yellow", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED) from None
     console.print(verdict_table(verdicts, f"mgmpc check {file}"))
     for v in verdicts:
         if v.status in ("violated", "error"):
@@ -169,11 +206,8 @@ def check(
             console.print(f"\n[bold]{v.obligation}[/bold] ({v.reference}) {v.status}:")
             console.print(v.message, highlight=False, markup=False)
     if json_path is not None:
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps({"file": str(file), "examples": examples, "seed": seed,
-                                         "verdicts": [v.to_dict() for v in verdicts]},
-                                        indent=2))
-        console.print(f"JSON written to {json_path}")
+        _write_json(json_path, file, examples, seed, verdicts, interrupted=False)
+        console.print(f"JSON written to {json_path}", markup=False, highlight=False)
     code = exit_code(verdicts, allow_unchecked)
     console.print(summary_line(verdicts) + f" (exit {code}"
                   + (", unchecked allowed" if allow_unchecked else "") + ")",

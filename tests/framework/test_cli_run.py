@@ -46,3 +46,27 @@ def test_run_writes_both_figures(run_out) -> None:
         p = out / name
         assert p.stat().st_size > 20_000  # a real figure, not an empty canvas
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_run_reports_what_was_applied(run_out) -> None:
+    r, out = run_out
+    assert "applied" in r.stdout and "solved: 40" in r.stdout
+    js = json.loads((out / "r.json").read_text())
+    assert js["summary"]["outcomes"] == {"solved": 40}
+    assert js["summary"]["rejected_answers"] == 0
+    assert all(s["outcome"] == "solved" and s["rejected"] == [] and s["max_violation"] <= 1e-6
+               for s in js["steps"])
+
+
+def test_a_failed_first_step_is_exit_1_with_the_reason(tmp_path, examples_dir) -> None:
+    """An iteration limit is a failed run (exit 1) that names the limit, not unusable input."""
+    text = (examples_dir / "robot.toml").read_text()
+    assert "[backend]" in text
+    text = text.replace("[backend]", '[backend]\noptions = { options = { "ipopt.max_iter" = 2 } }', 1)
+    f = tmp_path / "limited.toml"
+    f.write_text(text)
+    r = subprocess.run([EXE, "run", str(f)], capture_output=True, text=True, timeout=300,
+                       env={"COLUMNS": "160", "PATH": "/usr/bin:/bin"})
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "the run stopped at its first step (SolverError)" in r.stderr
+    assert "raise backend option 'ipopt.max_iter' (now 2)" in " ".join(r.stderr.split())

@@ -290,5 +290,15 @@ def test_infeasibility_advice_only_when_phase_1_confirms(robot: BuiltProblem) ->
 
 
 def test_invalid_option_value_is_a_config_error(robot: BuiltProblem) -> None:
-    with pytest.raises(ConfigError, match="rejected an option.*mu_strategy"):
+    # the allow-list names the option and the values it takes
+    with pytest.raises(ConfigError, match=r"options\['ipopt.mu_strategy'\]: expected one of "
+                       r"'monotone', 'adaptive', found 'bogus'"):
         robot.controller("casadi", options={"ipopt.mu_strategy": "bogus"})
+    # past the allow-list (a trusted file), IPOPT's own refusals are ConfigErrors too: an unknown
+    # name at build time, naming it; a value it rejects at the first solve, with the options given
+    with pytest.raises(ConfigError, match="No such IPOPT option: nonexistent_option"):
+        robot.controller("casadi", options={"ipopt.nonexistent_option": 1.0}, allow_unsafe=True)
+    ctrl = robot.controller("casadi", options={"ipopt.linear_solver": "ma57"}, allow_unsafe=True)
+    with pytest.raises(ConfigError, match=r"rejected an option at its first solve \(status "
+                       r"Invalid_Option\); the options were \{'ipopt.linear_solver': 'ma57'\}"):
+        ctrl.step(robot.x0, 0.0)
