@@ -67,8 +67,8 @@ def figure_paths(directory: Path | str, problem_name: str) -> tuple[Path, Path]:
 def plot_predictions(result: Result, path: Path | str, t: float = 1.5) -> Path:
     """Predictions of every stage at the step nearest to ``t`` (the paper's Fig. 3).
 
-    One column per stage; one row per state (so that the obstacle bands on ``py`` are readable),
-    the last row the inputs; the original obstacle windows as grey bands, the stage's own
+    One column per stage; one row per state (so that the time-window bands are readable),
+    the last row the inputs; the original time windows as grey bands, the stage's own
     (tightened) window and input bounds dashed.
     """
     k = int(np.argmin(np.abs(result.time[: len(result.predictions)] - t)))
@@ -123,8 +123,8 @@ def plot_predictions(result: Result, path: Path | str, t: float = 1.5) -> Path:
                 ax.set_xlabel("t [s]")
                 ax.legend(loc="best", fontsize=8)
                 ax.grid(alpha=0.3)
-    fig.suptitle(f"{result.controller.problem.name}: open-loop predictions (grey: obstacles; "
-                 f"dashed: the stage's tightened constraints)")
+    fig.suptitle(f"{result.controller.problem.name}: open-loop predictions (grey: excluded "
+                 f"while a time window is active; dashed: the stage's tightened constraints)")
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out, dpi=110)
@@ -132,26 +132,58 @@ def plot_predictions(result: Result, path: Path | str, t: float = 1.5) -> Path:
     return out
 
 
+def _windowed_states(S: TimeVaryingSet) -> list[int]:
+    """Indices of the states that some time window constrains more than the base set does."""
+    out = []
+    for i in range(S.dim):
+        e = np.eye(S.dim)[i]
+        base = (-S.base.support(-e), S.base.support(e))
+        if any(-w.set.support(-e) > base[0] or w.set.support(e) < base[1] for w in S.windows):
+            out.append(i)
+    return out
+
+
 def plot_closed_loop(result: Result, path: Path | str) -> Path:
-    """Closed-loop states and inputs with the obstacle windows (the paper's Fig. 4)."""
+    """Closed-loop states and inputs with the time windows (the paper's Fig. 4).
+
+    Top left: the states that time windows constrain (grey: excluded while a window is active),
+    or the first state when there are none; top right: the trajectory in the plane of the first
+    other state and the first windowed state (the paper's path around the obstacles); bottom: the
+    remaining states and the inputs. Titles and labels are the problem's own names.
+
+    Parameters
+    ----------
+    result : Result
+        A closed-loop run.
+    path : pathlib.Path or str
+        The PNG file to write.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     names = result.state_names
     S = result.controller.problem.stages[0].state_set
     T = result.time
     fig, axes = plt.subplots(2, 2, figsize=(12, 8))
-    pos = [i for i, n in enumerate(names) if n.startswith("p")] or list(range(len(names)))
-    vel = [i for i in range(len(names)) if i not in pos]
+    windowed = _windowed_states(S)
+    top = windowed or [0]
+    others = [i for i in range(len(names)) if i not in top]
+    plane = (others[0], top[0]) if others else ((0, 1) if len(names) > 1 else None)
     ax = axes[0, 0]
-    for i in pos:
+    for i in top:
         ax.plot(T, result.states[i], marker=".", label=names[i])
         _window_bands(ax, S, i, T[0], T[-1])
-    ax.set_title("closed loop: positions (grey: obstacles)")
+    ax.set_title("closed loop: " + (", ".join(names[i] for i in top))
+                 + (" (grey: excluded while a time window is active)" if windowed else ""))
     ax.set_xlabel("t [s]")
     ax.legend()
     ax.grid(alpha=0.3)
     ax = axes[0, 1]
-    if len(pos) >= 2:
-        a, b = pos[0], pos[1]
-        ax.plot(result.states[a], result.states[b], marker=".", label="path")
+    if plane is not None:
+        a, b = plane
+        ax.plot(result.states[a], result.states[b], marker=".", label="trajectory")
         for w in S.windows:
             active = w.active(T)
             if not active.any():
@@ -160,19 +192,22 @@ def plot_closed_loop(result: Result, path: Path | str) -> Path:
             e = np.eye(S.dim)[b]
             lo, hi = -w.set.support(-e), w.set.support(e)
             blo, bhi = -S.base.support(-e), S.base.support(e)
-            x_lo, x_hi = xs.min() - 0.2, xs.max() + 0.2
+            span = 0.05 * (np.ptp(result.states[a]) or 1.0)
+            x_lo, x_hi = xs.min() - span, xs.max() + span
             if np.isfinite(blo) and lo > blo:
                 ax.fill_between([x_lo, x_hi], blo, lo, color="0.3", alpha=0.35)
             if np.isfinite(bhi) and hi < bhi:
                 ax.fill_between([x_lo, x_hi], hi, bhi, color="0.3", alpha=0.35)
         ax.set_xlabel(names[a])
         ax.set_ylabel(names[b])
-        ax.set_title("path through the obstacles (drawn where the robot was during each window)")
+        ax.set_title(f"trajectory in the ({names[a]}, {names[b]}) plane"
+                     + (" (grey: excluded during each window)" if windowed else ""))
         ax.grid(alpha=0.3)
+    vel = others
     ax = axes[1, 0]
     for i in vel:
         ax.plot(T, result.states[i], marker=".", label=names[i])
-    ax.set_title("closed loop: other states")
+    ax.set_title("closed loop: " + (", ".join(names[i] for i in vel) or "no other states"))
     ax.set_xlabel("t [s]")
     ax.legend()
     ax.grid(alpha=0.3)
