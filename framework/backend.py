@@ -16,11 +16,35 @@ from mgmpc.backend_options import Opt
 from mgmpc.errors import UnsupportedProblemError
 from mgmpc.transcription import Transcription
 
-__all__ = ["Backend", "SolveResult", "classify_status", "STATUS_KINDS"]
+__all__ = ["Backend", "SolveResult", "classify_status", "parse_backend", "STATUS_KINDS"]
 
 #: Normalised kinds of a solver's answer (:func:`classify_status`).
 STATUS_KINDS = ("optimal", "iteration-limit", "time-limit", "infeasible", "invalid-option",
                 "numerical")
+
+
+def parse_backend(spec: str) -> tuple[str, dict[str, object]]:
+    """``"qp:osqp"`` -> ``("qp", {"solver": "osqp"})``; ``"casadi"`` -> ``("casadi", {})``.
+
+    The ``--backend NAME[:SOLVER]`` syntax of every command.
+
+    Parameters
+    ----------
+    spec : str
+        A back-end name, optionally followed by ``:solver``.
+
+    Returns
+    -------
+    tuple
+        Registry name and back-end options.
+    """
+    from mgmpc.errors import ConfigError
+
+    name, _, solver = spec.partition(":")
+    if not name:
+        raise ConfigError(f"back end {spec!r} has no name; write NAME or NAME:SOLVER, "
+                          f"e.g. 'qp:osqp'.")
+    return name, ({"solver": solver} if solver else {})
 
 
 def classify_status(status: str, success: bool) -> str:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from mgmpc.backend import parse_backend  # re-exported: one syntax for every command
 from mgmpc.build import BuiltProblem, build_problem, load
 from mgmpc.config import ProblemSpec
 from mgmpc.controller import Controller
@@ -30,24 +31,6 @@ RATIO_FIELDS = ("wall_median_s", "wall_p95_s", "solver_median_s", "iterations_me
 Progress = Callable[[int], None]
 
 
-def parse_backend(spec: str) -> tuple[str, dict[str, Any]]:
-    """``"qp:osqp"`` -> ``("qp", {"solver": "osqp"})``; ``"casadi"`` -> ``("casadi", {})``.
-
-    Parameters
-    ----------
-    spec : str
-        A back-end name, optionally followed by ``:solver``.
-
-    Returns
-    -------
-    tuple
-        Registry name and back-end options.
-    """
-    name, _, solver = spec.partition(":")
-    if not name:
-        raise ConfigError(f"bench: back end {spec!r} has no name; write NAME or NAME:SOLVER, "
-                          f"e.g. 'qp:osqp'.")
-    return name, ({"solver": solver} if solver else {})
 
 
 def with_horizon(spec: ProblemSpec, kf: int, *, source: str = "<problem>") -> ProblemSpec:

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import difflib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ValidationError
 
-from mgmpc.backend import Backend
+from mgmpc.backend import Backend, parse_backend
 from mgmpc.config import (
     LIMITS_DOC,
     MAX_DISTURBANCE,
@@ -61,7 +61,8 @@ class BuiltProblem:
         Parameters
         ----------
         backend : str, optional
-            Another back end by registry name (then ``options`` replace the file's).
+            Another back end by registry name, optionally with a solver: ``"qp:daqp"`` (then
+            ``options`` replace the file's).
         registry_ : Registry
             Where to look ``backend`` up.
         allow_unsafe : bool, optional
@@ -74,14 +75,39 @@ class BuiltProblem:
         -------
         Controller
         """
-        cls = self.backend if backend is None else registry_.get("backend", backend)
-        opts = self.backend_options if backend is None else options
+        if backend is None:
+            cls, opts = self.backend, self.backend_options
+        else:
+            name, solver = parse_backend(backend)
+            cls, opts = registry_.get("backend", name), {**solver, **options}
         unsafe = self.allow_unsafe if allow_unsafe is None else bool(allow_unsafe)
         try:
             return Controller(self.problem, cls, opts, allow_unsafe=unsafe)
         except ConfigError as exc:
             where = "backend.options" if backend is None else f"options of back end '{backend}'"
             raise ConfigError(f"{self.source}: {where}: {exc}") from None
+
+    def with_backend(self, backend: str, registry_: Registry = registry,
+                     **options: Any) -> BuiltProblem:
+        """The same problem on another back end (``"qp"``, ``"qp:daqp"``), e.g. for the checker.
+
+        Parameters
+        ----------
+        backend : str
+            ``NAME`` or ``NAME:SOLVER``.
+        registry_ : Registry
+            Where to look the back end up.
+        **options
+            Options of that back end (replacing the file's).
+
+        Returns
+        -------
+        BuiltProblem
+            A copy whose ``backend``, ``backend_name`` and ``backend_options`` are replaced.
+        """
+        name, solver = parse_backend(backend)
+        return replace(self, backend=registry_.get("backend", name), backend_name=name,
+                       backend_options={**solver, **options})
 
     def disturbance(self) -> Any:
         """The file's plant disturbance as ``d(k, x)``, or None."""

@@ -12,10 +12,47 @@ import sys
 import typer
 
 app = typer.Typer(
-    name="mgmpc", no_args_is_help=True, add_completion=False,
+    name="mgmpc", no_args_is_help=True, add_completion=False, rich_markup_mode="markdown",
     help="Multi-granularity robust MPC: run problem files, check the recursive-feasibility "
          "assumptions, benchmark back ends.",
 )
+
+
+def epilog(examples: list[str], exits: dict[int, str]) -> str:
+    """The ``--help`` epilog of a command: examples, then its exit statuses (markdown).
+
+    Parameters
+    ----------
+    examples : list of str
+        Command lines.
+    exits : dict
+        Exit status -> meaning.
+
+    Returns
+    -------
+    str
+        Markdown for typer's ``epilog``.
+    """
+    ex = "\n\n".join(f"`{e}`" for e in examples)
+    codes = "\n\n".join(f"**{k}** {v}" for k, v in exits.items())
+    return f"**Examples**\n\n{ex}\n\n**Exit status**\n\n{codes}"
+
+
+def _version(value: bool) -> None:
+    if value:
+        from importlib.metadata import version
+
+        typer.echo(f"mgmpc {version('mgmpc')}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    show_version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                      help="Print the version and exit."),
+) -> None:
+    """Multi-granularity robust MPC: run problem files, check the recursive-feasibility
+    assumptions, benchmark back ends."""
 
 #: Exit status after Ctrl-C (128 + SIGINT, the shell's convention; typer maps a
 #: KeyboardInterrupt that no command handled to it too).

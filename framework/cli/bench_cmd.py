@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from mgmpc.cli import app
+from mgmpc.cli import app, epilog
 from mgmpc.errors import ConfigError
 
 
@@ -55,7 +55,10 @@ def _parse_sweep(text: str | None) -> list[int] | None:
     return kfs
 
 
-@app.command("bench")
+@app.command("bench", epilog=epilog(
+    ["mgmpc bench examples/robot.toml --baseline examples/robot_full.toml",
+     "mgmpc bench robot --baseline robot_full --backend qp:daqp --backend casadi --json out/b.json"],
+    {0: "benchmark done", 2: "unusable input"}))
 def bench_command(
     file: Path = typer.Argument(..., help="Multi-granularity problem file."),
     baseline: Path = typer.Option(..., "--baseline", help="Baseline problem file (full MPC)."),

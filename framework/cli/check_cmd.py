@@ -28,7 +28,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from mgmpc.cli import EXIT_INTERRUPTED, app
+from mgmpc.cli import EXIT_INTERRUPTED, app, epilog
 from mgmpc.outputs import check_output_file, write_json
 
 _STYLE = {"holds": "[green]holds[/green]", "violated": "[bold red]VIOLATED[/bold red]",
@@ -121,7 +121,12 @@ def _write_json(path: Path, file: Path, examples: int, seed: int, verdicts: list
                indent=2)
 
 
-@app.command("check")
+@app.command("check", epilog=epilog(
+    ["mgmpc check robot", "mgmpc check examples/robot.toml --json out/check.json",
+     "mgmpc check my_problem.toml --only model-consistency --examples 200 --backend qp"],
+    {0: "every applicable obligation holds", 1: "an obligation is violated (counterexample "
+     "printed)", 2: "unusable input", 3: "internal error in the checker", 4: "some obligation is "
+     "unchecked (pass --allow-unchecked to accept)", 130: "interrupted (Ctrl-C)"}))
 def check(
     file: Path = typer.Argument(..., help="Problem file (.toml / .yaml)."),
     only: list[str] | None = typer.Option(
@@ -131,6 +136,9 @@ def check(
     seed: int = typer.Option(0, "--seed", help="Seed of the sampled obligations."),
     json_path: Path | None = typer.Option(None, "--json", help="Write the verdicts as JSON here."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Print every verdict's message."),
+    backend: str | None = typer.Option(
+        None, "--backend", help="Check on another back end, NAME or NAME:SOLVER (e.g. qp:daqp); "
+        "default: the file's."),
     allow_unchecked: bool = typer.Option(
         False, "--allow-unchecked", help="Exit 0 even when some obligations are unchecked (no "
         "method for them here); violated and error verdicts still fail."),
@@ -155,6 +163,8 @@ def check(
     if json_path is not None:  # before any work
         check_output_file(json_path, "--json")
     built = load(file, allow_unsafe=allow_unsafe_options)
+    if backend is not None:
+        built = built.with_backend(backend)
     finished: list = []
     try:
         with deferred_interrupt() as requested, Progress(

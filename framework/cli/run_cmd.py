@@ -10,7 +10,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from mgmpc.cli import EXIT_INTERRUPTED, app
+from mgmpc.cli import EXIT_INTERRUPTED, app, epilog
 
 
 def summary_table(summary: dict, title: str) -> Table:
@@ -37,7 +37,12 @@ def summary_table(summary: dict, title: str) -> Table:
     return t
 
 
-@app.command("run")
+@app.command("run", epilog=epilog(
+    ["mgmpc run robot", "mgmpc run examples/robot.toml --json out/robot.json --plot out/",
+     "mgmpc run my_problem.yaml --backend qp:daqp --steps 100"],
+    {0: "the run finished", 1: "a step had no input the controller stands behind (infeasible, "
+     "failed solvers, input outside U): the steps done are kept", 2: "unusable input (file, "
+     "options, initial state)", 130: "interrupted (Ctrl-C): the steps done are written"}))
 def run(
     file: Path = typer.Argument(..., help="Problem file (.toml / .yaml)."),
     json_path: Path | None = typer.Option(None, "--json", help="Write the run as JSON here."),
