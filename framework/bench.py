@@ -6,6 +6,12 @@ of the baseline, for every step, repeat and back end, so that both see the same 
 :class:`~mgmpc.controller.StepResult`: the wall time of ``Controller.step`` (bound update, solve,
 extraction of the first input), the solver's own time and its iterations. The JSON fields are
 documented in docs/cli.md, section "mgmpc bench".
+
+A *reference* (``--reference FILE.py``) adds controllers written outside mgmpc, e.g. a hand-written
+CasADi/IPOPT MPC of the same OCP: the file defines ``reference(built) -> controller`` for each
+problem file, the controller has ``step(x, t)`` (returning an object with ``u``, ``wall_time_s``,
+``solve_time_s``, ``iterations``, ``success``), ``reset()`` and optionally ``sizes()``. Its steps
+are interleaved with the others and every back end's figures get the ratio framework / reference.
 """
 
 from __future__ import annotations
@@ -21,13 +27,59 @@ from mgmpc.config import ProblemSpec
 from mgmpc.controller import Controller
 from mgmpc.errors import ConfigError
 
-__all__ = ["bench", "bench_pair", "parse_backend", "with_horizon", "RATIO_FIELDS"]
+__all__ = ["bench", "bench_pair", "load_reference", "parse_backend", "with_horizon",
+           "RATIO_FIELDS"]
 
 #: Figures whose ratio multi-granularity / baseline is reported.
 RATIO_FIELDS = ("wall_median_s", "wall_p95_s", "solver_median_s", "iterations_median",
                 "variables", "constraints")
 
 Progress = Callable[[int], None]
+Reference = Callable[[BuiltProblem], Any]
+
+
+def load_reference(path: str | Path) -> Reference:
+    """The ``reference(built)`` function of a Python file (``mgmpc bench --reference``).
+
+    Parameters
+    ----------
+    path : str or Path
+        A Python file defining ``reference(built: BuiltProblem) -> controller``.
+
+    Returns
+    -------
+    callable
+        The file's ``reference``.
+
+    Raises
+    ------
+    ConfigError
+        When the file is missing, fails to import or defines no callable ``reference``.
+    """
+    import importlib.util
+    import sys
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"bench --reference {str(p)!r}: no such file; expected a Python file "
+                          f"defining reference(built) -> controller.")
+    spec = importlib.util.spec_from_file_location(f"mgmpc_reference_{p.stem}", p)
+    if spec is None or spec.loader is None:
+        raise ConfigError(f"bench --reference {str(p)!r}: not importable as Python; expected a "
+                          f".py file defining reference(built) -> controller.")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses and pickling look the module up by name
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:  # noqa: BLE001 - any import failure is the file's, reported as such
+        sys.modules.pop(spec.name, None)
+        raise ConfigError(f"bench --reference {str(p)!r}: importing it failed "
+                          f"({type(exc).__name__}: {exc}); fix the file.") from exc
+    fn = getattr(module, "reference", None)
+    if not callable(fn):
+        raise ConfigError(f"bench --reference {str(p)!r}: defines no function 'reference'; "
+                          f"expected reference(built) -> controller with step(x, t) and reset().")
+    return fn  # type: ignore[no-any-return]
 
 
 def parse_backend(spec: str) -> tuple[str, dict[str, Any]]:
@@ -78,10 +130,19 @@ def with_horizon(spec: ProblemSpec, kf: int, *, source: str = "<problem>") -> Pr
     return spec.model_copy(update={"stages": stages})
 
 
+def _sizes(ctrl: Any) -> dict[str, int]:
+    """Problem sizes of a framework controller, or of a reference's ``sizes()`` (0 if absent)."""
+    if isinstance(ctrl, Controller):
+        return ctrl.transcription.sizes()
+    got = ctrl.sizes() if callable(getattr(ctrl, "sizes", None)) else {}
+    return {k: int(got.get(k, 0)) for k in ("variables", "constraints", "equalities",
+                                             "inequalities")}
+
+
 def _stats(wall: list[float], solver: list[float], iters: list[int], ok: list[bool],
-           ctrl: Controller) -> dict[str, Any]:
+           ctrl: Any) -> dict[str, Any]:
     w, s = np.asarray(wall), np.asarray(solver)
-    sizes = ctrl.transcription.sizes()
+    sizes = _sizes(ctrl)
     wm = float(np.median(w))
     sm = float(np.median(s))
     return {
@@ -99,8 +160,13 @@ def _stats(wall: list[float], solver: list[float], iters: list[int], ok: list[bo
     }
 
 
+def _ratios(a: dict[str, Any], b: dict[str, Any]) -> dict[str, float]:
+    return {f: (a[f] / b[f] if b[f] else float("nan")) for f in RATIO_FIELDS}
+
+
 def bench_pair(mg: BuiltProblem, base: BuiltProblem, backend: str, *, repeats: int = 3,
-               steps: int | None = None, on_step: Progress | None = None) -> dict[str, Any]:
+               steps: int | None = None, on_step: Progress | None = None,
+               reference: Reference | None = None) -> dict[str, Any]:
     """Run both closed loops interleaved step by step on one back end.
 
     Parameters
@@ -115,15 +181,23 @@ def bench_pair(mg: BuiltProblem, base: BuiltProblem, backend: str, *, repeats: i
         Closed-loop length; default the multi-granularity file's ``simulation.steps``.
     on_step : callable, optional
         Called with 1 after every pair of steps (for a progress bar).
+    reference : callable, optional
+        ``reference(built) -> controller`` (:func:`load_reference`): its controllers of both
+        problems run interleaved with the framework's.
 
     Returns
     -------
     dict
-        ``{"backend", "multi_granularity", "baseline", "ratios"}`` (fields in docs/cli.md).
+        ``{"backend", "multi_granularity", "baseline", "ratios"}`` (fields in docs/cli.md); with a
+        reference also ``"reference"`` (its figures per problem) and ``"reference_ratios"``
+        (framework / reference per problem).
     """
     name, opts = parse_backend(backend)
     n = steps or mg.spec.simulation.steps
-    pair = [(mg, mg.controller(name, **opts)), (base, base.controller(name, **opts))]
+    pair: list[tuple[BuiltProblem, Any]] = [(mg, mg.controller(name, **opts)),
+                                            (base, base.controller(name, **opts))]
+    if reference is not None:
+        pair += [(mg, reference(mg)), (base, reference(base))]
     rec: list[dict[str, list[Any]]] = [{"wall": [], "solver": [], "iters": [], "ok": []}
                                        for _ in pair]
     for _ in range(max(1, repeats)):
@@ -144,15 +218,21 @@ def bench_pair(mg: BuiltProblem, base: BuiltProblem, backend: str, *, repeats: i
                 d["ok"].append(r.success)
             if on_step is not None:
                 on_step(1)
-    a, b = (_stats(d["wall"], d["solver"], d["iters"], d["ok"], c)
-            for d, (_, c) in zip(rec, pair, strict=True))
-    ratios = {f: (a[f] / b[f] if b[f] else float("nan")) for f in RATIO_FIELDS}
-    return {"backend": backend, "multi_granularity": a, "baseline": b, "ratios": ratios}
+    st = [_stats(d["wall"], d["solver"], d["iters"], d["ok"], c)
+          for d, (_, c) in zip(rec, pair, strict=True)]
+    out = {"backend": backend, "multi_granularity": st[0], "baseline": st[1],
+           "ratios": _ratios(st[0], st[1])}
+    if reference is not None:
+        out["reference"] = {"multi_granularity": st[2], "baseline": st[3]}
+        out["reference_ratios"] = {"multi_granularity": _ratios(st[0], st[2]),
+                                   "baseline": _ratios(st[1], st[3])}
+    return out
 
 
 def bench(mg_file: str | Path, baseline_file: str | Path, *,
           backends: Sequence[str] = ("casadi", "qp"), repeats: int = 3, steps: int | None = None,
-          sweep: Sequence[int] | None = None, on_step: Progress | None = None) -> dict[str, Any]:
+          sweep: Sequence[int] | None = None, on_step: Progress | None = None,
+          reference: str | Path | None = None) -> dict[str, Any]:
     """Benchmark a multi-granularity problem file against a baseline file.
 
     Parameters
@@ -170,6 +250,8 @@ def bench(mg_file: str | Path, baseline_file: str | Path, *,
         so that both horizons equal ``kf``; one result set per value.
     on_step : callable, optional
         Progress callback, called with 1 after every pair of steps.
+    reference : str or Path, optional
+        A Python file with ``reference(built) -> controller`` (:func:`load_reference`).
 
     Returns
     -------
@@ -177,11 +259,12 @@ def bench(mg_file: str | Path, baseline_file: str | Path, *,
         JSON-ready; fields documented in docs/cli.md ("mgmpc bench").
     """
     mg, base = load(mg_file), load(baseline_file)
+    ref = None if reference is None else load_reference(reference)
     out: dict[str, Any] = {
         "multi_granularity_file": str(mg_file), "baseline_file": str(baseline_file),
         "repeats": repeats, "steps": steps or mg.spec.simulation.steps,
-        "results": [bench_pair(mg, base, b, repeats=repeats, steps=steps, on_step=on_step)
-                    for b in backends],
+        "results": [bench_pair(mg, base, b, repeats=repeats, steps=steps, on_step=on_step,
+                               reference=ref) for b in backends],
     }
     if sweep:
         rows = []
@@ -190,7 +273,7 @@ def bench(mg_file: str | Path, baseline_file: str | Path, *,
             b2 = build_problem(with_horizon(base.spec, kf, source=str(baseline_file)),
                                source=str(baseline_file))
             rows.append({"kf": kf, "results": [
-                bench_pair(m2, b2, b, repeats=repeats, steps=steps, on_step=on_step)
-                for b in backends]})
+                bench_pair(m2, b2, b, repeats=repeats, steps=steps, on_step=on_step,
+                           reference=ref) for b in backends]})
         out["sweep"] = rows
     return out

@@ -19,7 +19,8 @@ import numpy as np
 from mgmpc.graph import PredictionGraph, Segment
 from mgmpc.sets import TimeVaryingSet
 
-__all__ = ["Transcription", "ConstraintBlock", "SegmentLayout", "TimeVaryingRows", "row_name"]
+__all__ = ["Transcription", "ConstraintBlock", "SegmentLayout", "TimeVaryingRows", "VariableBounds",
+           "RowGroups", "row_name"]
 
 
 def row_name(a: np.ndarray, bound: float, names: tuple[str, ...]) -> str:
@@ -69,6 +70,84 @@ class TimeVaryingRows:
     t_lo: np.ndarray
     t_hi: np.ndarray
     offset: np.ndarray
+
+
+@dataclass(frozen=True)
+class RowGroups:
+    """Rows of ``g`` gathered into groups whose bounds intersect: ``lo[k] <= e_k <= hi[k]``.
+
+    Row ``rows[i]`` is ``scale[i] * e_k`` for the group ``k = targets[j]`` that it falls in
+    (``starts[j] <= i < starts[j + 1]``), so its bounds divided by ``scale[i]`` (swapped when
+    negative) bound ``e_k``; :meth:`intersect` takes the tightest per group.
+    """
+
+    rows: np.ndarray
+    scale: np.ndarray
+    targets: np.ndarray
+    starts: np.ndarray
+
+    def intersect(self, lbg: np.ndarray, ubg: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)`` of length ``n`` (``-inf``/``inf`` for targets without rows).
+
+        Parameters
+        ----------
+        lbg, ubg : numpy.ndarray
+            Bounds of every row of ``g``.
+        n : int
+            Number of targets.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            The intersected bounds per target.
+        """
+        lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+        if self.rows.size:
+            c = self.scale
+            a, b = lbg[self.rows] / c, ubg[self.rows] / c
+            pos = c > 0
+            lo[self.targets] = np.maximum.reduceat(np.where(pos, a, b), self.starts)
+            hi[self.targets] = np.minimum.reduceat(np.where(pos, b, a), self.starts)
+        return lo, hi
+
+
+@dataclass(frozen=True)
+class VariableBounds:
+    """The OCP as a solver with variable bounds sees it (:meth:`Transcription.variable_bounds`).
+
+    - Every row ``c * w[k]`` (``c`` constant, no ``p``, no constant term) is a bound on ``w[k]``
+      (``bounds``; targets are variable indices).
+    - The other rows are gathered into ``rest``: linear inequality rows that are multiples of one
+      another (``x <= 3``, ``-x <= 3``, an obstacle window on the same ``x``) become one two-sided
+      row, placed where the first of them was; every other row stays as it is.
+
+    The transcription keeps every row, so verification, labels, the QP back end and the checker see
+    the OCP unchanged; only what a solver is handed changes.
+
+    Attributes
+    ----------
+    bounds : RowGroups
+        Rows that bound one variable, grouped by variable.
+    rest : RowGroups
+        The remaining rows, grouped into the solver's constraint rows (targets ``0..n_rest-1``).
+    rest_rows : numpy.ndarray
+        The row of ``g`` that stands for each solver row (the first of its group).
+    rest_scale : numpy.ndarray
+        Its scale: solver row ``k`` is ``g[rest_rows[k]] / rest_scale[k]``.
+    """
+
+    bounds: RowGroups
+    rest: RowGroups
+    rest_rows: np.ndarray
+    rest_scale: np.ndarray
+
+
+def _groups(rows: np.ndarray, keys: np.ndarray, scale: np.ndarray) -> RowGroups:
+    """Rows sorted by group key (stable), with where each group starts."""
+    order = np.argsort(keys, kind="stable")
+    rows, keys, scale = rows[order], keys[order], scale[order]
+    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]]) if keys.size else keys
+    return RowGroups(rows, scale, keys[starts], starts)
 
 
 class Transcription:
@@ -209,6 +288,7 @@ class Transcription:
         self.tv = self._flatten_tv()
         self._eval_g = ca.Function("g", [self.w, self.p], [self.g])
         self._eval_f = ca.Function("f", [self.w, self.p], [self.f])
+        self._vb: VariableBounds | None = None
 
     # ------------------------------------------------------------------ building helpers
     @staticmethod
@@ -299,6 +379,82 @@ class Transcription:
         tt = t + tv.offset
         ubg[tv.rows] = np.where((tt >= tv.t_lo) & (tt <= tv.t_hi), tv.h, np.inf)
         return self.lbg, ubg
+
+    def variable_bounds(self) -> VariableBounds:
+        """The OCP with variable bounds (:class:`VariableBounds`), found once from the
+        Jacobian's structure and cached."""
+        if self._vb is not None:
+            return self._vb
+        wp = ca.vertcat(self.w, self.p)
+        J = ca.jacobian(self.g, wp)
+        g0, Jn = ca.Function("mgmpc_rows_at_zero", [self.w, self.p], [self.g, J])(
+            np.zeros(self.nw), np.zeros(self.nx0))
+        g0, Jn = np.asarray(g0, float).reshape(-1), ca.DM(Jn)
+        rr, cc = (np.asarray(a, int) for a in J.sparsity().get_triplet())
+        if Jn.sparsity() == J.sparsity():  # outputs keep the expression's sparsity
+            vals = np.asarray(Jn.nonzeros(), float)
+        else:
+            vals = np.asarray([float(Jn[int(r), int(c)]) for r, c in zip(rr, cc, strict=True)])
+        # a nonzero of J that itself depends on (w, p) makes its row nonlinear
+        nonconst = np.zeros(rr.size, bool)
+        if J.nnz() and ca.depends_on(J, wp):
+            dep = ca.jacobian(J.nz[:], wp).sparsity().get_triplet()[0]
+            nonconst[np.unique(np.asarray(dep, int))] = True
+        ng = self.ng
+        linear = np.bincount(rr[nonconst], minlength=ng) == 0
+        nnz = np.bincount(rr, minlength=ng)
+        on_p = np.bincount(rr[cc >= self.nw], minlength=ng) > 0
+        first = np.full(ng, -1)
+        first[rr[::-1]] = np.arange(rr.size)[::-1]
+        lead = np.where(first >= 0, vals[np.maximum(first, 0)], 0.0)
+        single = (nnz == 1) & linear & ~on_p & (g0 == 0.0) & (lead != 0.0)
+        b_rows = np.flatnonzero(single)
+        bounds = _groups(b_rows, cc[first[b_rows]], lead[b_rows])
+        # the rest: linear inequality rows with proportional coefficients (and offsets) merged
+        rest = np.flatnonzero(~single)
+        ineq = self.lbg != self.ubg
+        ineq[self.tv.rows] = True
+        key = np.arange(ng)
+        scale = np.ones(ng)
+        seen: dict[tuple[bytes, bytes], int] = {}
+        rows_of = np.split(np.arange(rr.size), np.cumsum(nnz)[:-1]) if ng else []
+        csr = np.argsort(rr, kind="stable")  # nonzeros row by row
+        for i in rest:  # build time only
+            if not (ineq[i] and linear[i] and nnz[i]):
+                continue
+            nz = csr[rows_of[i]]
+            c = vals[nz]
+            lead_c = c[np.argmax(np.abs(c) > 1e-15 * np.abs(c).max())]
+            k = (cc[nz].tobytes(), np.round(np.r_[c, g0[i]] / lead_c, 12).tobytes())
+            j = seen.setdefault(k, int(i))
+            key[i], scale[i] = j, lead_c
+        reps, pos, size = np.unique(key[rest], return_inverse=True, return_counts=True)
+        pos = pos.reshape(-1)
+        alone = rest[size[pos] == 1]
+        scale[alone] = 1.0  # a row without partners is handed over as it is
+        # g[i] = scale[i] * e with e = g[rep] / scale[rep], the solver's row
+        self._vb = VariableBounds(bounds, _groups(rest, pos, scale[rest]), reps, scale[reps])
+        return self._vb
+
+    def box_bounds(self, lbg: np.ndarray, ubg: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(lbw, ubw, lb_rest, ub_rest)``: the bounds a solver with variable bounds gets.
+
+        Parameters
+        ----------
+        lbg, ubg : numpy.ndarray
+            Row bounds, e.g. from :meth:`bounds` (infinite where absent).
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            Variable bounds (length ``nw``) and the bounds of the solver's rows
+            (:attr:`VariableBounds.rest_rows`), each the tightest of the rows it stands for.
+        """
+        vb = self.variable_bounds()
+        lbw, ubw = vb.bounds.intersect(lbg, ubg, self.nw)
+        lbr, ubr = vb.rest.intersect(lbg, ubg, vb.rest_rows.size)
+        return lbw, ubw, lbr, ubr
 
     def constraints(self, wv: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """``g(w, x0)`` as numbers."""

@@ -28,17 +28,26 @@ def bench_table(results: list[dict[str, Any]], title: str) -> Table:
                       ("ok", "right")]:
         t.add_column(col, justify=just)  # type: ignore[arg-type]
     for r in results:
-        for key, label in (("multi_granularity", "MG"), ("baseline", "baseline")):
-            s = r[key]
+        rows = [(r[k], label) for k, label in (("multi_granularity", "MG"),
+                                                ("baseline", "baseline"))]
+        ref = r.get("reference")
+        if ref is not None:
+            rows += [(ref["multi_granularity"], "MG reference"),
+                     (ref["baseline"], "baseline reference")]
+        for s, label in rows:
             t.add_row(r["backend"], label, str(s["variables"]), str(s["constraints"]),
                       _ms(s["wall_median_s"]), _ms(s["wall_p95_s"]), _ms(s["solver_median_s"]),
                       f"{s['overhead_fraction']:.0%}", f"{s['iterations_median']:g}",
                       f"{s['success_fraction']:.0%}")
-        q = r["ratios"]
-        t.add_row(r["backend"], "[bold]MG/baseline", f"{q['variables']:.2f}",
-                  f"{q['constraints']:.2f}", f"[bold]{q['wall_median_s']:.2f}",
-                  f"{q['wall_p95_s']:.2f}", f"{q['solver_median_s']:.2f}", "",
-                  f"{q['iterations_median']:.2f}", "", end_section=True)
+        ratios = [(r["ratios"], "MG/baseline")]
+        if ref is not None:
+            ratios += [(r["reference_ratios"]["multi_granularity"], "MG/reference"),
+                       (r["reference_ratios"]["baseline"], "baseline/reference")]
+        for k, (q, label) in enumerate(ratios):
+            t.add_row(r["backend"], f"[bold]{label}", f"{q['variables']:.2f}",
+                      f"{q['constraints']:.2f}", f"[bold]{q['wall_median_s']:.2f}",
+                      f"{q['wall_p95_s']:.2f}", f"{q['solver_median_s']:.2f}", "",
+                      f"{q['iterations_median']:.2f}", "", end_section=k == len(ratios) - 1)
     return t
 
 
@@ -68,6 +77,10 @@ def bench_command(
     json_path: Path | None = typer.Option(None, "--json", help="Write the results as JSON here."),
     sweep: str | None = typer.Option(None, "--sweep",
                                      help="Total horizons, e.g. kf=20,50,100,200."),
+    reference: Path | None = typer.Option(
+        None, "--reference",
+        help="Python file defining reference(built) -> controller (e.g. a hand-written MPC of "
+             "the same OCP), run interleaved; ratios framework / reference."),
 ) -> None:
     """Benchmark FILE against --baseline in one process, interleaved step by step."""
     from mgmpc.bench import bench
@@ -81,7 +94,7 @@ def bench_command(
                   TimeElapsedColumn(), console=console, transient=True) as prog:
         task = prog.add_task("bench: MPC step pairs", total=total)
         out = bench(file, baseline, backends=backend, repeats=repeats, steps=steps, sweep=kfs,
-                    on_step=lambda k: prog.advance(task, k))
+                    on_step=lambda k: prog.advance(task, k), reference=reference)
     console.print(bench_table(out["results"], f"{file.name} vs {baseline.name} "
                                               f"({repeats} x {out['steps']} steps)"))
     for row in out.get("sweep", []):
