@@ -88,6 +88,7 @@ class CasadiBackend(Backend):
                 if not (k in _WARM_ONLY and _DEFAULT_IPOPT.get(k, object()) == v)}
         if solver != "ipopt" or cold == opts:
             cold = opts
+        self._row_map: tuple[np.ndarray, ...] | None = None
         self._solver = self._build("mgmpc_ocp", cold)
         self._warm = self._solver if cold is opts else None
 
@@ -141,13 +142,30 @@ class CasadiBackend(Backend):
                 f"name and value against the solver's documentation."
             )
         w = np.asarray(sol["x"], float).reshape(-1)
+        g_solver = np.asarray(sol["g"], float).reshape(-1)
         return SolveResult(
+            g=self._rows(w, g_solver),
             w=w, status=status, success=status in _OK or bool(stats.get("success", False)),
             objective=float(sol["f"]), solve_time_s=float(stats.get("t_wall_total", wall)),
             iterations=int(stats.get("iter_count", -1)),
             lam_g=np.concatenate([np.asarray(sol["lam_g"], float).reshape(-1),
                                   np.asarray(sol["lam_x"], float).reshape(-1)]),
         )
+
+    def _rows(self, w: np.ndarray, g_solver: np.ndarray) -> np.ndarray:
+        """Every row of the transcription at ``w`` from the solver's own rows (each row is a
+        constant multiple of a variable or of one of them, :class:`VariableBounds`), so that the
+        controller verifies without evaluating ``g`` again; a non-finite ``w`` gives NaN rows."""
+        if self._row_map is None:
+            vb = self._bounds
+            b, r = vb.bounds, vb.rest
+            self._row_map = (b.rows, b.scale, np.repeat(b.targets, np.diff(np.r_[b.starts, b.rows.size])),
+                             r.rows, r.scale, np.repeat(r.targets, np.diff(np.r_[r.starts, r.rows.size])))
+        br, bs, bv, rr, rs, rt = self._row_map
+        g = np.empty(self.transcription.ng)
+        g[br] = bs * w[bv]
+        g[rr] = rs * g_solver[rt]
+        return g
 
     def _user_options(self) -> dict[str, Any]:
         """The options that differ from mgmpc's defaults (what the user set)."""
