@@ -22,8 +22,11 @@ from mgmpc.plugins.linear import select_projection
 # 1e-8 (bound_relax_factor), which on the robot's degenerate rows moves its optimum by ~1e-4 in the
 # first input (measured: 1.0e-4 closed-loop state difference with the relaxation, 1.9e-5 without),
 # while the QP solvers enforce the constraints exactly. So the comparison below measures the QP
-# back end, not IPOPT's bound relaxation.
-IPOPT_TIGHT = {"ipopt.bound_relax_factor": 0.0}
+# back end, not IPOPT's bound relaxation. The cold first solve starts at mu_init = 1e-3: from IPOPT's
+# default 0.1 with exact bounds it stops 1.1e-3 above the optimum's objective (1e-4 in the first
+# input) and still reports Solve_Succeeded (measured; closed-loop states 1.0e-4 from DAQP's, against
+# 3.0e-5 with mu_init = 1e-3).
+IPOPT_TIGHT = {"ipopt.bound_relax_factor": 0.0, "ipopt.mu_init": 1e-3}
 
 
 @pytest.fixture(scope="module")
