@@ -286,6 +286,15 @@ class Transcription:
         self.ubg = np.concatenate(self._ub) if self._ub else np.zeros(0)
         self.ng = self.g.shape[0]
         self.tv = self._flatten_tv()
+        # activity pattern of the windows: t + offset >= t_lo and -(t + offset) >= -t_hi, as
+        # one comparison over the distinct (offset, t_lo, t_hi) of the window rows
+        tv = self.tv
+        win = np.isfinite(tv.t_lo) | np.isfinite(tv.t_hi)
+        trip = np.unique(np.c_[tv.offset[win], tv.t_lo[win], tv.t_hi[win]], axis=0)
+        k = trip.shape[0]
+        self._pat_sign = np.r_[np.ones(k), -np.ones(k)]
+        self._pat_off = np.r_[trip[:, 0], -trip[:, 0]]
+        self._pat_bnd = np.r_[trip[:, 1], -trip[:, 2]]
         self._eval_g = ca.Function("g", [self.w, self.p], [self.g])
         self._eval_f = ca.Function("f", [self.w, self.p], [self.f])
         self._vb: VariableBounds | None = None
@@ -372,6 +381,11 @@ class Transcription:
         return TimeVaryingRows(cols[0].astype(int), *cols[1:])
 
     # ------------------------------------------------------------------ run-time API
+    def pattern(self, t: float) -> bytes:
+        """Which time windows are active at time ``t``, as a dictionary key: the bounds
+        (:meth:`bounds`) depend on ``t`` only through it, so a back end may cache per pattern."""
+        return (self._pat_sign * t + self._pat_off >= self._pat_bnd).tobytes()
+
     def bounds(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """``(lbg, ubg)`` for the OCP solved at absolute time ``t`` (one vectorised update)."""
         tv = self.tv

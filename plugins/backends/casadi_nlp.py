@@ -89,6 +89,7 @@ class CasadiBackend(Backend):
         if solver != "ipopt" or cold == opts:
             cold = opts
         self._row_map: tuple[np.ndarray, ...] | None = None
+        self._bound_cache: dict[bytes, tuple[np.ndarray, ...]] = {}
         self._solver = self._build("mgmpc_ocp", cold)
         self._warm = self._solver if cold is opts else None
 
@@ -116,8 +117,13 @@ class CasadiBackend(Backend):
         ``lam_g0`` is what an earlier result's ``lam_g`` held: this back end's own layout, the
         multipliers of its constraint rows followed by those of its variable bounds."""
         tr, vb = self.transcription, self._bounds
-        lbg, ubg = tr.bounds(t)
-        lbx, ubx, lbr, ubr = tr.box_bounds(lbg, ubg)
+        key = tr.pattern(t)
+        cached = self._bound_cache.get(key)
+        if cached is None:  # the bounds depend on t only through the windows' pattern
+            if len(self._bound_cache) >= 4096:
+                self._bound_cache.clear()
+            cached = self._bound_cache[key] = tr.box_bounds(*tr.bounds(t))
+        lbx, ubx, lbr, ubr = cached
         args: dict[str, Any] = {
             "x0": tr.initial_guess(x0) if w0 is None else w0,
             "p": x0, "lbx": lbx, "ubx": ubx, "lbg": lbr, "ubg": ubr,

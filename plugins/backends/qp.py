@@ -182,22 +182,13 @@ class QPData:
         self.affine = bool(np.allclose(Aps, Aps[head], rtol=1e-12, atol=1e-14)
                            and np.allclose(g0s, g0s[head], rtol=1e-12, atol=1e-14))
         self.G = -Aps[starts]  # (m, nx0)
-        # activity pattern of the windows: t + offset >= t_lo and -(t + offset) >= -t_hi, as
-        # one comparison over the distinct (offset, t_lo, t_hi) of the window rows
-        tv = tr.tv
-        win = np.isfinite(tv.t_lo) | np.isfinite(tv.t_hi)
-        trip = np.unique(np.c_[tv.offset[win], tv.t_lo[win], tv.t_hi[win]], axis=0)
-        k = trip.shape[0]
-        self._pat_sign = np.r_[np.ones(k), -np.ones(k)]
-        self._pat_off = np.r_[trip[:, 0], -trip[:, 0]]
-        self._pat_bnd = np.r_[trip[:, 1], -trip[:, 2]]
         self._zero = np.zeros(tr.nx0)
 
     # ------------------------------------------------------------------ run time
     def pattern(self, t: float) -> bytes:
         """Which obstacle windows are active at time ``t`` (the only way the bounds depend on
         ``t``), as a dictionary key; the comparisons are the ones of ``Transcription.bounds``."""
-        return (self._pat_sign * t + self._pat_off >= self._pat_bnd).tobytes()
+        return self.tr.pattern(t)
 
     def rows(self, w: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """``g(w, x0)``: the transcription's own rows (not the merged ones), evaluated exactly

@@ -96,3 +96,15 @@ def test_window_bounds_follow_the_time(examples_dir: Path) -> None:
         assert np.all(lbw[py[1:][~inside[1:]]] != 0.4)
         second = (times >= 7.0 - 1e-9) & (times <= 7.5 + 1e-9)
         assert np.array_equal(ubw[py[1:]], np.where(second[1:], -0.3, 1.0))
+
+
+@pytest.mark.parametrize("name", ["robot.toml", "robot_full.toml", "robot_three_stage.toml"])
+def test_the_pattern_determines_the_bounds(examples_dir: Path, name: str) -> None:
+    # back ends cache their bounds per pattern: equal patterns must mean equal bounds
+    tr = _transcription(examples_dir, name)
+    seen: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    for t in np.r_[np.linspace(-12.0, 12.0, 481), [3.0 - 1e-9, 3.5 + 1e-9, 7.0 - 2e-9]]:
+        lbg, ubg = tr.bounds(float(t))
+        first = seen.setdefault(tr.pattern(float(t)), (lbg, ubg))
+        assert np.array_equal(first[0], lbg) and np.array_equal(first[1], ubg)
+    assert len(seen) > 3
