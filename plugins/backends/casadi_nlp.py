@@ -34,8 +34,8 @@ _DEFAULT_IPOPT = {
     "ipopt.acceptable_tol": 1e-7,
     "ipopt.max_iter": 500,
     # warm solves only (a cold solve runs with IPOPT's defaults): measured over 40-step closed
-    # loops of the eight robot examples, these take 35-70 % fewer iterations than
-    # (push 1e-9, mult push 1e-9, mu_init 1e-3), with no step failing (docs/benchmarks.md)
+    # loops of the eight robot examples, these take 29-61 % fewer iterations than
+    # (push 1e-9, mult push 1e-9, mu_init 1e-3), no step leaving "solved" (docs/benchmarks.md)
     "ipopt.warm_start_init_point": "yes",
     "ipopt.warm_start_bound_push": 1e-6,
     "ipopt.warm_start_mult_bound_push": 1e-4,
