@@ -45,6 +45,7 @@ __all__ = [
     "as_polytope",
     "TimeWindow",
     "TimeVaryingSet",
+    "tightened_rhs",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -985,6 +986,38 @@ class Polytope:
         """Alias of :meth:`pontryagin_difference`."""
         return self.pontryagin_difference(other)
 
+    def tighten(self, other: Polytope, M: ArrayLike | None = None) -> Polytope:
+        """Return ``P ⊖ M Q = {x : x + M q in P for all q in Q}`` by support functions.
+
+        Every active row ``a^T x <= b`` becomes ``a^T x <= b - h_Q(M^T a)``; all rows are passed
+        to ``other.support_many`` at once (one call, so an implicitly known ``Q`` such as
+        :class:`mgmpc.invariant.ImplicitTube` is never built). A :class:`Box` stays a Box.
+
+        Parameters
+        ----------
+        other : Polytope
+            The non-empty set ``Q`` (in ``R^q``).
+        M : array_like, shape (n, q), optional
+            Linear map applied to ``Q`` (default identity, then ``q = n``).
+
+        Returns
+        -------
+        Polytope
+            Same rows as ``self``; inactive rows stay inactive.
+
+        Raises
+        ------
+        DimensionError
+            If the shapes do not match.
+        EmptySetError
+            If ``other`` or the result is empty.
+        """
+        h = tightened_rhs(self.H, self.h, other, M, f"{self._label()}.tighten")
+        out = _with_rhs(self, h)
+        if out is None or out.is_empty():
+            raise self._difference_empty(other)
+        return out
+
     def intersect(self, other: Polytope) -> Polytope:
         """Return ``P ∩ Q`` (rows stacked, no redundancy removal).
 
@@ -1070,6 +1103,64 @@ class Polytope:
     def __repr__(self) -> str:
         label = repr(self.name) if self.name else "unnamed"
         return f"Polytope({label}, {self.n_constraints} constraints in R^{self.dim})"
+
+
+def tightened_rhs(H: FloatArray, h: FloatArray, other: Polytope, M: ArrayLike | None,
+                  what: str) -> FloatArray:
+    """``h_i - h_Q(M^T H_i)`` on the finite rows (``+inf`` rows unchanged), one support call.
+
+    Parameters
+    ----------
+    H : numpy.ndarray, shape (k, n)
+        Rows.
+    h : numpy.ndarray, shape (k,)
+        Right-hand sides (``+inf`` for inactive rows).
+    other : Polytope
+        ``Q``, non-empty.
+    M : array_like, shape (n, q), optional
+        Map applied to ``Q`` (identity by default).
+    what : str
+        Context for messages.
+
+    Returns
+    -------
+    numpy.ndarray, shape (k,)
+
+    Raises
+    ------
+    DimensionError
+        If the shapes do not match.
+    EmptySetError
+        If ``other`` is empty.
+    """
+    n = H.shape[1]
+    Mm = np.eye(n) if M is None else _matrix(M, (n, other.dim), f"{what}(M)",
+                                             f"give {n} rows and {other.dim} columns.")
+    if M is None and other.dim != n:
+        raise DimensionError(
+            f"{what}: expected a subtrahend in R^{n}, found R^{other.dim}; pass M to map it."
+        )
+    if other.is_empty():
+        raise EmptySetError(
+            f"{what}: expected a non-empty subtrahend, found {other._label()} empty; check its "
+            "constraints."
+        )
+    fin = np.isfinite(h)
+    out = np.array(h, dtype=float, copy=True)
+    if fin.any():
+        out[fin] = h[fin] - other.support_many(H[fin] @ Mm)
+    return out
+
+
+def _with_rhs(S: Polytope, h: FloatArray) -> Polytope | None:
+    """``S``'s rows with new right-hand sides: a Box stays a Box (``None`` if it crosses)."""
+    if isinstance(S, Box):
+        n = S.dim
+        lb, ub = -h[n:], h[:n]
+        if np.any(lb > ub):
+            return None
+        return Box(lb, ub, name=S.name)
+    return Polytope(S.H, h, name=S.name)
 
 
 # --------------------------------------------------------------------------------------------
@@ -1637,7 +1728,7 @@ class TimeVaryingSet:
                 # scalar: Euclidean ball of radius margin; vector: box [-margin, margin]
                 shift = float(mv) * np.linalg.norm(A, axis=1) if mv.ndim == 0 else np.abs(A) @ mv
                 h[fin] = np.where(cuts, h[fin] - shift, h[fin])
-            new_set = self._rebuild(S, h)
+            new_set = _with_rhs(S, h)
             if new_set is None or self.base.intersect(Polytope(S.H, h)).is_empty():
                 raise EmptySetError(
                     f"{self._label()}.tighten_windows: expected window {j} "
@@ -1647,16 +1738,6 @@ class TimeVaryingSet:
                 )
             new_windows.append(TimeWindow(w.t_start, w.t_end, new_set))
         return TimeVaryingSet(self.base, new_windows, name=self.name)
-
-    @staticmethod
-    def _rebuild(S: Polytope, h: FloatArray) -> Polytope | None:
-        if isinstance(S, Box):
-            n = S.dim
-            lb, ub = -h[n:], h[:n]
-            if np.any(lb > ub):
-                return None
-            return Box(lb, ub, name=S.name)
-        return Polytope(S.H, h, name=S.name)
 
     def pontryagin_difference(self, other: Polytope) -> TimeVaryingSet:
         """Apply :meth:`Polytope.pontryagin_difference` to the base and every window set.
@@ -1670,6 +1751,53 @@ class TimeVaryingSet:
         TimeVaryingSet
         """
         return self.map_sets(lambda s: s.pontryagin_difference(other))
+
+    def tighten(self, other: Polytope, M: ArrayLike | None = None) -> TimeVaryingSet:
+        """Return ``X ⊖ M Q`` on the base and on every window (support functions, one call).
+
+        The rows of the base and of all windows (:meth:`stacked`) are tightened together with
+        :func:`tightened_rhs`; Box windows stay boxes. Each tightened window must keep a point
+        of the tightened base.
+
+        Parameters
+        ----------
+        other : Polytope
+            The non-empty set ``Q``.
+        M : array_like, shape (n, q), optional
+            Linear map applied to ``Q`` (identity by default).
+
+        Returns
+        -------
+        TimeVaryingSet
+
+        Raises
+        ------
+        EmptySetError
+            If the tightened base is empty, or a tightened window leaves no point of it (the
+            message names the window and its interval).
+        """
+        label = self._label()
+        H, h, owner = self.stacked()
+        hn = tightened_rhs(H, h, other, M, f"{label}.tighten")
+        base = _with_rhs(self.base, hn[owner == -1])
+        if base is None or base.is_empty():
+            raise EmptySetError(
+                f"{label}.tighten: expected a non-empty result, found the tightened base empty "
+                f"({other._label()} does not fit inside {self.base._label()}); shrink the "
+                "subtracted set or enlarge the base."
+            )
+        wins = []
+        for j, w in enumerate(self.windows):
+            Wn = _with_rhs(w.set, hn[owner == j])
+            if Wn is None or base.intersect(Wn).is_empty():
+                raise EmptySetError(
+                    f"{label}.tighten: expected time window {j} ([{w.t_start:g}, "
+                    f"{w.t_end:g}] s) to keep a point of the tightened base, found none; "
+                    f"{other._label()} does not fit in the free space of that window. Shrink "
+                    "the subtracted set or relax the window."
+                )
+            wins.append(TimeWindow(w.t_start, w.t_end, Wn))
+        return TimeVaryingSet(base, wins, name=self.name)
 
     def intersect_base(self, other: Polytope) -> TimeVaryingSet:
         """Return the same windows over the base ``base ∩ other``.
