@@ -400,14 +400,15 @@ def _maximiser(D: Polytope, c: FloatArray) -> FloatArray:
 
 
 def _sum_block(AK: FloatArray, D: Polytope, s: int, task: str) -> Polytope:
-    """``D ⊕ AK D ⊕ ... ⊕ AK^(s-1) D`` with :meth:`Polytope.minimal` after every sum."""
-    out: Polytope = D
+    """``D ⊕ AK D ⊕ ... ⊕ AK^(s-1) D`` by vertex sums (the hull's extreme points each step)."""
     M = np.eye(AK.shape[0])
     VD = D.vertices()
+    out: Polytope = Polytope.from_vertices(VD)
     for i in range(1, s):
         M = AK @ M
         # the image from D's vertices: H M^-1 would have rows growing like |eig|^-i
-        out = out.minkowski_sum(Polytope.from_vertices(VD @ M.T)).minimal()
+        V = out.vertices()
+        out = Polytope.from_vertices((V[:, None, :] + (VD @ M.T)[None, :, :]).reshape(-1, M.shape[0]))
         nv = out.vertices().shape[0]
         if nv > MAX_TUBE_VERTICES:
             raise SetError(
@@ -418,7 +419,7 @@ def _sum_block(AK: FloatArray, D: Polytope, s: int, task: str) -> Polytope:
                 "tube needs its rows), or raise alpha or choose a faster K to reduce s."
             )
         report(task, i + 1, s)
-    return out
+    return out  # made minimal once, after scaling (_explicit_tube)
 
 
 def _restrict(D: Polytope, idx: np.ndarray) -> Polytope | None:
