@@ -8,8 +8,8 @@ convention of the tube scheme's ancillary law ``u_d = u + K (x_d - x)``.
 * :func:`deadbeat_gain` places every closed-loop pole at 0 (``A_K`` nilpotent), so the error of
   a tube dies in at most ``n`` steps and the mRPI sum is exact. Each independent block of
   coordinates with one input gets Ackermann's formula; a block with several inputs gets the
-  minimum-norm dead-beat law ``u_0 = -E C_mu^+ A^mu x`` over its controllability index ``mu``,
-  accepted only when ``A_K^n = 0`` is verified numerically. Dead-beat is impossible for an
+  Ackermann gain along one input direction ``b = B v`` (after a random pre-feedback that makes
+  the block cyclic, Heymann's lemma), accepted only when ``A_K^n = 0`` is verified numerically. Dead-beat is impossible for an
   uncontrollable block (its uncontrollable poles stay) and the error names the block.
 """
 
@@ -207,23 +207,33 @@ def _is_nilpotent(M: FloatArray) -> bool:
     return float(np.max(np.abs(np.linalg.matrix_power(M, n)), initial=0.0)) <= NILPOTENT_TOL * scale
 
 
+def _ackermann(Ab: FloatArray, b: FloatArray) -> FloatArray | None:
+    """Ackermann's gain for the characteristic polynomial ``z^n`` (``None``: not controllable)."""
+    n = Ab.shape[0]
+    C = np.column_stack([np.linalg.matrix_power(Ab, k) @ b for k in range(n)])
+    if np.linalg.matrix_rank(C) < n:
+        return None
+    e_n = np.zeros(n)
+    e_n[-1] = 1.0
+    out: FloatArray = -(e_n @ np.linalg.solve(C, np.linalg.matrix_power(Ab, n)))
+    return out
+
+
 def _deadbeat_block(Ab: FloatArray, Bb: FloatArray) -> FloatArray | None:
-    """Dead-beat gain of one controllable block, or ``None`` when not found."""
+    """Dead-beat gain of one block, or ``None`` when none was found."""
     n, m = Bb.shape
     if m == 1:
-        C = np.hstack([np.linalg.matrix_power(Ab, k) @ Bb for k in range(n)])
-        if np.linalg.matrix_rank(C) < n:
-            return None
-        e_n = np.zeros(n)
-        e_n[-1] = 1.0
-        return -(e_n @ np.linalg.solve(C, np.linalg.matrix_power(Ab, n)))[None, :]
-    # several inputs: minimum-norm dead-beat over the controllability index mu, first move
-    blocks: list[FloatArray] = []
-    for mu in range(1, n + 1):
-        blocks.insert(0, np.linalg.matrix_power(Ab, mu - 1) @ Bb)  # [A^(mu-1) B, ..., B]
-        C = np.hstack(blocks)  # x_mu = A^mu x0 + C [u_0; ...; u_(mu-1)]
-        if np.linalg.matrix_rank(C) == n:
-            K = -(np.linalg.pinv(C) @ np.linalg.matrix_power(Ab, mu))[:m]
+        k = _ackermann(Ab, Bb[:, 0])
+        return None if k is None else k[None, :]
+    # several inputs: one input direction v (b = B v) makes the pair single-input; a random
+    # pre-feedback F first makes A + B F cyclic when A is not (Heymann's lemma)
+    rng = np.random.default_rng(0)
+    for trial in range(20):
+        F = np.zeros((m, n)) if trial < 10 else 0.1 * rng.normal(size=(m, n))
+        v = rng.normal(size=m)
+        k = _ackermann(Ab + Bb @ F, Bb @ v)
+        if k is not None:
+            K = F + np.outer(v, k)
             if _is_nilpotent(Ab + Bb @ K):
                 return K
     return None
@@ -236,8 +246,8 @@ def deadbeat_gain(A: FloatArray, B: FloatArray, model: str = "model",
     The coordinates are split into independent blocks (coupled through ``A`` or ``B``). A block
     with one input gets Ackermann's gain for the characteristic polynomial ``z^n``
     (``K = -e_n^T C^-1 A^n``, ``C`` its controllability matrix); a block with several inputs
-    gets the minimum-norm dead-beat law over its controllability index, accepted when
-    ``A_K^n = 0`` is verified. A block without inputs must already be nilpotent.
+    gets Ackermann's gain along one input direction ``B v`` (``K = F + v k``, with a
+    pre-feedback ``F`` making it cyclic where needed), accepted when ``A_K^n = 0`` is verified. A block without inputs must already be nilpotent.
 
     Parameters
     ----------
@@ -256,7 +266,8 @@ def deadbeat_gain(A: FloatArray, B: FloatArray, model: str = "model",
     ------
     SchemeError
         If a block is not controllable (pole placement at 0 is impossible), has no input and
-        is not nilpotent, or has several inputs and the minimum-norm law is not dead-beat.
+        is not nilpotent, or has several inputs and no input direction gives a numerically
+        nilpotent closed loop.
     """
     A, B = _system(A, B, where)
     nx, nu = B.shape
@@ -285,8 +296,8 @@ def deadbeat_gain(A: FloatArray, B: FloatArray, model: str = "model",
             why = ("are not controllable from the inputs " + str(us.tolist())
                    + " (uncontrollable poles cannot be moved to 0)"
                    if np.linalg.matrix_rank(C) < xs.size else
-                   "are coupled to the inputs " + str(us.tolist()) + " and the minimum-norm "
-                   "dead-beat law is not nilpotent for them")
+                   "are coupled to the inputs " + str(us.tolist()) + " and no single input "
+                   "direction gave a numerically nilpotent A + B K")
             raise SchemeError(
                 f"{where}: no dead-beat K found: the states {xs.tolist()} of '{model}' {why}; "
                 f"use K = \"lqr\" or give K explicitly."
