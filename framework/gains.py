@@ -9,8 +9,9 @@ convention of the tube scheme's ancillary law ``u_d = u + K (x_d - x)``.
   a tube dies in at most ``n`` steps and the mRPI sum is exact. Each independent block of
   coordinates with one input gets Ackermann's formula; a block with several inputs gets the
   Ackermann gain along one input direction ``b = B v`` (after a random pre-feedback that makes
-  the block cyclic, Heymann's lemma), accepted only when ``A_K^n = 0`` is verified numerically. Dead-beat is impossible for an
-  uncontrollable block (its uncontrollable poles stay) and the error names the block.
+  the block cyclic, Heymann's lemma), accepted only when ``A_K^n = 0`` is verified
+  numerically. Dead-beat is impossible for an uncontrollable block (its uncontrollable poles
+  stay) and the error names the block.
 """
 
 from __future__ import annotations
@@ -247,7 +248,8 @@ def deadbeat_gain(A: FloatArray, B: FloatArray, model: str = "model",
     with one input gets Ackermann's gain for the characteristic polynomial ``z^n``
     (``K = -e_n^T C^-1 A^n``, ``C`` its controllability matrix); a block with several inputs
     gets Ackermann's gain along one input direction ``B v`` (``K = F + v k``, with a
-    pre-feedback ``F`` making it cyclic where needed), accepted when ``A_K^n = 0`` is verified. A block without inputs must already be nilpotent.
+    pre-feedback ``F`` making it cyclic where needed), accepted when ``A_K^n = 0`` is verified.
+    A block without inputs must already be nilpotent.
 
     Parameters
     ----------

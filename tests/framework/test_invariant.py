@@ -14,8 +14,15 @@ from scipy.optimize import linprog
 import mgmpc.invariant as inv
 from mgmpc.errors import DimensionError, SchemeError, SetError
 from mgmpc.gains import closed_loop, lqr_gain
-from mgmpc.invariant import (ImplicitTube, max_control_invariant, mpi_set, mrpi_alpha_s,
-                             mrpi_outer, mrpi_support, pre_set)
+from mgmpc.invariant import (
+    ImplicitTube,
+    max_control_invariant,
+    mpi_set,
+    mrpi_alpha_s,
+    mrpi_outer,
+    mrpi_support,
+    pre_set,
+)
 from mgmpc.progress import progress_hook, rich_progress
 from mgmpc.sets import Box, Polytope
 
