@@ -34,6 +34,7 @@ Maximal control invariant set (:func:`max_control_invariant`)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,6 +56,7 @@ __all__ = [
     "max_control_invariant",
     "pre_set",
     "MAX_TUBE_VERTICES",
+    "zonotope_vertex_bound",
 ]
 
 FloatArray = np.ndarray
@@ -399,8 +401,49 @@ def _maximiser(D: Polytope, c: FloatArray) -> FloatArray:
     return out
 
 
+def _too_large(task: str, what: str) -> SetError:
+    return SetError(
+        f"{task}: the explicit tube has {what} (more than MAX_TUBE_VERTICES = "
+        f"{MAX_TUBE_VERTICES}); expected a tube small enough to enumerate. Use its support "
+        "function (ImplicitTube.support_many) instead of its rows: put the tube on a later stage "
+        "(the first stage's initial tube needs its rows), or raise alpha or choose a faster K to "
+        "reduce s."
+    )
+
+
+def zonotope_vertex_bound(G: FloatArray) -> int:
+    """Upper bound ``2 sum_{i<n} C(m-1, i)`` on the vertices of the zonotope ``G [-1, 1]^m``.
+
+    Parallel generators are merged first (they add up to one), zero ones dropped.
+
+    Parameters
+    ----------
+    G : numpy.ndarray, shape (n, m)
+        Generators, one per column.
+
+    Returns
+    -------
+    int
+    """
+    n = G.shape[0]
+    nrm = np.linalg.norm(G, axis=0)
+    keep = nrm > 1e-12 * max(float(np.max(nrm, initial=0.0)), 1e-300)
+    U = G[:, keep] / nrm[keep]
+    lead = U[np.argmax(np.abs(U) > 1e-9, axis=0), np.arange(U.shape[1])]
+    U = U * np.sign(lead)  # one sign per direction
+    m = int(np.unique(np.round(U.T, 9), axis=0).shape[0]) if U.shape[1] else 0
+    return 2 * sum(math.comb(m - 1, i) for i in range(min(n, m))) if m else 1
+
+
 def _sum_block(AK: FloatArray, D: Polytope, s: int, task: str) -> Polytope:
     """``D ⊕ AK D ⊕ ... ⊕ AK^(s-1) D`` by vertex sums (the hull's extreme points each step)."""
+    if isinstance(D, Box):  # a zonotope: refuse at once when it is certainly too large
+        half = 0.5 * (D.ub - D.lb)
+        Ms = [np.linalg.matrix_power(AK, i) for i in range(s)]
+        bound = zonotope_vertex_bound(np.hstack([M * half for M in Ms]))
+        if bound > MAX_TUBE_VERTICES:
+            raise _too_large(task, f"up to {bound} vertices ({s} terms of a box in "
+                                   f"R^{AK.shape[0]})")
     M = np.eye(AK.shape[0])
     VD = D.vertices()
     out: Polytope = Polytope.from_vertices(VD)
@@ -411,13 +454,7 @@ def _sum_block(AK: FloatArray, D: Polytope, s: int, task: str) -> Polytope:
         out = Polytope.from_vertices((V[:, None, :] + (VD @ M.T)[None, :, :]).reshape(-1, M.shape[0]))
         nv = out.vertices().shape[0]
         if nv > MAX_TUBE_VERTICES:
-            raise SetError(
-                f"{task}: the explicit tube has {nv} vertices after {i + 1} of {s} terms "
-                f"(more than MAX_TUBE_VERTICES = {MAX_TUBE_VERTICES}); expected a tube small "
-                "enough to enumerate. Use its support function (ImplicitTube.support_many) "
-                "instead of its rows: put the tube on a later stage (the first stage's initial "
-                "tube needs its rows), or raise alpha or choose a faster K to reduce s."
-            )
+            raise _too_large(task, f"{nv} vertices after {i + 1} of {s} terms")
         report(task, i + 1, s)
     return out  # made minimal once, after scaling (_explicit_tube)
 

@@ -1,0 +1,82 @@
+"""The tube scheme on slow and larger models: implicit tubes (no Omega built for tightening)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mgmpc import QuadraticCost, Stage
+from mgmpc.errors import SetError
+from mgmpc.examples.linear_models import (MASS_CHAIN_DISTURBANCE, THERMAL_DISTURBANCE,
+                                          mass_chain_model, thermal_model)
+from mgmpc.gains import spectral_radius
+from mgmpc.invariant import ImplicitTube
+from mgmpc.plugins.schemes.tube import TubeScheme
+from mgmpc.scheme import SchemeContext
+from mgmpc.sets import TimeVaryingSet
+
+META_KEYS = {"scheme", "D", "K", "tube", "alpha", "s", "original_state_set", "original_input_set"}
+CASES = {"thermal": (thermal_model, THERMAL_DISTURBANCE),
+         "mass-chain": (mass_chain_model, MASS_CHAIN_DISTURBANCE)}
+
+
+def _stage(name: str) -> Stage:
+    make, dist = CASES[name]
+    m = make()
+    cost = QuadraticCost.build(m.nx, m.nu, [1.0] * m.nx, [1.0] * m.nu)
+    return Stage(m, 10, cost, state_set=TimeVaryingSet(m.state_set, name="X"),
+                 scheme=TubeScheme(dist, "lqr"))
+
+
+def _ctx(first: bool) -> SchemeContext:
+    if first:
+        return SchemeContext(index=0, n_stages=1, previous=None, transition=None, t_offset=0.0)
+    return SchemeContext(index=1, n_stages=2, previous=None, transition=None, t_offset=5.0)
+
+
+def _hand_support(AK: np.ndarray, half: np.ndarray, alpha: float, s: int,
+                  a: np.ndarray) -> float:
+    """(1 - alpha)^-1 sum_i sum_k |(a^T A_K^i)_k| half_k, term by term with matrix powers."""
+    return sum(float(np.abs(a @ np.linalg.matrix_power(AK, i)) @ half)
+               for i in range(s)) / (1.0 - alpha)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_later_stage_tube_is_implicit_and_tightens_by_its_support(name: str) -> None:
+    stage = _stage(name)
+    seg = stage.scheme.expand(stage, _ctx(first=False))[0]
+    meta = seg.meta
+    assert set(meta) == META_KEYS and seg.initial_tube is None
+    tube = meta["tube"]
+    assert isinstance(tube, ImplicitTube) and not tube.is_built  # nothing enumerated
+    AK = stage.model.A + stage.model.B @ meta["K"]
+    half = meta["D"].ub
+    X, U = stage.model.state_set, stage.model.input_set
+    n = stage.model.nx
+    for j in range(n):  # X_n = X ⊖ Omega, coordinate by coordinate, by hand
+        e = np.eye(n)[j]
+        hj = _hand_support(AK, half, meta["alpha"], meta["s"], e)
+        assert seg.state_set.base.ub[j] == pytest.approx(X.ub[j] - hj, rel=1e-10)
+        assert seg.state_set.base.lb[j] == pytest.approx(X.lb[j] + hj, rel=1e-10)
+    for j in range(stage.model.nu):  # U_n = U ⊖ K Omega
+        hj = _hand_support(AK, half, meta["alpha"], meta["s"], meta["K"][j])
+        assert seg.input_set.ub[j] == pytest.approx(U.ub[j] - hj, rel=1e-10)
+    assert tube.certificate().holds  # A_K^s D ⊆ alpha D: RPI without building Omega
+    assert not tube.is_built
+
+
+def test_thermal_model_is_slow_and_needs_many_terms() -> None:
+    stage = _stage("thermal")
+    seg = stage.scheme.expand(stage, _ctx(first=False))[0]
+    AK = stage.model.A + stage.model.B @ seg.meta["K"]
+    assert spectral_radius(AK) == pytest.approx(0.977, abs=5e-4)
+    assert seg.meta["s"] > 100 and seg.meta["alpha"] <= 0.05  # the default max_s reaches it
+
+
+def test_first_stage_initial_tube_is_the_same_lazy_tube() -> None:
+    stage = _stage("thermal")
+    seg = stage.scheme.expand(stage, _ctx(first=True))[0]
+    assert seg.initial_tube is not None and seg.initial_tube.set is seg.meta["tube"]
+    # its rows (needed by the initial-tube constraint) are refused at once, with the fix
+    with pytest.raises(SetError, match="later stage"):
+        _ = seg.initial_tube.set.H
