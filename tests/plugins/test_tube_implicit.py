@@ -7,8 +7,7 @@ import pytest
 
 from mgmpc import QuadraticCost, Stage
 from mgmpc.errors import SetError
-from mgmpc.examples.linear_models import (MASS_CHAIN_DISTURBANCE, THERMAL_DISTURBANCE,
-                                          mass_chain_model, thermal_model)
+from mgmpc.examples.linear_models import MASS_CHAIN_DISTURBANCE, THERMAL_DISTURBANCE, mass_chain_model, thermal_model
 from mgmpc.gains import spectral_radius
 from mgmpc.invariant import ImplicitTube
 from mgmpc.plugins.schemes.tube import TubeScheme
