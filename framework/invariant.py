@@ -22,7 +22,8 @@ Maximal positively invariant set (Gilbert and Tan 1991, :func:`mpi_set`)
     ``O_inf = {x : A_K^k x in Y for all k >= 0}`` with ``Y = X ∩ {x : K x in U}``. Rows
     ``H A_K^k x <= h`` are added for ``k = 0, 1, ...`` until the rows of step ``k + 1`` are
     redundant for ``O_k`` (the finite-determination test: one LP per row); then
-    ``O_inf = O_k``. Redundant rows are removed at the end.
+    ``O_inf = O_k``. A row redundant at step ``k`` stays redundant later, so it is dropped at
+    once; the remaining redundant rows are removed at the end.
 
 Maximal control invariant set (:func:`max_control_invariant`)
     ``C_0 = X``, ``C_{k+1} = C_k ∩ Pre(C_k)`` with
@@ -621,18 +622,22 @@ def mpi_set(AK: ArrayLike, X: Polytope, U: Polytope | None = None, K: ArrayLike 
     n = AKm.shape[0]
     H, h = _constraint_rows(X, U, None if K is None else np.asarray(K, float), n, where)
     rows, rhs = [H], [h]
-    HM = H
+    HM, hM = H, h  # the rows still alive (not yet redundant) and their right-hand sides
     for k in range(max_iter + 1):
         O_k = Polytope(np.vstack(rows), np.concatenate(rhs))
         if O_k.is_empty():
             raise SetError(f"{where}: O_{k} is empty (the origin is not admissible?); expected "
                            f"constraints that contain the origin.")
         HM = HM @ AKm  # rows of step k + 1
-        if np.all(O_k.support_many(HM) <= h + 1e-9 * (1.0 + np.abs(h))):
+        # a row redundant for O_k stays redundant at every later step (A_K O_(k+1) ⊆ O_k), so
+        # only the rows that cut O_k are kept and carried on
+        cut = O_k.support_many(HM) > hM + 1e-9 * (1.0 + np.abs(hM))
+        if not np.any(cut):
             report(where, max_iter, max_iter)
             return Polytope(O_k.H, O_k.h, name="O_inf").minimal(), k
+        HM, hM = HM[cut], hM[cut]
         rows.append(HM)
-        rhs.append(h)
+        rhs.append(hM)
         report(where, k + 1, max_iter)
     raise SetError(
         f"{where}: the finite-determination test did not succeed within max_iter = {max_iter} "
