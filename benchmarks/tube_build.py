@@ -1,0 +1,96 @@
+"""Build times of the tube scheme and of the invariant sets it may need, one process.
+
+Cases: the first stage of ``examples/robot_tube_first.toml`` (4 states, two decoupled planar
+blocks), the 3-state room model and the 12-state mass chain of
+:mod:`mgmpc.examples.linear_models`. For each case: the tube design plus the tightened sets
+(``TubeScheme.expand`` on a later stage: the implicit tube, support functions only), the
+explicit rows of ``Omega`` where they can be enumerated (what a first-stage initial tube needs),
+and the maximal positively invariant set of the tightened sets under the tube's gain (a terminal
+set candidate). Minimum of ``--repeats`` runs. Run from the repository root::
+
+    .venv/bin/python benchmarks/tube_build.py --repeats 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mgmpc import QuadraticCost, Stage
+from mgmpc.build import load
+from mgmpc.errors import SetError
+from mgmpc.examples.linear_models import (MASS_CHAIN_DISTURBANCE, THERMAL_DISTURBANCE,
+                                          mass_chain_model, thermal_model)
+from mgmpc.invariant import mpi_set
+from mgmpc.plugins.schemes.tube import TubeScheme
+from mgmpc.scheme import SchemeContext
+from mgmpc.sets import TimeVaryingSet
+
+ROOT = Path(__file__).resolve().parents[1]
+LATER = SchemeContext(index=1, n_stages=2, previous=None, transition=None, t_offset=0.0)
+
+
+def _robot() -> Stage:
+    stage: Stage = load(ROOT / "examples" / "robot_tube_first.toml").problem.stages[0]
+    return stage
+
+
+def _linear(make: Callable[[], Any], dist: dict[str, float]) -> Stage:
+    m = make()
+    return Stage(m, 10, QuadraticCost.build(m.nx, m.nu, [1.0] * m.nx, [1.0] * m.nu),
+                 state_set=TimeVaryingSet(m.state_set, name="X"), scheme=TubeScheme(dist))
+
+
+def _best(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    cases = [("robot_tube_first stage 1", _robot),
+             ("room thermal (3 states)", lambda: _linear(thermal_model, THERMAL_DISTURBANCE)),
+             ("mass chain (12 states)", lambda: _linear(mass_chain_model, MASS_CHAIN_DISTURBANCE))]
+    print(f"{'case':28s} {'s':>4s} {'alpha':>7s} {'tube+tighten':>13s} {'Omega rows':>18s} "
+          f"{'MPI set':>18s}")
+    for label, make in cases:
+        stage = make()
+        p = stage.scheme
+
+        def expand(stage: Stage = stage, p: TubeScheme = p) -> Any:
+            fresh = TubeScheme(p.disturbance, p.K_spec, p.Q_K, p.R_K, p.alpha, p.max_s)
+            return fresh.expand(stage, LATER)[0]
+
+        t_exp, seg = _best(expand, args.repeats)
+        meta = seg.meta
+        try:
+            t_rows, rows = _best(lambda seg=seg: type(meta["tube"])(
+                meta["tube"].AK, meta["D"], meta["alpha"], meta["s"]).explicit().n_constraints,
+                args.repeats)
+            rows_txt = f"{t_rows:7.3f} s ({rows:4d})"
+        except SetError:
+            rows_txt = "too large (refused)"
+        AK = stage.model.A + stage.model.B @ meta["K"]
+        try:
+            t_mpi, (_, k) = _best(lambda: mpi_set(AK, seg.state_set.base, seg.input_set,
+                                                  meta["K"]), args.repeats)
+            mpi_txt = f"{t_mpi:7.3f} s (k*={k:2d})"
+        except SetError:
+            mpi_txt = "n/a (0 not in X)"
+        print(f"{label:28s} {meta['s']:4d} {meta['alpha']:7.4f} {t_exp:11.3f} s "
+              f"{rows_txt:>18s} {mpi_txt:>18s}")
+
+
+if __name__ == "__main__":
+    main()
