@@ -24,8 +24,7 @@ import numpy as np
 from mgmpc import QuadraticCost, Stage
 from mgmpc.build import load
 from mgmpc.errors import SetError
-from mgmpc.examples.linear_models import (MASS_CHAIN_DISTURBANCE, THERMAL_DISTURBANCE,
-                                          mass_chain_model, thermal_model)
+from mgmpc.examples.linear_models import MASS_CHAIN_DISTURBANCE, THERMAL_DISTURBANCE, mass_chain_model, thermal_model
 from mgmpc.invariant import mpi_set
 from mgmpc.plugins.schemes.tube import TubeScheme
 from mgmpc.scheme import SchemeContext

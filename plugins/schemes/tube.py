@@ -41,7 +41,9 @@ Segment metadata
 ``"K"``
     The ancillary gain, ``numpy.ndarray`` of shape ``(nu, nx)`` (``u_d = u + K (x_d - x)``).
 ``"tube"``
-    ``Omega``, a :class:`~mgmpc.sets.Polytope` (minimal H-representation).
+    ``Omega``, an :class:`~mgmpc.invariant.ImplicitTube` (a :class:`~mgmpc.sets.Polytope`):
+    its support function needs no rows; ``H``/``h`` (the minimal H-representation) are built
+    on first use.
 ``"alpha"``
     The achieved factor ``alpha`` (float, ``A_K^s D ⊆ alpha D``, ``alpha <= alpha_req``).
 ``"s"``
@@ -51,10 +53,12 @@ Segment metadata
 ``"original_input_set"``
     The stage's input set before tightening (:class:`~mgmpc.sets.Polytope`).
 
-A Minkowski sum of general polytopes grows fast, so ``Omega`` is computed per independent block
-of coordinates when ``A_K`` and ``D`` decouple (the robot's ``x`` and ``y`` axes are two planar
-problems) and assembled as a Cartesian product, which is exact. After every sum the
-H-representation is reduced with :meth:`~mgmpc.sets.Polytope.minimal`.
+The mathematics is in the framework: the gains in :mod:`mgmpc.gains`, ``alpha``, ``s`` and the
+implicit tube in :mod:`mgmpc.invariant`, the tightening in :meth:`mgmpc.sets.Polytope.tighten`
+and :meth:`mgmpc.sets.TimeVaryingSet.tighten`. Tightening needs only the support function of
+``Omega`` (all rows at once), so no Minkowski sum is formed for it; the rows of ``Omega`` are
+built where something needs them (the first stage's initial tube, the checker), per independent
+block of coordinates when ``A_K`` and ``D`` decouple.
 """
 
 from __future__ import annotations
@@ -189,7 +193,7 @@ class TubeDesign:
     ----------
     D : Polytope
     K : numpy.ndarray, shape (nu, nx)
-    tube : Polytope
+    tube : ImplicitTube
         ``Omega``.
     alpha : float
     s : int
@@ -219,7 +223,7 @@ class TubeScheme(Scheme):
     Notes
     -----
     ``segment.meta`` holds ``"scheme"`` (``"tube"``), ``"D"`` (Polytope), ``"K"`` (ndarray
-    ``(nu, nx)``), ``"tube"`` (``Omega``, Polytope), ``"alpha"`` (achieved, float), ``"s"`` (int),
+    ``(nu, nx)``), ``"tube"`` (``Omega``, ImplicitTube), ``"alpha"`` (achieved, float), ``"s"`` (int),
     ``"original_state_set"`` (TimeVaryingSet) and ``"original_input_set"`` (Polytope); see the
     module docstring.
     """
