@@ -25,7 +25,7 @@ from mgmpc import QuadraticCost, Stage
 from mgmpc.build import load
 from mgmpc.errors import SetError
 from mgmpc.examples.linear_models import MASS_CHAIN_DISTURBANCE, THERMAL_DISTURBANCE, mass_chain_model, thermal_model
-from mgmpc.invariant import mpi_set
+from mgmpc.invariant import ImplicitTube, mpi_set
 from mgmpc.plugins.schemes.tube import TubeScheme
 from mgmpc.scheme import SchemeContext
 from mgmpc.sets import TimeVaryingSet
@@ -54,6 +54,33 @@ def _best(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
     return best, out
 
 
+def _row(label: str, stage: Stage, repeats: int) -> str:
+    p = stage.scheme
+    assert isinstance(p, TubeScheme)
+
+    def expand() -> Any:
+        fresh = TubeScheme(p.disturbance, p.K_spec, p.Q_K, p.R_K, p.alpha, p.max_s)
+        return fresh.expand(stage, LATER)[0]
+
+    t_exp, seg = _best(expand, repeats)
+    meta = seg.meta
+    try:
+        t_rows, rows = _best(lambda: ImplicitTube(meta["tube"].AK, meta["D"], meta["alpha"],
+                                                  meta["s"]).explicit().n_constraints, repeats)
+        rows_txt = f"{t_rows:7.3f} s ({rows:4d})"
+    except SetError:
+        rows_txt = "too large (refused)"
+    AK = stage.model.A + stage.model.B @ meta["K"]  # type: ignore[attr-defined]
+    try:
+        t_mpi, (_, k) = _best(lambda: mpi_set(AK, seg.state_set.base, seg.input_set, meta["K"]),
+                              repeats)
+        mpi_txt = f"{t_mpi:7.3f} s (k*={k:2d})"
+    except SetError:
+        mpi_txt = "n/a (0 not in X)"
+    return (f"{label:28s} {meta['s']:4d} {meta['alpha']:7.4f} {t_exp:11.3f} s "
+            f"{rows_txt:>18s} {mpi_txt:>18s}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -64,31 +91,7 @@ def main() -> None:
     print(f"{'case':28s} {'s':>4s} {'alpha':>7s} {'tube+tighten':>13s} {'Omega rows':>18s} "
           f"{'MPI set':>18s}")
     for label, make in cases:
-        stage = make()
-        p = stage.scheme
-
-        def expand(stage: Stage = stage, p: TubeScheme = p) -> Any:
-            fresh = TubeScheme(p.disturbance, p.K_spec, p.Q_K, p.R_K, p.alpha, p.max_s)
-            return fresh.expand(stage, LATER)[0]
-
-        t_exp, seg = _best(expand, args.repeats)
-        meta = seg.meta
-        try:
-            t_rows, rows = _best(lambda seg=seg: type(meta["tube"])(
-                meta["tube"].AK, meta["D"], meta["alpha"], meta["s"]).explicit().n_constraints,
-                args.repeats)
-            rows_txt = f"{t_rows:7.3f} s ({rows:4d})"
-        except SetError:
-            rows_txt = "too large (refused)"
-        AK = stage.model.A + stage.model.B @ meta["K"]
-        try:
-            t_mpi, (_, k) = _best(lambda: mpi_set(AK, seg.state_set.base, seg.input_set,
-                                                  meta["K"]), args.repeats)
-            mpi_txt = f"{t_mpi:7.3f} s (k*={k:2d})"
-        except SetError:
-            mpi_txt = "n/a (0 not in X)"
-        print(f"{label:28s} {meta['s']:4d} {meta['alpha']:7.4f} {t_exp:11.3f} s "
-              f"{rows_txt:>18s} {mpi_txt:>18s}")
+        print(_row(label, make(), args.repeats))
 
 
 if __name__ == "__main__":
