@@ -54,6 +54,7 @@ __all__ = [
     "MrpiCertificate",
     "mrpi_outer",
     "mpi_set",
+    "maximal_rpi_set",
     "max_control_invariant",
     "pre_set",
     "MAX_TUBE_VERTICES",
@@ -299,6 +300,60 @@ class ImplicitTube(Polytope):
         """Whether the H-representation has been built."""
         return self._explicit is not None
 
+    def enumerable(self) -> bool | None:
+        """Whether :meth:`explicit` stays within :data:`MAX_TUBE_VERTICES` (a-priori bound).
+
+        Returns
+        -------
+        bool or None
+            ``True``/``False`` from the zonotope bound of each decoupled block when ``D`` is a
+            Box (so the answer costs no hull); ``None`` (unknown) for a general ``D``.
+        """
+        if self._explicit is not None:
+            return True
+        bounds = []
+        for idx in _blocks(self.AK, self.D):
+            Db = _restrict(self.D, idx) if len(idx) < self.dim else self.D
+            if Db is None:
+                Db, idx = self.D, np.arange(self.dim)
+            bounds.append(_box_sum_bound(self.AK[np.ix_(idx, idx)], Db, self.s))
+        if any(b is None for b in bounds):
+            return None
+        return all(b is not None and b <= MAX_TUBE_VERTICES for b in bounds)
+
+    def rpi_in_box(self, factor: float = 1.25, max_iter: int = 1000) -> tuple[Polytope, int]:
+        """A robust positively invariant set with few rows: :func:`maximal_rpi_set` in a box.
+
+        The box is the bounding box of this tube (support functions) scaled by ``factor``
+        about the origin; the result contains the minimal RPI set, is RPI for the same ``A_K``
+        and ``D``, and lies in the box. For a first-stage initial tube where :meth:`explicit` is
+        too large. Its rows are not reduced further (each cut the previous iterate when added).
+
+        Parameters
+        ----------
+        factor : float
+            Scale of the bounding box, ``> 1``.
+        max_iter : int
+            Cap of :func:`maximal_rpi_set`.
+
+        Returns
+        -------
+        Polytope
+            Named like the tube.
+        int
+            The determinedness index ``k*``.
+        """
+        if not factor > 1.0:
+            raise SetError(f"{self.where}: the box factor must be > 1, found {factor}; the mRPI set "
+                           "must lie in the interior of the box.")
+        n = self.dim
+        sup = self.support_many(np.vstack([np.eye(n), -np.eye(n)]))
+        Y = Box(-factor * sup[n:], factor * sup[:n])
+        O, k = maximal_rpi_set(self.AK, self.D, Y, max_iter,
+                               where=f"{self.where}: RPI set in {factor:g} x the tube's box",
+                               reduce=False)
+        return Polytope(O.H, O.h, name=self.name), k
+
     def explicit(self) -> Polytope:
         """The minimal H-representation (built once; see the class docstring).
 
@@ -436,15 +491,20 @@ def zonotope_vertex_bound(G: FloatArray) -> int:
     return 2 * sum(math.comb(m - 1, i) for i in range(min(n, m))) if m else 1
 
 
+def _box_sum_bound(AK: FloatArray, D: Polytope, s: int) -> int | None:
+    """Vertex bound of ``⊕_{i<s} AK^i D`` for a Box ``D`` (a zonotope); ``None`` otherwise."""
+    if not isinstance(D, Box):
+        return None
+    half = 0.5 * (D.ub - D.lb)
+    G = np.hstack([np.linalg.matrix_power(AK, i) * half for i in range(s)])
+    return zonotope_vertex_bound(G)
+
+
 def _sum_block(AK: FloatArray, D: Polytope, s: int, task: str) -> Polytope:
     """``D ⊕ AK D ⊕ ... ⊕ AK^(s-1) D`` by vertex sums (the hull's extreme points each step)."""
-    if isinstance(D, Box):  # a zonotope: refuse at once when it is certainly too large
-        half = 0.5 * (D.ub - D.lb)
-        Ms = [np.linalg.matrix_power(AK, i) for i in range(s)]
-        bound = zonotope_vertex_bound(np.hstack([M * half for M in Ms]))
-        if bound > MAX_TUBE_VERTICES:
-            raise _too_large(task, f"up to {bound} vertices ({s} terms of a box in "
-                                   f"R^{AK.shape[0]})")
+    bound = _box_sum_bound(AK, D, s)
+    if bound is not None and bound > MAX_TUBE_VERTICES:
+        raise _too_large(task, f"up to {bound} vertices ({s} terms of a box in R^{AK.shape[0]})")
     M = np.eye(AK.shape[0])
     VD = D.vertices()
     out: Polytope = Polytope.from_vertices(VD)
@@ -644,6 +704,76 @@ def mpi_set(AK: ArrayLike, X: Polytope, U: Polytope | None = None, K: ArrayLike 
         f"steps (spectral radius of A_K {spectral_radius(AKm):.4g}); expected a Schur-stable A_K "
         "and bounded constraints with the origin in their interior. Raise max_iter or bound "
         "every state."
+    )
+
+
+def maximal_rpi_set(AK: ArrayLike, D: Polytope, Y: Polytope, max_iter: int = 1000,
+                    where: str = "maximal RPI set", reduce: bool = True) -> tuple[Polytope, int]:
+    """The maximal robust positively invariant set of ``e+ = A_K e + d`` (``d`` in ``D``) in ``Y``.
+
+    Kolmanovsky and Gilbert (1998): ``O_inf = {e : A_K^k e ⊕ F_k ⊆ Y for all k >= 0}`` with
+    ``F_k = ⊕_{i<k} A_K^i D``, i.e. the rows ``H A_K^k e <= h - sum_{i<k} h_D((A_K^i)^T H^T)``
+    (support functions, no Minkowski sum), added until those of step ``k + 1`` are redundant
+    (one LP per live row; a row redundant once stays redundant, so it is dropped at once).
+    Finite determination needs ``A_K`` Schur stable and the mRPI set in the interior of ``Y``.
+    The result has a few rows even where the mRPI approximation has far too many to enumerate.
+
+    Parameters
+    ----------
+    AK : array_like, shape (n, n)
+        Schur-stable closed-loop matrix.
+    D : Polytope
+        Bounded disturbance set.
+    Y : Polytope
+        The set to stay in (bounded, containing the mRPI set in its interior).
+    max_iter : int
+        Cap on ``k``.
+    where : str
+        Context for messages.
+    reduce : bool
+        Remove the remaining redundant rows at the end (one LP per row). Every kept row cut
+        the previous iterate when it was added, so without it the rows are few already.
+
+    Returns
+    -------
+    O_inf : Polytope
+        ``A_K O_inf ⊕ D ⊆ O_inf ⊆ Y``; minimal H-representation when ``reduce``.
+    k_star : int
+
+    Raises
+    ------
+    SetError
+        If ``O_k`` becomes empty (``Y`` too small for the disturbance), or the test does not
+        succeed within ``max_iter`` steps.
+    """
+    AKm = np.asarray(AK, dtype=float)
+    _check_stable(AKm, where)
+    H, h = Y.finite_rows()
+    rows, rhs = [H], [h]
+    HM, hM = H, h
+    for k in range(max_iter + 1):
+        O_k = Polytope(np.vstack(rows), np.concatenate(rhs))
+        if O_k.is_empty():
+            raise SetError(
+                f"{where}: O_{k} is empty: the disturbance set D pushes the error out of Y within "
+                f"{k} steps; expected Y to contain the minimal RPI set in its interior. Enlarge Y "
+                "or shrink D."
+            )
+        hM = hM - support_of(D, HM)  # h - h_{F_(k+1)}(H^T rows)
+        HM = HM @ AKm
+        cut = O_k.support_many(HM) > hM + 1e-9 * (1.0 + np.abs(hM))
+        if not np.any(cut):
+            report(where, max_iter, max_iter)
+            O = Polytope(O_k.H, O_k.h, name="O_inf")
+            return (O.minimal() if reduce else O), k
+        HM, hM = HM[cut], hM[cut]
+        rows.append(HM)
+        rhs.append(hM)
+        report(where, k + 1, max_iter)
+    raise SetError(
+        f"{where}: the finite-determination test did not succeed within max_iter = {max_iter} "
+        f"steps (spectral radius of A_K {spectral_radius(AKm):.4g}); expected the minimal RPI set "
+        "well inside Y. Raise max_iter or enlarge Y."
     )
 
 

@@ -27,7 +27,13 @@ Position in the chain
   only; the ancillary law lives in the proof (Assumption 2.4), not in the plant.
 * The first stage (Section V, a robust first stage): the segment also gets
   ``initial_tube = InitialTube(Omega, K)``, so the nominal ``x(0)`` is a decision variable with
-  ``x0 - x(0) in Omega`` and the plant receives ``u(0) + K (x0 - x(0))``.
+  ``x0 - x(0) in Omega`` and the plant receives ``u(0) + K (x0 - x(0))``. That constraint needs
+  the rows of ``Omega``; where they are too many to enumerate (the a-priori zonotope bound of
+  :meth:`~mgmpc.invariant.ImplicitTube.enumerable` for a box ``D``), ``Omega`` on the first
+  stage is instead the maximal RPI set inside ``FIRST_STAGE_BOX = 1.25`` times the bounding box
+  of ``F(alpha, s)`` (:meth:`~mgmpc.invariant.ImplicitTube.rpi_in_box`): robust positively
+  invariant, a few rows, containing the mRPI set; ``"alpha"`` and ``"s"`` stay those of
+  ``F(alpha, s)``.
 
 Segment metadata
 ----------------
@@ -93,6 +99,10 @@ __all__ = [
 ]
 
 FloatArray = np.ndarray
+
+#: On a first stage whose ``Omega`` is too large to enumerate, the tube is the maximal RPI set
+#: inside this multiple of ``Omega``'s bounding box (:meth:`ImplicitTube.rpi_in_box`).
+FIRST_STAGE_BOX = 1.25
 
 
 class RowParam(BaseModel):
@@ -300,6 +310,10 @@ class TubeScheme(Scheme):
         self.check(stage, ctx)
         where = f"scheme 'tube' on stage {ctx.index + 1} ('{stage.name}')"
         d = self.design_for(stage.model, where)
+        if ctx.is_first and isinstance(d.tube, ImplicitTube) and d.tube.enumerable() is False:
+            # the initial-tube constraint needs rows, and Omega has too many: use the maximal
+            # RPI set inside 1.25 x Omega's bounding box (few rows, RPI, contains the mRPI set)
+            d = TubeDesign(d.D, d.K, d.tube.rpi_in_box(FIRST_STAGE_BOX)[0], d.alpha, d.s)
         self.design = d
         X_n = tighten_states(stage.state_set, d.tube, where)
         U_n = tighten_inputs(stage.input_set, d.K, d.tube, where)

@@ -17,6 +17,7 @@ from mgmpc.gains import closed_loop, lqr_gain
 from mgmpc.invariant import (
     ImplicitTube,
     max_control_invariant,
+    maximal_rpi_set,
     mpi_set,
     mrpi_alpha_s,
     mrpi_outer,
@@ -195,6 +196,44 @@ def test_mpi_bad_input() -> None:
         mpi_set(np.eye(2) * 0.5, Box([-1.0], [1.0]))
     with pytest.raises(SetError, match="constrain nothing"):
         mpi_set(np.eye(1) * 0.5, Box([-np.inf], [np.inf]))
+
+
+# ------------------------------------------------------------------ maximal RPI set
+
+
+def test_maximal_rpi_set_by_hand() -> None:
+    # e+ = [[0, 1], [0, 0]] e + d, |d_i| <= 0.1, Y = |e_i| <= 1. Step 1: rows +-e2 with
+    # 1 - h_D(e_1) = 0.9 cut Y: |e2| <= 0.9. Step 2: A_K^2 = 0, rows 0 <= 1 - 0.1 - 0.1: k* = 1.
+    AK = np.array([[0.0, 1.0], [0.0, 0.0]])
+    D = Box([-0.1, -0.1], [0.1, 0.1])
+    O, k = maximal_rpi_set(AK, D, Box([-1.0, -1.0], [1.0, 1.0]))
+    assert k == 1 and O.equals(Box([-1.0, -0.9], [1.0, 0.9]), tol=1e-12)
+    # RPI by support functions on its rows, and maximal: e2 = 0.95 can leave Y next step
+    F, w = O.finite_rows()
+    assert np.all(O.support_many(F @ AK) + D.support_many(F) <= w + 1e-12)
+
+
+def test_rpi_in_box_is_rpi_contains_the_mrpi_set_and_has_few_rows() -> None:
+    AK, D = _lqr_error_dynamics()
+    a, s = mrpi_alpha_s(AK, D)
+    tube = ImplicitTube(AK, D, a, s)
+    T, _ = tube.rpi_in_box(1.25)
+    F, w = T.finite_rows()
+    assert np.all(T.support_many(F @ AK) + D.support_many(F) <= w + 1e-9)  # A_K T ⊕ D ⊆ T
+    assert np.all(tube.support_many(F) <= w + 1e-9)  # F(alpha, s) ⊆ T
+    box = 1.25 * tube.support_many(np.vstack([np.eye(2), -np.eye(2)]))
+    assert np.all(T.support_many(np.vstack([np.eye(2), -np.eye(2)])) <= box + 1e-9)
+    assert not tube.is_built
+
+
+def test_maximal_rpi_set_bad_input() -> None:
+    D = Box([-0.1], [0.1])
+    with pytest.raises(SetError, match="O_1 is empty"):
+        maximal_rpi_set(np.array([[0.5]]), D, Box([-0.05], [0.05]))
+    with pytest.raises(SchemeError, match="Schur stable"):
+        maximal_rpi_set(np.array([[1.0]]), D, Box([-1.0], [1.0]))
+    with pytest.raises(SetError, match="factor must be > 1"):
+        ImplicitTube(np.array([[0.5]]), D, 0.1, 3).rpi_in_box(1.0)
 
 
 # ------------------------------------------------------------------ control invariant set

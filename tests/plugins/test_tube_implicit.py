@@ -72,10 +72,43 @@ def test_thermal_model_is_slow_and_needs_many_terms() -> None:
     assert seg.meta["s"] > 100 and seg.meta["alpha"] <= 0.05  # the default max_s reaches it
 
 
-def test_first_stage_initial_tube_is_the_same_lazy_tube() -> None:
+def test_first_stage_tube_too_large_to_enumerate_becomes_a_few_row_rpi_set() -> None:
     stage = _stage("thermal")
     seg = stage.scheme.expand(stage, _ctx(first=True))[0]
-    assert seg.initial_tube is not None and seg.initial_tube.set is seg.meta["tube"]
-    # its rows (needed by the initial-tube constraint) are refused at once, with the fix
+    meta = seg.meta
+    assert set(meta) == META_KEYS
+    T = meta["tube"]
+    assert seg.initial_tube is not None and seg.initial_tube.set is T
+    assert not isinstance(T, ImplicitTube) and T.n_constraints <= 12  # rows for the OCP
+    AK = stage.model.A + stage.model.B @ meta["K"]
+    F, w = T.finite_rows()
+    assert np.all(T.support_many(F @ AK) + meta["D"].support_many(F) <= w + 1e-9)  # RPI
+    lazy = ImplicitTube(AK, meta["D"], meta["alpha"], meta["s"])
+    assert np.all(lazy.support_many(F) <= w + 1e-9)  # it contains F(alpha, s)
+    X = stage.model.state_set
+    np.testing.assert_allclose(seg.state_set.base.ub, X.ub - T.support_many(np.eye(3)),
+                               rtol=1e-10)
+    # F(alpha, s) itself cannot be enumerated: its rows are refused at once, with the fix
     with pytest.raises(SetError, match="later stage"):
-        _ = seg.initial_tube.set.H
+        _ = lazy.H
+
+
+def test_thermal_tube_on_the_first_stage_runs_a_disturbed_closed_loop() -> None:
+    from mgmpc import Controller, Problem
+    from mgmpc.plugins.backends.qp import QPBackend
+    from mgmpc.simulation import simulate
+
+    m = thermal_model()
+    stage = Stage(m, 12, QuadraticCost.build(3, 1, [1.0] * 3, [0.1]),
+                  state_set=TimeVaryingSet(m.state_set, name="X"),
+                  scheme=TubeScheme(THERMAL_DISTURBANCE))
+    ctrl = Controller(Problem([stage]), QPBackend)
+    half = np.array([THERMAL_DISTURBANCE[n] for n in m.states])
+    dist = np.random.default_rng(0).choice([-1.0, 1.0], size=(25, 3)) * half  # vertices of D
+    res = simulate(ctrl, np.array([2.0, 1.5, 1.0]), 25, disturbance=lambda k, x: dist[k])
+    assert all(s["success"] and not s["fallback"] for s in res.steps)
+    assert max(res.constraint_violations().values()) <= 1e-6
+    T = ctrl.graph.root.meta["tube"]
+    for k, pred in enumerate(res.predictions):  # the plant stays in the nominal's tube
+        assert T.violation(res.states[:, k] - pred[0][0][:, 0]) <= 1e-6
+    assert abs(res.states[0, -1]) < 0.5  # the air temperature is regulated
