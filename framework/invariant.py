@@ -681,29 +681,42 @@ def mpi_set(AK: ArrayLike, X: Polytope, U: Polytope | None = None, K: ArrayLike 
     AKm = np.asarray(AK, dtype=float)
     n = AKm.shape[0]
     H, h = _constraint_rows(X, U, None if K is None else np.asarray(K, float), n, where)
+    return _finitely_determined(
+        AKm, H, h, None, max_iter, where, reduce=True,
+        empty="(the origin is not admissible?); expected constraints that contain the origin.",
+        cap="expected a Schur-stable A_K and bounded constraints with the origin in their "
+            "interior. Raise max_iter or bound every state.")
+
+
+def _finitely_determined(AKm: FloatArray, H: FloatArray, h: FloatArray, D: Polytope | None,
+                         max_iter: int, where: str, *, reduce: bool, empty: str,
+                         cap: str) -> tuple[Polytope, int]:
+    """Rows ``H A_K^k x <= h - sum_{i<k} h_D((A_K^i)^T H^T)`` until step ``k + 1`` is redundant.
+
+    A row redundant for ``O_k`` stays redundant at every later step (``A_K O_(k+1) ⊕ D ⊆ O_k``),
+    so only the rows that cut ``O_k`` are kept and carried on. ``D = None``: no disturbance.
+    """
     rows, rhs = [H], [h]
-    HM, hM = H, h  # the rows still alive (not yet redundant) and their right-hand sides
+    HM, hM = H, h
     for k in range(max_iter + 1):
         O_k = Polytope(np.vstack(rows), np.concatenate(rhs))
         if O_k.is_empty():
-            raise SetError(f"{where}: O_{k} is empty (the origin is not admissible?); expected "
-                           f"constraints that contain the origin.")
+            raise SetError(f"{where}: O_{k} is empty {empty}")
+        if D is not None:
+            hM = hM - support_of(D, HM)  # h - h_{F_(k+1)}(H^T rows)
         HM = HM @ AKm  # rows of step k + 1
-        # a row redundant for O_k stays redundant at every later step (A_K O_(k+1) ⊆ O_k), so
-        # only the rows that cut O_k are kept and carried on
         cut = O_k.support_many(HM) > hM + 1e-9 * (1.0 + np.abs(hM))
         if not np.any(cut):
             report(where, max_iter, max_iter)
-            return Polytope(O_k.H, O_k.h, name="O_inf").minimal(), k
+            O = Polytope(O_k.H, O_k.h, name="O_inf")
+            return (O.minimal() if reduce else O), k
         HM, hM = HM[cut], hM[cut]
         rows.append(HM)
         rhs.append(hM)
         report(where, k + 1, max_iter)
     raise SetError(
         f"{where}: the finite-determination test did not succeed within max_iter = {max_iter} "
-        f"steps (spectral radius of A_K {spectral_radius(AKm):.4g}); expected a Schur-stable A_K "
-        "and bounded constraints with the origin in their interior. Raise max_iter or bound "
-        "every state."
+        f"steps (spectral radius of A_K {spectral_radius(AKm):.4g}); {cap}"
     )
 
 
@@ -749,32 +762,11 @@ def maximal_rpi_set(AK: ArrayLike, D: Polytope, Y: Polytope, max_iter: int = 100
     AKm = np.asarray(AK, dtype=float)
     _check_stable(AKm, where)
     H, h = Y.finite_rows()
-    rows, rhs = [H], [h]
-    HM, hM = H, h
-    for k in range(max_iter + 1):
-        O_k = Polytope(np.vstack(rows), np.concatenate(rhs))
-        if O_k.is_empty():
-            raise SetError(
-                f"{where}: O_{k} is empty: the disturbance set D pushes the error out of Y within "
-                f"{k} steps; expected Y to contain the minimal RPI set in its interior. Enlarge Y "
-                "or shrink D."
-            )
-        hM = hM - support_of(D, HM)  # h - h_{F_(k+1)}(H^T rows)
-        HM = HM @ AKm
-        cut = O_k.support_many(HM) > hM + 1e-9 * (1.0 + np.abs(hM))
-        if not np.any(cut):
-            report(where, max_iter, max_iter)
-            O = Polytope(O_k.H, O_k.h, name="O_inf")
-            return (O.minimal() if reduce else O), k
-        HM, hM = HM[cut], hM[cut]
-        rows.append(HM)
-        rhs.append(hM)
-        report(where, k + 1, max_iter)
-    raise SetError(
-        f"{where}: the finite-determination test did not succeed within max_iter = {max_iter} "
-        f"steps (spectral radius of A_K {spectral_radius(AKm):.4g}); expected the minimal RPI set "
-        "well inside Y. Raise max_iter or enlarge Y."
-    )
+    return _finitely_determined(
+        AKm, H, h, D, max_iter, where, reduce=reduce,
+        empty="(the disturbance set D pushes the error out of Y); expected Y to contain the "
+              "minimal RPI set in its interior. Enlarge Y or shrink D.",
+        cap="expected the minimal RPI set well inside Y. Raise max_iter or enlarge Y.")
 
 
 # --------------------------------------------------------------------------------------------
