@@ -4,9 +4,11 @@ Cases: the first stage of ``examples/robot_tube_first.toml`` (4 states, two deco
 blocks), the 3-state room model and the 12-state mass chain of
 :mod:`mgmpc.examples.linear_models`. For each case: the tube design plus the tightened sets
 (``TubeScheme.expand`` on a later stage: the implicit tube, support functions only), the
-explicit rows of ``Omega`` where they can be enumerated (what a first-stage initial tube needs),
-and the maximal positively invariant set of the tightened sets under the tube's gain (a terminal
-set candidate). Minimum of ``--repeats`` runs. Run from the repository root::
+explicit rows of ``Omega`` where they can be enumerated, the same scheme on a first stage with
+the rows of its initial tube (``Omega``'s rows, or the maximal RPI set in 1.25 times its box
+where they are too many), and the maximal positively invariant set of the tightened sets under
+the tube's gain (a terminal set candidate). Minimum of ``--repeats`` runs. Run from the
+repository root::
 
     .venv/bin/python benchmarks/tube_build.py --repeats 3
 """
@@ -32,6 +34,7 @@ from mgmpc.sets import TimeVaryingSet
 
 ROOT = Path(__file__).resolve().parents[1]
 LATER = SchemeContext(index=1, n_stages=2, previous=None, transition=None, t_offset=0.0)
+FIRST = SchemeContext(index=0, n_stages=2, previous=None, transition=None, t_offset=0.0)
 
 
 def _robot() -> Stage:
@@ -58,11 +61,16 @@ def _row(label: str, stage: Stage, repeats: int) -> str:
     p = stage.scheme
     assert isinstance(p, TubeScheme)
 
-    def expand() -> Any:
+    def expand(ctx: SchemeContext = LATER) -> Any:
         fresh = TubeScheme(p.disturbance, p.K_spec, p.Q_K, p.R_K, p.alpha, p.max_s)
-        return fresh.expand(stage, LATER)[0]
+        seg = fresh.expand(stage, ctx)[0]
+        if seg.initial_tube is not None:
+            _ = seg.initial_tube.set.H  # the rows the initial-tube constraint reads
+        return seg
 
     t_exp, seg = _best(expand, repeats)
+    t_first, first = _best(lambda: expand(FIRST), repeats)
+    first_txt = f"{t_first:7.3f} s ({first.meta['tube'].n_constraints:4d})"
     meta = seg.meta
     try:
         t_rows, rows = _best(lambda: ImplicitTube(meta["tube"].AK, meta["D"], meta["alpha"],
@@ -78,7 +86,7 @@ def _row(label: str, stage: Stage, repeats: int) -> str:
     except SetError:
         mpi_txt = "n/a (0 not in X)"
     return (f"{label:28s} {meta['s']:4d} {meta['alpha']:7.4f} {t_exp:11.3f} s "
-            f"{rows_txt:>18s} {mpi_txt:>18s}")
+            f"{rows_txt:>18s} {first_txt:>18s} {mpi_txt:>18s}")
 
 
 def main() -> None:
@@ -89,7 +97,7 @@ def main() -> None:
              ("room thermal (3 states)", lambda: _linear(thermal_model, THERMAL_DISTURBANCE)),
              ("mass chain (12 states)", lambda: _linear(mass_chain_model, MASS_CHAIN_DISTURBANCE))]
     print(f"{'case':28s} {'s':>4s} {'alpha':>7s} {'tube+tighten':>13s} {'Omega rows':>18s} "
-          f"{'MPI set':>18s}")
+          f"{'first stage':>18s} {'MPI set':>18s}")
     for label, make in cases:
         print(_row(label, make(), args.repeats))
 
