@@ -112,3 +112,48 @@ def test_thermal_tube_on_the_first_stage_runs_a_disturbed_closed_loop() -> None:
     for k, pred in enumerate(res.predictions):  # the plant stays in the nominal's tube
         assert T.violation(res.states[:, k] - pred[0][0][:, 0]) <= 1e-6
     assert abs(res.states[0, -1]) < 0.5  # the air temperature is regulated
+
+
+def _room_file(tmp_path) -> object:  # noqa: ANN001
+    m = thermal_model()
+    mat = lambda M: "[" + ", ".join("[" + ", ".join(repr(float(v)) for v in r) + "]"  # noqa: E731
+                                    for r in M) + "]"
+    dist = ", ".join(f"{k} = {v}" for k, v in THERMAL_DISTURBANCE.items())
+    box = ", ".join(f"{n} = [-3.0, 3.0]" for n in m.states)
+    term = ", ".join(f"{n} = [-1.9, 1.9]" for n in m.states)
+    params = (f'name = "room", states = {list(m.states)!r}, inputs = ["q"], dt = {m.dt}, '
+              f"A = {mat(m.A)}, B = {mat(m.B)}").replace("'", '"')
+    text = f"""name = "room-tube"
+initial = {{ T_air = 2.0, T_wall = 1.5, T_slab = 1.0 }}
+
+[[stages]]
+name = "room (tube)"
+model = {{ plugin = "linear", params = {{ {params} }} }}
+steps = 12
+constraints.states = {{ {box} }}
+constraints.inputs = {{ q = [-5.0, 5.0] }}
+cost = {{ Q = [1.0, 1.0, 1.0], R = [0.1] }}
+scheme = {{ plugin = "tube", params = {{ disturbance = {{ {dist} }} }} }}
+
+[terminal]
+states = {{ {term} }}
+
+[simulation]
+steps = 20
+disturbance = {{ states = {{ {dist} }}, seed = 1 }}
+
+[backend]
+plugin = "qp"
+"""
+    path = tmp_path / "room_tube.toml"
+    path.write_text(text)
+    return path
+
+
+def test_checker_certifies_the_room_model_with_a_first_stage_tube(tmp_path) -> None:  # noqa: ANN001
+    from mgmpc.proofs import check_file
+
+    verdicts = {v.obligation: v for v in check_file(_room_file(tmp_path), examples=8, seed=0)}
+    assert verdicts["tube-feasible"].status == "holds"
+    assert all(v.ok for v in verdicts.values()), {
+        k: (v.status, v.message) for k, v in verdicts.items()}
