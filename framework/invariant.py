@@ -155,7 +155,7 @@ def mrpi_alpha_s(AK: ArrayLike, D: Polytope, alpha: float = 0.05, max_s: int = 1
         raise SchemeError(f"{where}: alpha must lie in (0, 1), found {alpha}; the default is 0.05.")
     rho = _check_stable(AKm, where)
     F, g = _normalised_rows(D, where)
-    FM, a, s = F, np.inf, 0
+    Ms, a, s = np.eye(AKm.shape[0]), np.inf, 0
     while a > alpha:
         s += 1
         if s > max_s:
@@ -164,8 +164,8 @@ def mrpi_alpha_s(AK: ArrayLike, D: Polytope, alpha: float = 0.05, max_s: int = 1
                 f"(reached alpha = {a:.3g}; spectral radius of A + B K {rho:.4g}); increase max_s "
                 f"or alpha, or choose a faster K."
             )
-        FM = FM @ AKm  # F A_K^s
-        a = float(np.max(support_of(D, FM) / g))
+        Ms = AKm @ Ms  # A_K^s (this order: the same floating-point alpha as ever)
+        a = float(np.max(support_of(D, F @ Ms) / g))
     return max(a, 0.0), s
 
 
@@ -501,23 +501,26 @@ def _box_sum_bound(AK: FloatArray, D: Polytope, s: int) -> int | None:
 
 
 def _sum_block(AK: FloatArray, D: Polytope, s: int, task: str) -> Polytope:
-    """``D ⊕ AK D ⊕ ... ⊕ AK^(s-1) D`` by vertex sums (the hull's extreme points each step)."""
+    """``D ⊕ AK D ⊕ ... ⊕ AK^(s-1) D`` with :meth:`Polytope.minimal` after every sum.
+
+    The same operations, in the same order, as the tube scheme has always used, so the rows of
+    an explicit tube (and what solvers do with them) are unchanged.
+    """
     bound = _box_sum_bound(AK, D, s)
     if bound is not None and bound > MAX_TUBE_VERTICES:
         raise _too_large(task, f"up to {bound} vertices ({s} terms of a box in R^{AK.shape[0]})")
+    out: Polytope = D
     M = np.eye(AK.shape[0])
     VD = D.vertices()
-    out: Polytope = Polytope.from_vertices(VD)
     for i in range(1, s):
         M = AK @ M
         # the image from D's vertices: H M^-1 would have rows growing like |eig|^-i
-        V = out.vertices()
-        out = Polytope.from_vertices((V[:, None, :] + (VD @ M.T)[None, :, :]).reshape(-1, M.shape[0]))
+        out = out.minkowski_sum(Polytope.from_vertices(VD @ M.T)).minimal()
         nv = out.vertices().shape[0]
         if nv > MAX_TUBE_VERTICES:
             raise _too_large(task, f"{nv} vertices after {i + 1} of {s} terms")
         report(task, i + 1, s)
-    return out  # made minimal once, after scaling (_explicit_tube)
+    return out
 
 
 def _restrict(D: Polytope, idx: np.ndarray) -> Polytope | None:
