@@ -21,6 +21,7 @@ from mgmpc.config import (
     PluginRef,
     ProblemSpec,
     RowSpec,
+    TerminalSpec,
     load_problem_file,
     validation_error_to_config_error,
 )
@@ -266,6 +267,91 @@ def _disturbance_half_width(spec: ProblemSpec, stage: Stage, source: str) -> np.
     return half
 
 
+def _translate(P: Polytope, a: np.ndarray, name: str | None = None) -> Polytope:
+    """``P + a`` (``{x + a : H x <= h}`` is ``{y : H y <= h + H a}``)."""
+    H, h = P.finite_rows()
+    return Polytope(H, h + H @ a, name=name or P.name)
+
+
+def computed_terminal_set(spec: TerminalSpec, stage: Stage, region: Polytope,
+                          source: str = "<problem>") -> Polytope:
+    """Z_f computed for the last stage as ``spec.compute`` says (see :class:`TerminalSpec`).
+
+    Parameters
+    ----------
+    spec : TerminalSpec
+        What to compute.
+    stage : Stage
+        The last stage (its model must be linear).
+    region : Polytope
+        Bounds and rows given beside ``compute``: Z_f lies inside them and the stage's state set.
+    source : str
+        The problem file, for messages.
+
+    Returns
+    -------
+    Polytope
+        The terminal set.
+
+    Raises
+    ------
+    ConfigError
+        Nonlinear model, ``about`` not an equilibrium, a wrong gain shape, or a set that cannot be
+        computed (empty, or not finitely determined within ``max_iter``).
+    """
+    from mgmpc.errors import SetError
+    from mgmpc.gains import lqr_gain
+    from mgmpc.invariant import max_control_invariant, mpi_set
+
+    m = stage.model
+    where = f"{source}: terminal.compute = '{spec.compute}'"
+    if not m.is_linear:
+        raise ConfigError(f"{where}: the last stage's model '{m.name}' is nonlinear; a computed "
+                          f"terminal set needs a linear model (type the set instead).")
+    A, B, c = (np.asarray(v, float) for v in (m.A, m.B, m.c))  # type: ignore[attr-defined]
+    X = stage.state_set.base.intersect(region)
+    U = stage.input_set
+    x_e = (_vector(spec.about, m.states, "terminal.about", source) if spec.about is not None
+           else np.asarray(stage.cost.x_ref, float))
+    named = dict(zip(m.states, np.round(x_e, 9).tolist(), strict=True))
+    if not X.contains(x_e, 1e-9):
+        raise ConfigError(f"{where}: the equilibrium {named} (terminal.about, default: the last "
+                          f"stage's x_ref) lies outside the stage's state set; an invariant set "
+                          f"about it would be empty. Give terminal.about a point inside.")
+    # an input that keeps x_e: A x_e + B u_e + c = x_e (least squares, then checked)
+    u_e, *_ = np.linalg.lstsq(B, x_e - A @ x_e - c, rcond=None)
+    resid = float(np.max(np.abs(A @ x_e + B @ u_e + c - x_e), initial=0.0))
+    if resid > 1e-9 * max(1.0, float(np.max(np.abs(x_e), initial=0.0))):
+        raise ConfigError(f"{where}: {named} is no equilibrium of '{m.name}' (no input keeps "
+                          f"it: residual {resid:.3g}); give terminal.about an equilibrium.")
+    try:
+        if spec.compute == "equilibrium":
+            if not (X.contains(x_e, 1e-9) and U.contains(u_e, 1e-9)):
+                raise ConfigError(f"{where}: the equilibrium {x_e.tolist()} (input "
+                                  f"{u_e.tolist()}) lies outside the stage's sets.")
+            return Box(x_e, x_e, name="terminal (equilibrium)")
+        Xs, Us = _translate(X, -x_e), _translate(U, -u_e)
+        if spec.compute == "control-invariant":
+            C, _ = max_control_invariant(A, B, Xs, Us, max_iter=spec.max_iter,
+                                         where="maximal control invariant set")
+            return _translate(C, x_e, "terminal (maximal control invariant)")
+        if spec.gain == "lqr":
+            Q, R = stage.cost.Q, stage.cost.R
+            K = lqr_gain(A, B, Q + 1e-9 * np.eye(m.nx), R)
+        elif spec.gain == "zero":
+            K = np.zeros((m.nu, m.nx))
+        else:
+            K = np.asarray(spec.gain, float)
+            if K.shape != (m.nu, m.nx):
+                raise ConfigError(f"{where}: terminal.gain must be {m.nu} x {m.nx} for "
+                                  f"'{m.name}', found shape {K.shape}.")
+        O, _ = mpi_set(A + B @ K, Xs, Us, K, max_iter=spec.max_iter,
+                       where="maximal positively invariant set")
+        return _translate(O, x_e, "terminal (maximal positively invariant)")
+    except SetError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
 def _create(registry_: Registry, kind: str, name: str, where: str, file: str, /,
             **kwargs: Any) -> Any:
     """``registry_.create(kind, name, **kwargs)`` with the file and key path in a plugin's error."""
@@ -360,6 +446,8 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
     if spec.terminal is not None:
         terminal = _set(spec.terminal.states, spec.terminal.state_rows, last.states,
                         "terminal.states", source)
+        if spec.terminal.compute is not None:
+            terminal = computed_terminal_set(spec.terminal, stages[-1], terminal, source)
     problem = Problem(stages, transitions, terminal, name=spec.name)
     x0 = _vector(spec.initial, stages[0].model.states, "initial", source)
     target = None

@@ -156,10 +156,31 @@ class WindowSpec(Strict):
 
 
 class TerminalSpec(Strict):
-    """The terminal set Z_f of the last stage (bounds by name, optional rows)."""
+    """The terminal set Z_f of the last stage: typed (bounds by name, optional rows) or computed.
+
+    With ``compute`` the framework computes Z_f for the last stage's (linear) model inside its
+    state set, intersected with the bounds and rows given here:
+
+    - ``"control-invariant"``: the maximal control invariant set under the stage's input set;
+    - ``"mpi"``: the maximal positively invariant set of ``x+ = A x + B (u_e + K (x - x_e))``
+      (``gain``: ``"lqr"`` from the stage's cost, ``"zero"``, or a matrix), about the
+      equilibrium ``about`` (default: the stage cost's reference);
+    - ``"equilibrium"``: the single point ``about``.
+    """
 
     states: dict[str, Interval] = Field(default_factory=dict)
     state_rows: list[RowSpec] = Field(default_factory=list)
+    compute: typing.Literal["control-invariant", "mpi", "equilibrium"] | None = None
+    gain: typing.Literal["lqr", "zero"] | list[list[Finite]] = "lqr"
+    about: dict[str, Finite] | None = None
+    max_iter: int = Field(default=100, ge=1, le=10_000)
+
+    @model_validator(mode="after")
+    def _options_need_compute(self) -> TerminalSpec:
+        if self.compute is None and (self.about is not None or self.gain != "lqr"):
+            raise ValueError("terminal.about and terminal.gain need terminal.compute = "
+                             "'mpi' | 'equilibrium' | 'control-invariant'")
+        return self
 
 
 class TargetSpec(Strict):
