@@ -311,6 +311,11 @@ def computed_terminal_set(spec: TerminalSpec, stage: Stage, region: Polytope,
     A, B, c = (np.asarray(v, float) for v in (m.A, m.B, m.c))  # type: ignore[attr-defined]
     X = stage.state_set.base.intersect(region)
     U = stage.input_set
+    for S, what in ((X, "state set"), (U, "input set")):
+        if not S.is_bounded():
+            raise ConfigError(f"{where}: the last stage's {what} is unbounded; a computed "
+                              f"terminal set needs bounded state and input sets (bound them, or "
+                              f"type the terminal set with terminal.states).")
     x_e = (_vector(spec.about, m.states, "terminal.about", source) if spec.about is not None
            else np.asarray(stage.cost.x_ref, float))
     named = dict(zip(m.states, np.round(x_e, 9).tolist(), strict=True))

@@ -99,6 +99,15 @@ def test_bad_terminal_compute_is_a_clear_error(terminal: dict[str, Any], match: 
         _terminal(_data("robot.toml"), **terminal)
 
 
+def test_unbounded_input_set_is_refused_with_the_fix() -> None:
+    data = _data("robot.toml")
+    data["stages"][1]["constraints"]["inputs"]["vx"] = [-np.inf, np.inf]
+    data["stages"][1].pop("scheme")
+    with pytest.raises(ConfigError, match="the last stage's input set is unbounded.*type the "
+                       "terminal set"):
+        _terminal(data, compute="control-invariant")
+
+
 def test_no_equilibrium_and_nonlinear_models_are_refused() -> None:
     full = _data("robot_full.toml")
     with pytest.raises(ConfigError, match=r"is no equilibrium of 'robot-detailed' \(no input keeps it"):

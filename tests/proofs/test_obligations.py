@@ -132,7 +132,8 @@ def test_terminal_set_not_invariant_fails() -> None:
 
 def test_terminal_set_outside_state_set_fails(robot: BuiltProblem) -> None:
     spec = robot.spec
-    term = spec.terminal.model_copy(update={"states": {"px": (0.0, 35.0), "py": (-1.0, 1.0)}})
+    term = spec.terminal.model_copy(update={"states": {"px": (0.0, 35.0), "py": (-1.0, 1.0)},
+                                            "compute": None})  # typed, not computed
     b = build_problem(spec.model_copy(update={"terminal": term}))
     v = check_problem(b, only=["terminal-invariance"])[0]
     assert v.status == "violated" and v.counterexample["step"] == "Z_f ⊆ Z_n"

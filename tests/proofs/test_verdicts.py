@@ -125,8 +125,11 @@ def _unbounded_coarse_inputs(tmp_path: Path) -> Path:
     old_s = 'scheme = { plugin = "robot-granularity", params = { obstacle_margin = 0.1 } }'
     assert old_v in text and old_s in text
     f = tmp_path / "unbounded.toml"
+    old_t = 'compute = "control-invariant"'
+    assert old_t in text
     f.write_text(text.replace(old_v, "constraints.inputs = { vx = [-inf, inf], vy = [-3.0, 3.0] }")
-                 .replace(old_s, ""))
+                 .replace(old_s, "")  # a typed terminal set: a computed one needs a bounded V
+                 .replace(old_t, "states = { px = [0.0, 30.0], py = [-1.0, 1.0] }"))
     return f
 
 
