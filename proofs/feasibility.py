@@ -371,8 +371,178 @@ def _closed_loop(ctx: CheckContext) -> tuple[int, ShiftOutcome | None, str]:
     return ctx.sim_steps, None, " with the file's disturbance" if dist is not None else ""
 
 
+@dataclass
+class ExactOutcome:
+    """What the exact check of :func:`_exact` found (see :mod:`mgmpc.proofs.feasibility_exact`)."""
+
+    times: list[float]
+    results: list[Any]  # ExactResult per family tried, in order
+    lps: int
+    certified: str | None  # the family that holds at every pattern, or None
+    d_set: str  # what d ranged over
+    per_state: list[dict[str, Any]] = field(default_factory=list)  # worst states re-chosen by LP
+    infeasible: dict[str, Any] | None = None  # a state whose next OCP is infeasible
+
+
+def _plant_set(ctx: CheckContext) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
+    """The set ``D`` the plant's disturbance ranges over: the declared ``[simulation]`` box, else
+    a tube first stage's ``D``, else ``{0}`` (None)."""
+    if ctx.disturbance_set is not None:
+        return ctx.disturbance_set.finite_rows(), "d in the [simulation].disturbance box"
+    root = ctx.graph.root
+    if root.meta.get("scheme") == "tube" and root.meta.get("D") is not None:
+        return root.meta["D"].finite_rows(), "d in the tube's D"
+    return None, "d = 0 (nominal plant)"
+
+
+def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, str]:
+    """The exact check for linear chains, or None and why it does not apply."""
+    from mgmpc.proofs import feasibility_exact as fe
+
+    tr = ctrl.transcription
+    rows = affine_rows(tr)
+    why = fe.exact_unsupported(tr, rows is not None)
+    if why is not None:
+        return None, why
+    assert rows is not None  # noqa: S101 (narrowing: exact_unsupported checked it)
+    dt = ctx.problem.dt
+    times = fe.pattern_times(tr, dt, start=min(0.0, ctx.t0))
+    D, d_set = _plant_set(ctx)
+    tol = ctx.tol.lp
+    results = []
+    certified = None
+    for fam in fe.FAMILIES:
+        with located(f"exact recursive feasibility, candidate family '{fam}': LPs over the "
+                     "feasible set of the OCP (every stage's state and input sets)"):
+            cand = fe.affine_candidate(tr, fam)
+            res = fe.check_family(tr, rows, cand, dt, times, D, tol,
+                                  lambda k, n: ctx.tick("recursive-feasibility (exact)", k, n))
+        results.append(res)
+        if res.holds(tol):
+            certified = fam
+            break
+    out = ExactOutcome(times, results, sum(r.lps for r in results), certified, d_set)
+    if certified is not None:
+        return out, ""
+    # no affine family holds: re-choose per state (one LP each) at the worst states found, first
+    # the switch inputs alone, then also the last reused input; decide the next OCP there (LP
+    # phase 1) before saying "violated"
+    per_fams = [fe.affine_candidate(tr, f) for f in fe.FAMILIES]
+    seen: set[bytes] = set()
+    for res in results:
+        for rc in res.violations:
+            key = np.round(rc.y, 9).tobytes()
+            if key in seen:
+                continue
+            seen.add(key)
+            item = fe.describe(tr, rc, dt)
+            for cand in per_fams:
+                with located("exact recursive feasibility: the per-state re-choice (one LP) at a "
+                             "worst-case state"):
+                    xn, viol = fe.rechoose_at(tr, rows, cand, rc.y, rc.t + dt)
+                item[f"per_state_{cand.family}"] = viol
+            item["per_state_violation"] = viol  # the richest family's
+            item["x_next"] = round_list(xn)
+            out.per_state.append(item)
+            if viol > ctx.feas_tol:
+                p1 = lp_phase1(tr, xn, rc.t + dt)
+                item["next_ocp_phase1_slack"] = None if p1 is None else p1[0]
+                if p1 is not None and p1[0] > tol and out.infeasible is None:
+                    out.infeasible = item
+    return out, ""
+
+
+def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, second: str,
+                   fail: ShiftOutcome | None) -> Verdict:
+    """The verdict of a linear chain: the exact check decides, the sampled one is a second opinion.
+
+    Parameters
+    ----------
+    run : ObligationRun
+    ctx : CheckContext
+    ex : ExactOutcome
+        The exact check.
+    second : str
+        The sampled check's method (the second opinion).
+    fail : ShiftOutcome or None
+        The sampled or closed-loop failure, if any.
+    """
+    from mgmpc.proofs.feasibility_exact import describe
+
+    dt = ctx.problem.dt
+    n_t = len(ex.times)
+    scope = (f"for every feasible state and every t >= {min(0.0, ctx.t0):g} ({n_t} activity "
+             f"patterns of the windows at (t, t + dt), the last one after every window has ended; "
+             f"{ex.d_set})")
+    fams = ", ".join(f"'{r.family}'" for r in ex.results)
+    method = (f"exact: LP per row of the next OCP over the feasible set P(t) ({ex.lps} LPs, "
+              f"{n_t} patterns, candidate families {fams}); second opinion {second}")
+    proof = ex.results[0]
+    proof_note = ""
+    if proof.worst is not None and not proof.holds(ctx.tol.lp):
+        w = describe(ctx.controller().transcription, proof.worst, dt)
+        proof_note = (f" The proof's own candidate (family 'proof') fails: worst case "
+                      f"{w['excess']:.6g} on {w['row']} ({w['side']} bound) from x0={w.get('x0')} "
+                      f"at t={w['t']:g} s.")
+    sampled_note = ""
+    if fail is not None:
+        sampled_note = (f" Second opinion: the sampled check found the proof's LP-built candidate "
+                        f"from a solver's solution infeasible at x0={round_list(fail.x0)}, "
+                        f"t={fail.t:g} s (violation {fail.candidate_violation:.3g}"
+                        + ("" if fail.resolved else ", and the next OCP was NOT re-solved") + ").")
+    if ex.certified is not None:
+        if fail is not None and not fail.resolved:
+            ce_f = fail.counterexample()
+            ce_f["exact_family"] = ex.certified
+            return run.violated(method, "the exact check certifies candidate family "
+                                f"'{ex.certified}' {scope}, but along the sampled states or the "
+                                "closed loop a next OCP could not be solved: the two disagree "
+                                "(a solver failure, or a plant outside the checked D)."
+                                + sampled_note, ce_f)
+        return run.holds(method, f"Proposition 3.2 holds {scope}: the shifted candidate of "
+                         f"family '{ex.certified}' satisfies every row of the next OCP (each row's "
+                         "maximum over P(t) x D is within its bound)." + proof_note
+                         + sampled_note)
+    worst = [r.worst for r in ex.results if r.worst is not None]
+    tr = ctx.controller().transcription
+    ce: dict[str, Any] = {"families": {r.family: describe(tr, r.worst, dt) for r in ex.results
+                                       if r.worst is not None},
+                          "per_state": ex.per_state[:5]}
+    ce.update(describe(tr, max(worst, key=lambda r: r.excess), dt) if worst else {})
+    fam_txt = "; ".join(f"family '{f}' fails by {c['excess']:.6g} on {c['row']} from "
+                        f"x0={c.get('x0')} at t={c['t']:g} s" for f, c in ce["families"].items())
+    if ex.infeasible is not None:
+        bad = ex.infeasible
+        ce["infeasible_next_ocp"] = bad
+        return run.violated(method, f"recursive feasibility VIOLATED: from the feasible state "
+                            f"x0={bad.get('x0')} (with d={bad.get('d')}) at t={bad['t']:g} s the "
+                            f"next OCP at t={bad['t'] + dt:g} s from x0'={bad['x_next']} is "
+                            "infeasible (LP phase 1 slack "
+                            f"{bad['next_ocp_phase1_slack']:.3g}). Candidate families: {fam_txt}."
+                            + sampled_note, ce)
+    per = ""
+    if ex.per_state:
+        worst_ps = max(ex.per_state, key=lambda p: p["per_state_proof"])
+        n_ok = sum(1 for p in ex.per_state if p["per_state_violation"] <= ctx.feas_tol)
+        per = (f" Per state (one LP each, the reused values kept, inputs inside their sets) at the "
+               f"{len(ex.per_state)} worst-case states found: re-choosing the switch inputs "
+               f"leaves a state row violated by up to {worst_ps['per_state_proof']:.6g} (from "
+               f"x0={worst_ps.get('x0')} at t={worst_ps['t']:g} s); re-choosing also the last "
+               f"reused input succeeds at {n_ok} of them; neither is certified for every state.")
+    return run.violated(method, f"not certified {scope}: every affine candidate family fails: "
+                        f"{fam_txt}.{per} No state with an infeasible next OCP was found, so "
+                        "this is a failure of the candidates, not a proof that recursive "
+                        "feasibility fails." + sampled_note + _disturbance_hint(ctx, ce), ce)
+
+
 def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
-    """Proposition 3.2, as its proof argues, from sampled feasible states and along the loop.
+    """Proposition 3.2: exactly for linear chains, sampled otherwise (and as a second opinion).
+
+    For linear models, linear projections and polytopic sets on one sampling time, the shifted
+    candidate of an affine candidate family is checked against every row of the next OCP by one
+    LP over the feasible set of the OCP, at one time per activity pattern of the windows: for
+    every feasible state and every ``t >= 0`` (:mod:`mgmpc.proofs.feasibility_exact`). The
+    sampled check (hypothesis and the file's closed loop) runs too and is reported beside it.
 
     Parameters
     ----------
@@ -381,12 +551,15 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
     Returns
     -------
     Verdict
-        Violated when the proof's shifted candidate is infeasible for the next OCP (the
-        message names the step of the proof that fails, with numbers) or when a next OCP is
-        infeasible; the message also says whether re-solving the next OCP succeeded.
+        Exact holds with the certified candidate family; violated with the worst case of each
+        family, "recursive feasibility VIOLATED" only for a state whose next OCP is infeasible
+        (LP phase 1). Without the exact check: violated when the proof's shifted candidate is
+        infeasible for the next OCP (the message names the step of the proof that fails, with
+        numbers) or when a next OCP is infeasible.
     """
     run = ObligationRun("recursive-feasibility", "Proposition 3.2")
     ctrl = ctx.controller(fresh=True)
+    ex, why_not = _exact(ctx, ctrl)
     n, fail, note = _sampled(ctx, ctrl)
     with located("the file's closed loop (every stage's state and input sets)"):
         n_cl, fail_cl, note_cl = _closed_loop(ctx)
@@ -395,8 +568,11 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
     sampled = (f"{kind}: counterexample after {n} of {ctx.examples} examples, seed {ctx.seed}"
                if fail is not None else f"{kind}: {n} examples, seed {ctx.seed}")
     method = f"{sampled}{note}; closed loop: {n_cl} steps{note_cl}"
+    if ex is not None:
+        return _exact_verdict(run, ctx, ex, method, fail if fail is not None else fail_cl)
     if tree:
         method += " (scenario tree: no candidate of the proof, the next OCP re-solved)"
+    method += f" (exact: not applicable, {why_not})"
     if fail is None and fail_cl is None and n == 0 and n_cl == 0:
         return run.unchecked("no state checked",
                              f"no sampled feasible state{note} and no closed-loop step"

@@ -1,0 +1,602 @@
+"""Exact recursive feasibility (Proposition 3.2) for linear chains: one LP per row of the next OCP.
+
+For linear models, linear projections and polytopic sets the OCP at time ``t`` is
+``lbg <= G w + P x0 + g0 <= ubg(t)``: its feasible pairs ``(x0, w)`` form a polytope ``P(t)``.
+A candidate family whose choices are *fixed affine maps* makes the shifted candidate an affine map
+``w' = M y + m`` of ``y = (x0, w, d)`` (``d``: the plant's disturbance), and so is the plant's
+successor ``x0' = S y + s``. Each row ``a w' + p x0' + g0 <= ubg(t + dt)`` of the next OCP then
+holds for every feasible state iff
+
+    max { a (M y + m) + p (S y + s) + g0 : (x0, w) in P(t), d in D } <= ubg(t + dt),
+
+one LP (HiGHS), both ways for equality rows. The maximiser is the worst-case counterexample.
+``t`` enters only through the windows active at the nodes of the two OCPs, so one ``t`` per
+distinct activity pattern of ``(t, t + dt)`` covers every real ``t >= 0``
+(:func:`pattern_times`; docs/proof.md, "Exact recursive feasibility").
+
+Candidate families (docs/proof.md says where each is the proof's construction):
+
+``proof``
+    :func:`mgmpc.shift.shifted_candidate` with its two LP-based choices replaced by fixed affine
+    ones: the new switch input (and, with ``exact_shift``, the auxiliary input) is the
+    minimum-norm deviation from the cost's ``u_ref`` that solves the projection's equalities
+    (a fixed linear right inverse, ``pinv``); the last stage's new input holds the last state in
+    place (``g(z, v) = z`` in least squares, nearest ``u_ref``).
+``re-chosen switch input``
+    as ``proof``, but the last reused input of each finer stage (the paper's ``u(k_s|0)``, now at
+    node ``k_s - 1``) is re-chosen too, nearest its old value, so that the new switch state
+    projects onto the reused coarse node: the repair of the math review (section 3.5).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mgmpc.graph import Segment
+from mgmpc.projection import LinearProjection
+from mgmpc.shift import held_disturbance
+from mgmpc.transcription import Transcription
+
+__all__ = ["FAMILIES", "KEEP", "AffineCandidate", "affine_candidate", "pattern_times",
+           "exact_unsupported", "RowCheck", "ExactResult", "check_family", "split", "rechoose_at",
+           "describe"]
+
+#: The candidate families, tried in this order.
+FAMILIES = ("proof", "re-chosen switch input")
+
+
+# --------------------------------------------------------------------------- applicability
+def exact_unsupported(tr: Transcription, affine: bool) -> str | None:
+    """Why the exact check does not apply to ``tr`` (None when it does).
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP.
+    affine : bool
+        Whether its constraints are affine in ``(w, x0)``.
+    """
+    g = tr.graph
+    if not g.is_path:
+        return "the prediction graph branches (scenario tree)"
+    segs = g.segments
+    if any(abs(s.dt - segs[0].dt) > 1e-12 for s in segs):
+        return "stages have different sampling times"
+    for s in segs:
+        if not s.model.is_linear:
+            return f"the model '{s.model.name}' of stage {s.stage + 1} is nonlinear"
+        if s.link == "project" and not isinstance(s.projection, LinearProjection):
+            return f"the projection into stage {s.stage + 1} ('{s.label}') is nonlinear"
+    if not affine:
+        return "some constraint of the OCP is not affine"
+    return None
+
+
+# --------------------------------------------------------------------------- the affine candidate
+def _right_inverse(E: np.ndarray, e: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``q`` nearest ``ref`` (2-norm) with ``E q = e`` in least squares: a fixed linear right
+    inverse, so ``q`` is affine in ``(e, ref)``."""
+    if E.shape[0] == 0:
+        return ref
+    return ref + np.linalg.pinv(E) @ (e - E @ ref)
+
+
+def _proj_mats(P: LinearProjection) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return np.vstack([P.Pzx, P.Pvx]), np.vstack([P.Pzu, P.Pvu]), np.asarray(P.offset, float)
+
+
+def _hold_input(s: Segment, z: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """The last stage's new input: ``A z + B v + c + d = z`` in least squares, nearest ``u_ref``."""
+    m = s.model
+    A, B, c = m.A, m.B, m.c  # type: ignore[attr-defined]
+    return _right_inverse(B, z - A @ z - c - d, np.asarray(s.cost.u_ref, float))
+
+
+def _candidate(tr: Transcription, x0: np.ndarray, w: np.ndarray, d: np.ndarray, family: str
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """``(w', x0')``: the candidate of ``family`` and the plant's successor (affine in the data)."""
+    segs = tr.graph.segments
+    path = tr.graph.path_to_leaf()
+    trajs = tr.unpack(w)
+    new: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    aux: list[np.ndarray | None] = [None] * len(segs)
+    for pos in range(len(path) - 1, -1, -1):
+        i = path[pos]
+        s = segs[i]
+        X, U = trajs[i]
+        N = s.steps
+        dh = held_disturbance(s)
+        m = s.model
+        A, B, c = m.A, m.B, m.c  # type: ignore[attr-defined]
+        if pos == len(path) - 1:
+            v = _hold_input(s, X[:, N], dh)
+            Xn = np.column_stack([X[:, 1:], A @ X[:, N] + B @ v + c + dh])
+            Un = np.column_stack([U[:, 1:], v]) if N > 0 else v.reshape(-1, 1)
+            new[i] = (Xn, Un)
+            continue
+        ci = path[pos + 1]
+        child = segs[ci]
+        Px, Pu, off = _proj_mats(child.projection)  # type: ignore[arg-type]
+        Xc, Uc = new[ci]
+        zv0 = np.concatenate([Xc[:, 0], Uc[:, 0]])
+        exact = child.exact_shift and tr.layouts[ci].W is not None
+        nu = m.nu
+        u_ref = np.asarray(s.cost.u_ref, float)
+        Un = U[:, 1:].copy()
+        Xn = X[:, 1:].copy()
+        rechoose = family == "re-chosen switch input" and N >= 1
+        xb = A @ X[:, N] + c + dh  # the switch state without the last reused input's B u
+        if rechoose:
+            # unknowns (u_last, u_sw[, aux]); x(N+1) = xb + B u_last
+            zero = np.zeros_like(Pu)
+            rows = [np.hstack([Px @ B, Pu] + ([zero] if exact else []))]
+            rhs = [zv0 - off - Px @ xb]
+            refs = [U[:, N], u_ref] + ([u_ref] if exact else [])
+            if exact:
+                # Proj(A (xb + B u_last) + B u_sw + c + dh, aux) = child's new node 1
+                rows.append(np.hstack([Px @ A @ B, Px @ B, Pu]))
+                rhs.append(np.concatenate([Xc[:, 1], Uc[:, 1]]) - off - Px @ (A @ xb + c + dh))
+            q = _right_inverse(np.vstack(rows), np.concatenate(rhs), np.concatenate(refs))
+            u_last, u_sw = q[:nu], q[nu:2 * nu]
+            if exact:
+                aux[ci] = q[2 * nu:]
+            Un[:, N - 1] = u_last
+            xN1 = xb + B @ u_last
+        else:
+            xN1 = xb + B @ U[:, N]
+            rows = [np.hstack([Pu] + ([np.zeros_like(Pu)] if exact else []))]
+            rhs = [zv0 - off - Px @ xN1]
+            refs = [u_ref] + ([u_ref] if exact else [])
+            if exact:
+                rows.append(np.hstack([Px @ B, Pu]))
+                rhs.append(np.concatenate([Xc[:, 1], Uc[:, 1]]) - off - Px @ (A @ xN1 + c + dh))
+            q = _right_inverse(np.vstack(rows), np.concatenate(rhs), np.concatenate(refs))
+            u_sw = q[:nu]
+            if exact:
+                aux[ci] = q[nu:]
+        new[i] = (np.column_stack([Xn, xN1]), np.column_stack([Un, u_sw]))
+    full = [new.get(i, trajs[i]) for i in range(len(segs))]
+    wc = tr.pack(full, aux)
+    root = segs[0]
+    u_app = trajs[0][1][:, 0]
+    if root.initial_tube is not None:
+        u_app = u_app + np.asarray(root.initial_tube.K, float) @ (x0 - trajs[0][0][:, 0])
+    mr = root.model
+    x_next = mr.A @ x0 + mr.B @ u_app + mr.c + d  # type: ignore[attr-defined]
+    return wc, x_next
+
+
+@dataclass
+class AffineCandidate:
+    """``w' = M y + m`` and ``x0' = S y + s`` for ``y = (x0, w, d)``, and the chosen columns."""
+
+    family: str
+    M: np.ndarray
+    m: np.ndarray
+    S: np.ndarray
+    s: np.ndarray
+    chosen: np.ndarray  # columns of w' the family chose (not reused): the per-state LP frees them
+
+    def __call__(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(w', x0')`` at ``y``."""
+        return self.M @ y + self.m, self.S @ y + self.s
+
+
+def affine_candidate(tr: Transcription, family: str) -> AffineCandidate:
+    """The candidate of ``family`` as an affine map, from its values on a basis of ``y``.
+
+    Parameters
+    ----------
+    tr : Transcription
+        A linear chain (:func:`exact_unsupported` is None).
+    family : str
+        One of :data:`FAMILIES`.
+
+    Returns
+    -------
+    AffineCandidate
+    """
+    nx0, nw = tr.nx0, tr.nw
+    ny = nx0 + nw + nx0
+
+    def at(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return _candidate(tr, y[:nx0], y[nx0:nx0 + nw], y[nx0 + nw:], family)
+
+    w0, s0 = at(np.zeros(ny))
+    M = np.empty((nw, ny))
+    S = np.empty((nx0, ny))
+    for k in range(ny):
+        e = np.zeros(ny)
+        e[k] = 1.0
+        wk, sk = at(e)
+        M[:, k], S[:, k] = wk - w0, sk - s0
+    # the family is affine by construction: verify on a random point (a bug here must not pass)
+    rng = np.random.default_rng(0)
+    y = rng.standard_normal(ny)
+    wy, sy = at(y)
+    err = max(np.max(np.abs(M @ y + w0 - wy), initial=0.0), np.max(np.abs(S @ y + s0 - sy),
+                                                                   initial=0.0))
+    if err > 1e-8 * (1.0 + np.max(np.abs(wy), initial=0.0)):
+        raise ArithmeticError(f"candidate family '{family}' is not affine (mismatch {err:.3g})")
+    return AffineCandidate(family, M, w0, S, s0, _chosen_columns(tr, family))
+
+
+def _chosen_columns(tr: Transcription, family: str) -> np.ndarray:
+    """Columns the family chooses: each stage's new last input (the switch input, or the last
+    stage's closing input) and the exact-shift auxiliary inputs; the last stage's new last state
+    (it follows its new input); with ``re-chosen switch input`` also each finer stage's last
+    reused input and the state it reaches."""
+    path = tr.graph.path_to_leaf()
+    cols: list[np.ndarray] = []
+    for pos, i in enumerate(path):
+        L = tr.layouts[i]
+        cols.append(L.U[:, -1])
+        if pos == len(path) - 1:
+            cols.append(L.X[:, -1])
+        elif family == "re-chosen switch input" and L.U.shape[1] >= 2:
+            cols += [L.U[:, -2], L.X[:, -1]]
+        if L.W is not None:
+            cols.append(L.W)
+    return np.unique(np.concatenate(cols)).astype(int)
+
+
+# --------------------------------------------------------------------------- times
+def pattern_times(tr: Transcription, dt: float, start: float = 0.0) -> list[float]:
+    """One time ``t >= start`` per distinct activity pattern of the windows at ``(t, t + dt)``.
+
+    A window row is active at ``t`` iff ``t_lo <= t + offset <= t_hi``
+    (:meth:`Transcription.bounds`), so the pattern of ``(t, t + dt)`` is constant between the
+    breakpoints ``t_lo - offset``, ``t_hi - offset`` and the same minus ``dt``. The breakpoints,
+    the midpoints between consecutive ones and one time past the last give every pattern of every
+    real ``t >= start``; the last one is the pattern after every window has ended.
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP.
+    dt : float
+        The sampling time (the shift).
+    start : float
+        The smallest time considered.
+
+    Returns
+    -------
+    list of float
+        Increasing times, one per pattern.
+    """
+    tv = tr.tv
+    fin_lo, fin_hi = np.isfinite(tv.t_lo), np.isfinite(tv.t_hi)
+    br = np.concatenate([tv.t_lo[fin_lo] - tv.offset[fin_lo], tv.t_hi[fin_hi] - tv.offset[fin_hi]])
+    br = np.unique(np.concatenate([br, br - dt]))
+    br = br[br >= start]
+    pts = np.unique(np.concatenate([[start], br]))
+    cand = np.concatenate([pts, (pts[:-1] + pts[1:]) / 2.0, [pts[-1] + 1.0]])
+    seen: dict[bytes, float] = {}
+    for t in np.sort(cand):
+        key = np.concatenate([tr.bounds(float(t))[1][tv.rows],
+                              tr.bounds(float(t) + dt)[1][tv.rows]]).tobytes()
+        seen.setdefault(key, float(t))
+    return sorted(seen.values())
+
+
+# --------------------------------------------------------------------------- LPs
+class _LP:
+    """``max c y`` over a fixed polytope ``{lo <= A y <= hi}`` with changing objectives (HiGHS).
+
+    highspy keeps the model and warm-starts from the last basis; without it, scipy's HiGHS.
+    """
+
+    def __init__(self, A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        self.A, self.lo, self.hi = A, lo, hi
+        self.n = A.shape[1]
+        self.solves = 0
+        try:
+            import highspy
+        except ImportError:  # pragma: no cover - highspy comes with cvxpy
+            self._h = None
+            return
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        inf = highspy.kHighsInf
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = self.n, A.shape[0]
+        lp.col_cost_ = np.zeros(self.n)
+        lp.col_lower_ = np.full(self.n, -inf)
+        lp.col_upper_ = np.full(self.n, inf)
+        lp.row_lower_ = np.where(np.isfinite(lo), lo, -inf)
+        lp.row_upper_ = np.where(np.isfinite(hi), hi, inf)
+        import scipy.sparse as sp
+
+        Ac = sp.csc_matrix(A)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = Ac.indptr
+        lp.a_matrix_.index_ = Ac.indices
+        lp.a_matrix_.value_ = Ac.data
+        lp.sense_ = highspy.ObjSense.kMaximize
+        h.passModel(lp)
+        self._h, self._hs = h, highspy
+        self._idx = np.arange(self.n, dtype=np.int32)
+
+    def maximise(self, c: np.ndarray) -> tuple[str, float, np.ndarray | None]:
+        """``("optimal" | "unbounded" | "infeasible" | other, value, maximiser)``."""
+        self.solves += 1
+        if self._h is None:
+            return self._scipy(c)
+        h, hs = self._h, self._hs
+        h.changeColsCost(self.n, self._idx, np.asarray(c, float))
+        h.run()
+        st = h.getModelStatus()
+        if st == hs.HighsModelStatus.kOptimal:
+            return "optimal", float(h.getInfo().objective_function_value), np.asarray(
+                h.getSolution().col_value, float)
+        if st in (hs.HighsModelStatus.kUnbounded, hs.HighsModelStatus.kUnboundedOrInfeasible):
+            return "unbounded", float("inf"), None
+        if st == hs.HighsModelStatus.kInfeasible:
+            return "infeasible", float("-inf"), None
+        return h.modelStatusToString(st), float("nan"), None
+
+    def _scipy(self, c: np.ndarray) -> tuple[str, float, np.ndarray | None]:
+        from scipy.optimize import linprog
+
+        hi_m, lo_m = np.isfinite(self.hi), np.isfinite(self.lo)
+        A_ub = np.vstack([self.A[hi_m], -self.A[lo_m]])
+        b_ub = np.concatenate([self.hi[hi_m], -self.lo[lo_m]])
+        res = linprog(-np.asarray(c, float), A_ub=A_ub, b_ub=b_ub,
+                      bounds=[(None, None)] * self.n, method="highs")
+        if res.status == 0:
+            return "optimal", float(-res.fun), np.asarray(res.x, float)
+        if res.status == 3:
+            return "unbounded", float("inf"), None
+        if res.status == 2:
+            return "infeasible", float("-inf"), None
+        return str(res.message), float("nan"), None
+
+
+# --------------------------------------------------------------------------- the check
+@dataclass
+class RowCheck:
+    """The worst case of one side of one row of the next OCP."""
+
+    row: int
+    side: str  # "upper" | "lower"
+    t: float
+    excess: float  # max of the row minus its bound (upper), or bound minus min (lower)
+    y: np.ndarray | None  # the maximiser (x0, w, d)
+
+
+@dataclass
+class ExactResult:
+    """What :func:`check_family` found for one candidate family over every pattern."""
+
+    family: str
+    times: list[float]
+    lps: int = 0
+    rows_implied: int = 0
+    worst: RowCheck | None = None  # the largest excess over all rows and patterns
+    violations: list[RowCheck] = field(default_factory=list)  # per pattern the KEEP largest > tol
+    empty: list[float] = field(default_factory=list)  # pattern times with P(t) empty
+
+    def holds(self, tol: float) -> bool:
+        """Every row holds at every pattern (up to ``tol``)."""
+        return self.worst is None or self.worst.excess <= tol
+
+
+def _normalise(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each row divided by its largest absolute entry (0 rows kept); returns (rows, scales)."""
+    sc = np.max(np.abs(R), axis=1)
+    sc = np.where(sc > 0, sc, 1.0)
+    return R / sc[:, None], sc
+
+
+def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+                 cand: AffineCandidate, dt: float, times: list[float],
+                 D: tuple[np.ndarray, np.ndarray] | None, tol: float,
+                 tick: Callable[[int, int], None] | None = None) -> ExactResult:
+    """Every row of the next OCP against the candidate, at every pattern time: LPs over P(t) x D.
+
+    Rows whose candidate value is a constant, or a positive multiple of a row of P(t) whose bound
+    already implies them, need no LP (that bound is a valid upper bound of the maximum).
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP.
+    rows : tuple
+        ``(G, P, g0)`` of :func:`mgmpc.proofs.feasibility.affine_rows`.
+    cand : AffineCandidate
+        The candidate family.
+    dt : float
+        The shift.
+    times : list of float
+        One time per pattern (:func:`pattern_times`).
+    D : (H, h) or None
+        The plant's disturbance set ``H d <= h`` (None: ``d = 0``).
+    tol : float
+        LP tolerance: an excess above it is a violation.
+    tick : callable, optional
+        ``tick(done, total)`` per pattern.
+
+    Returns
+    -------
+    ExactResult
+    """
+    G, Pm, g0 = rows
+    nx0, nw = tr.nx0, tr.nw
+    ny = nx0 + nw + nx0
+    # next-OCP rows as affine functions of y: r(y) = C y + k
+    C = G @ cand.M + Pm @ cand.S
+    k = G @ cand.m + Pm @ cand.s + g0
+    # P(t) rows in y: lbg - g0 <= [P G 0] y <= ubg(t) - g0
+    Ay = np.hstack([Pm, G, np.zeros((G.shape[0], nx0))])
+    if D is None:
+        Ay = np.vstack([Ay, np.hstack([np.zeros((nx0, nx0 + nw)), np.eye(nx0)])])
+        d_lo = d_hi = np.zeros(nx0)
+    else:
+        HD, hD = D
+        Ay = np.vstack([Ay, np.hstack([np.zeros((HD.shape[0], nx0 + nw)), HD])])
+        d_lo, d_hi = np.full(HD.shape[0], -np.inf), np.asarray(hD, float)
+    # implied rows: C_i = beta * Ay_j (same direction), keyed on the normalised coefficients
+    An, a_sc = _normalise(Ay[:G.shape[0]])
+    Cn, c_sc = _normalise(C)
+    index: dict[bytes, list[int]] = {}
+    for j in range(An.shape[0]):
+        if a_sc[j] > 0 and np.any(An[j]):
+            index.setdefault(np.round(An[j], 10).tobytes(), []).append(j)
+    match: list[list[int]] = [index.get(np.round(Cn[i], 10).tobytes(), []) for i in range(C.shape[0])]
+    const = np.max(np.abs(C), axis=1) <= 1e-12
+    out = ExactResult(cand.family, list(times))
+    lbg1 = tr.lbg
+    for n_t, t in enumerate(times):
+        _, ub0 = tr.bounds(t)
+        _, ub1 = tr.bounds(t + dt)
+        lo = np.concatenate([lbg1 - g0, d_lo])
+        hi = np.concatenate([ub0 - g0, d_hi])
+        lp = _LP(Ay, lo, hi)
+        st, _, _ = lp.maximise(np.zeros(ny))
+        if st == "infeasible":
+            out.empty.append(t)  # no feasible state at this pattern: nothing to carry over
+            continue
+        local: list[RowCheck] = []
+        for i in range(C.shape[0]):
+            for side, bound in (("upper", ub1[i]), ("lower", lbg1[i])):
+                if not np.isfinite(bound):
+                    continue
+                sgn = 1.0 if side == "upper" else -1.0
+                if const[i]:
+                    ex = sgn * (k[i] - bound)
+                    _record(out, RowCheck(i, side, t, float(ex), None), tol, local)
+                    continue
+                # implied: sgn*C_i = beta*Ay_j with beta>0 gives sgn*r <= beta*hi_j + sgn*k_i
+                implied = False
+                for j in match[i]:
+                    beta = sgn * c_sc[i] / a_sc[j]
+                    b_j = hi[j] if beta > 0 else lo[j]
+                    if np.isfinite(b_j) and beta * b_j + sgn * k[i] - sgn * bound <= 0.0:
+                        implied = True
+                        break
+                if implied:
+                    out.rows_implied += 1
+                    continue
+                st, val, y = lp.maximise(sgn * C[i])
+                out.lps += 1
+                if st == "optimal":
+                    ex = val + sgn * k[i] - sgn * bound
+                elif st == "unbounded":
+                    ex = float("inf")
+                else:
+                    raise ArithmeticError(f"LP over P(t={t:g}) ended '{st}' for row {i}")
+                _record(out, RowCheck(i, side, t, float(ex), y), tol, local)
+        local.sort(key=lambda r: -r.excess)
+        out.violations += local[:KEEP]
+        if tick is not None:
+            tick(n_t + 1, len(times))
+    out.violations.sort(key=lambda r: -r.excess)
+    return out
+
+
+#: Violating worst cases kept per pattern (the largest excesses), for the per-state search.
+KEEP = 3
+
+
+def _record(out: ExactResult, rc: RowCheck, tol: float, local: list[RowCheck]) -> None:
+    if out.worst is None or rc.excess > out.worst.excess:
+        out.worst = rc
+    if rc.excess > tol and rc.y is not None:
+        local.append(rc)
+
+
+# --------------------------------------------------------------------------- worst cases
+def split(tr: Transcription, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(x0, w, d)`` of ``y``.
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP.
+    y : numpy.ndarray
+        A point of ``P(t) x D``.
+    """
+    nx0, nw = tr.nx0, tr.nw
+    return y[:nx0], y[nx0:nx0 + nw], y[nx0 + nw:]
+
+
+def rechoose_at(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+                cand: AffineCandidate, y: np.ndarray, t1: float) -> tuple[np.ndarray, float]:
+    """The per-state family at one point: re-choose the family's chosen columns by one LP (HiGHS)
+    keeping every reused value, the equality rows exact and every input inside its input set,
+    with the smallest largest excess of the state rows; returns ``(x0', excess)`` (``inf`` when
+    the equalities and input sets cannot hold together).
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP.
+    rows : tuple
+        ``(G, P, g0)`` of the OCP's affine rows.
+    cand : AffineCandidate
+        The family whose reused values are kept.
+    y : numpy.ndarray
+        The state ``(x0, w, d)``.
+    t1 : float
+        The next OCP's time.
+    """
+    from scipy.optimize import linprog
+
+    G, Pm, g0 = rows
+    wc, xn = cand(y)
+    r = G @ wc + Pm @ xn + g0
+    lbg, ubg = tr.bounds(t1)
+    cols = cand.chosen
+    Gc = G[:, cols]
+    touched = np.any(np.abs(Gc) > 0, axis=1)
+    rest = ~touched
+    excess_rest = float(np.max(np.maximum(lbg[rest] - r[rest], r[rest] - ubg[rest]), initial=0.0))
+    is_input = np.zeros(tr.nw, bool)
+    for L in tr.layouts:
+        is_input[L.U.ravel()] = True
+        if L.W is not None:
+            is_input[L.W] = True
+    hard = (lbg == ubg) | (~np.any(np.abs(G[:, ~is_input]) > 0, axis=1)
+                           & ~np.any(np.abs(Pm) > 0, axis=1))
+    eq = touched & (lbg == ubg)
+    up = touched & ~eq & np.isfinite(ubg)
+    dn = touched & ~eq & np.isfinite(lbg)
+    n = cols.size
+    one_u = -(~hard[up]).astype(float).reshape(-1, 1)  # input rows hard: no slack
+    one_d = -(~hard[dn]).astype(float).reshape(-1, 1)
+    A_ub = np.vstack([np.hstack([Gc[up], one_u]), np.hstack([-Gc[dn], one_d])])
+    b_ub = np.concatenate([ubg[up] - r[up], r[dn] - lbg[dn]])
+    A_eq = np.hstack([Gc[eq], np.zeros((int(eq.sum()), 1))])
+    res = linprog(np.r_[np.zeros(n), 1.0], A_ub=A_ub if A_ub.shape[0] else None,
+                  b_ub=b_ub if A_ub.shape[0] else None, A_eq=A_eq if A_eq.shape[0] else None,
+                  b_eq=(lbg[eq] - r[eq]) if A_eq.shape[0] else None,
+                  bounds=[(None, None)] * n + [(0, None)], method="highs")
+    if res.status != 0:
+        return xn, float("inf")
+    return xn, max(float(res.x[-1]), excess_rest)
+
+
+def describe(tr: Transcription, rc: RowCheck, dt: float) -> dict[str, Any]:
+    """Plain numbers of a worst case (for the counterexample).
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP.
+    rc : RowCheck
+        The worst case.
+    dt : float
+        The shift.
+    """
+    from mgmpc.proofs._common import round_list
+
+    out: dict[str, Any] = {"t": rc.t, "row": tr.label(rc.row, rc.t + dt), "side": rc.side,
+                           "excess": float(rc.excess)}
+    if rc.y is not None:
+        x0, w, d = split(tr, rc.y)
+        out.update(x0=round_list(x0), d=round_list(d), w=round_list(w))
+    return out
