@@ -519,7 +519,7 @@ def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, seco
                             f"next OCP at t={bad['t'] + dt:g} s from x0'={bad['x_next']} is "
                             "infeasible (LP phase 1 slack "
                             f"{bad['next_ocp_phase1_slack']:.3g}). Candidate families: {fam_txt}."
-                            + sampled_note, ce)
+                            + sampled_note + _disturbance_hint(ctx, ce), ce)
     per = ""
     if ex.per_state:
         worst_ps = max(ex.per_state, key=lambda p: p["per_state_proof"])

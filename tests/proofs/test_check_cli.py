@@ -32,15 +32,23 @@ def test_robot_exits_0_with_every_obligation(tmp_path: Path) -> None:
     assert [v["status"] for v in data["verdicts"]] == ["holds"] * 2 + ["not-applicable"] + \
         ["holds"] * 4
     assert data["verdicts"][2]["reason"] == "no tube"
-    assert [v["kind"] for v in data["verdicts"]] == ["exact"] * 6 + ["sampled"]
+    assert [v["kind"] for v in data["verdicts"]] == ["exact"] * 7
+    assert "for every feasible state and every t >= 0" in data["verdicts"][6]["message"]
     assert data["examples"] == 3 and data["seed"] == 0
 
 
-def test_robot_paper_exits_1_naming_step_2() -> None:
+def test_robot_paper_exits_0_through_the_re_chosen_switch_input() -> None:
     p = _run("examples/robot_paper.toml", "--only", "recursive-feasibility", "--examples", "2")
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "re-chosen switch input" in p.stdout
+
+
+def test_robot_three_level_exits_1_naming_the_failing_families() -> None:
+    p = _run("examples/robot_three_level.toml", "--only", "recursive-feasibility", "--examples",
+             "2")
     assert p.returncode == 1, p.stdout + p.stderr
-    assert "VIOLATED" in p.stdout and "step 2" in p.stdout and "exact_shift = true" in p.stdout
-    assert '"failing_step"' in p.stdout  # the counterexample is printed below the table
+    assert "VIOLATED" in p.stdout  # the table's result column
+    assert '"per_state_proof": 0.65' in p.stdout  # the counterexample is printed below the table
 
 
 def test_broken_variant_exits_1() -> None:

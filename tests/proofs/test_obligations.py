@@ -37,25 +37,27 @@ def test_robot_every_obligation_holds(robot: BuiltProblem) -> None:
         assert v.counterexample == {}
     assert vs["tube-feasible"].reason == "no tube"  # robot-granularity tightens without a tube
     assert vs["model-consistency"].method.startswith("exact")
-    assert vs["recursive-feasibility"].method.startswith("sampled: 6 examples, seed 1")
+    assert vs["recursive-feasibility"].method.startswith("exact: LP per row of the next OCP")
+    assert "second opinion sampled: 6 examples, seed 1" in vs["recursive-feasibility"].method
     assert "closed loop: 40 steps" in vs["recursive-feasibility"].method
-    assert "not a proof" in vs["recursive-feasibility"].message
+    assert "for every feasible state and every t >= 0" in vs["recursive-feasibility"].message
 
 
-def test_robot_paper_recursive_feasibility_fails_at_step_2(robot_paper: BuiltProblem) -> None:
-    vs = _by_name(check_problem(robot_paper, examples=4, seed=0))
-    assert all(v.ok for k, v in vs.items() if k != "recursive-feasibility")
-    v = vs["recursive-feasibility"]
-    assert v.status == "violated"
-    ce = v.counterexample
+def test_robot_paper_proof_candidate_fails_at_step_2(robot_paper: BuiltProblem) -> None:
+    """The sampled second opinion: the proof's LP-built candidate from the solver's solution."""
+    from mgmpc.proofs.feasibility import shift_outcome
+
+    ctx = _ctx(robot_paper)
+    out = shift_outcome(ctx.controller(fresh=True), np.zeros(4), 0.0, tol=ctx.feas_tol)
+    ce = out.counterexample()
     assert ce["failing_step"].startswith("step 2 (new detailed piece at the switch)")
-    assert "exact_shift = true" in v.message
-    # the shrunk counterexample: the origin at t = 0; the detailed successor velocity vy = 0.717
-    # differs from the coarse v(ks+1) = 0 (u(ks) is free), the next OCP is still solvable
-    assert ce["x0"] == [0.0, 0.0, 0.0, 0.0] and ce["t"] == 0.0
+    # the origin at t = 0: the detailed successor velocity vy = 0.717 differs from the coarse
+    # v(ks+1) = 0 (u(ks) is free), the next OCP is still solvable
     assert ce["candidate_violation"] == pytest.approx(0.717143, abs=1e-3)
     assert any("link equality on vy" in r for r in ce["candidate_violated_constraints"])
     assert ce["next_ocp_resolved"] is True
+    vs = _by_name(check_problem(robot_paper, examples=4, seed=0))
+    assert all(v.ok for v in vs.values())  # exact: the re-chosen switch input is certified
 
 
 def _variant(path: str) -> BuiltProblem:
@@ -182,7 +184,8 @@ def test_real_tube_scheme_with_larger_declared_disturbance(robot: BuiltProblem) 
 def test_verdicts_are_plain_json(robot_paper: BuiltProblem) -> None:
     import json
 
-    v = check_problem(robot_paper, only=["recursive-feasibility"], examples=2)[0]
+    v = check_problem(load(ROOT / "examples" / "robot_three_level.toml"),
+                      only=["recursive-feasibility"], examples=2)[0]
     d = json.loads(json.dumps(v.to_dict()))
     assert d["status"] == "violated" and isinstance(d["counterexample"]["x0"], list)
     assert dataclasses.asdict(v)["obligation"] == "recursive-feasibility"

@@ -1,0 +1,172 @@
+"""Exact recursive feasibility for linear chains (issue 7, deliverable 1): LPs over P(t) x D per
+row of the next OCP, one time per activity pattern of (t, t + dt), candidate families."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from proofs_helpers import ROOT
+
+from mgmpc.build import BuiltProblem, load
+from mgmpc.proofs import check_problem
+from mgmpc.proofs import feasibility_exact as fe
+from mgmpc.proofs._common import CheckContext
+from mgmpc.proofs.feasibility import _exact, affine_rows
+
+ROBOT = ROOT / "examples" / "robot.toml"
+
+
+def _rf(built: BuiltProblem | CheckContext, examples: int = 2):  # type: ignore[no-untyped-def]
+    (v,) = check_problem(built, only=["recursive-feasibility"], examples=examples)
+    return v
+
+
+def _variant(tmp_path: Path, name: str, text: str) -> CheckContext:
+    f = tmp_path / f"{name}.toml"
+    f.write_text(text)
+    return CheckContext.from_built(load(f))
+
+
+# ---------------------------------------------------------------------------- the robot
+def test_robot_is_exact_for_every_state_and_time(robot: BuiltProblem) -> None:
+    v = _rf(robot)
+    assert v.status == "holds" and v.kind == "exact", v.message
+    assert "for every feasible state and every t >= 0" in v.message
+    assert "family 'proof'" in v.message
+    assert "second opinion sampled: 2 examples, seed 0" in v.method
+
+
+def test_the_certificate_agrees_with_the_candidate_at_points_of_p_t(robot_paper: BuiltProblem,
+                                                                     robot: BuiltProblem) -> None:
+    """Soundness: at vertices of P(t) and at convex combinations of them the certified family's
+    candidate satisfies the next OCP, numerically; the proof family on robot_paper does not."""
+    rng = np.random.default_rng(3)
+    for built, fam, ok in ((robot, "proof", True), (robot_paper, "re-chosen switch input", True),
+                           (robot_paper, "proof", False)):
+        ctx = CheckContext.from_built(built)
+        tr = ctx.controller().transcription
+        G, P, g0 = affine_rows(tr)  # type: ignore[misc]
+        cand = fe.affine_candidate(tr, fam)
+        dt = ctx.problem.dt
+        worst = 0.0
+        for t in (0.0, 2.5, 6.5):
+            lbg, ubg = tr.bounds(t)
+            A = np.hstack([P, G])
+            lp = fe._LP(A, lbg - g0, ubg - g0)
+            pts = []
+            for _ in range(6):
+                st, _, y = lp.maximise(rng.standard_normal(A.shape[1]))
+                assert st == "optimal"
+                pts.append(y)
+            lam = rng.dirichlet(np.ones(len(pts)))
+            pts.append(sum(la * p for la, p in zip(lam, pts, strict=True)))
+            for y in pts:
+                yy = np.concatenate([y, np.zeros(tr.nx0)])
+                assert tr.violation(yy[tr.nx0:tr.nx0 + tr.nw], yy[:tr.nx0], t).max() <= 1e-6
+                wc, xn = cand(yy)
+                worst = max(worst, float(tr.violation(wc, xn, t + dt).max()))
+        assert (worst <= 1e-6) == ok, (fam, worst)
+
+
+# ---------------------------------------------------------------------------- the paper's formulation
+def test_robot_paper_is_certified_by_the_re_chosen_switch_input(robot_paper: BuiltProblem) -> None:
+    v = _rf(robot_paper)
+    assert v.status == "holds" and v.kind == "exact", v.message
+    assert "family 're-chosen switch input'" in v.message
+    # the proof's own candidate fails; its worst case over every feasible state: the detailed
+    # successor velocity vx(ks) + dt F/m = 1.5 + 3 against the reused coarse v(1) = -1.5
+    assert "The proof's own candidate (family 'proof') fails: worst case 6 " in v.message
+    assert "link equality on vx" in v.message
+    # the second opinion: the proof's LP-built candidate from the solver's solution at the origin
+    assert "infeasible at x0=[0.0, 0.0, 0.0, 0.0], t=0 s (violation 0.717)" in v.message
+    assert "VIOLATED" not in v.message
+
+
+def test_robot_paper_proof_family_worst_case_is_6(robot_paper: BuiltProblem) -> None:
+    ctx = CheckContext.from_built(robot_paper)
+    ex, why = _exact(ctx, ctx.controller())
+    assert ex is not None and why == ""
+    proof = ex.results[0]
+    assert proof.family == "proof" and not proof.holds(1e-7)
+    assert proof.worst is not None and proof.worst.excess == pytest.approx(6.0, abs=1e-9)
+    assert ex.certified == "re-chosen switch input"
+
+
+# ---------------------------------------------------------------------------- robot_three_level
+def test_three_level_second_transition_is_rejected_with_the_0_65_counterexample() -> None:
+    v = _rf(load(ROOT / "examples" / "robot_three_level.toml"))
+    assert v.status == "violated" and v.kind == "exact"
+    # not "recursive feasibility VIOLATED": no state with an infeasible next OCP was found
+    assert "VIOLATED" not in v.message
+    assert "not a proof that recursive feasibility fails" in v.message
+    ce = v.counterexample
+    # transition 2 (coarse -> progress): py is hidden from the last stage, and a window on py
+    # at the coarse stage's exact-shift node cannot be met by re-choosing the switch input alone
+    assert "stage 2 ('coarse'), step 8" in ce["row"] and "py <= -0.4" in ce["row"]
+    worst = max(p["per_state_proof"] for p in ce["per_state"])
+    assert worst == pytest.approx(0.65, abs=1e-9)  # py = 1 - 0.75 against -0.4
+    assert "violated by up to 0.65 " in v.message
+    for p in ce["per_state"]:  # re-choosing the last reused input too succeeds there
+        assert p["per_state_re-chosen switch input"] <= 1e-6
+
+
+# ---------------------------------------------------------------------------- every t >= 0
+def test_a_window_after_the_simulated_span_breaks_recursive_feasibility(tmp_path: Path) -> None:
+    text = ROBOT.read_text().replace(
+        "[terminal]", '[[obstacles]]\nname = "late wall"\nt = [60.0, 60.5]\n'
+        'states = { px = [0.0, 5.0] }\n\n[terminal]', 1)
+    v = _rf(_variant(tmp_path, "late_wall", text))
+    assert v.status == "violated" and v.kind == "exact"
+    assert v.message.startswith("recursive feasibility VIOLATED")
+    bad = v.counterexample["infeasible_next_ocp"]
+    assert bad["t"] == pytest.approx(49.5, abs=1e-6)  # 10 s before the wall: 18 m at 1.5 m/s
+    assert bad["next_ocp_phase1_slack"] > 1e-3
+    assert "px <= 4.9" in bad["row"]
+
+
+def test_pattern_times_cover_every_real_time(robot: BuiltProblem) -> None:
+    ctx = CheckContext.from_built(robot)
+    tr = ctx.controller().transcription
+    dt = ctx.problem.dt
+    times = fe.pattern_times(tr, dt)
+    rows = tr.tv.rows
+
+    def key(t: float) -> bytes:
+        return np.concatenate([tr.bounds(t)[1][rows], tr.bounds(t + dt)[1][rows]]).tobytes()
+
+    reps = {key(t) for t in times}
+    assert len(reps) == len(times)  # one time per pattern
+    rng = np.random.default_rng(0)
+    probes = np.concatenate([rng.uniform(0.0, 30.0, 400), np.arange(0.0, 30.0, 0.25),
+                             [1e6]])  # dense, the grid, and long after every window
+    assert all(key(float(t)) in reps for t in probes)
+    assert key(times[-1]) == key(1e6)  # the last pattern: every window has ended
+
+
+def test_pattern_times_without_windows_is_one_time(tmp_path: Path) -> None:
+    text = ROBOT.read_text()
+    text = text[:text.index("[[obstacles]]")] + text[text.index("[terminal]"):]
+    ctx = _variant(tmp_path, "no_windows", text)
+    tr = ctx.controller().transcription
+    assert fe.pattern_times(tr, ctx.problem.dt) == [0.0]
+
+
+# ---------------------------------------------------------------------------- applicability
+def test_nonlinear_and_multi_rate_problems_keep_the_sampled_check() -> None:
+    v = _rf(load(ROOT / "examples" / "robot_drag.toml"))
+    assert v.kind == "sampled" and "exact: not applicable" in v.method
+    assert "nonlinear" in v.method
+
+
+def test_affine_candidate_is_affine_and_matches_its_construction(robot: BuiltProblem) -> None:
+    ctx = CheckContext.from_built(robot)
+    tr = ctx.controller().transcription
+    for fam in fe.FAMILIES:
+        cand = fe.affine_candidate(tr, fam)
+        y = np.random.default_rng(1).standard_normal(2 * tr.nx0 + tr.nw)
+        x0, w, d = fe.split(tr, y)
+        wc, xn = fe._candidate(tr, x0, w, d, fam)
+        np.testing.assert_allclose(cand(y)[0], wc, atol=1e-9)
+        np.testing.assert_allclose(cand(y)[1], xn, atol=1e-9)
