@@ -1,4 +1,4 @@
-"""Section V examples with three stages: neither is certified by the checker, and each says why."""
+"""Section V examples with three stages: one certified by the checker, one honestly not."""
 
 from __future__ import annotations
 
@@ -23,15 +23,16 @@ def test_three_level_runs_to_target(examples_dir) -> None:
         np.testing.assert_allclose(U2[0, 0], U1[0, -1], atol=1e-7)
 
 
-def test_three_level_is_not_certified_on_its_second_transition(examples_dir) -> None:
-    """Every obligation but recursive-feasibility holds; the exact check rejects transition 2
-    (py hidden from the last stage): see tests/proofs/test_exact_feasibility.py."""
+def test_three_level_is_certified(examples_dir) -> None:
+    """Every obligation holds, recursive-feasibility exactly: the planar stage covers every window
+    (its 7-step first version is tests/proofs/broken/three_level_hidden_window.toml, rejected)."""
     verdicts = check_file(examples_dir / "robot_three_level.toml", examples=8, seed=0)
     assert len(verdicts) == 7
     assert {v.obligation: v.status for v in verdicts} == {
-        v.obligation: {"tube-feasible": "not-applicable",
-                       "recursive-feasibility": "violated"}.get(v.obligation, "holds")
+        v.obligation: "not-applicable" if v.obligation == "tube-feasible" else "holds"
         for v in verdicts}
+    rf = verdicts[-1]
+    assert rf.kind == "exact" and "for every feasible state and every t >= 0" in rf.message
 
 
 def test_multi_rate_three_stage_is_not_certified_and_says_why(examples_dir) -> None:

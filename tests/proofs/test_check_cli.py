@@ -43,9 +43,9 @@ def test_robot_paper_exits_0_through_the_re_chosen_switch_input() -> None:
     assert "re-chosen switch input" in p.stdout
 
 
-def test_robot_three_level_exits_1_naming_the_failing_families() -> None:
-    p = _run("examples/robot_three_level.toml", "--only", "recursive-feasibility", "--examples",
-             "2")
+def test_hidden_window_three_level_exits_1_naming_the_failing_families() -> None:
+    p = _run(str(BROKEN / "three_level_hidden_window.toml"), "--only", "recursive-feasibility",
+             "--examples", "2")
     assert p.returncode == 1, p.stdout + p.stderr
     assert "VIOLATED" in p.stdout  # the table's result column
     assert '"per_state_proof": 0.65' in p.stdout  # the counterexample is printed below the table

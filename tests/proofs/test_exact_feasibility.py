@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from proofs_helpers import ROOT
+from proofs_helpers import BROKEN, ROOT
 
 from mgmpc.build import BuiltProblem, load
 from mgmpc.proofs import check_problem
@@ -96,7 +96,9 @@ def test_robot_paper_proof_family_worst_case_is_6(robot_paper: BuiltProblem) -> 
 
 # ---------------------------------------------------------------------------- robot_three_level
 def test_three_level_second_transition_is_rejected_with_the_0_65_counterexample() -> None:
-    v = _rf(load(ROOT / "examples" / "robot_three_level.toml"))
+    """The first robot_three_level.toml (planar stage of 7 steps); the shipped one is certified
+    (tests/test_examples_multistage.py)."""
+    v = _rf(load(BROKEN / "three_level_hidden_window.toml"))
     assert v.status == "violated" and v.kind == "exact"
     # not "recursive feasibility VIOLATED": no state with an infeasible next OCP was found
     assert "VIOLATED" not in v.message

@@ -184,7 +184,7 @@ def test_real_tube_scheme_with_larger_declared_disturbance(robot: BuiltProblem) 
 def test_verdicts_are_plain_json(robot_paper: BuiltProblem) -> None:
     import json
 
-    v = check_problem(load(ROOT / "examples" / "robot_three_level.toml"),
+    v = check_problem(load(BROKEN / "three_level_hidden_window.toml"),
                       only=["recursive-feasibility"], examples=2)[0]
     d = json.loads(json.dumps(v.to_dict()))
     assert d["status"] == "violated" and isinstance(d["counterexample"]["x0"], list)
