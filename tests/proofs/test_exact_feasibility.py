@@ -172,3 +172,29 @@ def test_affine_candidate_is_affine_and_matches_its_construction(robot: BuiltPro
         wc, xn = fe._candidate(tr, x0, w, d, fam)
         np.testing.assert_allclose(cand(y)[0], wc, atol=1e-9)
         np.testing.assert_allclose(cand(y)[1], xn, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------- the plant's disturbance
+TUBE = ROOT / "examples" / "robot_tube_first.toml"
+_PLANT = "disturbance = { states = { px = 0.02, vx = 0.02, py = 0.02, vy = 0.02 }"
+
+
+def test_tube_first_stage_is_exact_for_every_plant_disturbance_in_the_box() -> None:
+    v = _rf(load(TUBE))
+    assert v.status == "holds" and v.kind == "exact", v.message
+    assert "d in the [simulation].disturbance box" in v.message
+
+
+def test_a_plant_disturbance_three_times_d_breaks_recursive_feasibility(tmp_path: Path) -> None:
+    text = TUBE.read_text()
+    assert _PLANT in text
+    ctx = _variant(tmp_path, "tube_3d", text.replace(_PLANT, _PLANT.replace("0.02", "0.06")))
+    ctx.sim_steps = 4
+    v = _rf(ctx, examples=1)
+    assert v.status == "violated" and v.kind == "exact"
+    assert v.message.startswith("recursive feasibility VIOLATED")
+    bad = v.counterexample["infeasible_next_ocp"]
+    assert np.allclose(np.abs(bad["d"]), 0.06)  # a corner of the plant's box, outside D
+    assert bad["next_ocp_phase1_slack"] > 1e-3
+    assert "initial constraint" in bad["row"]  # x0' - x(0) leaves the tube
+    assert "leaves the tube's D" in v.message
