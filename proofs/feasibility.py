@@ -471,9 +471,10 @@ def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, seco
 
     dt = ctx.problem.dt
     n_t = len(ex.times)
-    scope = (f"for every feasible state and every t >= {min(0.0, ctx.t0):g} ({n_t} activity "
-             f"patterns of the windows at (t, t + dt), the last one after every window has ended; "
-             f"{ex.d_set})")
+    pats = ("1 activity pattern of the windows at (t, t + dt) (no window)" if n_t == 1 else
+            f"{n_t} activity patterns of the windows at (t, t + dt), the last one after every "
+            "window has ended")
+    scope = f"for every feasible state and every t >= {min(0.0, ctx.t0):g} ({pats}; {ex.d_set})"
     fams = ", ".join(f"'{r.family}'" for r in ex.results)
     method = (f"exact: LP per row of the next OCP over the feasible set P(t) ({ex.lps} LPs, "
               f"{n_t} patterns, candidate families {fams}); second opinion {second}")
@@ -524,11 +525,13 @@ def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, seco
     if ex.per_state:
         worst_ps = max(ex.per_state, key=lambda p: p["per_state_proof"])
         n_ok = sum(1 for p in ex.per_state if p["per_state_violation"] <= ctx.feas_tol)
+        v_ps = worst_ps["per_state_proof"]
+        how = (f"leaves a state row violated by up to {v_ps:.6g}" if np.isfinite(v_ps) else
+               "has no solution at all (the equalities and the input sets cannot hold together)")
         per = (f" Per state (one LP each, the reused values kept, inputs inside their sets) at the "
                f"{len(ex.per_state)} worst-case states found: re-choosing the switch inputs "
-               f"leaves a state row violated by up to {worst_ps['per_state_proof']:.6g} (from "
-               f"x0={worst_ps.get('x0')} at t={worst_ps['t']:g} s); re-choosing also the last "
-               f"reused input succeeds at {n_ok} of them; neither is certified for every state.")
+               f"{how} (from x0={worst_ps.get('x0')} at t={worst_ps['t']:g} s); re-choosing also "
+               f"the last reused input succeeds at {n_ok} of them; neither is certified for every state.")
     return run.violated(method, f"not certified {scope}: every affine candidate family fails: "
                         f"{fam_txt}.{per} No state with an infeasible next OCP was found, so "
                         "this is a failure of the candidates, not a proof that recursive "

@@ -198,3 +198,68 @@ def test_a_plant_disturbance_three_times_d_breaks_recursive_feasibility(tmp_path
     assert bad["next_ocp_phase1_slack"] > 1e-3
     assert "initial constraint" in bad["row"]  # x0' - x(0) leaves the tube
     assert "leaves the tube's D" in v.message
+
+
+# ---------------------------------------------------------------------------- a hidden state
+_RC = """
+name = "rc_thermal"
+description = "Three-state RC thermal model; the coarse model keeps the air temperature"
+initial = { Ta = 20.0, Tw = 20.0, Ts = 20.0 }
+
+[[stages]]
+name = "detailed"
+model = { plugin = "linear", params = { name = "rc3", states = ["Ta", "Tw", "Ts"], inputs = ["q"],
+          dt = 1.0, A = [[0.85, 0.1, 0.05], [0.05, 0.95, 0.0], [0.02, 0.0, 0.98]],
+          B = [[0.5], [0.0], [0.0]] } }
+steps = 2
+constraints.states = { Ta = [18.0, 22.0], Tw = [18.0, 22.0], Ts = [18.0, 22.0] }
+constraints.inputs = { q = [-5.0, 5.0] }
+cost = { Q = [1.0, 0.0, 0.0], R = [0.1], x_ref = { Ta = 21.0 }, u_ref = [0.0] }
+
+[[stages]]
+name = "air"
+model = { plugin = "linear", params = { name = "air", states = ["Ta"], inputs = ["h"], dt = 1.0,
+          A = [[1.0]], B = [[1.0]] } }
+steps = 4
+constraints.states = { Ta = [18.0, 22.0] }
+constraints.inputs = { h = [-BOUND, BOUND] }
+cost = { Q = [1.0], R = [1.0], x_ref = { Ta = 21.0 }, u_ref = [0.0] }
+
+[[transitions]]
+# z = Ta, v = the heat entering the air: 0.1 (Tw - Ta) + 0.05 (Ts - Ta) + 0.5 q
+projection = { plugin = "linear", params = { Pzx = [[1.0, 0.0, 0.0]], Pzu = [[0.0]],
+               Pvx = [[-0.15, 0.1, 0.05]], Pvu = [[0.5]] } }
+exact_shift = true
+
+[terminal]
+states = { Ta = [18.0, 22.0] }
+
+[simulation]
+steps = 10
+
+[backend]
+plugin = "casadi"
+"""
+
+
+@pytest.mark.parametrize(("bound", "holds"), [(2.2, True), (2.3, False)])
+def test_a_hidden_state_makes_a_loose_coarse_input_bound_fail(tmp_path: Path, bound: float,
+                                                              holds: bool) -> None:
+    """Wall and slab temperatures are hidden from the air model. The heat h = 0.5 q + hm(x) with
+    hm = -0.15 Ta + 0.1 Tw + 0.05 Ts: a coarse step h = b from Ta <= 22 - b must be realisable for
+    every hidden Tw, Ts in [18, 22], i.e. 2.5 - 0.15 (4 - b) >= b, b <= 1.9 / 0.85 = 2.235.
+    The existential model-consistency holds for both bounds; the exact recursive feasibility
+    certifies 2.2 and rejects 2.3 (q would need 5.11 > 5)."""
+    # TOML inline tables must be on one line: join the indented continuation lines
+    text = _RC.replace("BOUND", str(bound)).replace("\n          ", " ").replace("\n" + " " * 15, " ")
+    ctx = _variant(tmp_path, f"rc_{bound}", text)
+    vs = {v.obligation: v for v in check_problem(ctx, only=["model-consistency",
+                                                            "recursive-feasibility"], examples=2)}
+    assert vs["model-consistency"].status == "holds"
+    rf = vs["recursive-feasibility"]
+    assert rf.kind == "exact"
+    assert (rf.status == "holds") == holds, rf.message
+    if not holds:
+        assert rf.counterexample["excess"] == pytest.approx(0.11, abs=1e-6)  # (2.3 - 2.245) / 0.5
+        assert "exact-shift constraint q" in rf.counterexample["row"]
+        assert "VIOLATED" not in rf.message  # the next OCP stays feasible: a candidate failure
