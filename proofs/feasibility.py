@@ -382,6 +382,7 @@ class ExactOutcome:
     d_set: str  # what d ranged over
     per_state: list[dict[str, Any]] = field(default_factory=list)  # worst states re-chosen by LP
     infeasible: dict[str, Any] | None = None  # a state whose next OCP is infeasible
+    grid: tuple[str, list[float]] | None = None  # (family, times): certified on the grid only
 
 
 def _plant_set(ctx: CheckContext) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
@@ -424,6 +425,17 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
     out = ExactOutcome(times, results, sum(r.lps for r in results), certified, d_set)
     if certified is not None:
         return out, ""
+    # not for every real t: the OCPs are solved on the grid t0 + k dt only, whose patterns are
+    # those of ctx.ocp_times() (up to one step after the last window)
+    grid = fe.distinct_patterns(tr, dt, ctx.ocp_times())
+    for fam in fe.FAMILIES:
+        with located(f"exact recursive feasibility on the grid t0 + k dt, candidate family "
+                     f"'{fam}': LPs over the feasible set of the OCP"):
+            res = fe.check_family(tr, rows, fe.affine_candidate(tr, fam), dt, grid, D, tol)
+        out.lps += res.lps
+        if res.holds(tol):
+            out.grid = (fam, grid)
+            return out, ""
     # no affine family holds: re-choose per state (one LP each) at the worst states found, first
     # the switch inputs alone, then also the last reused input; decide the next OCP there (LP
     # phase 1) before saying "violated"
@@ -504,8 +516,17 @@ def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, seco
                          f"family '{ex.certified}' satisfies every row of the next OCP (each row's "
                          "maximum over P(t) x D is within its bound)." + proof_note
                          + sampled_note)
-    worst = [r.worst for r in ex.results if r.worst is not None]
     tr = ctx.controller().transcription
+    if ex.grid is not None:
+        fam, grid = ex.grid
+        off = "; ".join(f"family '{r.family}' fails by {r.worst.excess:.6g} at t={r.worst.t:g} s"
+                        for r in ex.results if r.worst is not None)
+        return run.holds(method, f"Proposition 3.2 holds for every feasible state and every OCP "
+                         f"time t = {ctx.t0:g} + k*{dt:g} s, k >= 0 ({len(grid)} activity patterns "
+                         f"of the grid; {ex.d_set}): the shifted candidate of family '{fam}' "
+                         "satisfies every row of the next OCP. Not for every real t: " + off
+                         + " (off the grid)." + sampled_note)
+    worst = [r.worst for r in ex.results if r.worst is not None]
     ce: dict[str, Any] = {"families": {r.family: describe(tr, r.worst, dt) for r in ex.results
                                        if r.worst is not None},
                           "per_state": ex.per_state[:5]}

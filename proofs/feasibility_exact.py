@@ -42,6 +42,7 @@ from mgmpc.shift import held_disturbance
 from mgmpc.transcription import Transcription
 
 __all__ = ["FAMILIES", "KEEP", "AffineCandidate", "affine_candidate", "pattern_times",
+           "distinct_patterns",
            "exact_unsupported", "RowCheck", "ExactResult", "check_family", "split", "rechoose_at",
            "describe"]
 
@@ -275,10 +276,32 @@ def pattern_times(tr: Transcription, dt: float, start: float = 0.0) -> list[floa
     br = br[br >= start]
     pts = np.unique(np.concatenate([[start], br]))
     cand = np.concatenate([pts, (pts[:-1] + pts[1:]) / 2.0, [pts[-1] + 1.0]])
+    return distinct_patterns(tr, dt, cand)
+
+
+def distinct_patterns(tr: Transcription, dt: float, candidates: Any) -> list[float]:
+    """The first of ``candidates`` (in increasing order) of each distinct activity pattern of
+    ``(t, t + dt)``.
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP.
+    dt : float
+        The shift.
+    candidates : array_like of float
+        Candidate times.
+
+    Returns
+    -------
+    list of float
+        Increasing times, one per pattern met.
+    """
+    rows = tr.tv.rows
     seen: dict[bytes, float] = {}
-    for t in np.sort(cand):
-        key = np.concatenate([tr.bounds(float(t))[1][tv.rows],
-                              tr.bounds(float(t) + dt)[1][tv.rows]]).tobytes()
+    for t in np.sort(np.asarray(candidates, float)):
+        key = np.concatenate([tr.bounds(float(t))[1][rows],
+                              tr.bounds(float(t) + dt)[1][rows]]).tobytes()
         seen.setdefault(key, float(t))
     return sorted(seen.values())
 

@@ -263,3 +263,15 @@ def test_a_hidden_state_makes_a_loose_coarse_input_bound_fail(tmp_path: Path, bo
         assert rf.counterexample["excess"] == pytest.approx(0.11, abs=1e-6)  # (2.3 - 2.245) / 0.5
         assert "exact-shift constraint q" in rf.counterexample["row"]
         assert "VIOLATED" not in rf.message  # the next OCP stays feasible: a candidate failure
+
+
+def test_a_window_between_grid_times_is_certified_on_the_grid_only(tmp_path: Path) -> None:
+    """A wall px <= 5 at t in [13.2, 13.3]: no node of an OCP at t = k * 0.5 s ever meets it, but
+    at t = 2.7 s (off the grid) it enters the horizon's end, 25 m away."""
+    text = ROBOT.read_text().replace(
+        "[terminal]", '[[obstacles]]\nname = "off-grid wall"\nt = [13.2, 13.3]\n'
+        'states = { px = [0.0, 5.0] }\n\n[terminal]', 1)
+    v = _rf(_variant(tmp_path, "off_grid_wall", text))
+    assert v.status == "holds" and v.kind == "exact", v.message
+    assert "every OCP time t = 0 + k*0.5 s, k >= 0" in v.message
+    assert "Not for every real t: family 'proof' fails by 25.1 at t=2.7 s" in v.message
