@@ -512,9 +512,14 @@ def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, seco
                                 "closed loop a next OCP could not be solved: the two disagree "
                                 "(a solver failure, or a plant outside the checked D)."
                                 + sampled_note, ce_f)
+        empty = ex.results[-1].empty
+        vacuous = ("" if not empty else
+                   f" At {len(empty)} of the {n_t} patterns (first t={empty[0]:g} s) the OCP has "
+                   "no feasible state at all, so there is nothing to carry over"
+                   + (": no OCP is ever feasible." if len(empty) == n_t else "."))
         return run.holds(method, f"Proposition 3.2 holds {scope}: the shifted candidate of "
                          f"family '{ex.certified}' satisfies every row of the next OCP (each row's "
-                         "maximum over P(t) x D is within its bound)." + proof_note
+                         "maximum over P(t) x D is within its bound)." + vacuous + proof_note
                          + sampled_note)
     tr = ctx.controller().transcription
     if ex.grid is not None:

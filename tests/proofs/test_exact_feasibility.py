@@ -275,3 +275,32 @@ def test_a_window_between_grid_times_is_certified_on_the_grid_only(tmp_path: Pat
     assert v.status == "holds" and v.kind == "exact", v.message
     assert "every OCP time t = 0 + k*0.5 s, k >= 0" in v.message
     assert "Not for every real t: family 'proof' fails by 25.1 at t=2.7 s" in v.message
+
+
+def test_the_lp_helper_agrees_with_scipy_and_reports_unbounded_and_infeasible() -> None:
+    A = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    lp = fe._LP(A, np.array([0.0, 0.0, -np.inf]), np.array([2.0, 3.0, 4.0]))
+    ref = fe._LP(A, lp.lo, lp.hi)
+    ref._h = None  # scipy's HiGHS (linprog), the fallback without highspy
+    for c in ([1.0, 1.0], [1.0, -2.0], [-1.0, 0.5]):
+        st, val, y = lp.maximise(np.array(c))
+        st_r, val_r, _ = ref.maximise(np.array(c))
+        assert st == st_r == "optimal" and val == pytest.approx(val_r, abs=1e-9)
+        assert y is not None and np.all(A @ y <= lp.hi + 1e-9)
+    assert lp.maximise(np.array([1.0, 1.0]))[1] == pytest.approx(4.0)
+    half = fe._LP(A[:1], np.array([0.0]), np.array([2.0]))  # y2 free: unbounded along it
+    assert half.maximise(np.array([0.0, 1.0]))[0] == "unbounded"
+    empty = fe._LP(A[:1], np.array([3.0]), np.array([2.0]))
+    assert empty.maximise(np.array([1.0, 0.0]))[0] == "infeasible"
+
+
+def test_patterns_without_feasible_state_are_named(tmp_path: Path) -> None:
+    """A second window py <= -0.5 while obstacle 1 needs py >= 0.4 (t in [3, 3.5]): every OCP whose
+    horizon meets it is infeasible, P(t) is empty there; after it the chain is certified."""
+    text = ROBOT.read_text().replace(
+        "[terminal]", '[[obstacles]]\nname = "contradiction"\nt = [3.0, 3.5]\n'
+        'states = { py = [-1.0, -0.5] }\n\n[terminal]', 1)
+    v = _rf(_variant(tmp_path, "contradiction", text))
+    assert v.status == "holds" and v.kind == "exact", v.message
+    assert "the OCP has no feasible state at all" in v.message
+    assert "first t=0 s" in v.message and "no OCP is ever feasible" not in v.message
