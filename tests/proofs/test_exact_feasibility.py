@@ -29,6 +29,13 @@ def _variant(tmp_path: Path, name: str, text: str) -> CheckContext:
     return CheckContext.from_built(load(f))
 
 
+def _with_window(tmp_path: Path, name: str, t: str, states: str) -> CheckContext:
+    """robot.toml plus one window ``t = [a, b]`` on ``states`` (a TOML inline table)."""
+    text = ROBOT.read_text().replace(
+        "[terminal]", f'[[obstacles]]\nname = "{name}"\nt = {t}\nstates = {states}\n\n[terminal]', 1)
+    return _variant(tmp_path, name.replace(" ", "_"), text)
+
+
 # ---------------------------------------------------------------------------- the robot
 def test_robot_is_exact_for_every_state_and_time(robot: BuiltProblem) -> None:
     v = _rf(robot)
@@ -116,10 +123,7 @@ def test_three_level_second_transition_is_rejected_with_the_0_65_counterexample(
 
 # ---------------------------------------------------------------------------- every t >= 0
 def test_a_window_after_the_simulated_span_breaks_recursive_feasibility(tmp_path: Path) -> None:
-    text = ROBOT.read_text().replace(
-        "[terminal]", '[[obstacles]]\nname = "late wall"\nt = [60.0, 60.5]\n'
-        'states = { px = [0.0, 5.0] }\n\n[terminal]', 1)
-    v = _rf(_variant(tmp_path, "late_wall", text))
+    v = _rf(_with_window(tmp_path, "late wall", "[60.0, 60.5]", "{ px = [0.0, 5.0] }"))
     assert v.status == "violated" and v.kind == "exact"
     assert v.message.startswith("recursive feasibility VIOLATED")
     bad = v.counterexample["infeasible_next_ocp"]
@@ -268,10 +272,7 @@ def test_a_hidden_state_makes_a_loose_coarse_input_bound_fail(tmp_path: Path, bo
 def test_a_window_between_grid_times_is_certified_on_the_grid_only(tmp_path: Path) -> None:
     """A wall px <= 5 at t in [13.2, 13.3]: no node of an OCP at t = k * 0.5 s ever meets it, but
     at t = 2.7 s (off the grid) it enters the horizon's end, 25 m away."""
-    text = ROBOT.read_text().replace(
-        "[terminal]", '[[obstacles]]\nname = "off-grid wall"\nt = [13.2, 13.3]\n'
-        'states = { px = [0.0, 5.0] }\n\n[terminal]', 1)
-    v = _rf(_variant(tmp_path, "off_grid_wall", text))
+    v = _rf(_with_window(tmp_path, "off-grid wall", "[13.2, 13.3]", "{ px = [0.0, 5.0] }"))
     assert v.status == "holds" and v.kind == "exact", v.message
     assert "every OCP time t = 0 + k*0.5 s, k >= 0" in v.message
     assert "Not for every real t: family 'proof' fails by 25.1 at t=2.7 s" in v.message
@@ -297,10 +298,7 @@ def test_the_lp_helper_agrees_with_scipy_and_reports_unbounded_and_infeasible() 
 def test_patterns_without_feasible_state_are_named(tmp_path: Path) -> None:
     """A second window py <= -0.5 while obstacle 1 needs py >= 0.4 (t in [3, 3.5]): every OCP whose
     horizon meets it is infeasible, P(t) is empty there; after it the chain is certified."""
-    text = ROBOT.read_text().replace(
-        "[terminal]", '[[obstacles]]\nname = "contradiction"\nt = [3.0, 3.5]\n'
-        'states = { py = [-1.0, -0.5] }\n\n[terminal]', 1)
-    v = _rf(_variant(tmp_path, "contradiction", text))
+    v = _rf(_with_window(tmp_path, "contradiction", "[3.0, 3.5]", "{ py = [-1.0, -0.5] }"))
     assert v.status == "holds" and v.kind == "exact", v.message
     assert "the OCP has no feasible state at all" in v.message
     assert "first t=0 s" in v.message and "no OCP is ever feasible" not in v.message
