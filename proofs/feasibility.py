@@ -534,7 +534,8 @@ def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, seco
     worst = [r.worst for r in ex.results if r.worst is not None]
     ce: dict[str, Any] = {"families": {r.family: describe(tr, r.worst, dt) for r in ex.results
                                        if r.worst is not None},
-                          "per_state": ex.per_state[:5]}
+                          "per_state": [{k: v for k, v in p.items() if k != "w"}
+                                        for p in ex.per_state[:5]]}
     ce.update(describe(tr, max(worst, key=lambda r: r.excess), dt) if worst else {})
     fam_txt = "; ".join(f"family '{f}' fails by {c['excess']:.6g} on {c['row']} from "
                         f"x0={c.get('x0')} at t={c['t']:g} s" for f, c in ce["families"].items())
