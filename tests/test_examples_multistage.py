@@ -24,11 +24,15 @@ def test_three_level_runs_to_target(examples_dir) -> None:
 
 
 def test_three_level_is_certified(examples_dir) -> None:
+    """Every obligation holds, recursive-feasibility exactly: the planar stage covers every window
+    (its 7-step first version is tests/proofs/broken/three_level_hidden_window.toml, rejected)."""
     verdicts = check_file(examples_dir / "robot_three_level.toml", examples=8, seed=0)
     assert len(verdicts) == 7
     assert {v.obligation: v.status for v in verdicts} == {
         v.obligation: "not-applicable" if v.obligation == "tube-feasible" else "holds"
         for v in verdicts}
+    rf = verdicts[-1]
+    assert rf.kind == "exact" and "for every feasible state and every t >= 0" in rf.message
 
 
 def test_multi_rate_three_stage_is_not_certified_and_says_why(examples_dir) -> None:

@@ -28,19 +28,28 @@ def test_robot_exits_0_with_every_obligation(tmp_path: Path) -> None:
     # robot-granularity tightens without a tube: Assumption 2.4 does not apply, and the summary
     # line says so instead of "7 of 7 hold"
     assert "7 obligations: 6 hold, 1 not applicable (exit 0)" in p.stdout
+    assert "Running HiGHS" not in p.stdout  # highspy's banner stays out of the table
     data = json.loads(out.read_text())
     assert [v["status"] for v in data["verdicts"]] == ["holds"] * 2 + ["not-applicable"] + \
         ["holds"] * 4
     assert data["verdicts"][2]["reason"] == "no tube"
-    assert [v["kind"] for v in data["verdicts"]] == ["exact"] * 6 + ["sampled"]
+    assert [v["kind"] for v in data["verdicts"]] == ["exact"] * 7
+    assert "for every feasible state and every t >= 0" in data["verdicts"][6]["message"]
     assert data["examples"] == 3 and data["seed"] == 0
 
 
-def test_robot_paper_exits_1_naming_step_2() -> None:
+def test_robot_paper_exits_0_through_the_re_chosen_switch_input() -> None:
     p = _run("examples/robot_paper.toml", "--only", "recursive-feasibility", "--examples", "2")
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "re-chosen switch input" in p.stdout
+
+
+def test_hidden_window_three_level_exits_1_naming_the_failing_families() -> None:
+    p = _run(str(BROKEN / "three_level_hidden_window.toml"), "--only", "recursive-feasibility",
+             "--examples", "2")
     assert p.returncode == 1, p.stdout + p.stderr
-    assert "VIOLATED" in p.stdout and "step 2" in p.stdout and "exact_shift = true" in p.stdout
-    assert '"failing_step"' in p.stdout  # the counterexample is printed below the table
+    assert "VIOLATED" in p.stdout  # the table's result column
+    assert '"per_state_proof": 0.65' in p.stdout  # the counterexample is printed below the table
 
 
 def test_broken_variant_exits_1() -> None:
