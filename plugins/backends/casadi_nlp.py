@@ -211,6 +211,12 @@ class CasadiBackend(Backend):
                 self._bound_cache.clear()
             cached = self._bound_cache[key] = tr.box_bounds(*tr.bounds(t))
         lbx, ubx, lbr, ubr = cached
+        if np.any(lbx > ubx) or np.any(lbr > ubr):
+            # windows that contradict each other (or a bound): CasADi would raise "ill-posed";
+            # it is an infeasible OCP, and the controller's phase 1 names the rows
+            return SolveResult(w=tr.initial_guess(x0), success=False, objective=float("nan"),
+                               status="Infeasible_Problem_Detected (lower bound above upper "
+                                      "bound)", solve_time_s=0.0, iterations=0)
         args: dict[str, Any] = {
             "x0": tr.initial_guess(x0) if w0 is None else w0,
             "p": x0, "lbx": lbx, "ubx": ubx, "lbg": lbr, "ubg": ubr,

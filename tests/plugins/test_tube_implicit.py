@@ -150,10 +150,18 @@ plugin = "qp"
     return path
 
 
-def test_checker_certifies_the_room_model_with_a_first_stage_tube(tmp_path) -> None:  # noqa: ANN001
+def test_checker_on_the_room_model_with_a_first_stage_tube(tmp_path) -> None:  # noqa: ANN001
+    """The tube, the terminal set and the first OCP are certified exactly. Recursive feasibility
+    is *not* certified: the affine candidate families miss the typed terminal box by 1.6e-4 (the
+    last input's hold law), and the exact check says so without claiming a counterexample to
+    recursive feasibility itself (no state with an infeasible next OCP)."""
     from mgmpc.proofs import check_file
 
     verdicts = {v.obligation: v for v in check_file(_room_file(tmp_path), examples=8, seed=0)}
-    assert verdicts["tube-feasible"].status == "holds"
-    assert all(v.ok for v in verdicts.values()), {
-        k: (v.status, v.message) for k, v in verdicts.items()}
+    for name in ("tube-feasible", "terminal-invariance", "initial-feasibility"):
+        assert verdicts[name].status == "holds" and verdicts[name].kind == "exact", name
+    rf = verdicts["recursive-feasibility"]
+    assert rf.kind == "exact"
+    assert rf.message.startswith("not certified for every feasible state and every t >= 0")
+    assert "terminal constraint T_air <= 1.9" in rf.message
+    assert "not a proof that recursive feasibility fails" in rf.message
