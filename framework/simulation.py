@@ -13,7 +13,8 @@ import numpy as np
 
 from mgmpc.config import LIMITS_DOC, MAX_SIMULATION_STEPS
 from mgmpc.controller import OUTCOMES, Controller, StepResult
-from mgmpc.errors import ConfigError, ControlStepError, DimensionError
+from mgmpc.errors import ConfigError, ControlStepError, DimensionError, ModelError
+from mgmpc.model import Model
 from mgmpc.sets import TimeVaryingSet
 from mgmpc.transcription import row_name
 
@@ -55,6 +56,8 @@ class Result:
     target: Target | None = None
     failure: dict[str, Any] | None = None  # set when the run stopped on an infeasible OCP
     interrupted: bool = False  # the run was stopped by KeyboardInterrupt (Ctrl-C)
+    disturbances: np.ndarray | None = None  # (T, nx): the disturbance added at every step
+    plant_name: str | None = None  # the plant model's name (the first stage's model by default)
 
     # ---------------------------------------------------------------- summary figures
     @property
@@ -119,6 +122,12 @@ class Result:
         return float(sum(c.stage(self.states[:, k], self.inputs[:, k])
                          for k in range(self.inputs.shape[1])))
 
+    def realised_disturbances(self) -> np.ndarray:
+        """The disturbance added to the plant successor at every step, ``(T, nx)`` (zeros if none)."""
+        if self.disturbances is None:
+            return np.zeros((self.inputs.shape[1], self.states.shape[0]))
+        return self.disturbances
+
     def solve_times(self) -> np.ndarray:
         """Solver time of every step (s)."""
         return np.array([s["solve_time_s"] for s in self.steps])
@@ -171,6 +180,9 @@ class Result:
             "time": self.time.tolist(),
             "states": {n: self.states[i].tolist() for i, n in enumerate(self.state_names)},
             "inputs": {n: self.inputs[i].tolist() for i, n in enumerate(self.input_names)},
+            "plant": self.plant_name,
+            "disturbances": {n: self.realised_disturbances()[:, i].tolist()
+                             for i, n in enumerate(self.state_names)},
             "steps": self.steps,
             "predictions": preds,
             "summary": self.summary(),
@@ -219,25 +231,75 @@ def deferred_interrupt() -> Iterator[Callable[[], bool]]:
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
-def _check_initial(controller: Controller, x0: Any, t0: Any) -> tuple[np.ndarray, float]:
-    """``x0`` as a finite vector of the plant's dimension and ``t0`` as a finite time."""
-    names = controller.problem.first_model.states
+def _finite_vector(value: Any, names: tuple[str, ...], what: str, fix: str) -> np.ndarray:
+    """``value`` as a finite vector over ``names``; ``what`` names it in the messages."""
     try:
-        x = np.asarray(x0, dtype=float)
+        x = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise DimensionError(f"simulate: x0 must be a vector of {len(names)} numbers "
-                             f"{list(names)}, found {x0!r}.") from None
+        raise DimensionError(f"simulate: {what} must be a vector of {len(names)} numbers "
+                             f"{list(names)}, found {value!r}.") from None
     if x.shape != (len(names),):
-        raise DimensionError(f"simulate: x0 must have shape ({len(names)},) (the states "
+        raise DimensionError(f"simulate: {what} must have shape ({len(names)},) (the states "
                              f"{list(names)}), but found shape {x.shape}.")
     if not np.all(np.isfinite(x)):
         bad = [names[i] for i in np.flatnonzero(~np.isfinite(x))]
-        raise ConfigError(f"simulate: x0 must be finite, found {x.tolist()} (not finite: {bad}); "
-                          f"give the measured state as numbers.")
+        raise ConfigError(f"simulate: {what} must be finite, found {x.tolist()} (not finite: "
+                          f"{bad}); {fix}.")
+    return x
+
+
+def _check_initial(controller: Controller, x0: Any, t0: Any) -> tuple[np.ndarray, float]:
+    """``x0`` as a finite vector of the plant's dimension and ``t0`` as a finite time."""
+    x = _finite_vector(x0, controller.problem.first_model.states, "x0",
+                       "give the measured state as numbers")
     if isinstance(t0, bool) or not isinstance(t0, (int, float, np.integer, np.floating)) \
             or not np.isfinite(t0):
         raise ConfigError(f"simulate: t0 must be a finite number of seconds, found {t0!r}.")
     return x, float(t0)
+
+
+def _check_plant(controller: Controller, plant: Any) -> Model:
+    """The plant model: the first stage's model, or another one with the same names and ``dt``."""
+    model = controller.problem.first_model
+    if plant is None:
+        return model
+    if not isinstance(plant, Model):
+        raise ModelError(f"simulate: plant must be a mgmpc Model, found {type(plant).__name__}; "
+                         f"build one with mgmpc.model.Model or a model plugin.")
+    for what in ("states", "inputs"):
+        mine, theirs = getattr(model, what), getattr(plant, what)
+        if tuple(mine) != tuple(theirs):
+            raise ModelError(f"simulate: plant '{plant.name}' has the {what} {list(theirs)}, the "
+                             f"controller's first stage model '{model.name}' has {list(mine)}; "
+                             f"the plant must have the same {what} in the same order.")
+    if not np.isclose(plant.dt, model.dt, rtol=1e-12, atol=0.0):
+        raise ModelError(f"simulate: plant '{plant.name}' has dt = {plant.dt:g} s, the "
+                         f"controller's first stage model '{model.name}' has dt = {model.dt:g} s; "
+                         f"give the plant the controller's sampling time.")
+    return plant
+
+
+def _disturbance_function(disturbance: Any, nx: int, steps: int) -> Callable[[int, np.ndarray], Any] | None:
+    """``disturbance`` as ``d(k, x)``: an array ``(>= steps, nx)``, a sampler (reset here), a callable."""
+    from mgmpc.disturbances import SequenceDisturbance
+
+    if disturbance is None:
+        return None
+    if isinstance(disturbance, (np.ndarray, list, tuple)):
+        disturbance = SequenceDisturbance(disturbance)
+    if isinstance(disturbance, SequenceDisturbance) and (
+            disturbance.values.shape[0] < steps or disturbance.nx != nx):
+        raise DimensionError(f"simulate: the disturbance sequence must have shape (>= {steps}, {nx}) "
+                             f"(one row per step, one column per state), found shape "
+                             f"{disturbance.values.shape}.")
+    if not callable(disturbance):
+        raise ConfigError(f"simulate: disturbance must be an array (steps, nx), a sampler from "
+                          f"mgmpc.disturbances or a function d(k, x), found "
+                          f"{type(disturbance).__name__}.")
+    reset = getattr(disturbance, "reset", None)
+    if callable(reset):
+        reset()  # the same sampler gives the same sequence on every run
+    return disturbance
 
 
 def simulate(
@@ -247,14 +309,15 @@ def simulate(
     *,
     t0: float = 0.0,
     target: Target | None = None,
-    disturbance: Callable[[int, np.ndarray], np.ndarray] | None = None,
+    disturbance: Any = None,
+    plant: Model | None = None,
     record_predictions: bool = True,
     on_step: Callable[[int, StepResult], None] | None = None,
     on_infeasible: str = "raise",
     on_interrupt: str = "raise",
 ) -> Result:
-    """Run the closed loop on the first stage's model (no model-plant mismatch unless a
-    ``disturbance(k, x)`` is given, added to the successor).
+    """Run the closed loop on a plant: the first stage's model unless ``plant`` is given, with a
+    ``disturbance`` added to its successor at every step.
 
     Parameters
     ----------
@@ -268,8 +331,14 @@ def simulate(
         Absolute time of the first step.
     target : Target, optional
         For :meth:`Result.steps_to_target`.
-    disturbance : callable, optional
-        ``d(k, x)`` added to the plant successor.
+    disturbance : array_like, sampler or callable, optional
+        Added to the plant successor at step ``k``: an array of shape ``(>= steps, nx)`` (row
+        ``k``), a seeded sampler of :mod:`mgmpc.disturbances` (restarted from its seed here), or a
+        function ``d(k, x)``. Every value must be a finite vector of length ``nx``; the realised
+        values are in :attr:`Result.disturbances`.
+    plant : Model, optional
+        The plant model when it differs from the controller's first stage model (other
+        parameters, a nonlinear plant under a linear controller); same states, inputs and ``dt``.
     record_predictions : bool
         Keep every open-loop prediction (needed for JSON and figures).
     on_step : callable, optional
@@ -292,9 +361,12 @@ def simulate(
     ------
     ConfigError
         Bad ``steps`` (beyond :data:`~mgmpc.config.MAX_SIMULATION_STEPS` too), ``t0``, mode
-        names, or a non-finite ``x0``.
+        names, a non-finite ``x0`` or disturbance value, an unusable ``disturbance``.
     DimensionError
-        ``x0`` of the wrong length.
+        ``x0``, a disturbance value or the disturbance sequence of the wrong shape.
+    ModelError
+        A ``plant`` whose states, inputs or ``dt`` differ from the controller's model, or whose
+        successor is not finite.
     """
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
         raise ConfigError(f"simulate: steps must be an integer >= 1, found {steps!r}.")
@@ -305,10 +377,12 @@ def simulate(
         if value not in ("raise", "stop"):
             raise ConfigError(f"simulate: {name} must be 'raise' or 'stop', found {value!r}.")
     x0, t0 = _check_initial(controller, x0, t0)
-    plant = controller.problem.first_model
+    plant = _check_plant(controller, plant)
+    d_of = _disturbance_function(disturbance, plant.nx, steps)
     dt = plant.dt
     X = np.zeros((plant.nx, steps + 1))
     U = np.zeros((plant.nu, steps))
+    D = np.zeros((steps, plant.nx))
     X[:, 0] = x0
     records: list[dict[str, Any]] = []
     preds: list[list[tuple[np.ndarray, np.ndarray]]] = []
@@ -328,13 +402,20 @@ def simulate(
                     failure = {"k": k, "t": t, "x": X[:, k].tolist(), "message": str(exc),
                                "error": type(exc).__name__}
                     break
-                xn = plant.f(X[:, k], r.u)
-                if disturbance is not None:
-                    xn = xn + disturbance(k, X[:, k])
+                xn = np.asarray(plant.f(X[:, k], r.u), dtype=float)
+                d = (np.zeros(plant.nx) if d_of is None
+                     else _finite_vector(d_of(k, X[:, k].copy()), plant.states, f"the disturbance at step {k}",
+                                       "check the sampler or sequence"))
+                xn = xn + d
+                if not np.all(np.isfinite(xn)):
+                    raise ModelError(f"simulate: the plant '{plant.name}' successor at step {k} "
+                                     f"(t = {t:g} s) is not finite: {xn.tolist()}; check the "
+                                     f"plant model and the disturbance.")
                 pred = controller.transcription.unpack(r.w) if record_predictions else None
                 # the step is committed only once everything about it is known
                 U[:, k] = r.u
                 X[:, k + 1] = xn
+                D[k] = d
                 records.append({
                     "k": k, "t": t, "status": r.status, "success": r.success, "fallback": r.fallback,
                     "outcome": r.outcome, "rejected": r.rejected, "max_violation": r.max_violation,
@@ -354,7 +435,7 @@ def simulate(
     del records[done:], preds[done:]
     X, U = X[:, : done + 1], U[:, :done]
     result = Result(controller, t0 + dt * np.arange(X.shape[1]), X, U, records, preds, target,
-                    failure, interrupted)
+                    failure, interrupted, D[:done], plant.name)
     if interrupted and on_interrupt == "raise":
         raise Interrupted(result)
     return result
