@@ -19,7 +19,6 @@ import json
 import os
 import re
 import socket
-import tempfile
 import threading
 import time
 import traceback
@@ -32,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from mgmpc.errors import ConfigError, MgmpcError
-from mgmpc.outputs import check_output_dir, output_file, slug, write_json
+from mgmpc.outputs import check_output_dir, output_file, slug, write_bytes_atomic, write_json
 
 __all__ = ["SCHEMA_VERSION", "schema", "Sweep", "RunSpec", "CampaignSpec", "parse_sweep",
            "plan_runs", "run_task", "run_campaign", "read_rows", "summarise", "MAX_CAMPAIGN_RUNS"]
@@ -373,17 +372,9 @@ def write_row(out: Path, row: dict[str, Any]) -> Path:
 
     sch = schema()
     table = pa.Table.from_pylist([{k: row.get(k) for k in sch.names}], schema=sch)
-    dest = row_path(out, int(row["run"]))
-    fd, tmp = tempfile.mkstemp(dir=out, prefix=f".{dest.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp)
-        os.replace(tmp, dest)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return dest
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    return write_bytes_atomic(row_path(out, int(row["run"])), sink.getvalue().to_pybytes())
 
 
 def finished_runs(out: Path) -> set[int]:
@@ -498,7 +489,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, resume: bool = False,
             client = Client(scheduler)
         else:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+                                   dashboard_address=":0")
             client = Client(cluster)
     try:
         futures = client.map(run_task, [spec] * len(todo), todo, pure=False, retries=2,

@@ -29,7 +29,7 @@ import numpy as np
 from mgmpc.errors import ConfigError
 
 __all__ = ["slug", "output_file", "check_output_dir", "check_output_file", "strict_json",
-           "write_json", "write_text_atomic", "MAX_SLUG_LENGTH"]
+           "write_json", "write_text_atomic", "write_bytes_atomic", "MAX_SLUG_LENGTH"]
 
 #: Longest file-name stem :func:`slug` returns (file systems allow 255 bytes per name).
 MAX_SLUG_LENGTH = 80
@@ -210,14 +210,20 @@ def strict_json(obj: Any) -> Any:
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file in the same directory and a rename.
+    """Write ``text`` as UTF-8 to ``path`` (whose directory must exist) with
+    :func:`write_bytes_atomic`; returns ``path`` as a :class:`~pathlib.Path`."""
+    return write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same directory and a rename.
 
     Parameters
     ----------
     path : str or pathlib.Path
         Destination; its directory must exist.
-    text : str
-        Content (UTF-8).
+    data : bytes
+        Content.
 
     Returns
     -------
@@ -226,8 +232,8 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
     p = Path(path)
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         umask = os.umask(0)
