@@ -494,8 +494,13 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, resume: bool = False,
     try:
         futures = client.map(run_task, [spec] * len(todo), todo, pure=False, retries=2,
                              key=[f"mgmpc-run-{r.run}" for r in todo])
+        by_key = {f.key: r for f, r in zip(futures, todo, strict=True)}
         for fut in as_completed(futures):
-            row = fut.result()
+            try:
+                row = fut.result()
+            except Exception as exc:  # the task never returned: e.g. its workers kept dying
+                row = {**_base_row(spec, by_key[fut.key]), "status": "error",
+                       "error_type": type(exc).__name__, "error_message": str(exc), "worker": None}
             write_row(d, row)
             if on_row is not None:
                 on_row(row)

@@ -194,3 +194,19 @@ def test_bad_worker_count(bad, tmp_path):
 
 def test_campaign_dir_is_a_slug(tmp_path):
     assert campaign_dir(tmp_path, "../../etc/x y.toml") == tmp_path / "x_y"
+
+
+def _never_returns(spec, run):
+    raise RuntimeError(f"task {run.run} lost")
+
+
+def test_a_task_that_never_returns_is_an_error_row(client, tmp_path, monkeypatch):
+    import mgmpc.campaign as campaign
+
+    monkeypatch.setattr(campaign, "run_task", _never_returns)
+    out = tmp_path / "n"
+    run_campaign(spec(runs=2), out, client=client)
+    rows = read_rows(out)
+    assert [(r["run"], r["status"], r["error_type"]) for r in rows] == [
+        (0, "error", "RuntimeError"), (1, "error", "RuntimeError")]
+    assert rows[1]["error_message"] == "task 1 lost"
