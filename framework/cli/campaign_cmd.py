@@ -66,6 +66,8 @@ def campaign(
                                                         "the runs that have a row."),
     backend: str | None = typer.Option(None, "--backend", help="Override the file's back end."),
     steps: int | None = typer.Option(None, "--steps", min=1, help="Override the simulation length."),
+    plot: Path | None = typer.Option(None, "--plot", help="Write the violation histogram and "
+                                     "the success by swept parameter (PNG) into this folder."),
     tol: float = typer.Option(1e-6, "--tol", min=0.0, help="Violations above this are counted."),
     allow_unsafe_options: bool = typer.Option(
         False, "--allow-unsafe-options",
@@ -90,6 +92,8 @@ def campaign(
 
     console = Console()
     check_output_dir(out, "--out")
+    if plot is not None:
+        check_output_dir(plot, "--plot")
     sweeps = tuple(parse_sweep(s) for s in sweep)
     built = load(file, allow_unsafe=allow_unsafe_options)  # a bad file is exit 2 before any work
     disturbance_from_name(disturbance, [1.0], seed=0)  # a bad name too
@@ -110,6 +114,11 @@ def campaign(
     s = summarise(rows, tol)
     console.print(campaign_table(s, f"{built.spec.name}: campaign ({disturbance})"))
     console.print(f"rows written to {d}", markup=False, highlight=False)
+    if plot is not None and rows:
+        from mgmpc.campaign_plots import plot_campaign
+
+        files = plot_campaign(rows, plot, built.spec.name, tol)
+        console.print(f"figures written: {', '.join(map(str, files))}", markup=False, highlight=False)
     if interrupted:
         typer.secho(f"interrupted: {len(rows)} run(s) written; add --resume to continue",
                     fg="yellow", err=True)

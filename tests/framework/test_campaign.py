@@ -210,3 +210,15 @@ def test_a_task_that_never_returns_is_an_error_row(client, tmp_path, monkeypatch
     assert [(r["run"], r["status"], r["error_type"]) for r in rows] == [
         (0, "error", "RuntimeError"), (1, "error", "RuntimeError")]
     assert rows[1]["error_message"] == "task 1 lost"
+
+
+def test_figures_of_a_sweep(tmp_path):
+    from mgmpc.campaign_plots import plot_campaign
+
+    rows = [{"status": "ok", "max_violation": v, "target_reached": v == 0.0,
+             "params": json.dumps({"stages[0].model.params.m": m})}
+            for v, m in [(0.0, 0.4), (1e-3, 0.4), (0.0, 0.6), (0.0, 0.6)]]
+    rows.append({"status": "error", "max_violation": None, "target_reached": None, "params": "{}"})
+    files = plot_campaign(rows, tmp_path, "../x")
+    assert [f.name for f in files] == ["x_violations.png", "x_success_by_stages_0_model.params.m.png"]
+    assert all(f.parent == tmp_path and f.stat().st_size > 1000 for f in files)

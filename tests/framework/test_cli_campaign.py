@@ -23,8 +23,10 @@ def test_campaign_runs_and_prints_the_summary(tmp_path):
     assert [row["run"] for row in rows] == [0, 1] and rows[0]["disturbance"] == "vertices"
     again = runner.invoke(app, args)
     assert isinstance(again.exception, ConfigError) and "--resume" in str(again.exception)
-    resumed = runner.invoke(app, [*args, "--resume"], env={"COLUMNS": "160"})
+    resumed = runner.invoke(app, [*args, "--resume", "--plot", str(tmp_path / "fig")],
+                            env={"COLUMNS": "160"})
     assert resumed.exit_code == 0 and "2 (2 / 0 / 0)" in resumed.stdout
+    assert (tmp_path / "fig" / "robot-tube-first_violations.png").stat().st_size > 1000
 
 
 def test_help_shows_examples_and_exit_statuses():
