@@ -65,8 +65,9 @@ def schema() -> Any:
         ("steps_to_target", pa.int32()),
         ("max_violation", pa.float64()),
         ("violations", pa.string()),  # JSON object: constraint -> largest violation
-        ("infeasible_steps", pa.int32()),
+        ("infeasible_steps", pa.int32()),  # steps without an input (the loop stops at the first)
         ("stopped_at", pa.int32()),
+        ("steps_not_run", pa.int32()),
         ("fallbacks", pa.int32()),
         ("rejected_answers", pa.int32()),
         ("solve_times_s", pa.list_(pa.float64())),
@@ -332,8 +333,9 @@ def run_task(spec: CampaignSpec, run: RunSpec) -> dict[str, Any]:
             "steps": s["steps"], "steps_planned": n, "target_reached": s["target_reached"],
             "steps_to_target": s["steps_to_target"], "max_violation": s["max_violation"],
             "violations": json.dumps(s["largest_violation"]),
-            "infeasible_steps": n - s["steps"] if stopped else 0,
+            "infeasible_steps": int(stopped),
             "stopped_at": res.failure["k"] if stopped else None,
+            "steps_not_run": n - s["steps"],
             "fallbacks": s["fallbacks"], "rejected_answers": s["rejected_answers"],
             "solve_times_s": res.solve_times().tolist(),
             "max_disturbance": float(np.abs(d).max(initial=0.0)),

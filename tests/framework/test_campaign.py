@@ -222,3 +222,15 @@ def test_figures_of_a_sweep(tmp_path):
     files = plot_campaign(rows, tmp_path, "../x")
     assert [f.name for f in files] == ["x_violations.png", "x_success_by_stages_0_model.params.m.png"]
     assert all(f.parent == tmp_path and f.stat().st_size > 1000 for f in files)
+
+
+def test_far_outside_the_set_is_a_stopped_row_with_counts():
+    s = spec(runs=1, steps=10, disturbance="scaled:3")
+    row = run_task(s, plan_runs(s)[0])
+    assert row["status"] == "stopped" and row["error_type"] == "InfeasibleError"
+    assert row["infeasible_steps"] == 1 and row["stopped_at"] == row["steps"]
+    assert row["steps_not_run"] == 10 - row["steps"] > 0
+    assert row["max_violation"] > 1e-6  # the plant left the constraints before the stop
+    summary = summarise([row])
+    assert summary["stopped"] == 1 and summary["infeasible_steps"] == 1
+    assert summary["runs_violating"] == 1
