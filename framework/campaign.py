@@ -22,6 +22,7 @@ import socket
 import threading
 import time
 import traceback
+import uuid
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from itertools import product
@@ -482,20 +483,16 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, resume: bool = False,
         on_plan(len(runs), len(runs) - len(todo))
     if not todo:
         return d
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import as_completed
 
-    own = client is None
-    cluster = None
-    if own:
-        if scheduler is not None:
-            client = Client(scheduler)
-        else:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0")
-            client = Client(cluster)
-    try:
+    from mgmpc.cluster import dask_client
+
+    with dask_client(scheduler, workers, client) as client:
+        # dask treats equal keys as the same task: one token per campaign call, so two
+        # campaigns on one client (or a resume) never share a result
+        token = uuid.uuid4().hex[:12]
         futures = client.map(run_task, [spec] * len(todo), todo, pure=False, retries=2,
-                             key=[f"mgmpc-run-{r.run}" for r in todo])
+                             key=[f"mgmpc-run-{r.run}-{token}" for r in todo])
         by_key = {f.key: r for f, r in zip(futures, todo, strict=True)}
         for fut in as_completed(futures):
             try:
@@ -507,11 +504,6 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, resume: bool = False,
             if on_row is not None:
                 on_row(row)
             fut.release()
-    finally:
-        if own:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     return d
 
 

@@ -123,7 +123,8 @@ def _write_json(path: Path, file: Path, examples: int, seed: int, verdicts: list
 
 @app.command("check", epilog=epilog(
     ["mgmpc check robot", "mgmpc check examples/robot.toml --json out/check.json",
-     "mgmpc check my_problem.toml --only model-consistency --examples 200 --backend qp"],
+     "mgmpc check my_problem.toml --only model-consistency --examples 200 --backend qp",
+     "mgmpc check my_problem.toml --workers 4   # obligations as tasks on a LocalCluster"],
     {0: "every applicable obligation holds", 1: "an obligation is violated (counterexample "
      "printed)", 2: "unusable input", 3: "internal error in the checker", 4: "some obligation is "
      "unchecked (pass --allow-unchecked to accept)", 130: "interrupted (Ctrl-C)"}))
@@ -146,6 +147,12 @@ def check(
         False, "--allow-unsafe-options",
         help="Pass back-end options outside the allow-list (files, code loading) to the solver; "
              "only for problem files you trust."),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="Run the obligations as tasks on this dask scheduler "
+        "(tcp://host:8786); same verdicts as a local run for the same seed."),
+    workers: int | None = typer.Option(
+        None, "--workers", min=1, help="Run the obligations on a LocalCluster of this many "
+        "worker processes."),
 ) -> None:
     """Check the assumptions of the recursive-feasibility proof (Prop. 3.2) for a problem file.
 
@@ -185,8 +192,23 @@ def check(
                     raise KeyboardInterrupt
 
             try:
-                verdicts = check_problem(built, only=only, examples=examples, seed=seed,
-                                         progress=progress, on_verdict=on_verdict)
+                if scheduler is None and workers is None:
+                    verdicts = check_problem(built, only=only, examples=examples, seed=seed,
+                                             progress=progress, on_verdict=on_verdict)
+                else:
+                    from mgmpc.proofs.distributed import check_file_distributed
+
+                    task = prog.add_task(f"{escape(built.spec.name)}: obligations on the cluster",
+                                         total=len(only) if only else None)
+
+                    def arrived(v: object) -> None:
+                        prog.advance(task)
+                        on_verdict(v)
+
+                    verdicts = check_file_distributed(
+                        built.source, only=only, examples=examples, seed=seed, backend=backend,
+                        allow_unsafe=allow_unsafe_options, scheduler=scheduler,
+                        workers=workers or 2, on_verdict=arrived)
             except MgmpcError:  # unusable input: the CLI's handler prints it, exit 2
                 raise
             except Exception as exc:  # outside every obligation (their own errors are verdicts)

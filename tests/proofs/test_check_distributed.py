@@ -1,0 +1,68 @@
+"""``mgmpc check --scheduler / --workers``: obligations as dask tasks, the verdicts of a local run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from mgmpc.build import load
+from mgmpc.proofs.distributed import check_file_distributed
+from mgmpc.proofs.runner import check_problem
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+ONLY = ["projection-surjective", "model-consistency", "terminal-invariance",
+        "initial-feasibility", "recursive-feasibility"]
+
+
+@pytest.fixture(scope="module")
+def client():  # noqa: ANN201
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0")
+    c = distributed.Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def _essentials(v) -> dict:  # noqa: ANN001
+    d = v.to_dict()
+    d.pop("time_s", None)
+    return d
+
+
+def test_distributed_verdicts_equal_local_ones(client) -> None:  # noqa: ANN001
+    f = EXAMPLES / "robot.toml"
+    local = check_problem(load(f), only=ONLY, examples=3, seed=5)
+    seen: list[str] = []
+    dist = check_file_distributed(f, only=ONLY, examples=3, seed=5, client=client,
+                                  on_verdict=lambda v: seen.append(v.obligation))
+    assert [v.obligation for v in dist] == ONLY and sorted(seen) == sorted(ONLY)
+    for a, b in zip(local, dist, strict=True):
+        assert _essentials(a) == _essentials(b), a.obligation
+    assert {v.status for v in dist} == {"holds"}
+
+
+def test_a_task_that_fails_is_an_error_verdict(client, monkeypatch) -> None:  # noqa: ANN001
+    from mgmpc.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="unknown obligation"):  # before any task
+        check_file_distributed(EXAMPLES / "robot.toml", only=["no-such"], client=client)
+    (v,) = check_file_distributed(EXAMPLES / "robot.toml", only=["terminal-invariance"],
+                                  backend="nonexistent", client=client)
+    assert v.status == "error" and "nonexistent" in v.message
+
+
+def test_cli_check_on_a_local_cluster(tmp_path) -> None:  # noqa: ANN001
+    from typer.testing import CliRunner
+
+    from mgmpc.cli import app
+
+    out = tmp_path / "c.json"
+    r = CliRunner().invoke(app, ["check", str(EXAMPLES / "robot.toml"), "--only",
+                                 "terminal-invariance", "--workers", "1", "--json", str(out)])
+    assert r.exit_code == 0, r.stdout
+    (v,) = json.loads(out.read_text())["verdicts"]
+    assert v["obligation"] == "terminal-invariance" and v["status"] == "holds"
