@@ -35,7 +35,8 @@ from mgmpc.errors import ConfigError, MgmpcError
 from mgmpc.outputs import check_output_dir, output_file, slug, write_bytes_atomic, write_json
 
 __all__ = ["SCHEMA_VERSION", "schema", "Sweep", "RunSpec", "CampaignSpec", "parse_sweep",
-           "plan_runs", "run_task", "run_campaign", "read_rows", "summarise", "MAX_CAMPAIGN_RUNS"]
+           "plan_runs", "run_task", "run_campaign", "read_rows", "summarise", "MAX_CAMPAIGN_RUNS",
+           "realisation_box"]
 
 #: Version of the row columns; bumped whenever a column changes meaning or is removed.
 SCHEMA_VERSION = 1
@@ -284,12 +285,39 @@ def _built(spec: CampaignSpec, params: tuple[tuple[str, float], ...]) -> tuple[A
         built = build_problem(problem_spec, source=str(path), allow_unsafe=spec.allow_unsafe)
         half = _disturbance_half_width(problem_spec, built.problem.stages[0], str(path))
         if half is None:
+            half = realisation_box(built)
+        if half is None:
             raise ConfigError(f"{path}: a campaign needs the assumed disturbance set: add "
                               f"[simulation] disturbance = {{ states = {{ NAME = half-width }} }} "
-                              f"to the file.")
+                              f"to the file (or use a scenario tree, whose realisations span it).")
         cache.clear()  # one sweep point at a time per worker keeps memory flat
         cache[key] = (built, built.controller(spec.backend), half)
     return cache[key]
+
+
+def realisation_box(built: Any) -> np.ndarray | None:
+    """Half-widths of the box spanned by a first-stage scenario tree's realisations (the set the
+    tree assumes), or None without a tree. A campaign uses it when the file declares no
+    ``[simulation] disturbance``.
+
+    Parameters
+    ----------
+    built : BuiltProblem
+        The built problem.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        ``max_j |d_j|`` per state of the first stage's model.
+    """
+    nx = built.problem.first_model.nx
+    ds = [np.asarray(s.disturbance, float).reshape(nx, -1)
+          for s in built.problem.graph().segments
+          if s.disturbance is not None and s.model.nx == nx and s.stage == 0]
+    if not ds:
+        return None
+    half = np.max(np.abs(np.hstack(ds)), axis=1)
+    return half if np.any(half > 0) else None
 
 
 def _base_row(spec: CampaignSpec, run: RunSpec) -> dict[str, Any]:

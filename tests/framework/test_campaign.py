@@ -234,3 +234,14 @@ def test_far_outside_the_set_is_a_stopped_row_with_counts():
     summary = summarise([row])
     assert summary["stopped"] == 1 and summary["infeasible_steps"] == 1
     assert summary["runs_violating"] == 1
+
+
+def test_a_scenario_tree_campaign_draws_from_its_realisations() -> None:
+    """robot_scenario declares no [simulation] disturbance: the box its realisations span is the
+    assumed set (|d_vx|, |d_vy| <= 0.05)."""
+    from mgmpc.build import load
+    from mgmpc.campaign import realisation_box
+
+    half = realisation_box(load("robot_scenario"))
+    np.testing.assert_allclose(half, [0.0, 0.05, 0.0, 0.05])
+    assert realisation_box(load("robot")) is None
