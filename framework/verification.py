@@ -35,7 +35,9 @@ class SolutionCheck:
     max_violation : float
         Largest unscaled violation (``inf`` for non-finite values).
     max_scaled : float
-        Largest scaled violation.
+        Largest scaled violation; on an accepted solution, the scaled violation of the row with
+        the largest unscaled one (every scaled violation is then at most ``max_violation``, which
+        is within the tolerance, so the hot path need not scale every row).
     worst_row : int
         Index of the row with the largest scaled violation (-1 when there are no rows).
     reason : str
@@ -124,6 +126,15 @@ def check_solution(tr: Transcription, w: np.ndarray, x0: np.ndarray, t: float, t
         return SolutionCheck(True, 0.0, 0.0, -1)
     lbg, ubg = tr.bounds(t)
     gv = tr.constraints(w, x0) if g is None else g
+    if np.isfinite(gv).all():  # hot path: no row violated beyond the tolerance even unscaled
+        raw = np.maximum(lbg - gv, gv - ubg)
+        k = int(np.argmax(raw))
+        m = float(raw[k])
+        if m <= tol:  # scaled <= unscaled: accepted; the scaled figure of the worst row
+            m = max(m, 0.0)
+            b = ubg[k] if gv[k] - ubg[k] >= lbg[k] - gv[k] else lbg[k]
+            return SolutionCheck(True, m, m / max(1.0, abs(b) if np.isfinite(b) else 1.0),
+                                 k if m > 0 else -1)
     viol, scaled = row_violations(gv, lbg, ubg)
     k = int(np.argmax(scaled))
     ok = bool(scaled[k] <= tol)

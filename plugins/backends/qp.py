@@ -116,6 +116,10 @@ class QPData:
         Ap = np.asarray(Jpn, float)
         # the OCP's own rows g(w, x0) = J w + Jp x0 + g0, unreduced (for verifying solutions)
         self._J, self._Jp, self._gc = J_csr, Ap, g0v
+        # small problems: one dense product [J Jp] [w; x0] is several times cheaper than scipy's
+        # sparse product (its Python overhead dominates at a few hundred rows)
+        self._Jdense = (np.hstack([J_csr.toarray(), Ap])
+                        if J_csr.shape[0] * (J_csr.shape[1] + Ap.shape[1]) <= 400_000 else None)
         self._reduce(tr, J_csr, g0v, Ap)
 
     # ------------------------------------------------------------------ build helpers
@@ -194,6 +198,8 @@ class QPData:
     def rows(self, w: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """``g(w, x0)``: the transcription's own rows (not the merged ones), evaluated exactly
         because they are affine."""
+        if self._Jdense is not None:
+            return self._Jdense @ np.concatenate([w, x0]) + self._gc
         return self._J @ w + self._Jp @ x0 + self._gc
 
     def q(self, x0: np.ndarray) -> np.ndarray:
