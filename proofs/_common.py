@@ -178,6 +178,9 @@ class CheckContext:
     disturbance_set: Polytope | None = None
     tol: Tolerances = TOLERANCES
     allow_unsafe: bool = False
+    #: ``pattern_map(family, times) -> ExactResult``: where the exact recursive-feasibility LPs
+    #: run (None: here; :mod:`mgmpc.proofs.distributed` spreads them over a cluster)
+    pattern_map: Callable[[str, list[float]], Any] | None = None
     _controller: Controller | None = field(default=None, repr=False)
 
     @classmethod

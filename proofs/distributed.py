@@ -3,9 +3,12 @@
 Each obligation is one task that loads the problem file by path on its worker (a LocalCluster
 shares this machine's files; a real cluster needs the file at the same path on every worker, as
 campaigns do) and runs :func:`~mgmpc.proofs.runner.check_problem` for that obligation alone, with
-the same ``examples`` and ``seed``. An obligation's verdict depends only on the problem, its own
-method and the seed, so the verdicts are those of a local run; only the times differ. Verdicts are
-returned in the obligations' order.
+the same ``examples`` and ``seed``. Recursive feasibility runs on the client instead, and its exact
+LPs are spread: the activity patterns of the time windows are cut into consecutive chunks, one task
+per chunk and candidate family (:func:`~mgmpc.proofs.feasibility.family_check`), merged by
+:func:`~mgmpc.proofs.feasibility_exact.merge_results` into what one loop over all patterns gives.
+An obligation's verdict depends only on the problem, its own method and the seed, so the verdicts
+are those of a local run; only the times differ. Verdicts are returned in the obligations' order.
 """
 
 from __future__ import annotations
@@ -30,6 +33,50 @@ def _check_one(path: str, name: str, examples: int, seed: int, backend: str | No
     if backend is not None:
         built = built.with_backend(backend)
     (v,) = check_problem(built, only=[name], examples=examples, seed=seed)
+    return v
+
+
+def _family_chunk(path: str, backend: str | None, allow_unsafe: bool, family: str,
+                  times: list[float]) -> Any:
+    """The exact LPs of one candidate family at some pattern times, on a worker."""
+    from mgmpc.build import load
+    from mgmpc.proofs._common import CheckContext
+    from mgmpc.proofs.feasibility import family_check
+
+    built = load(path, allow_unsafe=allow_unsafe)
+    if backend is not None:
+        built = built.with_backend(backend)
+    return family_check(CheckContext.from_built(built), family, times)
+
+
+def _recursive_feasibility(c: Any, path: str, examples: int, seed: int, backend: str | None,
+                           allow_unsafe: bool, token: str) -> Verdict:
+    """Recursive feasibility on the client, its per-pattern LPs as tasks on ``c``'s workers."""
+    import numpy as np
+
+    from mgmpc.build import load
+    from mgmpc.proofs._common import CheckContext
+    from mgmpc.proofs.feasibility_exact import merge_results
+    from mgmpc.proofs.runner import check_problem
+
+    built = load(path, allow_unsafe=allow_unsafe)
+    if backend is not None:
+        built = built.with_backend(backend)
+    ctx = CheckContext.from_built(built, examples=examples, seed=seed)
+    n_workers = max(1, len(c.scheduler_info().get("workers", {})))
+    calls = [0]
+
+    def pattern_map(family: str, times: list[float]) -> Any:
+        chunks = [list(ch) for ch in np.array_split(np.asarray(times, float),
+                                                     min(len(times), 2 * n_workers)) if ch.size]
+        calls[0] += 1
+        futs = [c.submit(_family_chunk, path, backend, allow_unsafe, family, ch, pure=False,
+                         key=f"mgmpc-rf-{family.replace(' ', '_')}-{calls[0]}-{i}-{token}")
+                for i, ch in enumerate(chunks)]
+        return merge_results(c.gather(futs))
+
+    ctx.pattern_map = pattern_map
+    (v,) = check_problem(ctx, only=["recursive-feasibility"], examples=examples, seed=seed)
     return v
 
 
@@ -81,10 +128,21 @@ def check_file_distributed(path: str | Path, *, only: Sequence[str] | None = Non
     token = uuid.uuid4().hex[:12]  # dask treats equal keys as the same task: one per call
     out: dict[str, Verdict] = {}
     with dask_client(scheduler, workers, client) as c:
+        remote = [ob for ob in chosen if ob.name != "recursive-feasibility"]
         futures = [c.submit(_check_one, file, ob.name, examples, seed, backend, allow_unsafe,
                             pure=False, retries=1, key=f"mgmpc-check-{ob.name}-{token}")
-                   for ob in chosen]
-        by_key = {f.key: ob for f, ob in zip(futures, chosen, strict=True)}
+                   for ob in remote]
+        by_key = {f.key: ob for f, ob in zip(futures, remote, strict=True)}
+        for ob in chosen:
+            if ob.name == "recursive-feasibility":  # here, with its LPs spread
+                try:
+                    v = _recursive_feasibility(c, file, examples, seed, backend, allow_unsafe,
+                                               token)
+                except Exception as exc:
+                    v = error_verdict(ob, exc)
+                out[ob.name] = v
+                if on_verdict is not None:
+                    on_verdict(v)
         for fut in as_completed(futures):
             ob = by_key[fut.key]
             try:

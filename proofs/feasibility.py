@@ -396,6 +396,35 @@ def _plant_set(ctx: CheckContext) -> tuple[tuple[np.ndarray, np.ndarray] | None,
     return None, "d = 0 (nominal plant)"
 
 
+def family_check(ctx: CheckContext, family: str, times: list[float]) -> Any:
+    """The exact check of one candidate family at the given pattern times (what
+    :func:`_exact` runs per family; a cluster runs it per chunk of times, see
+    :mod:`mgmpc.proofs.distributed`).
+
+    Parameters
+    ----------
+    ctx : CheckContext
+        The check.
+    family : str
+        A name of ``feasibility_exact.FAMILIES``.
+    times : list of float
+        Pattern times.
+
+    Returns
+    -------
+    feasibility_exact.ExactResult
+        The LPs' worst cases at these times.
+    """
+    from mgmpc.proofs import feasibility_exact as fe
+
+    tr = ctx.controller().transcription
+    rows = affine_rows(tr)
+    assert rows is not None  # noqa: S101 (only called where the exact check applies)
+    D, _ = _plant_set(ctx)
+    return fe.check_family(tr, rows, fe.affine_candidate(tr, family), ctx.problem.dt, times, D,
+                           ctx.tol.lp)
+
+
 def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, str]:
     """The exact check for linear chains, or None and why it does not apply."""
     from mgmpc.proofs import feasibility_exact as fe
@@ -415,9 +444,12 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
     for fam in fe.FAMILIES:
         with located(f"exact recursive feasibility, candidate family '{fam}': LPs over the "
                      "feasible set of the OCP (every stage's state and input sets)"):
-            cand = fe.affine_candidate(tr, fam)
-            res = fe.check_family(tr, rows, cand, dt, times, D, tol,
-                                  lambda k, n: ctx.tick("recursive-feasibility (exact)", k, n))
+            if ctx.pattern_map is not None:  # the patterns spread over a cluster
+                res = ctx.pattern_map(fam, times)
+            else:
+                cand = fe.affine_candidate(tr, fam)
+                res = fe.check_family(tr, rows, cand, dt, times, D, tol,
+                                      lambda k, n: ctx.tick("recursive-feasibility (exact)", k, n))
         results.append(res)
         if res.holds(tol):
             certified = fam
@@ -431,7 +463,8 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
     for fam in fe.FAMILIES:
         with located(f"exact recursive feasibility on the grid t0 + k dt, candidate family "
                      f"'{fam}': LPs over the feasible set of the OCP"):
-            res = fe.check_family(tr, rows, fe.affine_candidate(tr, fam), dt, grid, D, tol)
+            res = (ctx.pattern_map(fam, grid) if ctx.pattern_map is not None else
+                   fe.check_family(tr, rows, fe.affine_candidate(tr, fam), dt, grid, D, tol))
         out.lps += res.lps
         if res.holds(tol):
             out.grid = (fam, grid)

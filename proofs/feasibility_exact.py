@@ -42,6 +42,7 @@ from mgmpc.shift import held_disturbance
 from mgmpc.transcription import Transcription
 
 __all__ = ["FAMILIES", "KEEP", "AffineCandidate", "affine_candidate", "pattern_times",
+           "merge_results",
            "distinct_patterns",
            "exact_unsupported", "RowCheck", "ExactResult", "check_family", "split", "rechoose_at",
            "describe"]
@@ -544,6 +545,33 @@ def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarr
         out.violations += local[:KEEP]
         if tick is not None:
             tick(n_t + 1, len(times))
+    out.violations.sort(key=lambda r: -r.excess)
+    return out
+
+
+def merge_results(parts: list[ExactResult]) -> ExactResult:
+    """One :class:`ExactResult` from those of consecutive chunks of pattern times, identical to
+    a single :func:`check_family` over all of them (each pattern's LPs are independent; ties keep
+    the first chunk's worst case, as the sequential loop does).
+
+    Parameters
+    ----------
+    parts : list of ExactResult
+        Results of one family, in the order of their times.
+
+    Returns
+    -------
+    ExactResult
+        The merged result.
+    """
+    out = ExactResult(parts[0].family, [t for p in parts for t in p.times])
+    for p in parts:
+        out.lps += p.lps
+        out.rows_implied += p.rows_implied
+        if p.worst is not None and (out.worst is None or p.worst.excess > out.worst.excess):
+            out.worst = p.worst
+        out.violations += p.violations
+        out.empty += p.empty
     out.violations.sort(key=lambda r: -r.excess)
     return out
 

@@ -33,12 +33,21 @@ def _essentials(v) -> dict:  # noqa: ANN001
     return d
 
 
-def test_distributed_verdicts_equal_local_ones(client) -> None:  # noqa: ANN001
+def test_distributed_verdicts_equal_local_ones(client, monkeypatch) -> None:  # noqa: ANN001
+    """Obligations as tasks, and recursive feasibility's exact LPs spread over the patterns in
+    chunks (merged into what one loop gives): every verdict equals the local one."""
+    import mgmpc.proofs.feasibility_exact as fe
+
     f = EXAMPLES / "robot.toml"
     local = check_problem(load(f), only=ONLY, examples=3, seed=5)
+    merged: list[int] = []
+    real_merge = fe.merge_results
+    monkeypatch.setattr(fe, "merge_results", lambda parts: (merged.append(len(parts)),
+                                                            real_merge(parts))[1])
     seen: list[str] = []
     dist = check_file_distributed(f, only=ONLY, examples=3, seed=5, client=client,
                                   on_verdict=lambda v: seen.append(v.obligation))
+    assert merged and all(n >= 2 for n in merged)  # the patterns went out in chunks
     assert [v.obligation for v in dist] == ONLY and sorted(seen) == sorted(ONLY)
     for a, b in zip(local, dist, strict=True):
         assert _essentials(a) == _essentials(b), a.obligation
@@ -66,3 +75,26 @@ def test_cli_check_on_a_local_cluster(tmp_path) -> None:  # noqa: ANN001
     assert r.exit_code == 0, r.stdout
     (v,) = json.loads(out.read_text())["verdicts"]
     assert v["obligation"] == "terminal-invariance" and v["status"] == "holds"
+
+
+@pytest.mark.parametrize("file", ["robot.toml", "robot_paper.toml"])
+def test_chunks_of_patterns_merge_into_the_single_loop(file: str) -> None:
+    """robot_paper's 'proof' family fails: the worst case and the kept violations must come out
+    of the merge exactly as from one loop."""
+    import numpy as np
+
+    from mgmpc.proofs import feasibility_exact as fe
+    from mgmpc.proofs._common import CheckContext
+    from mgmpc.proofs.feasibility import family_check
+
+    ctx = CheckContext.from_built(load(EXAMPLES / file))
+    times = fe.pattern_times(ctx.controller().transcription, ctx.problem.dt, start=0.0)
+    whole = family_check(ctx, "proof", times)
+    parts = [family_check(ctx, "proof", list(ch)) for ch in np.array_split(times, 3)]
+    merged = fe.merge_results(parts)
+    assert merged.lps == whole.lps and merged.rows_implied == whole.rows_implied
+    assert merged.times == whole.times and merged.empty == whole.empty
+    key = lambda r: (r.row, r.side, r.t, r.excess)  # noqa: E731
+    assert key(merged.worst) == key(whole.worst)
+    assert [key(r) for r in merged.violations] == [key(r) for r in whole.violations]
+    assert merged.holds(1e-7) == whole.holds(1e-7) == (file == "robot.toml")
