@@ -23,16 +23,15 @@ from mgmpc.verification import check_solution
 
 
 def _half_width(built, scale: float) -> np.ndarray:  # noqa: ANN001
-    """Half-widths of the disturbance box: the realisations' extent (tree) or the file's box."""
+    """Half-widths of the disturbance box: the file's box, else the realisations' extent (tree)."""
+    from mgmpc.campaign import realisation_box
+
     names = built.problem.first_model.states
-    seg_d = [np.asarray(s.disturbance, float).reshape(len(names), -1)
-             for s in built.problem.graph().segments if s.disturbance is not None]
-    if seg_d:
-        half = np.max(np.abs(np.hstack(seg_d)), axis=1)
-    else:
-        d = built.spec.simulation.disturbance
-        half = np.array([0.0 if d is None else d.states.get(n, 0.0) for n in names])
-    return scale * half
+    d = built.spec.simulation.disturbance
+    half = None if d is None else np.array([d.states.get(n, 0.0) for n in names])
+    if half is None:
+        half = realisation_box(built)
+    return scale * (np.zeros(len(names)) if half is None else half)
 
 
 def main() -> None:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from mgmpc.build import BuiltProblem, load
+from mgmpc.campaign import realisation_box
 from mgmpc.controller import Controller
 from mgmpc.errors import (
     ConfigError,
@@ -49,13 +50,6 @@ def tree() -> BuiltProblem:
     return load(EXAMPLES / "robot_scenario.toml")
 
 
-def _realisation_box(built: BuiltProblem) -> np.ndarray:
-    """Half-widths of the box spanned by the scenario tree's realisations."""
-    ds = [np.asarray(s.disturbance, float).reshape(built.problem.first_model.nx, -1)
-          for s in built.problem.graph().segments if s.disturbance is not None]
-    return np.max(np.abs(np.hstack(ds)), axis=1)
-
-
 def _stressed_loop(ctrl: Controller, built: BuiltProblem, half: np.ndarray, seed: int,
                    steps: int) -> tuple[list, ControlStepError | None, list]:
     """Closed loop with uniform plant disturbances in ``[-half, half]``; returns the steps, the
@@ -84,7 +78,7 @@ def test_tree_with_disturbances_past_its_realisations(tree: BuiltProblem, backen
     satisfies the OCP's rows at the tolerance; a run either stays within limits or stops with a
     ControlStepError (before the verification, OSQP's and DAQP's answers broke rows by up to 8.6)."""
     ctrl = tree.controller(backend, **opts)
-    half = 1.2 * _realisation_box(tree)
+    half = 1.2 * realisation_box(tree)
     U = tree.problem.stages[0].input_set
     stopped = 0
     runs = 6 if opts.get("solver") in ("osqp", "daqp") else 3
