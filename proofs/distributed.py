@@ -23,30 +23,31 @@ from mgmpc.proofs.verdict import Verdict
 __all__ = ["check_file_distributed"]
 
 
+def _load(path: str, backend: str | None, allow_unsafe: bool) -> Any:
+    """The problem file as the local ``mgmpc check`` builds it (on whichever process runs this)."""
+    from mgmpc.build import load
+
+    built = load(path, allow_unsafe=allow_unsafe)
+    return built if backend is None else built.with_backend(backend)
+
+
 def _check_one(path: str, name: str, examples: int, seed: int, backend: str | None,
                allow_unsafe: bool) -> Verdict:
     """One obligation on a worker (the same call a local ``mgmpc check --only NAME`` makes)."""
-    from mgmpc.build import load
     from mgmpc.proofs.runner import check_problem
 
-    built = load(path, allow_unsafe=allow_unsafe)
-    if backend is not None:
-        built = built.with_backend(backend)
-    (v,) = check_problem(built, only=[name], examples=examples, seed=seed)
+    (v,) = check_problem(_load(path, backend, allow_unsafe), only=[name], examples=examples,
+                         seed=seed)
     return v
 
 
 def _family_chunk(path: str, backend: str | None, allow_unsafe: bool, family: str,
                   times: list[float]) -> Any:
     """The exact LPs of one candidate family at some pattern times, on a worker."""
-    from mgmpc.build import load
     from mgmpc.proofs._common import CheckContext
     from mgmpc.proofs.feasibility import family_check
 
-    built = load(path, allow_unsafe=allow_unsafe)
-    if backend is not None:
-        built = built.with_backend(backend)
-    return family_check(CheckContext.from_built(built), family, times)
+    return family_check(CheckContext.from_built(_load(path, backend, allow_unsafe)), family, times)
 
 
 def _recursive_feasibility(c: Any, path: str, examples: int, seed: int, backend: str | None,
@@ -54,15 +55,11 @@ def _recursive_feasibility(c: Any, path: str, examples: int, seed: int, backend:
     """Recursive feasibility on the client, its per-pattern LPs as tasks on ``c``'s workers."""
     import numpy as np
 
-    from mgmpc.build import load
     from mgmpc.proofs._common import CheckContext
     from mgmpc.proofs.feasibility_exact import merge_results
     from mgmpc.proofs.runner import check_problem
 
-    built = load(path, allow_unsafe=allow_unsafe)
-    if backend is not None:
-        built = built.with_backend(backend)
-    ctx = CheckContext.from_built(built, examples=examples, seed=seed)
+    ctx = CheckContext.from_built(_load(path, backend, allow_unsafe), examples=examples, seed=seed)
     n_workers = max(1, len(c.scheduler_info().get("workers", {})))
     calls = [0]
 
