@@ -268,9 +268,9 @@ def _disturbance_half_width(spec: ProblemSpec, stage: Stage, source: str) -> np.
 
 
 def _translate(P: Polytope, a: np.ndarray, name: str | None = None) -> Polytope:
-    """``P + a`` (``{x + a : H x <= h}`` is ``{y : H y <= h + H a}``)."""
-    H, h = P.finite_rows()
-    return Polytope(H, h + H @ a, name=name or P.name)
+    """``P + a`` (:meth:`Polytope.linear_image` with the identity), named."""
+    moved = P.linear_image(np.eye(P.dim), a)
+    return Polytope(moved.H, moved.h, name=name or P.name)
 
 
 def computed_terminal_set(spec: TerminalSpec, stage: Stage, region: Polytope,
