@@ -210,9 +210,9 @@ class Controller:
                 f"Controller.step: the measured state must have shape ({model.nx},) for the states "
                 f"{list(model.states)}, found shape {xv.shape}."
             )
-        bad = [f"{n}={v}" for n, v in zip(model.states, xv.tolist(), strict=True)
-               if not math.isfinite(v)]
-        if bad:
+        if not np.isfinite(xv).all():
+            bad = [f"{n}={v}" for n, v in zip(model.states, xv.tolist(), strict=True)
+                   if not math.isfinite(v)]
             raise MeasurementError(
                 f"Controller.step: the measured state has non-finite components ({', '.join(bad)}); "
                 f"no input is computed from it. Check the sensor or estimator that produced it."

@@ -633,7 +633,8 @@ class QPBackend(Backend):
         w = np.array(w, dtype=float)  # a copy: PIQP returns a view that its next solve overwrites
         if not status.startswith(name):
             status = f"{name}: {status}"
-        g = self.qp.rows(w, x0) if w.shape == (self.transcription.nw,) else None
+        # the rows only for an answer the controller will verify (it skips a claimed failure)
+        g = self.qp.rows(w, x0) if ok and w.shape == (self.transcription.nw,) else None
         return SolveResult(w=w, status=status, success=ok, objective=obj + self.qp.constant(x0),
                            solve_time_s=st, iterations=it, g=g)
 
