@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from framework_helpers import variant
 
 from mgmpc.build import load
 from mgmpc.errors import (
@@ -18,15 +19,6 @@ from mgmpc.errors import (
     MgmpcError,
     UnknownPluginError,
 )
-
-
-def variant(tmp_path: Path, examples_dir: Path, old: str, new: str, name: str = "robot.toml",
-            suffix: str = ".toml") -> Path:
-    text = (examples_dir / name).read_text()
-    assert old in text, f"fixture text {old!r} not found in {name}"
-    out = tmp_path / f"variant{suffix}"
-    out.write_text(text.replace(old, new, 1))
-    return out
 
 
 def load_error(tmp_path: Path, examples_dir: Path, old: str, new: str,

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from framework_helpers import variant
 
 from mgmpc.build import load
 from mgmpc.config import MAX_NESTING, MAX_SIMULATION_STEPS, load_problem_file
@@ -32,15 +33,6 @@ from mgmpc.simulation import Interrupted, simulate
 EXE = str(Path(sys.executable).with_name("mgmpc"))
 ENV = {"COLUMNS": "160", "PATH": "/usr/bin:/bin"}
 BACKEND = '[backend]\nplugin = "casadi"'
-
-
-def variant(tmp_path: Path, examples_dir: Path, old: str, new: str, name: str = "robot.toml",
-            suffix: str = ".toml") -> Path:
-    text = (examples_dir / name).read_text()
-    assert old in text, f"fixture text {old!r} not found in {name}"
-    out = tmp_path / f"variant{suffix}"
-    out.write_text(text.replace(old, new, 1))
-    return out
 
 
 def with_options(tmp_path: Path, examples_dir: Path, options: str) -> Path:
