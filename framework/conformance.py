@@ -11,17 +11,23 @@ Each function raises :class:`~mgmpc.errors.PluginError` saying what does not con
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from mgmpc.backend import Backend
 from mgmpc.errors import PluginError
+from mgmpc.graph import Segment
 from mgmpc.model import Model
 from mgmpc.projection import Projection
+from mgmpc.scheme import Scheme, SchemeContext
+from mgmpc.sets import Polytope, TimeVaryingSet
+
+if TYPE_CHECKING:
+    from mgmpc.problem import Stage
 
 __all__ = ["check_model", "check_model_plugin", "check_projection", "check_projection_plugin",
-           "check_backend"]
+           "check_backend", "check_scheme"]
 
 
 def _samples(n: int, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -133,3 +139,134 @@ def check_backend(backend: type[Backend], options: dict[str, Any] | None = None,
     if viol > 1e-5:
         raise PluginError(f"back end '{backend.name}': its solution violates a constraint by "
                           f"{viol:.3g}: {tr.label(int(tr.violation(got.w, x0, 0.0).argmax()), 0.0)}.")
+
+
+def _window_times(S: TimeVaryingSet) -> list[float]:
+    """Every finite window start of ``S`` and one time before them all (the base alone)."""
+    starts = {float(w.t_start) for w in S.windows if np.isfinite(w.t_start)}
+    return sorted(starts | {min(starts, default=0.0) - 1.0})
+
+
+def _check_inside(who: str, what: str, tight: Polytope, declared: Polytope, tol: float) -> None:
+    if tight.is_empty():
+        raise PluginError(f"{who}: the tightened {what} is empty.")
+    if not declared.contains_set(tight, tol=tol):
+        raise PluginError(f"{who}: the tightened {what} is not inside the declared one (a "
+                          f"scheme may only tighten); expected tightened ⊆ declared.")
+
+
+def _check_tube(who: str, seg: Segment, tol: float) -> None:
+    cert = seg.tube
+    assert cert is not None
+    m = seg.model
+    K = np.asarray(cert.K, float)
+    if K.shape != (m.nu, m.nx):
+        raise PluginError(f"{who}: segment.tube.K has shape {K.shape}, expected ({m.nu}, {m.nx}) "
+                          f"(inputs x states of '{m.name}').")
+    for nm, S in (("D", cert.D), ("tube", cert.tube)):
+        if not isinstance(S, Polytope) or S.dim != m.nx:
+            raise PluginError(f"{who}: segment.tube.{nm} must be a Polytope of dimension {m.nx}, "
+                              f"found {type(S).__name__} of dimension {getattr(S, 'dim', '?')}.")
+    if not cert.D.is_bounded() or not cert.D.contains(np.zeros(m.nx), tol=tol):
+        raise PluginError(f"{who}: segment.tube.D must be bounded and contain the origin.")
+    if seg.tightening is None:
+        raise PluginError(f"{who}: a segment with a tube must record the declared sets in "
+                          f"segment.tightening (use Scheme.tightened_segment).")
+    if m.is_linear:
+        A, B = np.asarray(m.A, float), np.asarray(m.B, float)  # type: ignore[attr-defined]
+        F, f = cert.tube.finite_rows()
+        lhs = cert.tube.support_many(F @ (A + B @ K)) + cert.D.support_many(F)
+        worst = float(np.max(lhs - f, initial=-np.inf))
+        if worst > tol:
+            raise PluginError(f"{who}: segment.tube.tube is not robust positively invariant for "
+                              f"x+ = (A + B K) x + d, d in D: a row is exceeded by {worst:.3g}.")
+
+
+def _check_tree(who: str, segs: list[Segment]) -> None:
+    for seg in segs:
+        tn = seg.tree
+        if tn is None:
+            continue
+        R = np.asarray(tn.realisations, float)
+        if R.ndim != 2 or R.shape[1] != seg.model.nx:
+            raise PluginError(f"{who}: segment.tree.realisations has shape {R.shape}, expected "
+                              f"(r, {seg.model.nx}).")
+        if len(tn.branch) != tn.level or not abs(float(np.sum(tn.weights)) - 1.0) < 1e-9:
+            raise PluginError(f"{who}: segment '{seg.label}': tree level {tn.level} with branch "
+                              f"{tn.branch} and weights summing to {float(np.sum(tn.weights)):g}; "
+                              f"expected len(branch) == level and weights summing to 1.")
+
+
+def check_scheme(scheme: Scheme, stage: Stage, ctx: SchemeContext | None = None, *,
+                 tol: float = 1e-7) -> list[Segment]:
+    """Expand ``stage`` with ``scheme`` and check the scheme -> checker contract.
+
+    The checker reads what a scheme did only from typed fields of :class:`~mgmpc.graph.Segment`;
+    this checks that they are filled, consistent and true where that can be computed:
+
+    * the segments are :class:`~mgmpc.graph.Segment` s of the stage, with ``segment.scheme`` set;
+    * a segment whose sets differ from the stage's declared ones records them in
+      ``segment.tightening``, and its sets lie inside them (LPs; at every window start);
+    * ``segment.tube`` has ``K`` of shape ``(nu, nx)``, a bounded ``D`` containing the origin, and
+      for linear models an ``Omega`` that is robust positively invariant (support functions);
+    * ``segment.initial_tube`` appears only on the first stage;
+    * ``segment.tree`` has realisations of shape ``(r, nx)``, branches as long as their level and
+      weights summing to 1;
+    * ``describe()`` is a dict.
+
+    Parameters
+    ----------
+    scheme : Scheme
+        The scheme under test.
+    stage : Stage
+        A stage to expand (its ``scheme`` field is ignored).
+    ctx : SchemeContext, optional
+        Where the stage sits; default: the only stage of a one-stage chain.
+    tol : float
+        Tolerance of the set inclusions and the invariance check.
+
+    Returns
+    -------
+    list of Segment
+        The expanded segments, for further checks of your own.
+
+    Raises
+    ------
+    PluginError
+        What does not conform, with numbers.
+    """
+    ctx = ctx or SchemeContext(index=0, n_stages=1, previous=None, transition=None, t_offset=0.0)
+    who = f"scheme '{getattr(scheme, 'name', type(scheme).__name__)}'"
+    segs = scheme.expand(stage, ctx)
+    if not isinstance(segs, list) or not segs or not all(isinstance(s, Segment) for s in segs):
+        raise PluginError(f"{who}: expand() must return a non-empty list of mgmpc.graph.Segment, "
+                          f"found {type(segs).__name__}.")
+    for seg in segs:
+        where = f"{who}, segment '{seg.label}'"
+        if seg.stage != ctx.index or not seg.scheme:
+            raise PluginError(f"{where}: stage index {seg.stage} and scheme {seg.scheme!r}; "
+                              f"expected stage {ctx.index} and the scheme's name (use "
+                              f"Scheme.segment, which fills both).")
+        if seg.model.nx != stage.model.nx or seg.model.nu != stage.model.nu:
+            raise PluginError(f"{where}: its model has {seg.model.nx} states and {seg.model.nu} "
+                              f"inputs, the stage's {stage.model.nx} and {stage.model.nu}.")
+        changed = seg.state_set is not stage.state_set or seg.input_set is not stage.input_set
+        if changed and seg.tightening is None:
+            raise PluginError(f"{where}: the segment's sets are not the stage's declared ones, "
+                              f"but segment.tightening is None, so the checker cannot verify "
+                              f"them; use Scheme.tightened_segment(stage, ctx, X_n, U_n).")
+        if seg.tightening is not None:
+            X, Xn = seg.tightening.state_set, seg.state_set
+            for t in _window_times(X) + _window_times(Xn):
+                _check_inside(where, f"state set at t={t:g}", Xn.at(t), X.at(t), tol)
+            _check_inside(where, "input set", seg.input_set, seg.tightening.input_set, tol)
+        if seg.tube is not None:
+            _check_tube(where, seg, tol)
+        if seg.initial_tube is not None and not ctx.is_first:
+            raise PluginError(f"{where}: initial_tube is set on a later stage; it only applies to "
+                              f"the first stage (the measured state).")
+    _check_tree(who, segs)
+    if not isinstance(scheme.describe(), dict):
+        raise PluginError(f"{who}: describe() must return a dict, found "
+                          f"{type(scheme.describe()).__name__}.")
+    return segs

@@ -29,7 +29,7 @@ from mgmpc.model import Model
 from mgmpc.projection import Projection
 from mgmpc.sets import Polytope, TimeVaryingSet
 
-__all__ = ["Segment", "InitialTube", "PredictionGraph"]
+__all__ = ["Segment", "InitialTube", "Tightening", "TubeCertificate", "TreeNode", "PredictionGraph"]
 
 Link = Literal["initial", "project", "continue"]
 
@@ -46,9 +46,100 @@ class InitialTube:
     K: np.ndarray
 
 
+# --------------------------------------------------------------------------------------------
+# the typed contract between schemes and the checker: what a scheme did to a segment
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Tightening:
+    """The sets a scheme replaced: the stage's own sets before tightening.
+
+    A scheme that gives a segment sets other than the stage's declared ones records the declared
+    ones here; the checker's ``constraint-tightening`` obligation then proves the segment's sets lie
+    inside them (and ``constraint-projection`` compares projections against the declared sets).
+
+    Attributes
+    ----------
+    state_set : TimeVaryingSet
+        The stage's declared state set.
+    input_set : Polytope
+        The stage's declared input set.
+    """
+
+    state_set: TimeVaryingSet
+    input_set: Polytope
+
+
+@dataclass(frozen=True)
+class TubeCertificate:
+    """A tube around the nominal prediction (Assumption 2.4), stated by the scheme that built it.
+
+    Any scheme that fills this field gets the checker's tube obligations (``tube-feasible``,
+    the tube's part of ``constraint-tightening``, the disturbance of recursive feasibility), whatever
+    its name.
+
+    Attributes
+    ----------
+    D : Polytope
+        The additive disturbance set of the segment's model (``x+ = A x + B u + d``, ``d`` in ``D``).
+    K : numpy.ndarray, shape (nu, nx)
+        The ancillary gain (``u_applied = u + K (x_real - x_nominal)``).
+    tube : Polytope
+        ``Omega``, robust positively invariant for ``x+ = (A + B K) x + d`` (an
+        :class:`~mgmpc.invariant.ImplicitTube` is one, known by its support function).
+    alpha : float
+        The achieved outer-approximation factor (``nan`` when the scheme did not use one).
+    s : int
+        The number of terms of the Minkowski sum (``-1`` when not applicable).
+    """
+
+    D: Polytope
+    K: np.ndarray
+    tube: Polytope
+    alpha: float = float("nan")
+    s: int = -1
+
+
+@dataclass(frozen=True)
+class TreeNode:
+    """Where a segment sits in a scenario tree.
+
+    Attributes
+    ----------
+    level : int
+        Depth below the stage's root (0 for the root).
+    branch : tuple of int
+        Realisation indices from the root.
+    realisation : numpy.ndarray or None
+        The disturbance realised on entering this segment (``None`` for the root).
+    probability : float
+        Product of the branch weights from the root.
+    realisations : numpy.ndarray, shape (r, nx)
+        All realisations of the tree (the same on every node of one tree).
+    weights : numpy.ndarray, shape (r,)
+        Their weights.
+    robust_horizon : int
+        Number of branching levels.
+    """
+
+    level: int
+    branch: tuple[int, ...]
+    realisation: np.ndarray | None
+    probability: float
+    realisations: np.ndarray
+    weights: np.ndarray
+    robust_horizon: int
+
+
 @dataclass
 class Segment:
-    """One piece of the prediction: a model over a number of steps with its sets and cost."""
+    """One piece of the prediction: a model over a number of steps with its sets and cost.
+
+    ``scheme`` (the registry name of the scheme that built the segment) and ``report`` (the numbers
+    it derived) are for reports only: the framework and the checker read what a scheme did from
+    the typed fields ``tightening``, ``tube``, ``tree`` and ``initial_tube``, never from names.
+    """
 
     stage: int
     model: Model
@@ -66,7 +157,11 @@ class Segment:
     terminal_set: Polytope | None = None
     initial_tube: InitialTube | None = None
     label: str = ""
-    meta: dict[str, Any] = field(default_factory=dict)
+    scheme: str = "nominal"
+    tightening: Tightening | None = None
+    tube: TubeCertificate | None = None
+    tree: TreeNode | None = None
+    report: dict[str, Any] = field(default_factory=dict)
 
     @property
     def dt(self) -> float:

@@ -89,7 +89,7 @@ def plot_predictions(result: Result, path: Path | str, t: float = 1.5) -> Path:
         t_lo, t_hi = float(span.min()), float(span.max())
         for b, (seg, (X, U)) in enumerate(members):
             times = t0 + seg.node_times()
-            tightened = seg.meta.get("scheme") not in (None, "nominal")
+            tightened = seg.tightening is not None
             mark = "." if (alpha == 1 or X.shape[1] == 1) else None
             for r in range(nrow - 1):
                 ax = axes[r, c]

@@ -205,7 +205,7 @@ class Problem:
                 f"found shape {x0.shape}."
             )
         S = stage.state_set.at(t)
-        if stage.scheme.name == "tube":
+        if self.graph().segments[0].initial_tube is not None:
             return  # with a tube the nominal x(0) is free; feasibility is the OCP's business
         if not S.contains(x0, tol):
             bad = [

@@ -8,6 +8,8 @@ name lists the closest matches. ``MGMPC_DISABLE_PLUGIN_AUTOLOAD=1`` loads only m
 
 Protocols
 ---------
+:mod:`mgmpc.specs` states them as :class:`typing.Protocol` classes.
+
 model
     ``Params`` (a pydantic model) and ``create(params) -> Model``.
 projection
@@ -41,6 +43,7 @@ from pydantic import BaseModel
 
 from mgmpc.backend import Backend
 from mgmpc.errors import PluginError, UnknownPluginError
+from mgmpc.specs import SPECS, create_parameters
 
 __all__ = ["Registry", "PluginInfo", "registry", "KINDS", "ENTRY_POINT_GROUP", "CREATE_SPEC",
            "check_create_signature", "validate_plugin"]
@@ -48,8 +51,7 @@ __all__ = ["Registry", "PluginInfo", "registry", "KINDS", "ENTRY_POINT_GROUP", "
 ENTRY_POINT_GROUP = "mgmpc.plugins"
 KINDS = ("model", "projection", "scheme", "backend", "example")
 #: The parameter names of ``create`` per kind (the protocol, as pluggy's hook specifications).
-CREATE_SPEC: dict[str, tuple[str, ...]] = {
-    "model": ("params",), "projection": ("params", "source", "target"), "scheme": ("params",)}
+CREATE_SPEC: dict[str, tuple[str, ...]] = {kind: create_parameters(kind) for kind in SPECS}
 AUTOLOAD_ENV = "MGMPC_DISABLE_PLUGIN_AUTOLOAD"
 
 

@@ -12,10 +12,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
 from mgmpc.errors import SchemeError
-from mgmpc.graph import Segment
+from mgmpc.graph import Segment, Tightening
 
 if TYPE_CHECKING:
     from mgmpc.problem import Stage, Transition
+    from mgmpc.sets import Polytope, TimeVaryingSet
 
 __all__ = ["Scheme", "SchemeContext"]
 
@@ -86,7 +87,11 @@ class Scheme:
         return 1
 
     def segment(self, stage: Stage, ctx: SchemeContext, **overrides: object) -> Segment:
-        """A segment with the stage's data; keyword arguments replace fields."""
+        """A segment with the stage's data; keyword arguments replace fields.
+
+        A scheme that replaces the stage's sets should use :meth:`tightened_segment`, which also
+        records the declared sets for the checker.
+        """
         fields: dict[str, object] = dict(
             stage=ctx.index,
             model=stage.model,
@@ -99,14 +104,41 @@ class Scheme:
             exact_shift=False if ctx.transition is None else ctx.transition.exact_shift,
             t_offset=ctx.t_offset,
             label=stage.name,
-            meta={"scheme": self.name},
+            scheme=self.name,
         )
         unknown = set(overrides) - set(fields) - {"disturbance", "weight", "initial_tube",
-                                                  "terminal_set"}
+                                                  "terminal_set", "tightening", "tube", "tree",
+                                                  "report"}
         if unknown:
             raise SchemeError(f"scheme '{self.name}': unknown segment fields {sorted(unknown)}.")
         fields.update(overrides)
         return Segment(**fields)  # type: ignore[arg-type]
+
+    def tightened_segment(self, stage: Stage, ctx: SchemeContext, state_set: TimeVaryingSet,
+                          input_set: Polytope, **overrides: object) -> Segment:
+        """A segment with tightened sets, the declared ones recorded in ``segment.tightening``.
+
+        Parameters
+        ----------
+        stage : Stage
+            The stage being expanded.
+        ctx : SchemeContext
+            Where it sits in the chain.
+        state_set : TimeVaryingSet
+            The tightened state set.
+        input_set : Polytope
+            The tightened input set.
+        **overrides : object
+            Further fields (``tube``, ``initial_tube``, ...), as in :meth:`segment`.
+
+        Returns
+        -------
+        Segment
+            ``report`` holds :meth:`describe`.
+        """
+        return self.segment(stage, ctx, state_set=state_set, input_set=input_set,
+                            tightening=Tightening(stage.state_set, stage.input_set),
+                            report=self.describe(), **overrides)
 
     def describe(self) -> dict[str, object]:
         """Parameters for reports (override to add the derived sets)."""

@@ -302,16 +302,21 @@ def _chain_below(tr: Transcription, i: int) -> list[int]:
     return path
 
 
+def _branch(seg: Segment) -> tuple[int, ...]:
+    """The branch of a scenario-tree segment (``()`` outside a tree)."""
+    return () if seg.tree is None else seg.tree.branch
+
+
 def _tree_supported(tr: Transcription) -> str | None:
     """None when the candidate for trees applies, else why not."""
     g = tr.graph
     segs = g.segments
     root = segs[0]
-    if root.meta.get("scheme") != "scenario-tree":
+    if root.tree is None:
         return "the tree does not start at the first stage"
     for i, s in enumerate(segs):
         if s.stage == root.stage:
-            if s.meta.get("scheme") != "scenario-tree":
+            if s.tree is None:
                 return f"segment '{s.label}' of the tree stage is not a scenario-tree node"
             if not g.children(i) and tr.layouts[i].U.shape[1] == 0:
                 return (f"the tree's leaf '{s.label}' has no input (robust_horizon equals the "
@@ -500,9 +505,11 @@ def _tree_candidate(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]
     g = tr.graph
     segs = g.segments
     root = segs[0]
-    R = int(root.meta["robust_horizon"])
-    Dm = np.asarray(root.meta["realisations"], float)
-    by_branch = {s.meta["branch"]: i for i, s in enumerate(segs) if s.stage == root.stage}
+    assert root.tree is not None  # _tree_supported checked it
+    R = root.tree.robust_horizon
+    Dm = np.asarray(root.tree.realisations, float)
+    by_branch = {s.tree.branch: i for i, s in enumerate(segs)
+                 if s.stage == root.stage and s.tree is not None}
     X0, U0 = trajs[0]
     m = root.model
     x_nom = m.f(X0[:, 0], U0[:, 0])
@@ -549,7 +556,7 @@ def _tree_candidate(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]
                    for j, o in zip(active, olds, strict=True)]
             if all(a is not None for _, a in axs):
                 aux[seg_i] = _mix([(la, a) for la, a in axs if a is not None])
-        held = {segs[o].meta["branch"][-1] for o in olds}
+        held = {_branch(segs[o])[-1] for o in olds}
         if held == {b[-1]}:
             for o in olds:
                 failures.extend(shifted[o][3])

@@ -121,9 +121,9 @@ def link_sets(lk: Link) -> dict[str, Any]:
         nm = f"stage {seg.stage + 1} ('{seg.label}')"
         out[f"{nm} state set {xs}"] = seg.state_set
         out[f"{nm} input set {us}"] = seg.input_set
-        for key, sym in (("original_state_set", xs), ("original_input_set", us)):
-            if key in seg.meta:
-                out[f"{nm} declared {'state' if sym in 'XZ' else 'input'} set {sym}"] = seg.meta[key]
+        if seg.tightening is not None:
+            out[f"{nm} declared state set {xs}"] = seg.tightening.state_set
+            out[f"{nm} declared input set {us}"] = seg.tightening.input_set
     return out
 
 Progress = Callable[[str, int, int], None]
@@ -234,7 +234,8 @@ class CheckContext:
         stage's state set (declared or tightened); ``t0`` without windows."""
         last = self.t0
         for seg in self.graph.segments:
-            for S in (seg.state_set, seg.meta.get("original_state_set")):
+            declared = None if seg.tightening is None else seg.tightening.state_set
+            for S in (seg.state_set, declared):
                 for w in getattr(S, "windows", ()):
                     end = float(w.t_end) if np.isfinite(w.t_end) else float(w.t_start)
                     if np.isfinite(end):

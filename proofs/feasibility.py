@@ -391,8 +391,8 @@ def _plant_set(ctx: CheckContext) -> tuple[tuple[np.ndarray, np.ndarray] | None,
     if ctx.disturbance_set is not None:
         return ctx.disturbance_set.finite_rows(), "d in the [simulation].disturbance box"
     root = ctx.graph.root
-    if root.meta.get("scheme") == "tube" and root.meta.get("D") is not None:
-        return root.meta["D"].finite_rows(), "d in the tube's D"
+    if root.tube is not None:
+        return root.tube.D.finite_rows(), "d in the tube's D"
     return None, "d = 0 (nominal plant)"
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mgmpc.graph import Segment
 from mgmpc.projection import LinearProjection
 from mgmpc.proofs._common import (
     TOL,
@@ -29,7 +30,7 @@ from mgmpc.proofs._common import (
 )
 from mgmpc.proofs.projection_sampled import sampled_preimages
 from mgmpc.proofs.verdict import Verdict
-from mgmpc.sets import Polytope
+from mgmpc.sets import Polytope, TimeVaryingSet
 
 __all__ = ["check_projection_surjective", "check_constraint_projection", "preimage"]
 
@@ -113,10 +114,11 @@ def _sampled_violation(lk: Link, found: dict[str, object], what: str) -> str:
             "minimum). Fix: shrink the coarse sets to Proj(X x U), or correct the projection.")
 
 
-def _original_sets(seg: object) -> tuple[object, Polytope]:
-    meta = seg.meta  # type: ignore[attr-defined]
-    return (meta.get("original_state_set", seg.state_set),  # type: ignore[attr-defined]
-            meta.get("original_input_set", seg.input_set))  # type: ignore[attr-defined]
+def _original_sets(seg: Segment) -> tuple[TimeVaryingSet, Polytope]:
+    """The declared sets of a segment (before any scheme's tightening)."""
+    if seg.tightening is None:
+        return seg.state_set, seg.input_set
+    return seg.tightening.state_set, seg.tightening.input_set
 
 
 def _image_relation(image_inside: bool, declared_inside: bool) -> str:

@@ -1,6 +1,7 @@
 """Obligation ``tube-feasible`` (Assumption 2.4): the constraint tightening of each robust stage.
 
-For a ``tube`` stage (segment metadata ``D``, ``K``, ``tube`` = Omega and the original sets):
+For a segment with a tube (``segment.tube``, a :class:`~mgmpc.graph.TubeCertificate`: ``D``,
+``K``, ``tube`` = Omega; ``segment.tightening``: the declared sets), whichever scheme built it:
 
 * Omega is robust positively invariant for ``e+ = (A + B K) e + d``, ``d`` in ``D``:
   ``h_Omega((A + B K)^T f_i) + h_D(f_i) <= omega_i`` for every row ``f_i x <= omega_i`` of Omega;
@@ -117,15 +118,15 @@ def _times(ctx: CheckContext, seg: Segment, S: TimeVaryingSet, T: TimeVaryingSet
 
 def _check_segment(ctx: CheckContext, seg: Segment) -> tuple[str, dict[str, Any] | None, int]:
     """(description, counterexample or None, number of LPs) for one tightened segment."""
-    meta = seg.meta
-    Xo: TimeVaryingSet = meta["original_state_set"]
-    Uo: Polytope = meta["original_input_set"]
+    assert seg.tightening is not None  # the caller selects tightened segments
+    Xo: TimeVaryingSet = seg.tightening.state_set
+    Uo: Polytope = seg.tightening.input_set
     where = f"stage {seg.stage + 1} ('{seg.label}')"
     n_lp = 0
-    if meta.get("scheme") == "tube":
-        D: Polytope = meta["D"]
-        K = np.asarray(meta["K"], float)
-        Omega: Polytope = meta["tube"]
+    if seg.tube is not None:
+        D: Polytope = seg.tube.D
+        K = np.asarray(seg.tube.K, float)
+        Omega: Polytope = seg.tube.tube
         A, B, _ = require_linear(seg.model)
         if not D.is_bounded():
             return where, {"stage": seg.stage + 1, "step": "D compact",
@@ -139,7 +140,7 @@ def _check_segment(ctx: CheckContext, seg: Segment) -> tuple[str, dict[str, Any]
         n_lp += 2 * finite_rows(Omega)[0].shape[0]
         if ce is not None:
             ce.update(stage=seg.stage + 1, step="tube invariance: (A+BK) Omega ⊕ D ⊆ Omega",
-                      alpha=float(meta.get("alpha", float("nan"))), s=int(meta.get("s", -1)))
+                      alpha=float(seg.tube.alpha), s=int(seg.tube.s))
             return where, ce, n_lp
         for t in _times(ctx, seg, seg.state_set, Xo):
             ce = inclusion_counterexample(seg.state_set.at(t), Xo.at(t), Omega, tol=ctx.tol.lp)
@@ -164,7 +165,7 @@ def _check_segment(ctx: CheckContext, seg: Segment) -> tuple[str, dict[str, Any]
     if ce is not None:
         ce.update(stage=seg.stage + 1, step="inputs: tightened U_n ⊆ U")
         return where, ce, n_lp
-    return f"{where} ({meta.get('scheme')}): tightened sets inside the originals", None, n_lp
+    return f"{where} ({seg.scheme}): tightened sets inside the originals", None, n_lp
 
 
 def _direction(row: np.ndarray, names: tuple[str, ...]) -> str:
@@ -196,7 +197,7 @@ def _plant_disturbance(ctx: CheckContext) -> tuple[str, dict[str, Any] | None, s
     if not ctx.graph.is_path:
         return "", None, (f"{where}: the plant disturbance of [simulation].disturbance is not "
                           "compared with a scenario tree's realisations")
-    if root.meta.get("scheme") != "tube":
+    if root.tube is None:
         if np.all(half <= ctx.tol.equality):
             return f"{where}: the declared plant disturbance is zero", None, ""
         j = int(np.argmax(half))
@@ -207,7 +208,7 @@ def _plant_disturbance(ctx: CheckContext) -> tuple[str, dict[str, Any] | None, s
                        "direction": names[j], "d": round_list(np.where(np.arange(W.dim) == j,
                                                                         half, 0.0)),
                        "plant_half_widths": round_list(half)}, ""
-    D: Polytope = root.meta["D"]
+    D: Polytope = root.tube.D
     with located(f"{where}: plant disturbance ⊆ D (the box of [simulation].disturbance and the "
                  "tube's disturbance set D)"):
         F, f = finite_rows(D)
@@ -243,8 +244,7 @@ def check_tube_feasible(ctx: CheckContext) -> Verdict:
     Verdict
     """
     run = ObligationRun("tube-feasible", "Assumption 2.4")
-    segs = [s for s in ctx.graph.segments
-            if "original_state_set" in s.meta and "original_input_set" in s.meta]
+    segs = [s for s in ctx.graph.segments if s.tightening is not None]
     if not segs and ctx.disturbance_set is None:
         return run.not_applicable("no tube", "no stage tightens its sets (all nominal) and no "
                                   "plant disturbance is declared: D = {0}, nothing to check.")
@@ -281,7 +281,7 @@ def check_tube_feasible(ctx: CheckContext) -> Verdict:
         return run.unchecked("plant disturbance not compared",
                              "; ".join(notes + [why]) + ". Fix: declare no plant disturbance, or "
                              "use a tube on the first stage.")
-    if not note and not any(s.meta.get("scheme") == "tube" for s in segs):
+    if not note and not any(s.tube is not None for s in segs):
         return run.not_applicable(
             "no tube", "; ".join(notes) + ": no stage has a tube, so Assumption 2.4 is void "
             "(D = {0}); the tightened sets were checked to lie inside the originals.",

@@ -120,10 +120,7 @@ class RobotGranularityScheme(Scheme):
         b = np.array([bounds.get(n, np.inf) for n in stage.model.inputs])
         V_n = stage.input_set.intersect(Box(-b, b))
         Z_n = stage.state_set.tighten_windows(self.obstacle_margin)
-        seg = self.segment(stage, ctx, state_set=Z_n, input_set=V_n)
-        seg.meta.update(self.describe())
-        seg.meta.update(original_state_set=stage.state_set, original_input_set=stage.input_set)
-        return [seg]
+        return [self.tightened_segment(stage, ctx, Z_n, V_n)]
 
     def describe(self) -> dict[str, object]:
         """Derived numbers for reports."""

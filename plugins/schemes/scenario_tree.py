@@ -18,9 +18,10 @@ so the objective is the expected cost. Later stages are replicated below every l
 :meth:`mgmpc.problem.Problem.graph` (their segments' costs are scaled by the leaf's weight in
 the transcription). Any model works, linear or not: only ``f`` is used.
 
-``segment.meta`` of every segment: ``{"scheme": "scenario-tree", "level": int, "branch": tuple
-of realisation indices from the root, "realisation": ndarray or None, "probability": float}``;
-the root also has ``"realisations"`` (array ``(r, nx)``), ``"weights"`` and ``"robust_horizon"``.
+Every segment of the tree carries ``segment.tree``, a :class:`~mgmpc.graph.TreeNode` (level,
+branch of realisation indices from the root, the realisation entering it, its probability, and
+the tree's realisations, weights and robust horizon); the shifted candidate and the checker read
+the tree from it, never from the scheme's name.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from mgmpc.errors import SchemeError
-from mgmpc.graph import Segment
+from mgmpc.graph import Segment, TreeNode
 from mgmpc.model import Model
 from mgmpc.problem import Stage
 from mgmpc.scheme import Scheme, SchemeContext
@@ -164,9 +165,14 @@ class ScenarioTreeScheme(Scheme):
             )
         D = realisation_vectors(self.realisations, stage.model, where)
         dt = stage.model.dt
-        root = self.segment(stage, ctx, steps=0)
-        root.meta.update(level=0, branch=(), realisation=None, probability=1.0,
-                         realisations=D, weights=self.weights.copy(), robust_horizon=R)
+        W = self.weights.copy()
+
+        def node(level: int, branch: tuple[int, ...], real: np.ndarray | None,
+                 prob: float) -> TreeNode:
+            return TreeNode(level, branch, real, prob, D, W, R)
+
+        root = self.segment(stage, ctx, steps=0, tree=node(0, (), None, 1.0),
+                            report=self.describe())
         segs = [root]
         frontier: list[tuple[int, tuple[int, ...], float]] = [(0, (), 1.0)]
         for level in range(1, R + 1):
@@ -181,10 +187,9 @@ class ScenarioTreeScheme(Scheme):
                         exact_shift=False, t_offset=ctx.t_offset + level * dt,
                         disturbance=D[j].copy(), weight=p,
                         label=f"{stage.name} [{'.'.join(str(k) for k in b)}]",
+                        tree=node(level, b, D[j].copy(), p),
                     )
                     seg.parent = parent
-                    seg.meta.update(level=level, branch=b, realisation=D[j].copy(),
-                                    probability=p)
                     segs.append(seg)
                     nxt.append((len(segs) - 1, b, p))
             frontier = nxt

@@ -35,29 +35,18 @@ Position in the chain
   invariant, a few rows, containing the mRPI set; ``"alpha"`` and ``"s"`` stay those of
   ``F(alpha, s)``.
 
-Segment metadata
-----------------
-``segment.meta`` carries exactly these keys (read by the checker's ``tube-feasible`` obligation):
+What the segment carries
+------------------------
+The checker reads the tube from typed fields (:mod:`mgmpc.graph`), never from the scheme's name:
 
-``"scheme"``
-    ``"tube"``.
-``"D"``
-    The disturbance set, a :class:`~mgmpc.sets.Polytope` (a :class:`~mgmpc.sets.Box` when given
-    by half-widths).
-``"K"``
-    The ancillary gain, ``numpy.ndarray`` of shape ``(nu, nx)`` (``u_d = u + K (x_d - x)``).
-``"tube"``
-    ``Omega``, an :class:`~mgmpc.invariant.ImplicitTube` (a :class:`~mgmpc.sets.Polytope`):
-    its support function needs no rows; ``H``/``h`` (the minimal H-representation) are built
-    on first use.
-``"alpha"``
-    The achieved factor ``alpha`` (float, ``A_K^s D ⊆ alpha D``, ``alpha <= alpha_req``).
-``"s"``
-    The number of terms of the sum (int).
-``"original_state_set"``
-    The stage's state set before tightening (:class:`~mgmpc.sets.TimeVaryingSet`).
-``"original_input_set"``
-    The stage's input set before tightening (:class:`~mgmpc.sets.Polytope`).
+``segment.tube``
+    A :class:`~mgmpc.graph.TubeCertificate`: ``D`` (the disturbance set, a
+    :class:`~mgmpc.sets.Box` when given by half-widths), ``K`` (the ancillary gain, shape
+    ``(nu, nx)``, ``u_d = u + K (x_d - x)``), ``tube`` (``Omega``, an
+    :class:`~mgmpc.invariant.ImplicitTube`: its support function needs no rows; ``H``/``h`` are
+    built on first use), ``alpha`` (achieved, ``A_K^s D ⊆ alpha D``) and ``s`` (terms of the sum).
+``segment.tightening``
+    A :class:`~mgmpc.graph.Tightening` with the stage's declared state and input sets.
 
 The mathematics is in the framework: the gains in :mod:`mgmpc.gains`, ``alpha``, ``s`` and the
 implicit tube in :mod:`mgmpc.invariant`, the tightening in :meth:`mgmpc.sets.Polytope.tighten`
@@ -78,7 +67,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from mgmpc._arrays import as_float_array
 from mgmpc.errors import DimensionError, EmptySetError, SchemeError
 from mgmpc.gains import closed_loop, deadbeat_gain, lqr_gain
-from mgmpc.graph import InitialTube, Segment
+from mgmpc.graph import InitialTube, Segment, TubeCertificate
 from mgmpc.invariant import ImplicitTube, mrpi_alpha_s, mrpi_outer
 from mgmpc.invariant import mrpi_support as omega_support
 from mgmpc.model import Model
@@ -197,7 +186,7 @@ def disturbance_set(spec: dict[str, float] | list[RowParam], model: Model,
 
 
 class TubeDesign:
-    """What the tube scheme derived for one stage (the values of ``segment.meta``).
+    """What the tube scheme derived for one stage (becomes ``segment.tube``).
 
     Attributes
     ----------
@@ -232,10 +221,8 @@ class TubeScheme(Scheme):
 
     Notes
     -----
-    ``segment.meta`` holds ``"scheme"`` (``"tube"``), ``"D"`` (Polytope), ``"K"`` (ndarray
-    ``(nu, nx)``), ``"tube"`` (``Omega``, ImplicitTube), ``"alpha"`` (achieved, float), ``"s"`` (int),
-    ``"original_state_set"`` (TimeVaryingSet) and ``"original_input_set"`` (Polytope); see the
-    module docstring.
+    The segment carries ``tube`` (a :class:`~mgmpc.graph.TubeCertificate`) and ``tightening``
+    (the declared sets); see the module docstring.
     """
 
     name: ClassVar[str] = "tube"
@@ -317,16 +304,13 @@ class TubeScheme(Scheme):
         self.design = d
         X_n = tighten_states(stage.state_set, d.tube, where)
         U_n = tighten_inputs(stage.input_set, d.K, d.tube, where)
-        overrides: dict[str, object] = {"state_set": X_n, "input_set": U_n}
+        overrides: dict[str, object] = {"tube": TubeCertificate(d.D, d.K, d.tube, d.alpha, d.s)}
         if ctx.is_first:
             overrides["initial_tube"] = InitialTube(d.tube, d.K)
-        seg = self.segment(stage, ctx, **overrides)
-        seg.meta.update(self.describe())
-        seg.meta.update(original_state_set=stage.state_set, original_input_set=stage.input_set)
-        return [seg]
+        return [self.tightened_segment(stage, ctx, X_n, U_n, **overrides)]
 
     def describe(self) -> dict[str, object]:
-        """The derived numbers (the ``segment.meta`` keys except the original sets)."""
+        """The derived numbers, for reports (``segment.report``)."""
         if self.design is None:
             return {"scheme": self.name}
         d = self.design

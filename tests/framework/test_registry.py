@@ -249,3 +249,17 @@ def test_create_that_raises_is_a_plugin_error_naming_it() -> None:
         reg.create("model", "refuses", params=Refuses.Params())
     model = reg.create("model", "robot-coarse", params=reg.get("model", "robot-coarse").Params())
     assert model.nx == 2
+
+
+def test_specs_are_protocols_the_registry_validates_against() -> None:
+    """The parameter names come from the Protocols, and the built-ins implement them."""
+    from mgmpc.registry import CREATE_SPEC, registry
+    from mgmpc.specs import SPECS, ModelPlugin, ProjectionPlugin, SchemePlugin
+
+    assert CREATE_SPEC == {"model": ("params",), "projection": ("params", "source", "target"),
+                           "scheme": ("params",)}
+    for kind, proto in SPECS.items():
+        for name in registry.names(kind):
+            assert isinstance(registry.get(kind, name), proto), (kind, name)
+    assert not isinstance(object(), ModelPlugin)
+    assert {ModelPlugin, ProjectionPlugin, SchemePlugin} == set(SPECS.values())

@@ -33,7 +33,7 @@ def test_velocity_bound_is_derived_from_parameters(tmp_path, examples_dir, m, dt
     seg = load(f).problem.graph().segments[1]
     bb = seg.input_set.bounding_box()
     np.testing.assert_allclose(bb.ub, [bound, bound])
-    assert seg.meta["velocity_bound"] == {"vx": pytest.approx(bound), "vy": pytest.approx(bound)}
+    assert seg.report["velocity_bound"] == {"vx": pytest.approx(bound), "vy": pytest.approx(bound)}
 
 
 def test_obstacle_margin_moves_only_cutting_rows(examples_dir) -> None:

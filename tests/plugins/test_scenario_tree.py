@@ -58,12 +58,12 @@ def test_tree_shape_and_weights(example: tuple[BuiltProblem, Controller, Any]) -
     assert [s.steps for s in stage1[1:4]] == [0, 0, 0] and all(s.steps == 3 for s in stage1[4:])
     assert all(s.link == "continue" for s in stage1[1:]) and g.horizon_steps == 20
     for level in (1, 2):
-        w = [s.weight for s in stage1 if s.meta["level"] == level]
+        w = [s.weight for s in stage1 if s.tree.level == level]
         assert sum(w) == pytest.approx(1.0, abs=1e-12)
     eff = ctrl.transcription.weights
     assert sum(eff[i] for i in g.leaves()) == pytest.approx(1.0, abs=1e-12)
     assert eff[g.leaves()[0]] == pytest.approx(0.25)  # branch (0, 0): 0.5 * 0.5
-    leaf_d = {s.meta["branch"]: s.disturbance for s in stage1[4:]}
+    leaf_d = {s.tree.branch: s.disturbance for s in stage1[4:]}
     np.testing.assert_allclose(leaf_d[(1, 2)], [0, -0.05, 0, -0.05])
 
 

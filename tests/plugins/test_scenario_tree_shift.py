@@ -34,7 +34,7 @@ def solved() -> tuple[BuiltProblem, Controller, Any, np.ndarray]:
 
 
 def _realisations(ctrl: Controller) -> np.ndarray:
-    return np.asarray(ctrl.graph.root.meta["realisations"], float)
+    return np.asarray(ctrl.graph.root.tree.realisations, float)
 
 
 # ---------------------------------------------------------------- (a) the leaf's disturbance
@@ -94,7 +94,7 @@ def test_candidate_reuses_the_subtree_of_the_realised_branch(
     _, ctrl, r, x_nom = solved
     tr, g = ctrl.transcription, ctrl.graph
     D = _realisations(ctrl)
-    by_branch = {s.meta["branch"]: i for i, s in enumerate(g.segments) if s.stage == 0}
+    by_branch = {s.tree.branch: i for i, s in enumerate(g.segments) if s.stage == 0}
     old, new = tr.unpack(r.w), tr.unpack(shifted_candidate(tr, r.w, 0.0, x_meas=x_nom + D[1]).w)
     # the new root is the old node of branch 1: its state is the measurement, its input is reused
     np.testing.assert_allclose(new[0][0][:, 0], x_nom + D[1], atol=1e-7)

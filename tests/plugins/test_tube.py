@@ -20,7 +20,6 @@ from mgmpc.scheme import SchemeContext
 from mgmpc.sets import Polytope, TimeVaryingSet, TimeWindow
 
 HALF = {"px": 0.02, "vx": 0.02, "py": 0.02, "vy": 0.02}
-META_KEYS = {"scheme", "D", "K", "tube", "alpha", "s", "original_state_set", "original_input_set"}
 
 
 def _stage(scheme: TubeScheme, *, wide: bool = False) -> Stage:
@@ -50,24 +49,25 @@ def expanded(request: pytest.FixtureRequest) -> tuple[Stage, object]:
 
 def _closed_loop(seg: object) -> np.ndarray:
     m = seg.model  # type: ignore[attr-defined]
-    return m.A + m.B @ seg.meta["K"]  # type: ignore[attr-defined]
+    return m.A + m.B @ seg.tube.K  # type: ignore[attr-defined]
 
 
-def test_meta_keys_and_initial_tube(expanded: tuple[Stage, object]) -> None:
+def test_typed_tube_fields_and_initial_tube(expanded: tuple[Stage, object]) -> None:
     stage, seg = expanded
-    assert set(seg.meta) == META_KEYS  # type: ignore[attr-defined]
-    meta = seg.meta  # type: ignore[attr-defined]
-    assert meta["scheme"] == "tube" and isinstance(meta["tube"], Polytope)
-    assert meta["K"].shape == (2, 4) and isinstance(meta["s"], int) and 0 <= meta["alpha"] <= 0.05
-    assert meta["original_state_set"] is stage.state_set
-    assert meta["original_input_set"] is stage.input_set
+    assert seg.tube is not None and seg.tightening is not None and seg.scheme == "tube"
+    meta = seg.tube  # type: ignore[attr-defined]
+    assert meta is not None
+    assert seg.scheme == "tube" and isinstance(meta.tube, Polytope)
+    assert meta.K.shape == (2, 4) and isinstance(meta.s, int) and 0 <= meta.alpha <= 0.05
+    assert seg.tightening.state_set is stage.state_set
+    assert seg.tightening.input_set is stage.input_set
     it = seg.initial_tube  # type: ignore[attr-defined]
-    assert it is not None and it.set is meta["tube"] and np.array_equal(it.K, meta["K"])
+    assert it is not None and it.set is meta.tube and np.array_equal(it.K, meta.K)
 
 
 def test_tube_is_robust_positively_invariant(expanded: tuple[Stage, object]) -> None:
     _, seg = expanded
-    Om, D = seg.meta["tube"], seg.meta["D"]  # type: ignore[attr-defined]
+    Om, D = seg.tube.tube, seg.tube.D  # type: ignore[attr-defined]
     E, Dv = Om.vertices(), D.vertices()
     succ = (E @ _closed_loop(seg).T)[:, None, :] + Dv[None, :, :]
     worst = float(np.max(succ.reshape(-1, 4) @ Om.H.T - Om.h))
@@ -84,8 +84,9 @@ def test_tube_is_robust_positively_invariant(expanded: tuple[Stage, object]) -> 
 
 def test_alpha_and_s_as_in_rakovic(expanded: tuple[Stage, object]) -> None:
     _, seg = expanded
-    meta = seg.meta  # type: ignore[attr-defined]
-    AK, D, s, a = _closed_loop(seg), meta["D"], meta["s"], meta["alpha"]
+    meta = seg.tube  # type: ignore[attr-defined]
+    assert meta is not None
+    AK, D, s, a = _closed_loop(seg), meta.D, meta.s, meta.alpha
     F = D.H
     ratio = lambda k: float(np.max(D.support_many(F @ np.linalg.matrix_power(AK, k)) / D.h))  # noqa: E731
     assert ratio(s) == pytest.approx(a, abs=1e-12) and a <= 0.05
@@ -93,13 +94,13 @@ def test_alpha_and_s_as_in_rakovic(expanded: tuple[Stage, object]) -> None:
     # Omega is the scaled sum itself: its support equals the analytic sum of supports
     rng = np.random.default_rng(0)
     dirs = rng.normal(size=(40, 4))
-    np.testing.assert_allclose(meta["tube"].support_many(dirs),
+    np.testing.assert_allclose(meta.tube.support_many(dirs),
                                omega_support(AK, D, a, s, dirs), rtol=1e-9, atol=1e-12)
 
 
 def test_tightened_sets_plus_tube_inside_originals(expanded: tuple[Stage, object]) -> None:
     stage, seg = expanded
-    Om, K = seg.meta["tube"], seg.meta["K"]  # type: ignore[attr-defined]
+    Om, K = seg.tube.tube, seg.tube.K  # type: ignore[attr-defined]
     Xn, X = seg.state_set, stage.state_set  # type: ignore[attr-defined]
     pairs = [(Xn.base, X.base)] + [(a.set, b.set) for a, b in zip(Xn.windows, X.windows,
                                                                     strict=True)]
@@ -119,7 +120,7 @@ def test_later_stage_gets_sets_but_no_initial_tube() -> None:
     ctx = SchemeContext(index=1, n_stages=2, previous=stage, transition=None, t_offset=2.5)
     seg = stage.scheme.expand(stage, ctx)[0]
     assert seg.initial_tube is None and seg.link == "project"
-    assert set(seg.meta) == META_KEYS
+    assert seg.tube is not None and seg.tightening is not None and seg.scheme == "tube"
     assert seg.state_set.base.support(np.array([1.0, 0, 0, 0])) < 30.0 - 0.1
 
 
@@ -188,6 +189,6 @@ def test_tube_first_stage_never_violates_the_original_constraints(
     worst = max(res.constraint_violations().values())
     assert worst <= 1e-6, f"original constraints violated by {worst}"
     seg = ctrl.graph.root  # type: ignore[attr-defined]
-    Om = seg.meta["tube"]
+    Om = seg.tube.tube
     for k, pred in enumerate(res.predictions):  # the plant state stays in the nominal's tube
         assert Om.violation(res.states[:, k] - pred[0][0][:, 0]) <= 1e-6

@@ -14,7 +14,6 @@ from mgmpc.plugins.schemes.tube import TubeScheme
 from mgmpc.scheme import SchemeContext
 from mgmpc.sets import TimeVaryingSet
 
-META_KEYS = {"scheme", "D", "K", "tube", "alpha", "s", "original_state_set", "original_input_set"}
 CASES = {"thermal": (thermal_model, THERMAL_DISTURBANCE),
          "mass-chain": (mass_chain_model, MASS_CHAIN_DISTURBANCE)}
 
@@ -44,21 +43,21 @@ def _hand_support(AK: np.ndarray, half: np.ndarray, alpha: float, s: int,
 def test_later_stage_tube_is_implicit_and_tightens_by_its_support(name: str) -> None:
     stage = _stage(name)
     seg = stage.scheme.expand(stage, _ctx(first=False))[0]
-    meta = seg.meta
-    assert set(meta) == META_KEYS and seg.initial_tube is None
-    tube = meta["tube"]
+    meta = seg.tube
+    assert meta is not None and seg.tightening is not None and seg.initial_tube is None
+    tube = meta.tube
     assert isinstance(tube, ImplicitTube) and not tube.is_built  # nothing enumerated
-    AK = stage.model.A + stage.model.B @ meta["K"]
-    half = meta["D"].ub
+    AK = stage.model.A + stage.model.B @ meta.K
+    half = meta.D.ub
     X, U = stage.model.state_set, stage.model.input_set
     n = stage.model.nx
     for j in range(n):  # X_n = X ⊖ Omega, coordinate by coordinate, by hand
         e = np.eye(n)[j]
-        hj = _hand_support(AK, half, meta["alpha"], meta["s"], e)
+        hj = _hand_support(AK, half, meta.alpha, meta.s, e)
         assert seg.state_set.base.ub[j] == pytest.approx(X.ub[j] - hj, rel=1e-10)
         assert seg.state_set.base.lb[j] == pytest.approx(X.lb[j] + hj, rel=1e-10)
     for j in range(stage.model.nu):  # U_n = U ⊖ K Omega
-        hj = _hand_support(AK, half, meta["alpha"], meta["s"], meta["K"][j])
+        hj = _hand_support(AK, half, meta.alpha, meta.s, meta.K[j])
         assert seg.input_set.ub[j] == pytest.approx(U.ub[j] - hj, rel=1e-10)
     assert tube.certificate().holds  # A_K^s D ⊆ alpha D: RPI without building Omega
     assert not tube.is_built
@@ -67,23 +66,23 @@ def test_later_stage_tube_is_implicit_and_tightens_by_its_support(name: str) -> 
 def test_thermal_model_is_slow_and_needs_many_terms() -> None:
     stage = _stage("thermal")
     seg = stage.scheme.expand(stage, _ctx(first=False))[0]
-    AK = stage.model.A + stage.model.B @ seg.meta["K"]
+    AK = stage.model.A + stage.model.B @ seg.tube.K
     assert spectral_radius(AK) == pytest.approx(0.977, abs=5e-4)
-    assert seg.meta["s"] > 100 and seg.meta["alpha"] <= 0.05  # the default max_s reaches it
+    assert seg.tube.s > 100 and seg.tube.alpha <= 0.05  # the default max_s reaches it
 
 
 def test_first_stage_tube_too_large_to_enumerate_becomes_a_few_row_rpi_set() -> None:
     stage = _stage("thermal")
     seg = stage.scheme.expand(stage, _ctx(first=True))[0]
-    meta = seg.meta
-    assert set(meta) == META_KEYS
-    T = meta["tube"]
+    meta = seg.tube
+    assert meta is not None and seg.tightening is not None
+    T = meta.tube
     assert seg.initial_tube is not None and seg.initial_tube.set is T
     assert not isinstance(T, ImplicitTube) and T.n_constraints <= 12  # rows for the OCP
-    AK = stage.model.A + stage.model.B @ meta["K"]
+    AK = stage.model.A + stage.model.B @ meta.K
     F, w = T.finite_rows()
-    assert np.all(T.support_many(F @ AK) + meta["D"].support_many(F) <= w + 1e-9)  # RPI
-    lazy = ImplicitTube(AK, meta["D"], meta["alpha"], meta["s"])
+    assert np.all(T.support_many(F @ AK) + meta.D.support_many(F) <= w + 1e-9)  # RPI
+    lazy = ImplicitTube(AK, meta.D, meta.alpha, meta.s)
     assert np.all(lazy.support_many(F) <= w + 1e-9)  # it contains F(alpha, s)
     X = stage.model.state_set
     np.testing.assert_allclose(seg.state_set.base.ub, X.ub - T.support_many(np.eye(3)),
@@ -108,7 +107,7 @@ def test_thermal_tube_on_the_first_stage_runs_a_disturbed_closed_loop() -> None:
     res = simulate(ctrl, np.array([2.0, 1.5, 1.0]), 25, disturbance=lambda k, x: dist[k])
     assert all(s["success"] and not s["fallback"] for s in res.steps)
     assert max(res.constraint_violations().values()) <= 1e-6
-    T = ctrl.graph.root.meta["tube"]
+    T = ctrl.graph.root.tube.tube
     for k, pred in enumerate(res.predictions):  # the plant stays in the nominal's tube
         assert T.violation(res.states[:, k] - pred[0][0][:, 0]) <= 1e-6
     assert abs(res.states[0, -1]) < 0.5  # the air temperature is regulated

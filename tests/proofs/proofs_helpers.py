@@ -1,4 +1,4 @@
-"""Broken schemes for the checker's tests (hand-built segments with the schemes' meta keys)."""
+"""Broken schemes for the checker's tests (hand-built segments with the typed scheme contract)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from mgmpc.graph import Segment
+from mgmpc.graph import Segment, TubeCertificate
 from mgmpc.problem import Problem, Stage
 from mgmpc.scheme import Scheme, SchemeContext
 from mgmpc.sets import Box, Polytope, TimeVaryingSet, TimeWindow
@@ -25,10 +25,7 @@ class LooseningScheme(Scheme):
             cuts = w.set.h < S.base.support_many(w.set.H) - 1e-9
             h = np.where(cuts, w.set.h + 0.1, w.set.h)  # margin -0.1 m
             wins.append(TimeWindow(w.t_start, w.t_end, Polytope(w.set.H, h)))
-        seg = self.segment(stage, ctx, state_set=TimeVaryingSet(S.base, wins))
-        seg.meta.update(original_state_set=S, original_input_set=stage.input_set,
-                        obstacle_margin=-0.1)
-        return [seg]
+        return [self.tightened_segment(stage, ctx, TimeVaryingSet(S.base, wins), stage.input_set)]
 
 
 class ThinTubeScheme(Scheme):
@@ -38,7 +35,7 @@ class ThinTubeScheme(Scheme):
     scheme uses ``Omega = D / 2`` (too thin) and tightens by it.
     """
 
-    name: ClassVar[str] = "tube"
+    name: ClassVar[str] = "thin-tube"  # a third-party name: the checker reads segment.tube only
 
     def __init__(self, half_width: float = 0.1, factor: float = 0.5) -> None:
         self.w, self.factor = half_width, factor
@@ -50,10 +47,8 @@ class ThinTubeScheme(Scheme):
         Omega = D.scaled(self.factor)
         Zn = stage.state_set.pontryagin_difference(Omega)
         Vn = stage.input_set.pontryagin_difference(Omega.linear_image(K))
-        seg = self.segment(stage, ctx, state_set=Zn, input_set=Vn)
-        seg.meta.update(D=D, K=K, tube=Omega, alpha=0.0, s=1,
-                        original_state_set=stage.state_set, original_input_set=stage.input_set)
-        return [seg]
+        return [self.tightened_segment(stage, ctx, Zn, Vn,
+                                       tube=TubeCertificate(D, K, Omega, alpha=0.0, s=1))]
 
 
 def with_coarse_scheme(problem: Problem, scheme: Scheme) -> Problem:

@@ -167,6 +167,32 @@ def test_thin_tube_fails_tube_feasible(robot: BuiltProblem) -> None:
     assert check_problem(_ctx(robot, good), only=["tube-feasible"])[0].status == "holds"
 
 
+def test_third_party_tube_gets_the_built_in_verdict(robot: BuiltProblem) -> None:
+    """The typed contract: a tube under another scheme name is checked exactly like the built-in one.
+
+    With the dead-beat gain of the single integrator the mRPI set is D itself, so the built-in
+    tube and the third-party scheme's Omega = D coincide; both get the exact verdict, and both
+    fail alike when D is declared twice as large.
+    """
+    from mgmpc.plugins.schemes.tube import TubeScheme
+
+    third = with_coarse_scheme(robot.problem, ThinTubeScheme(0.1, 1.0))
+    builtin = with_coarse_scheme(robot.problem,
+                                 TubeScheme({"px": 0.1, "py": 0.1}, K="deadbeat"))
+    assert third.graph().segments[1].scheme == "thin-tube"
+    v3, vb = (check_problem(_ctx(robot, p), only=["tube-feasible"])[0] for p in (third, builtin))
+    assert v3.status == vb.status == "holds"
+    assert v3.method.startswith("exact") and vb.method.startswith("exact")
+    for p in (third, builtin):
+        seg = p.graph().segments[1]
+        assert seg.tube is not None and seg.tightening is not None
+        seg.tube = dataclasses.replace(seg.tube, D=seg.tube.D.scaled(2.0))
+    v3, vb = (check_problem(_ctx(robot, p), only=["tube-feasible"])[0] for p in (third, builtin))
+    assert v3.status == vb.status == "violated"
+    assert v3.counterexample["step"] == vb.counterexample["step"]
+    assert v3.counterexample["excess"] == pytest.approx(vb.counterexample["excess"])
+
+
 def test_real_tube_scheme_with_larger_declared_disturbance(robot: BuiltProblem) -> None:
     tube = pytest.importorskip("mgmpc.plugins.schemes.tube")
     try:
@@ -176,8 +202,9 @@ def test_real_tube_scheme_with_larger_declared_disturbance(robot: BuiltProblem) 
     except Exception as exc:  # the plugin is still being written by another engineer
         pytest.skip(f"tube scheme not usable yet: {exc}")
     assert check_problem(_ctx(robot, prob), only=["tube-feasible"])[0].status == "holds"
-    D = seg.meta["D"]
-    seg.meta["D"] = D.scaled(2.0)  # declare twice the disturbance the tube was computed for
+    assert seg.tube is not None
+    # declare twice the disturbance the tube was computed for
+    seg.tube = dataclasses.replace(seg.tube, D=seg.tube.D.scaled(2.0))
     v = check_problem(_ctx(robot, prob), only=["tube-feasible"])[0]
     assert v.status == "violated" and v.counterexample["step"].startswith("tube invariance")
 
