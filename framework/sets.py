@@ -1,7 +1,7 @@
 """Convex polyhedral sets: :class:`Polytope`, :class:`Box` and time-varying sets.
 
 A :class:`Polytope` is stored in H-representation ``{x : H x <= h}``.  Linear programs are
-solved with HiGHS (:func:`scipy.optimize.linprog`).  Facet enumeration (convex hulls) and
+solved with HiGHS (:func:`mgmpc.lp.solve_lp`).  Facet enumeration (convex hulls) and
 vertex enumeration reduce the problem to its affine hull, condition it, and use Qhull
 (:mod:`scipy.spatial`) with cddlib (``pycddlib-standalone``, module :mod:`cdd`) as the
 fallback: cddlib's floating-point arithmetic was measured to drop facets silently on
@@ -33,11 +33,9 @@ from typing import Any
 import cdd
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import null_space
-from scipy.optimize import linprog
-from scipy.spatial import ConvexHull, QhullError
 
 from mgmpc.errors import DimensionError, EmptySetError, SetError, UnboundedSetError
+from mgmpc.lp import solve_lp
 
 __all__ = [
     "Polytope",
@@ -109,24 +107,39 @@ def _solve_lp(
     bounds: Any,
     what: str,
 ) -> _LPResult:
-    """Minimise ``c^T x`` s.t. ``A x <= b`` with HiGHS; resolve ambiguous statuses."""
-    if A is not None and A.shape[0] == 0:
-        A, b = None, None
-    res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs")
-    if res.status == 4:
-        # "unbounded or infeasible" (decided in presolve) or numerical trouble: retry plainly
-        res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs", options={"presolve": False})
-    if res.status == 0:
-        return _LPResult("optimal", np.asarray(res.x, dtype=float), float(res.fun))
-    if res.status == 2:
-        return _LPResult("infeasible", None, np.inf)
-    if res.status == 3:
-        return _LPResult("unbounded", None, -np.inf)
+    """Minimise ``c^T x`` s.t. ``A x <= b`` (:func:`mgmpc.lp.solve_lp`, HiGHS)."""
+    res = solve_lp(c, A, b, bounds=bounds)
+    if res.status == "optimal":
+        assert res.x is not None
+        return _LPResult("optimal", res.x, res.fun)
+    if res.status in ("infeasible", "unbounded"):
+        return _LPResult(res.status, None, res.fun)
     raise SetError(
-        f"{what}: the linear program solved by HiGHS ended with status {res.status} "
-        f"({res.message}); expected an optimal, infeasible or unbounded outcome. The set is "
-        "probably badly scaled: rescale its rows (Polytope.minimal() may help)."
+        f"{what}: the linear program solved by HiGHS ended with status '{res.raw_status}'; "
+        "expected an optimal, infeasible or unbounded outcome. The set is probably badly "
+        "scaled: rescale its rows (Polytope.minimal() may help)."
     )
+
+
+def _null_space(M: FloatArray, rcond: float | None = None) -> FloatArray:
+    """An orthonormal basis of the null space of ``M`` (as :func:`scipy.linalg.null_space`).
+
+    Parameters
+    ----------
+    M : numpy.ndarray, shape (m, n)
+    rcond : float, optional
+        Singular values below ``rcond * max(singular values)`` count as zero (default
+        ``eps * max(m, n)``).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, n - rank)
+    """
+    u, sv, vh = np.linalg.svd(M, full_matrices=True)
+    if rcond is None:
+        rcond = float(np.finfo(float).eps * max(M.shape))
+    rank = int(np.sum(sv > rcond * sv[0])) if sv.size else 0
+    return vh[rank:, :].T.conj()
 
 
 def _free(n: int) -> list[tuple[None, None]]:
@@ -170,7 +183,7 @@ def _hull(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     _, sv, Vt = np.linalg.svd(X / spread, full_matrices=False)  # Vt: (min(k, n), n)
     d = int(np.sum(sv > 1e-9 * sv[0]))
     U = Vt[:d].T  # directions of the affine hull
-    N = null_space(U.T) if d < n else np.zeros((n, 0))  # its normals
+    N = _null_space(U.T) if d < n else np.zeros((n, 0))  # its normals
     sigma = sv[:d] * spread / np.sqrt(k)
     T = U / sigma  # (n, d):  whitened coordinates y = T^T (x - center)
     Y = X @ T
@@ -196,6 +209,8 @@ def _hull(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
 
 def _facets_of_cloud(Y: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
     """Facets ``A y <= b`` and extreme-point indices of a full-dimensional cloud (d >= 2)."""
+    from scipy.spatial import ConvexHull, QhullError  # local: Qhull only where hulls are built
+
     try:
         hull = ConvexHull(Y)
     except QhullError:
@@ -253,6 +268,8 @@ def _vertices_full_dim(A: FloatArray, b: FloatArray, x0: FloatArray, size: float
         hi = float(np.min(s[a > 0] / a[a > 0]))
         lo = float(np.max(s[a < 0] / a[a < 0]))
         return x0 + np.array([[lo], [hi]])
+    from scipy.spatial import ConvexHull, QhullError  # local: Qhull only where hulls are built
+
     try:
         eq = ConvexHull(A / s[:, None]).equations  # f^T p + off <= 0, off < 0
         Y = eq[:, :-1] / -eq[:, -1:]
@@ -759,7 +776,7 @@ class Polytope:
         if not np.any(E):
             return _vertices_full_dim(A, b, x0, size)
         x_p = np.linalg.lstsq(A[E], b[E], rcond=None)[0]
-        Z = null_space(A[E], rcond=1e-9)  # x = x_p + Z z
+        Z = _null_space(A[E], rcond=1e-9)  # x = x_p + Z z
         if Z.shape[1] == 0:
             return x_p[None, :]
         Az, bz = A[~E] @ Z, b[~E] - A[~E] @ x_p

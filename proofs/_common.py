@@ -10,13 +10,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linprog
 
 from mgmpc.backend import Backend
 from mgmpc.build import BuiltProblem
 from mgmpc.controller import Controller
 from mgmpc.errors import CheckError, SetError
 from mgmpc.graph import PredictionGraph, Segment
+from mgmpc.lp import solve_lp
 from mgmpc.model import Model
 from mgmpc.problem import Problem
 from mgmpc.proofs.verdict import Status, Verdict
@@ -439,9 +439,8 @@ def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray, soft: Sequence[tuple[np
     b_ub = np.concatenate(rhs)
     c = np.zeros(n + 1)
     c[-1] = 1.0
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * n + [(0, None)],
-                  method="highs")
-    if res.status != 0:
+    res = solve_lp(c, A_ub, b_ub, bounds=[(None, None)] * n + [(0, None)])
+    if res.x is None:
         return None, float("inf")
     y = np.asarray(res.x, float)
     return y[:n], float(max(y[-1], 0.0))
@@ -456,15 +455,14 @@ def argmax(P: Polytope, a: np.ndarray) -> tuple[float, np.ndarray]:
         If ``P`` is empty or unbounded in direction ``a``.
     """
     H, h = finite_rows(P)
-    res = linprog(-np.asarray(a, float), A_ub=H if H.shape[0] else None,
-                  b_ub=h if H.shape[0] else None, bounds=[(None, None)] * P.dim, method="highs")
-    if res.status != 0:
+    res = solve_lp(a, H, h, bounds=[(None, None)] * P.dim, maximize=True)
+    if res.x is None:
         raise SetError(
             f"support of {P!r} in direction {np.round(a, 6).tolist()}: expected a non-empty set "
-            f"bounded in that direction, found LP status {res.status} ({res.message}); bound the "
-            "set."
+            f"bounded in that direction, found LP status '{res.status}' ({res.raw_status}); bound "
+            "the set."
         )
-    return float(-res.fun), np.asarray(res.x, float)
+    return float(res.fun), res.x
 
 
 def _activity(S: TimeVaryingSet, t: float) -> tuple[bool, ...]:

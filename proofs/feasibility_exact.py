@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from mgmpc.graph import Segment
+from mgmpc.lp import quiet_highs
 from mgmpc.projection import LinearProjection
 from mgmpc.shift import held_disturbance
 from mgmpc.transcription import Transcription
@@ -308,34 +309,6 @@ def distinct_patterns(tr: Transcription, dt: float, candidates: Any) -> list[flo
 
 
 # --------------------------------------------------------------------------- LPs
-_BANNER_DONE = False
-
-
-def _quiet_highs(highspy: Any) -> Any:
-    """A ``highspy.Highs`` without output. The first instance of a process prints HiGHS's banner
-    on the C-level stdout before any option can be set, which would land in ``mgmpc check``'s
-    table or JSON: that one is created with file descriptor 1 pointed at ``os.devnull``."""
-    global _BANNER_DONE
-    if _BANNER_DONE:
-        h = highspy.Highs()
-    else:
-        import os
-        import sys
-
-        sys.stdout.flush()
-        saved = os.dup(1)
-        try:
-            with open(os.devnull, "w") as null:
-                os.dup2(null.fileno(), 1)
-                h = highspy.Highs()
-        finally:
-            os.dup2(saved, 1)
-            os.close(saved)
-        _BANNER_DONE = True
-    h.setOptionValue("output_flag", False)
-    return h
-
-
 class _LP:
     """``max c y`` over a fixed polytope ``{lo <= A y <= hi}`` with changing objectives (HiGHS).
 
@@ -351,7 +324,7 @@ class _LP:
         except ImportError:  # pragma: no cover - highspy comes with cvxpy
             self._h = None
             return
-        h = _quiet_highs(highspy)
+        h = quiet_highs()
         inf = highspy.kHighsInf
         lp = highspy.HighsLp()
         lp.num_col_, lp.num_row_ = self.n, A.shape[0]

@@ -1,0 +1,284 @@
+"""The one linear-programming layer: HiGHS through highspy, with normalised statuses.
+
+Every LP of the framework and the checker goes through here:
+
+* :func:`solve_lp` solves one LP ``min/max c^T x`` subject to ``A_ub x <= b_ub``, ``A_eq x = b_eq``
+  and variable bounds. When HiGHS cannot tell "unbounded" from "infeasible" in presolve (scipy's
+  status 4), or presolve ends in an error, the LP is solved again without presolve.
+* :class:`FixedLP` keeps one polytope ``{lo <= A y <= hi}`` and maximises changing objectives over
+  it, warm-started from the last basis: the shape of the checker's exact obligations (one
+  polytope, one LP per row of the next OCP).
+
+Statuses are normalised to ``"optimal"``, ``"infeasible"``, ``"unbounded"`` and ``"error"``; the
+solver's own status string is kept in :attr:`LPResult.raw_status`.
+
+highspy (HiGHS's own Python interface, the solver behind :func:`scipy.optimize.linprog`) is used
+directly: it keeps a model between solves, and importing it takes milliseconds where
+``scipy.optimize`` takes about 0.3 s (``mgmpc run`` pays its imports on every start).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = ["LPResult", "LPStatus", "solve_lp", "FixedLP", "quiet_highs"]
+
+LPStatus = Literal["optimal", "infeasible", "unbounded", "error"]
+
+_BANNER_DONE = False
+
+
+@dataclass(frozen=True)
+class LPResult:
+    """The outcome of one LP.
+
+    Attributes
+    ----------
+    status : {"optimal", "infeasible", "unbounded", "error"}
+        The normalised status.
+    x : numpy.ndarray or None
+        The solution (``None`` unless optimal).
+    fun : float
+        The objective value (``inf`` / ``-inf`` for an infeasible / unbounded minimisation, the
+        opposite signs for a maximisation, ``nan`` on error).
+    raw_status : str
+        HiGHS's model status, as it names it.
+    """
+
+    status: LPStatus
+    x: np.ndarray | None
+    fun: float
+    raw_status: str
+
+    @property
+    def success(self) -> bool:
+        """The LP was solved to optimality."""
+        return self.status == "optimal"
+
+
+def quiet_highs() -> Any:
+    """A ``highspy.Highs`` instance that prints nothing.
+
+    The first instance of a process prints HiGHS's banner on the C-level standard output before any
+    option can be set, which would land in a command's table or JSON: that one is created with file
+    descriptor 1 pointed at ``os.devnull``.
+
+    Returns
+    -------
+    highspy.Highs
+        With ``output_flag`` off.
+    """
+    import highspy
+
+    global _BANNER_DONE
+    if _BANNER_DONE:
+        h = highspy.Highs()
+    else:
+        sys.stdout.flush()
+        saved = os.dup(1)
+        try:
+            with open(os.devnull, "w") as null:
+                os.dup2(null.fileno(), 1)
+                h = highspy.Highs()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+        _BANNER_DONE = True
+    h.setOptionValue("output_flag", False)
+    return h
+
+
+def _colwise(A: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(start, index, value) of ``A`` in compressed-column form (dense or scipy sparse)."""
+    if hasattr(A, "tocsc"):
+        Ac = A.tocsc()
+        Ac.sort_indices()
+        return (np.asarray(Ac.indptr, np.int32), np.asarray(Ac.indices, np.int32),
+                np.asarray(Ac.data, float))
+    A = np.asarray(A, float)
+    cols, rows = np.nonzero(A.T)  # sorted by column, then row
+    start = np.searchsorted(cols, np.arange(A.shape[1] + 1)).astype(np.int32)
+    return start, rows.astype(np.int32), A[rows, cols]
+
+
+def _bounds(bounds: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper variable bounds from scipy's forms (None, a pair, or a list of pairs)."""
+    if bounds is None:
+        return np.zeros(n), np.full(n, np.inf)  # scipy's default: x >= 0
+    if isinstance(bounds, tuple) and len(bounds) == 2 and not isinstance(bounds[0], tuple):
+        lo, hi = bounds
+        lo = np.full(n, -np.inf) if lo is None else np.broadcast_to(np.asarray(lo, float), (n,))
+        hi = np.full(n, np.inf) if hi is None else np.broadcast_to(np.asarray(hi, float), (n,))
+        return lo.copy(), hi.copy()
+    pairs = list(bounds)
+    if len(pairs) != n:
+        raise ValueError(f"bounds: expected {n} (lower, upper) pairs, found {len(pairs)}")
+    lo = np.array([-np.inf if p[0] is None else float(p[0]) for p in pairs])
+    hi = np.array([np.inf if p[1] is None else float(p[1]) for p in pairs])
+    return lo, hi
+
+
+def _model(highspy: Any, c: np.ndarray, A: Any, lo_row: np.ndarray, hi_row: np.ndarray,
+           lo: np.ndarray, hi: np.ndarray, maximize: bool) -> Any:
+    inf = highspy.kHighsInf
+    lp = highspy.HighsLp()
+    n = c.shape[0]
+    lp.num_col_, lp.num_row_ = n, lo_row.shape[0]
+    lp.col_cost_ = c
+    lp.col_lower_ = np.where(np.isfinite(lo), lo, -inf)
+    lp.col_upper_ = np.where(np.isfinite(hi), hi, inf)
+    lp.row_lower_ = np.where(np.isfinite(lo_row), lo_row, -inf)
+    lp.row_upper_ = np.where(np.isfinite(hi_row), hi_row, inf)
+    if lo_row.shape[0]:
+        start, index, value = _colwise(A)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = start
+        lp.a_matrix_.index_ = index
+        lp.a_matrix_.value_ = value
+    lp.sense_ = highspy.ObjSense.kMaximize if maximize else highspy.ObjSense.kMinimize
+    return lp
+
+
+def _result(h: Any, highspy: Any, maximize: bool) -> LPResult:
+    st = h.getModelStatus()
+    raw = h.modelStatusToString(st)
+    S = highspy.HighsModelStatus
+    worst = -np.inf if maximize else np.inf
+    if st == S.kOptimal:
+        return LPResult("optimal", np.asarray(h.getSolution().col_value, float),
+                        float(h.getInfo().objective_function_value), raw)
+    if st == S.kInfeasible:
+        return LPResult("infeasible", None, worst, raw)
+    if st == S.kUnbounded:
+        return LPResult("unbounded", None, -worst, raw)
+    return LPResult("error", None, float("nan"), raw)
+
+
+def solve_lp(c: ArrayLike, A_ub: Any = None, b_ub: ArrayLike | None = None, *,
+             A_eq: Any = None, b_eq: ArrayLike | None = None,
+             bounds: Any = None, maximize: bool = False) -> LPResult:
+    """Solve ``min`` (or ``max``) ``c^T x`` s.t. ``A_ub x <= b_ub``, ``A_eq x = b_eq``, bounds.
+
+    Parameters
+    ----------
+    c : array_like, shape (n,)
+        The objective.
+    A_ub : array_like or scipy.sparse matrix, shape (m, n), optional
+        Inequality rows.
+    b_ub : array_like, shape (m,), optional
+        Their right-hand sides (``inf`` entries are allowed and mean "no row").
+    A_eq : array_like or scipy.sparse matrix, shape (p, n), optional
+        Equality rows.
+    b_eq : array_like, shape (p,), optional
+        Their right-hand sides.
+    bounds : None, (lower, upper) or sequence of (lower, upper)
+        As :func:`scipy.optimize.linprog`: ``None`` means ``x >= 0``; ``None`` inside a pair means
+        unbounded on that side; ``(None, None)`` frees every variable.
+    maximize : bool
+        Maximise instead of minimise.
+
+    Returns
+    -------
+    LPResult
+        ``fun`` is the objective value in the requested sense.
+    """
+    import highspy
+
+    c = np.asarray(c, float).reshape(-1)
+    n = c.shape[0]
+    blocks: list[Any] = []
+    lo_rows: list[np.ndarray] = []
+    hi_rows: list[np.ndarray] = []
+    for A, b, eq in ((A_ub, b_ub, False), (A_eq, b_eq, True)):
+        if A is None:
+            continue
+        if not hasattr(A, "tocsc"):
+            A = np.asarray(A, float).reshape(-1, n)
+        if A.shape[0] == 0:
+            continue
+        bb = np.asarray(b, float).reshape(-1)
+        blocks.append(A)
+        hi_rows.append(bb)
+        lo_rows.append(bb.copy() if eq else np.full(bb.shape, -np.inf))
+    if blocks:
+        if any(hasattr(B, "tocsc") for B in blocks):
+            import scipy.sparse as sp
+
+            A_all: Any = sp.vstack([sp.csr_matrix(B) for B in blocks])
+        else:
+            A_all = np.vstack(blocks)
+        lo_row, hi_row = np.concatenate(lo_rows), np.concatenate(hi_rows)
+    else:
+        A_all, lo_row, hi_row = None, np.zeros(0), np.zeros(0)
+    lo, hi = _bounds(bounds, n)
+    h = quiet_highs()
+    h.passModel(_model(highspy, c, A_all, lo_row, hi_row, lo, hi, maximize))
+    h.run()
+    res = _result(h, highspy, maximize)
+    if res.status == "error" or h.getModelStatus() == highspy.HighsModelStatus.kUnboundedOrInfeasible:
+        # presolve could not tell unbounded from infeasible, or ended in trouble: solve plainly
+        h.setOptionValue("presolve", "off")
+        h.clearSolver()
+        h.run()
+        res = _result(h, highspy, maximize)
+    return res
+
+
+class FixedLP:
+    """``max c^T y`` over one fixed polytope ``{lo <= A y <= hi}``, for changing ``c``.
+
+    The model is passed to HiGHS once; each :meth:`maximise` changes the costs and warm-starts from
+    the previous basis.
+
+    Parameters
+    ----------
+    A : array_like or scipy.sparse matrix, shape (m, n)
+        The rows.
+    lo, hi : array_like, shape (m,)
+        Row bounds (``-inf`` / ``inf`` for one-sided rows).
+    """
+
+    def __init__(self, A: Any, lo: ArrayLike, hi: ArrayLike) -> None:
+        import highspy
+
+        self.A = A
+        self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
+        self.n = int(A.shape[1])
+        self.solves = 0
+        self._hs = highspy
+        self._h = quiet_highs()
+        free = np.full(self.n, np.inf)
+        self._h.passModel(_model(highspy, np.zeros(self.n), A, self.lo, self.hi, -free, free,
+                                 maximize=True))
+        self._idx = np.arange(self.n, dtype=np.int32)
+
+    def maximise(self, c: ArrayLike) -> LPResult:
+        """Maximise ``c^T y`` over the polytope.
+
+        Parameters
+        ----------
+        c : array_like, shape (n,)
+            The objective.
+
+        Returns
+        -------
+        LPResult
+            ``fun`` is the maximum (``inf`` when unbounded, ``-inf`` when the polytope is empty).
+        """
+        self.solves += 1
+        h, hs = self._h, self._hs
+        h.changeColsCost(self.n, self._idx, np.asarray(c, float))
+        h.run()
+        res = _result(h, hs, maximize=True)
+        if res.status == "error" or h.getModelStatus() == hs.HighsModelStatus.kUnboundedOrInfeasible:
+            h.setOptionValue("presolve", "off")  # decide it plainly, then keep presolve off
+            h.run()
+            res = _result(h, hs, maximize=True)
+        return res
+
