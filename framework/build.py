@@ -391,7 +391,8 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
         Unknown names, bad values, or sizes beyond the limits (checked before the graph is built).
     """
     stages: list[Stage] = []
-    used_obstacles: set[int] = set()
+    used_windows: set[int] = set()
+    wkey = spec.window_key
     for i, st in enumerate(spec.stages):
         where = f"stages[{i}]"
         plugin = registry_.get("model", st.model.plugin)
@@ -402,20 +403,20 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
             _set(cons.states, cons.state_rows, model.states, f"{where}.constraints.states", source))
         U = model.input_set.intersect(
             _set(cons.inputs, cons.input_rows, model.inputs, f"{where}.constraints.inputs", source))
-        # windows: every obstacle applies to the stages whose models have its states
+        # every time window applies to the stages whose models have its states
         windows = []
-        for j, ob in enumerate(spec.obstacles):
+        for j, ob in enumerate(spec.windows):
             if all(k in model.states for k in ob.states):
-                Wset = _box(ob.states, model.states, f"obstacles[{j}].states", source)
+                Wset = _box(ob.states, model.states, f"{wkey}[{j}].states", source)
                 if X.intersect(Wset).is_empty():
                     raise ConfigError(
-                        f"{source}: obstacles[{j}].states: {dict(ob.states)} does not intersect the "
+                        f"{source}: {wkey}[{j}].states: {dict(ob.states)} does not intersect the "
                         f"state set of stages[{i}] ('{st.name or model.name}'): no state would be "
                         f"admissible during t in {list(ob.t)}; give the region the state must stay in "
                         f"during the window."
                     )
                 windows.append(TimeWindow(ob.t[0], ob.t[1], Wset))
-                used_obstacles.add(j)
+                used_windows.add(j)
         model = model.with_sets(X, U)
         splug = registry_.get("scheme", st.scheme.plugin)
         scheme = _create(registry_, "scheme", st.scheme.plugin, f"{where}.scheme", source,
@@ -427,11 +428,11 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
             scheme=scheme, name=st.name or model.name,
         ))
     all_states = tuple(dict.fromkeys(n for s in stages for n in s.model.states))
-    for j, ob in enumerate(spec.obstacles):
-        if j not in used_obstacles:
+    for j, ob in enumerate(spec.windows):
+        if j not in used_windows:
             unknown = [k for k in ob.states if k not in all_states]
             raise ConfigError(
-                f"{source}: obstacles[{j}].states: "
+                f"{source}: {wkey}[{j}].states: "
                 + (f"{unknown} {'is not a state' if len(unknown) == 1 else 'are not states'} of any "
                    f"stage; {_closest(unknown[0], all_states)}" if unknown else
                    f"no single stage has all of {list(ob.states)}; ")

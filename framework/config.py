@@ -22,7 +22,15 @@ from typing import Annotated, Any
 
 import tomllib
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from mgmpc.errors import ConfigError
 
@@ -138,7 +146,11 @@ class TransitionSpec(Strict):
 
 
 class WindowSpec(Strict):
-    """Constraints holding in a window of absolute time (the paper's obstacles)."""
+    """Bounds on named states that hold during a window of absolute time ``t = [t_start, t_end]``.
+
+    A window may bound a state on one side or on both (a comfort band, an obstacle to pass above
+    or below); schemes may tighten its rows on both sides. The paper's obstacles are windows.
+    """
 
     name: str | None = None
     t: Interval
@@ -244,11 +256,34 @@ class ProblemSpec(Strict):
             _at_most(len(stages), MAX_STAGES, "stages", "MAX_STAGES")
         return stages
     transitions: list[TransitionSpec] = Field(default_factory=list)
-    obstacles: list[WindowSpec] = Field(default_factory=list)
+    windows: list[WindowSpec] = Field(default_factory=list)
     terminal: TerminalSpec | None = None
     initial: dict[str, float]
     simulation: SimulationSpec = Field(default_factory=SimulationSpec)
     backend: BackendSpec = Field(default_factory=BackendSpec)
+
+    #: the key the file used for its windows (``windows``, or its alias ``obstacles``)
+    _window_key: str = PrivateAttr(default="windows")
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _windows_alias(cls, data: Any, handler: typing.Callable[[Any], ProblemSpec]) -> ProblemSpec:
+        """``[[obstacles]]`` is accepted as an alias of ``[[windows]]`` (not both in one file)."""
+        key = "windows"
+        if isinstance(data, dict) and "obstacles" in data:
+            if "windows" in data:
+                raise ValueError("the file gives both [[windows]] and [[obstacles]], which is an "
+                                 "alias of [[windows]]; put every time window under [[windows]]")
+            data = {("windows" if k == "obstacles" else k): v for k, v in data.items()}
+            key = "obstacles"
+        spec = handler(data)
+        spec._window_key = key
+        return spec
+
+    @property
+    def window_key(self) -> str:
+        """The key the file used for its time windows: ``"windows"`` or ``"obstacles"``."""
+        return self._window_key
 
     @model_validator(mode="after")
     def _chain(self) -> ProblemSpec:
@@ -293,6 +328,23 @@ def _unwrap(tp: Any) -> Any:
     return tp
 
 
+def file_aliases(data: Any) -> dict[str, str]:
+    """Top-level fields that ``data`` gives under an alias: ``{"windows": "obstacles"}`` or ``{}``.
+
+    Parameters
+    ----------
+    data : Any
+        The parsed problem file.
+
+    Returns
+    -------
+    dict of str to str
+    """
+    if isinstance(data, dict) and "obstacles" in data and "windows" not in data:
+        return {"windows": "obstacles"}
+    return {}
+
+
 def format_loc(loc: tuple[Any, ...]) -> str:
     """``('stages', 1, 'cost', 'Q')`` -> ``stages[1].cost.Q``."""
     out = ""
@@ -302,12 +354,18 @@ def format_loc(loc: tuple[Any, ...]) -> str:
 
 
 def validation_error_to_config_error(exc: ValidationError, source: str,
-                                     model: type[BaseModel], prefix: tuple[Any, ...] = ()
-                                     ) -> ConfigError:
-    """Turn a pydantic error into one readable :class:`ConfigError` (all problems listed)."""
+                                     model: type[BaseModel], prefix: tuple[Any, ...] = (),
+                                     aliases: dict[str, str] | None = None) -> ConfigError:
+    """Turn a pydantic error into one readable :class:`ConfigError` (all problems listed).
+
+    ``aliases`` maps a top-level field to the key the file used for it (``windows`` ->
+    ``obstacles``, :func:`file_aliases`), so that the message names what the user wrote.
+    """
     lines = []
     for err in exc.errors():
         loc = tuple(err["loc"])
+        if loc and loc[0] in (aliases or {}):
+            loc = ((aliases or {})[loc[0]], *loc[1:])  # name the key the file used
         path = format_loc(prefix + loc)
         if err["type"] == "extra_forbidden":
             allowed = _allowed_keys(model, loc[:-1])
@@ -453,4 +511,5 @@ def load_problem_file(path: str | Path) -> ProblemSpec:
     try:
         return ProblemSpec.model_validate(data)
     except ValidationError as exc:
-        raise validation_error_to_config_error(exc, str(p), ProblemSpec) from None
+        raise validation_error_to_config_error(exc, str(p), ProblemSpec,
+                                               aliases=file_aliases(data)) from None

@@ -1695,7 +1695,7 @@ class TimeVaryingSet:
         return TimeVaryingSet(base, wins, name=self.name)
 
     def tighten_windows(self, margin: float | ArrayLike) -> TimeVaryingSet:
-        """Enlarge the obstacles by ``margin``: tighten the window rows that cut the base.
+        """Tighten every window row that cuts the base by ``margin`` (on both sides of a band).
 
         A window row ``a_i x <= h_i`` *cuts* the base when ``h_i < base.support(a_i) - eps``
         (``eps = 1e-9 (1 + |support|)``, to absorb LP round-off); such a row becomes

@@ -23,7 +23,7 @@ THERMAL = {
                         "inputs": {"heat": [0.0, 10.0]}},
         "cost": {"Q": [1.0, 0.0], "R": [0.01], "x_ref": {"T_room": 21.0}},
     }],
-    "obstacles": [{"name": "occupied", "t": [3.0, 6.0], "states": {"T_room": [20.0, 23.0]}}],
+    "windows": [{"name": "occupied", "t": [3.0, 6.0], "states": {"T_room": [20.0, 23.0]}}],
     "simulation": {"steps": 8},
     "backend": {"plugin": "qp"},
 }
