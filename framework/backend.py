@@ -16,7 +16,15 @@ from mgmpc.backend_options import Opt
 from mgmpc.errors import UnsupportedProblemError
 from mgmpc.transcription import Transcription
 
-__all__ = ["Backend", "SolveResult", "classify_status", "parse_backend", "STATUS_KINDS"]
+__all__ = ["Backend", "SolveResult", "classify_status", "parse_backend", "STATUS_KINDS",
+           "NORMALISED_STATUSES"]
+
+#: The statuses a solver adapter maps its own to (the raw one is kept in ``SolveResult.status``).
+NORMALISED_STATUSES = ("optimal", "optimal_inaccurate", "infeasible", "max_iter", "time_limit",
+                       "error")
+#: The kind of each normalised status (:data:`STATUS_KINDS`).
+_KIND_OF = {"optimal": "optimal", "optimal_inaccurate": "numerical", "infeasible": "infeasible",
+            "max_iter": "iteration-limit", "time_limit": "time-limit", "error": "numerical"}
 
 #: Normalised kinds of a solver's answer (:func:`classify_status`).
 STATUS_KINDS = ("optimal", "iteration-limit", "time-limit", "infeasible", "invalid-option",
@@ -47,8 +55,8 @@ def parse_backend(spec: str) -> tuple[str, dict[str, object]]:
     return name, ({"solver": solver} if solver else {})
 
 
-def classify_status(status: str, success: bool) -> str:
-    """The normalised kind of a solver status string (one of :data:`STATUS_KINDS`).
+def classify_status(status: str, success: bool, normalised: str = "") -> str:
+    """The normalised kind of a solver status (one of :data:`STATUS_KINDS`).
 
     Parameters
     ----------
@@ -57,6 +65,9 @@ def classify_status(status: str, success: bool) -> str:
         reached"``, ``"daqp: iteration limit"``, ...).
     success : bool
         Whether the solver claims success.
+    normalised : str
+        The adapter's normalised status (:data:`NORMALISED_STATUSES`), when it has a status map;
+        it decides the kind, and the status text is read only without it.
 
     Returns
     -------
@@ -65,6 +76,8 @@ def classify_status(status: str, success: bool) -> str:
     """
     if success:
         return "optimal"
+    if normalised in _KIND_OF:
+        return _KIND_OF[normalised]
     s = status.lower()
     if "iter" in s:
         return "iteration-limit"
@@ -91,11 +104,13 @@ class SolveResult:
     extra: dict[str, object] = field(default_factory=dict)
     #: ``g(w, x0)`` when the back end has it cheaply (the controller verifies with it).
     g: np.ndarray | None = None
+    #: The adapter's normalised status (:data:`NORMALISED_STATUSES`); ``status`` is the raw one.
+    normalised: str = ""
 
     @property
     def kind(self) -> str:
         """Normalised kind of the status (:func:`classify_status`)."""
-        return classify_status(self.status, self.success)
+        return classify_status(self.status, self.success, self.normalised)
 
 
 class Backend:

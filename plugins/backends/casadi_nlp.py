@@ -49,6 +49,14 @@ _WARM_ONLY = ("ipopt.warm_start_init_point", "ipopt.warm_start_bound_push",
               "ipopt.warm_start_mult_bound_push", "ipopt.mu_init")
 
 _OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+#: IPOPT's return statuses -> the normalised ones (:data:`mgmpc.backend.NORMALISED_STATUSES`);
+#: anything else (restoration failure, evaluation errors, other solvers' statuses) is "error".
+STATUS_MAP: dict[str, str] = {
+    "Solve_Succeeded": "optimal", "Solved_To_Acceptable_Level": "optimal_inaccurate",
+    "Feasible_Point_Found": "optimal_inaccurate",
+    "Infeasible_Problem_Detected": "infeasible", "Maximum_Iterations_Exceeded": "max_iter",
+    "Maximum_CpuTime_Exceeded": "time_limit", "Maximum_WallTime_Exceeded": "time_limit",
+}
 
 _NUM, _POS, _FLAG, _YESNO = Opt("number"), Opt("number", lo=0.0), Opt("bool"), Opt("yesno")
 _COUNT = Opt("int", lo=0)
@@ -216,7 +224,8 @@ class CasadiBackend(Backend):
             # it is an infeasible OCP, and the controller's phase 1 names the rows
             return SolveResult(w=tr.initial_guess(x0), success=False, objective=float("nan"),
                                status="Infeasible_Problem_Detected (lower bound above upper "
-                                      "bound)", solve_time_s=0.0, iterations=0)
+                                      "bound)", solve_time_s=0.0, iterations=0,
+                               normalised="infeasible")
         args: dict[str, Any] = {
             "x0": tr.initial_guess(x0) if w0 is None else w0,
             "p": x0, "lbx": lbx, "ubx": ubx, "lbg": lbr, "ubg": ubr,
@@ -245,6 +254,7 @@ class CasadiBackend(Backend):
         return SolveResult(
             g=self._rows(w, g_solver),
             w=w, status=status, success=status in _OK or bool(stats.get("success", False)),
+            normalised=STATUS_MAP.get(status, "optimal" if stats.get("success") else "error"),
             objective=float(sol["f"]), solve_time_s=float(stats.get("t_wall_total", wall)),
             iterations=int(stats.get("iter_count", -1)),
             lam_g=np.concatenate([np.asarray(sol["lam_g"], float).reshape(-1),

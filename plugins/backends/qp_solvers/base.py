@@ -1,0 +1,240 @@
+"""The base classes of the QP solver adapters: the sparse form and the condensed form.
+
+An adapter turns :class:`~mgmpc.qp_form.QPData` into one solver's calls and its answer into an
+:class:`Answer` whose ``status`` is normalised (one of :data:`mgmpc.backend.NORMALISED_STATUSES`)
+by the adapter's :attr:`QPSolver.status_map`, with the solver's own status kept in
+``raw_status``. One file per solver (:mod:`.osqp`, :mod:`.piqp`, :mod:`.daqp`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, NamedTuple
+
+import numpy as np
+import scipy.linalg as sla
+
+from mgmpc.qp_form import QPData
+
+__all__ = ["Answer", "QPSolver", "CondensedQPSolver"]
+
+
+class Answer(NamedTuple):
+    """One solve of a QP solver adapter.
+
+    Attributes
+    ----------
+    w : numpy.ndarray
+        The solution.
+    raw_status : str
+        ``"solver: status"`` as the solver names it.
+    status : str
+        The normalised status (:data:`mgmpc.backend.NORMALISED_STATUSES`).
+    objective : float
+        The objective (without :meth:`QPData.constant`).
+    solve_time : float
+        The solver's own time in seconds.
+    iterations : int
+        Its iterations.
+    """
+
+    w: np.ndarray
+    raw_status: str
+    status: str
+    objective: float
+    solve_time: float
+    iterations: int
+
+    @property
+    def success(self) -> bool:
+        """The solver claims an optimal solution."""
+        return self.status == "optimal"
+
+
+class QPSolver:
+    """One QP solver adapter: ``solve(q, l, u, w0) -> Answer``.
+
+    ``solve_at(x0, t, w0)`` is the per-step entry: with affine bounds (``QPData.affine``) the
+    constant part of the solver's data is computed once per activity pattern of the time
+    windows (:meth:`QPData.pattern`) and cached, so a step costs one small matrix-vector product
+    in ``x0`` before the solver runs (:meth:`_prepare`, :meth:`_data`).
+    """
+
+    name: ClassVar[str] = ""
+    settings_default: ClassVar[dict[str, Any]] = {}
+    #: The solver's own statuses (as :meth:`raw_key` gives them) -> normalised statuses
+    #: (:data:`mgmpc.backend.NORMALISED_STATUSES`); anything else is ``"error"``.
+    status_map: ClassVar[dict[object, str]] = {}
+    #: The solver keeps its own warm start (the controller need not pass one).
+    self_warm_start: ClassVar[bool] = True
+    #: Patterns cached at most (cleared when full; a closed loop sees a handful).
+    cache_size: ClassVar[int] = 4096
+
+    def __init__(self, qp: QPData, settings: dict[str, Any]) -> None:
+        self.qp = qp
+        self.settings = {**self.settings_default, **settings}
+        self._cache: dict[bytes, np.ndarray] = {}
+        self._S = np.vstack([qp.G, qp.G, qp.Gq])  # rows of [l; u; q] (Gq = 0: q constant)
+
+    def reset(self) -> None:
+        """Forget the solver's own warm start (iterates, active set, adapted step sizes)."""
+
+    def answer(self, w: np.ndarray, raw: object, text: str, objective: float, solve_time: float,
+               iterations: int) -> Answer:
+        """An :class:`Answer` with the raw status ``text`` and its normalised status.
+
+        Parameters
+        ----------
+        w : numpy.ndarray
+            The solution.
+        raw : object
+            The solver's status as a key of :attr:`status_map`.
+        text : str
+            The solver's status as it names it.
+        objective : float
+            The objective value.
+        solve_time : float
+            The solver's own time in seconds.
+        iterations : int
+            Its iterations.
+
+        Returns
+        -------
+        Answer
+        """
+        return Answer(w, f"{self.name}: {text}", self.status_map.get(raw, "error"),
+                      float(objective), float(solve_time), int(iterations))
+
+    def _prepare(self, l0: np.ndarray, u0: np.ndarray) -> np.ndarray:
+        """Constant part of :meth:`_data` for one pattern, from the bounds at ``x0 = 0``."""
+        return np.concatenate([l0, u0, self.qp.q0])
+
+    def _data(self, x0: np.ndarray, t: float) -> np.ndarray:
+        """``c[pattern(t)] + S x0``: for sparse solvers ``[l; u; q]``."""
+        qp = self.qp
+        key = qp.pattern(t)
+        c = self._cache.get(key)
+        if c is None:
+            if len(self._cache) >= self.cache_size:
+                self._cache.clear()
+            c = self._cache[key] = self._prepare(*qp.bounds(qp._zero, t))
+        v = self._S @ x0
+        v += c
+        return v
+
+    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None
+                 ) -> Answer:
+        """Solve at state ``x0`` and time ``t`` (objective without ``QPData.constant``)."""
+        qp = self.qp
+        if not qp.affine:
+            l, u = qp.bounds(x0, t)
+            return self.solve(qp.q(x0), l, u, w0)
+        v = self._data(x0, t)
+        m = qp.m
+        return self.solve(v[2 * m:], v[:m], v[m:2 * m], w0)
+
+    def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, w0: np.ndarray | None
+              ) -> Answer:
+        raise NotImplementedError
+
+
+class CondensedQPSolver(QPSolver):
+    """Equalities eliminated once: ``w = Wp b_eq + Z y``; the solver sees a dense QP in ``y``."""
+
+    inf: ClassVar[float] = 1e30
+
+    def __init__(self, qp: QPData, settings: dict[str, Any]) -> None:
+        super().__init__(qp, settings)
+        eq = qp.eq
+        Aeq = qp.A[eq].toarray()
+        Ain = qp.A[~eq].toarray()
+        n = Aeq.shape[1]
+        if Aeq.shape[0]:
+            Wp = sla.pinv(Aeq)  # particular solution of A_eq w = b_eq
+            Z = sla.null_space(Aeq)  # orthonormal
+        else:
+            Wp, Z = np.zeros((n, 0)), np.eye(n)
+        P = qp.P.toarray()
+        self.Z, self.Wp = Z, Wp
+        self.H = Z.T @ P @ Z
+        self.H = 0.5 * (self.H + self.H.T)
+        self._ZPWp = Z.T @ P @ Wp
+        self._Zq0 = Z.T @ qp.q0
+        self.C = Ain @ Z
+        self._AinWp = Ain @ Wp
+        self._eq, self._in = eq, ~eq
+        self._bigM = self.inf
+        if qp.affine:
+            self._affine_maps()
+
+    def _affine_maps(self) -> None:
+        """``S`` of ``[f_y; l_y; u_y; w_p; r] = c[pattern] + S x0`` (see :meth:`solve_at`).
+
+        ``w_p = Wp b_eq(x0)`` is the particular solution; ``f(w) = y'(f_y + H y / 2) + r0 + x0'r``
+        with ``r = r1 + R2 x0 / 2``, the objective without :meth:`QPData.constant`."""
+        qp, Z, Wp = self.qp, self.Z, self.Wp
+        G, Gq, P = qp.G, qp.Gq, qp.P
+        Geq = G[self._eq]
+        D = Wp @ Geq  # w_p = a + D x0
+        F = self._ZPWp @ Geq + Z.T @ Gq
+        K = G[self._in] - self._AinWp @ Geq
+        PD = P @ D
+        R2 = D.T @ PD + D.T @ Gq + Gq.T @ D
+        self._S = np.vstack([F, K, K, D, 0.5 * R2])  # R2 symmetric
+        ny, mi = Z.shape[1], K.shape[0]
+        e = ny + 2 * mi
+        self._Hh = 0.5 * self.H
+        self._sl = (slice(0, ny), slice(ny, ny + mi), slice(ny + mi, e), slice(e, e + Z.shape[0]))
+        self._r0 = 0.0
+
+    def _prepare(self, l0: np.ndarray, u0: np.ndarray) -> np.ndarray:
+        qp, P = self.qp, self.qp.P
+        beq = l0[self._eq]
+        a = self.Wp @ beq
+        f = self._ZPWp @ beq + self._Zq0
+        shift = self._AinWp @ beq
+        D = self._S[self._sl[3]]
+        r1 = D.T @ (P @ a) + D.T @ qp.q0 + qp.Gq.T @ a
+        self._r0 = 0.5 * float(a @ (P @ a)) + float(qp.q0 @ a)  # the same for every pattern
+        # clipped here, not per step: -M + K x0 rounds back to -M (|K x0| < 1e14), and DAQP
+        # treats finite bounds beyond its DAQP_INF = M as infinite, as it does M itself
+        M = self._bigM
+        return np.concatenate([f, np.maximum(l0[self._in] - shift, -M),
+                               np.minimum(u0[self._in] - shift, M), a, r1])
+
+    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None
+                 ) -> Answer:
+        if not self.qp.affine:
+            return super().solve_at(x0, t, w0)
+        v = self._data(x0, t)
+        sf, sl, su, sw = self._sl
+        f = v[sf]
+        y, _, flag, st, it = self._run(f, v[sl], v[su])
+        w = self.Z @ y
+        w += v[sw]
+        # not DAQP's value: with a singular H (scenario trees) it is that of a regularised QP
+        with np.errstate(over="ignore", invalid="ignore"):  # absurd x0: verification rejects it
+            f += self._Hh @ y
+            obj = float(y @ f) + self._r0 + float(x0 @ v[sw.stop:])
+        return self.answer(w, int(flag), self.status_text(flag), obj, st, it)
+
+    def _run(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray
+             ) -> tuple[np.ndarray, float, int, float, int]:
+        """Solve the condensed QP: ``(y, value, flag, solve time, iterations)``."""
+        raise NotImplementedError
+
+    def status_text(self, flag: int) -> str:
+        """The solver's name for its exit ``flag``."""
+        return f"exit flag {flag}"
+
+    def condense(self, q: np.ndarray, l: np.ndarray, u: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(f_y, l_y, u_y, b_eq)`` of the condensed QP, infinite bounds clipped."""
+        beq = l[self._eq]
+        f = self._ZPWp @ beq + (self.Z.T @ q if self.qp.q_depends_on_p else self._Zq0)
+        shift = self._AinWp @ beq
+        M = self._bigM
+        return (f, np.maximum(l[self._in] - shift, -M), np.minimum(u[self._in] - shift, M), beq)
+
+    def expand(self, y: np.ndarray, beq: np.ndarray) -> np.ndarray:
+        """``w`` from the condensed solution."""
+        return self.Wp @ beq + self.Z @ y
