@@ -22,6 +22,7 @@ from mgmpc.model import Model
 from mgmpc.projection import Projection
 from mgmpc.scheme import Scheme, SchemeContext
 from mgmpc.sets import Polytope, TimeVaryingSet
+from mgmpc.tolerances import TOLERANCES
 
 if TYPE_CHECKING:
     from mgmpc.problem import Stage
@@ -198,7 +199,7 @@ def _check_tree(who: str, segs: list[Segment]) -> None:
 
 
 def check_scheme(scheme: Scheme, stage: Stage, ctx: SchemeContext | None = None, *,
-                 tol: float = 1e-7) -> list[Segment]:
+                 tol: float = TOLERANCES.lp) -> list[Segment]:
     """Expand ``stage`` with ``scheme`` and check the scheme -> checker contract.
 
     The checker reads what a scheme did only from typed fields of :class:`~mgmpc.graph.Segment`;

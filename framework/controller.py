@@ -42,6 +42,7 @@ from mgmpc.errors import (
 from mgmpc.interrupts import interrupt_guard
 from mgmpc.problem import Problem
 from mgmpc.shift import shifted_candidate
+from mgmpc.tolerances import TOLERANCES
 from mgmpc.transcription import Transcription
 from mgmpc.verification import SolutionCheck, check_solution
 
@@ -119,7 +120,7 @@ class Controller:
     """
 
     def __init__(self, problem: Problem, backend: type[Backend],
-                 backend_options: dict[str, Any] | None = None, feas_tol: float = 1e-6,
+                 backend_options: dict[str, Any] | None = None, feas_tol: float = TOLERANCES.feasibility,
                  allow_unsafe: bool = False) -> None:
         self.problem = problem
         self.graph = problem.graph()

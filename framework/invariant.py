@@ -45,6 +45,7 @@ from mgmpc.errors import DimensionError, SchemeError, SetError
 from mgmpc.gains import coupled_blocks, nonzero, spectral_radius
 from mgmpc.progress import report
 from mgmpc.sets import Box, Polytope
+from mgmpc.tolerances import TOLERANCES
 
 __all__ = [
     "support_of",
@@ -424,7 +425,7 @@ class ImplicitTube(Polytope):
         """Always true (``D`` is bounded)."""
         return True
 
-    def certificate(self, tol: float = 1e-9) -> MrpiCertificate:
+    def certificate(self, tol: float = TOLERANCES.equality) -> MrpiCertificate:
         """Check ``A_K^s D ⊆ alpha D`` row by row of ``D`` (support functions, no polytope).
 
         Parameters
@@ -808,7 +809,7 @@ def pre_set(A: ArrayLike, B: ArrayLike, C: Polytope, U: Polytope) -> Polytope:
 
 def max_control_invariant(A: ArrayLike, B: ArrayLike, X: Polytope, U: Polytope,
                           max_iter: int = 50, where: str = "control invariant set",
-                          tol: float = 1e-7) -> tuple[Polytope, int]:
+                          tol: float = TOLERANCES.lp) -> tuple[Polytope, int]:
     """The maximal control invariant set of ``x+ = A x + B u`` in ``X`` with ``u`` in ``U``.
 
     ``C_{k+1} = C_k ∩ Pre(C_k)`` from ``C_0 = X`` until ``C_k ⊆ C_{k+1}`` (within ``tol``).

@@ -19,6 +19,7 @@ from mgmpc.model import Model
 from mgmpc.projection import Projection
 from mgmpc.scheme import Scheme, SchemeContext
 from mgmpc.sets import Polytope, TimeVaryingSet
+from mgmpc.tolerances import TOLERANCES
 
 __all__ = ["Stage", "Transition", "Problem"]
 
@@ -195,7 +196,8 @@ class Problem:
         self._graph = PredictionGraph(segments)
         return self._graph
 
-    def check_initial_state(self, x0: np.ndarray, t: float = 0.0, tol: float = 1e-9) -> None:
+    def check_initial_state(self, x0: np.ndarray, t: float = 0.0,
+                            tol: float = TOLERANCES.equality) -> None:
         """Raise :class:`InitialStateError` when ``x0`` is outside the first stage's state set."""
         stage = self.stages[0]
         x0 = np.asarray(x0, float)

@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mgmpc.errors import DimensionError, EmptySetError, SetError, UnboundedSetError
 from mgmpc.lp import solve_lp
+from mgmpc.tolerances import TOLERANCES
 
 __all__ = [
     "Polytope",
@@ -486,7 +487,7 @@ class Polytope:
 
     # ---------------------------------------------------------------- membership
 
-    def contains(self, x: ArrayLike, tol: float = 1e-9) -> bool:
+    def contains(self, x: ArrayLike, tol: float = TOLERANCES.equality) -> bool:
         """Return whether ``H x - h <= tol`` holds row by row.
 
         Parameters
@@ -510,7 +511,7 @@ class Polytope:
             return bool(np.all(np.isfinite(xv)))
         return bool(np.all(self.H @ xv - self.h <= tol))
 
-    def contains_points(self, X: ArrayLike, tol: float = 1e-9) -> BoolArray:
+    def contains_points(self, X: ArrayLike, tol: float = TOLERANCES.equality) -> BoolArray:
         """Vectorised :meth:`contains` for the rows of ``X``.
 
         Parameters
@@ -785,7 +786,7 @@ class Polytope:
         out: FloatArray = x_p + Vz @ Z.T
         return out
 
-    def minimal(self, tol: float = 1e-9) -> Polytope:
+    def minimal(self, tol: float = TOLERANCES.equality) -> Polytope:
         """Return the same set with redundant rows removed (one LP per row).
 
         Rows with ``h = +inf`` and rows ``0 x <= h_i`` (``h_i >= 0``) are dropped; a row is
@@ -1055,7 +1056,7 @@ class Polytope:
         """Alias of :meth:`intersect`."""
         return self.intersect(other)
 
-    def contains_set(self, other: Polytope, tol: float = 1e-9) -> bool:
+    def contains_set(self, other: Polytope, tol: float = TOLERANCES.equality) -> bool:
         """Return whether ``other ⊆ self`` (support of ``other`` on every row of ``self``).
 
         Parameters
@@ -1077,7 +1078,7 @@ class Polytope:
             return True
         return bool(np.all(other.support_many(A) <= b + tol))
 
-    def equals(self, other: Polytope, tol: float = 1e-7) -> bool:
+    def equals(self, other: Polytope, tol: float = TOLERANCES.lp) -> bool:
         """Return whether the two sets are equal (mutual containment within ``tol``).
 
         Parameters
@@ -1245,12 +1246,12 @@ class Box(Polytope):
 
     # ---------------------------------------------------------------- membership
 
-    def contains(self, x: ArrayLike, tol: float = 1e-9) -> bool:
+    def contains(self, x: ArrayLike, tol: float = TOLERANCES.equality) -> bool:
         """Return whether ``lb - tol <= x <= ub + tol`` (see :meth:`Polytope.contains`)."""
         xv = _vector(x, self.dim, f"{self._label()}.contains(x)", "pass one value per coordinate.")
         return bool(np.all((xv >= self.lb - tol) & (xv <= self.ub + tol)))
 
-    def contains_points(self, X: ArrayLike, tol: float = 1e-9) -> BoolArray:
+    def contains_points(self, X: ArrayLike, tol: float = TOLERANCES.equality) -> BoolArray:
         """Vectorised :meth:`contains` (see :meth:`Polytope.contains_points`)."""
         P = _matrix(X, (None, self.dim), f"{self._label()}.contains_points(X)",
                     "pass one point per row.")
@@ -1344,7 +1345,7 @@ class Box(Polytope):
         V[:, free] = np.where(bits, self.ub[free], self.lb[free])
         return V
 
-    def minimal(self, tol: float = 1e-9) -> Polytope:
+    def minimal(self, tol: float = TOLERANCES.equality) -> Polytope:
         """Return the finite rows (none of them is redundant in a non-empty box)."""
         A, b = self.finite_rows()
         return Polytope(A, b, name=self.name)
@@ -1484,7 +1485,7 @@ class TimeWindow:
         object.__setattr__(self, "t_start", t0)
         object.__setattr__(self, "t_end", t1)
 
-    def active(self, t: ArrayLike, tol: float = 1e-9) -> BoolArray:
+    def active(self, t: ArrayLike, tol: float = TOLERANCES.equality) -> BoolArray:
         """Return ``t_start - tol <= t <= t_end + tol`` elementwise.
 
         Parameters
@@ -1607,7 +1608,7 @@ class TimeVaryingSet:
             self._stack = (H, h, owner)
         return self._stack
 
-    def rhs(self, times: ArrayLike, tol: float = 1e-9) -> FloatArray:
+    def rhs(self, times: ArrayLike, tol: float = TOLERANCES.equality) -> FloatArray:
         """Return the right-hand sides of :meth:`stacked` rows at each time.
 
         Parameters
@@ -1638,7 +1639,7 @@ class TimeVaryingSet:
         mask = act[:, owner + 1]
         return np.where(mask, h[None, :], np.inf)
 
-    def contains(self, x: ArrayLike, t: float, tol: float = 1e-9) -> bool:
+    def contains(self, x: ArrayLike, t: float, tol: float = TOLERANCES.equality) -> bool:
         """Return whether ``x`` lies in the set at time ``t`` (rows within ``tol``).
 
         Parameters

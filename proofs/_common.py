@@ -21,6 +21,7 @@ from mgmpc.model import Model
 from mgmpc.problem import Problem
 from mgmpc.proofs.verdict import Status, Verdict
 from mgmpc.sets import Polytope, TimeVaryingSet
+from mgmpc.tolerances import TOLERANCES, Tolerances
 
 __all__ = ["CheckContext", "ObligationRun", "Link", "links", "chain_links", "feasibility_lp",
            "argmax", "product", "signature_times", "finite_rows", "located", "link_sets",
@@ -33,30 +34,7 @@ DEFAULT_EXAMPLES = 40
 DEFAULT_SEED = 0
 
 
-@dataclass(frozen=True)
-class Tolerances:
-    """The one tolerance table of the checker; every obligation reads its tolerances here.
-
-    Parameters
-    ----------
-    feasibility : float
-        Largest constraint violation of an OCP point (a solver's solution, the proof's shifted
-        candidate, a re-solve) that still counts as feasible.
-    equality : float
-        Largest mismatch of an equality that holds by construction (a coarse successor inside its
-        set, equal sampling times, a point inside a set before it is used).
-    lp : float
-        Largest residual (or excess of a support function) of an LP certificate that still counts
-        as exact: every "exact" verdict holds up to this absolute amount.
-    """
-
-    feasibility: float = 1e-6
-    equality: float = 1e-9
-    lp: float = 1e-7
-
-
-#: The default tolerance table.
-TOLERANCES = Tolerances()
+# the checker's tolerances are the project's one table (mgmpc.tolerances)
 #: Residual below which an LP certificate counts as exact (``TOLERANCES.lp``).
 TOL = TOLERANCES.lp
 

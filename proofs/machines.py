@@ -30,12 +30,14 @@ from mgmpc.errors import CheckError, ConfigError
 from mgmpc.proofs.strategies import points_in
 from mgmpc.sets import Polytope
 from mgmpc.shift import shifted_candidate
+from mgmpc.tolerances import TOLERANCES
 
 __all__ = ["closed_loop_machine"]
 
 
 def closed_loop_machine(built: Any, *, disturbance: Polytope | None = None, max_steps: int = 40,
-                        check_candidate: bool | None = None, tol: float = 1e-6,
+                        check_candidate: bool | None = None,
+                        tol: float = TOLERANCES.feasibility,
                         backend: str | None = None) -> type[RuleBasedStateMachine]:
     """A :class:`~hypothesis.stateful.RuleBasedStateMachine` class for ``built``'s closed loop.
 
