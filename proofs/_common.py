@@ -303,11 +303,15 @@ class ObligationRun:
         self.name = name
         self.reference = reference
         self.t0 = time.perf_counter()
+        #: what a sampled check's search ran and found (mgmpc.proofs.falsify), copied into every
+        #: verdict of the run (``Verdict.search``)
+        self.search: dict[str, Any] = {}
 
     def _verdict(self, method: str, status: Status, message: str,
                  counterexample: dict[str, Any] | None = None) -> Verdict:
         return Verdict(self.name, self.reference, method, status, time.perf_counter() - self.t0,
-                       message, {} if counterexample is None else counterexample)
+                       message, {} if counterexample is None else counterexample,
+                       search=dict(self.search))
 
     def holds(self, method: str, message: str) -> Verdict:
         """The obligation holds."""

@@ -1,13 +1,15 @@
 """Sampled ``model-consistency`` (Assumption 2.5) for nonlinear models or projections.
 
-Hypothesis draws triples ``(z, v, v')`` of the coarse stage (``z`` in ``Z_n(t)``, ``v, v'`` in
-``V_n``, at one time per pattern of active windows, vertices tried first) and, for each, one IPOPT
-solve looks for a detailed ``(x, u)`` in ``X(t) x U`` with ``Proj(x, u) = (z, v)``, ``f(x, u)`` in
-``X(t + dt)`` and an admissible ``u'`` with ``Proj(f(x, u), u') = (g(z, v), v')`` (the smallest
-uniform slack on all of these, minimised). The NLP is built once per transition. A pass is "no
-counterexample in N examples (seed S)"; a violation is a triple for which the local solver found no
-consistent detailed pair — with a nonconvex model that can also be a local minimum, which the
-message says.
+:func:`mgmpc.proofs.falsify.search` looks for a failing triple ``(z, v, v')`` of the coarse stage
+(``z`` in ``Z_n(t)``, ``v, v'`` in ``V_n``, at one time per pattern of active windows, vertices
+tried early). For each, IPOPT looks for a detailed ``(x, u)`` in ``X(t) x U`` with
+``Proj(x, u) = (z, v)``, ``f(x, u)`` in ``X(t + dt)`` and an admissible ``u'`` with
+``Proj(f(x, u), u') = (g(z, v), v')``: first the one deepest inside these sets (its depth is the
+triple's margin, which hypothesis's ``target()`` and then a local search drive down), and when
+none lies inside, the smallest uniform slack on all of these (the residual). The NLPs are built
+once per transition. A pass is "no counterexample in N examples (seed S), smallest margin m"; a
+violation is a triple for which the local solver found no consistent detailed pair — with a
+nonconvex model that can also be a local minimum, which the message says.
 """
 
 from __future__ import annotations
@@ -16,22 +18,18 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import seed as hypothesis_seed
-from hypothesis import strategies as st
-from hypothesis.errors import Unsatisfiable
 
 from mgmpc.proofs._common import (
     CheckContext,
     Link,
     ObligationRun,
-    _Falsified,
     finite_rows,
     located,
     round_list,
 )
-from mgmpc.proofs.strategies import points_in
+from mgmpc.proofs.falsify import DepthNLP, Evaluation, SearchReport, draws, record, search
 from mgmpc.proofs.verdict import Verdict
+from mgmpc.sets import Polytope
 
 __all__ = ["ConsistencyNLP", "check_sampled"]
 
@@ -65,10 +63,44 @@ class ConsistencyNLP:
                        ca.mtimes(ca.DM(self.HX), x) - s, ca.mtimes(ca.DM(self.HX), xn) - s,
                        ca.mtimes(ca.DM(HU), u), ca.mtimes(ca.DM(HU), u2))
         self.n_eq, self.n_x, self.n_u = eq.shape[0], self.HX.shape[0], HU.shape[0]
+        nX, nU = np.linalg.norm(self.HX, axis=1), np.linalg.norm(HU, axis=1)
+        self.depth_nlp = DepthNLP(
+            "mgmpc_consistency_depth", ca.vertcat(x, u, u2), par, eq,
+            ca.vertcat(ca.mtimes(ca.DM(self.HX), x), ca.mtimes(ca.DM(self.HX), xn),
+                       ca.mtimes(ca.DM(HU), u), ca.mtimes(ca.DM(HU), u2)),
+            np.r_[nX, nX, nU, nU], 1e-9)
         nlp = {"x": ca.vertcat(x, u, u2, s), "p": par, "f": s, "g": g}
         self.solver = ca.nlpsol("mgmpc_consistency", "ipopt", nlp,
                                 {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
                                  "ipopt.tol": 1e-10})
+
+    def depth(self, t: float, z: np.ndarray, v: np.ndarray, v_next: np.ndarray
+              ) -> float | None:
+        """The depth of the deepest consistent detailed ``(x, u, u')`` inside the sets: the margin.
+
+        Parameters
+        ----------
+        t : float
+            Absolute time.
+        z, v, v_next : numpy.ndarray
+            The coarse triple.
+
+        Returns
+        -------
+        float or None
+            Positive inside ``X(t)``, ``X(t + dt)`` and ``U``, zero on their boundary, negative
+            outside; None when IPOPT found no detailed point meeting the equalities.
+        """
+        lk = self.lk
+        z1 = lk.child.model.f(z, v)
+        rhs0 = lk.parent.state_set.rhs(np.array([t]))[0]
+        rhs1 = lk.parent.state_set.rhs(np.array([t + lk.parent.dt]))[0]
+        y0 = np.zeros(self.nx + 2 * self.nu)
+        if lk.child.projection is not None and lk.child.projection.has_lift:
+            xl, ul = lk.child.projection.lift(z, v)
+            y0[:self.nx], y0[self.nx:self.nx + self.nu] = xl, ul
+        return self.depth_nlp.depth(y0, np.concatenate([z, v, z1, v_next]),
+                                    np.concatenate([rhs0, rhs1, self.hU, self.hU]))
 
     def residual(self, t: float, z: np.ndarray, v: np.ndarray, v_next: np.ndarray
                  ) -> tuple[float, dict[str, Any]]:
@@ -94,45 +126,38 @@ class ConsistencyNLP:
                    "u_next": round_list(y[nx + nu:nx + 2 * nu]), "solver_ok": bool(ok)}
 
 
-def _check_link(ctx: CheckContext, lk: Link, ts: list[float]) -> tuple[int, dict[str, Any]]:
-    """Run hypothesis on one transition: (examples used, counterexample or empty)."""
+def _check_link(ctx: CheckContext, lk: Link, ts: list[float]
+                ) -> tuple[int, dict[str, Any], SearchReport]:
+    """Search one transition: (examples used, counterexample or empty, the search's report)."""
     with located(f"transition {lk.index}: building the consistency NLP (model "
                  f"'{lk.parent.model.name}', projection, state set X and input set U of stage "
                  f"{lk.parent.stage + 1})"):
         nlp = ConsistencyNLP(lk)
     Zs, V, g = lk.child.state_set, lk.child.input_set, lk.child.model
-    triple = st.sampled_from(ts).flatmap(
-        lambda t: st.tuples(st.just(t), points_in(Zs, t=t), points_in(V), points_in(V)))
-    found: dict[str, Any] = {}
-    count = {"n": 0}
 
-    @hypothesis_seed(ctx.seed)
-    @settings(max_examples=ctx.examples, database=None, deadline=None, derandomize=False,
-              phases=(Phase.generate, Phase.shrink), print_blob=False,
-              report_multiple_bugs=False, suppress_health_check=list(HealthCheck))
-    @given(triple)
-    def prop(tr: tuple[float, np.ndarray, np.ndarray, np.ndarray]) -> None:
-        t, z, v, vn = tr
-        if not Zs.contains(g.f(z, v), t + lk.child.dt, ctx.tol.equality):
-            return  # not a pair the coarse OCP can use
-        count["n"] += 1
-        ctx.tick("model-consistency", min(count["n"], ctx.examples), ctx.examples)
-        r, wit = nlp.residual(t, z, v, vn)
-        if r > ctx.tol.lp:
-            found.clear()
-            found.update(transition=lk.index, t=t, z=round_list(z), v=round_list(v),
-                         v_next=round_list(vn), residual=r, closest=wit)
-            raise _Falsified(r)
+    def sets_at(t: float | None) -> list[Polytope]:
+        return [Zs.at(float(t or 0.0)), V, V]
 
-    try:
-        with located(f"transition {lk.index}: sampled coarse triples (z, v, v') of stage "
-                     f"{lk.child.stage + 1}'s state set Z_n and input set V_n"):
-            prop()
-    except _Falsified:  # the counterexample is in `found`; anything else is an error verdict
-        pass
-    except Unsatisfiable:  # too few triples drawn: the count says how many were checked
-        pass
-    return count["n"], found
+    def evaluate(t: float | None, parts: tuple[np.ndarray, ...]) -> Evaluation | None:
+        tt = float(t or 0.0)
+        z, v, vn = parts
+        if not Zs.contains(g.f(z, v), tt + lk.child.dt, ctx.tol.equality):
+            return None  # not a pair the coarse OCP can use
+        d = nlp.depth(tt, z, v, vn)
+        if d is not None and d >= -ctx.tol.lp:
+            return d, False, {"z": round_list(z), "v": round_list(v), "v_next": round_list(vn),
+                              "depth": d}
+        r, wit = nlp.residual(tt, z, v, vn)
+        info = {"transition": lk.index, "t": tt, "z": round_list(z), "v": round_list(v),
+                "v_next": round_list(vn), "residual": r, "closest": wit}
+        # no consistent pair: minus the slack; one the depth solve missed: on the boundary
+        return (-r, True, info) if r > ctx.tol.lp else (0.0, False, info)
+
+    with located(f"transition {lk.index}: sampled coarse triples (z, v, v') of stage "
+                 f"{lk.child.stage + 1}'s state set Z_n and input set V_n"):
+        rep = search(ctx, "model-consistency", draws(ts, sets_at), sets_at, evaluate)
+    found = dict(rep.found.info) if rep.found is not None else {}
+    return rep.examples, found, rep
 
 
 def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
@@ -154,6 +179,7 @@ def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
     """
     total = 0
     notes = []
+    reports: list[SearchReport] = []
     for lk in lks:
         if abs(lk.parent.dt - lk.child.dt) > ctx.tol.equality:
             return run.unchecked(
@@ -162,7 +188,9 @@ def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
                 "sampled check follows one coarse step with one detailed step, so this transition "
                 "is not checked. Fix: give both stages the same sampling time, or linear models.")
         ts = [float(t) for t in times_of(lk)]
-        n, found = _check_link(ctx, lk, ts)
+        n, found, rep = _check_link(ctx, lk, ts)
+        reports.append(rep)
+        record(run, reports)
         if found:
             method = f"sampled: {n} examples, seed {ctx.seed} (IPOPT per example)"
             msg = (f"transition {found['transition']} at t={found['t']:g} s: for the coarse pair "
@@ -179,6 +207,6 @@ def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
                 "or check that Z_n and V_n admit a coarse step.")
         total += n
         notes.append(f"transition {lk.index}: no counterexample in {n} sampled coarse "
-                     f"triples at {len(ts)} window patterns")
+                     f"triples at {len(ts)} window patterns: {rep.summary()}")
     return run.holds(f"sampled: {total} examples, seed {ctx.seed} (IPOPT per example)",
                      "; ".join(notes) + ".")

@@ -12,19 +12,16 @@ of the problem file.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from hypothesis import HealthCheck, Phase, given, reject, settings
-from hypothesis import seed as hypothesis_seed
-from hypothesis.errors import Unsatisfiable
+from hypothesis import Phase
 
 from mgmpc.controller import Controller
 from mgmpc.errors import ControlStepError, InfeasibleError, InitialStateError, SolverError
-from mgmpc.proofs._common import CheckContext, ObligationRun, _Falsified, located, round_list
-from mgmpc.proofs.strategies import InitialState, feasible_initial_states, times
+from mgmpc.proofs._common import CheckContext, ObligationRun, located, round_list
+from mgmpc.proofs.strategies import feasible_initial_states, times
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.shift import shifted_candidate
 
@@ -289,49 +286,52 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
                         rows, resolved, nxt.status, tol)
 
 
-def _sampled(ctx: CheckContext, ctrl: Controller) -> tuple[int, ShiftOutcome | None, str]:
-    """Hypothesis over feasible (x0, t); returns (examples run, shrunk failure, note)."""
+def _sampled(ctx: CheckContext, ctrl: Controller, run: ObligationRun | None = None
+             ) -> tuple[int, ShiftOutcome | None, str]:
+    """Search feasible (x0, t) for a failure (:func:`mgmpc.proofs.falsify.search`); returns
+    (examples run, shrunk failure, note) and keeps the search's report on ``run``.
+
+    The margin of a state is minus the largest violation of the next OCP by the proof's shifted
+    candidate (0 when it satisfies every row up to the feasibility tolerance); a failed step of
+    the proof or a next OCP that cannot be re-solved is a failure.
+    """
+    from mgmpc.proofs.falsify import Evaluation, record, search
+
     dt = ctx.problem.dt
     sim_t = ctx.ocp_times()  # every window pattern, not only the file's simulated span
     strat = feasible_initial_states(ctx.problem, t=times(start=float(sim_t[0]),
                                                          stop=float(sim_t[-1]), dt=dt),
                                     backend=ctx.backend, backend_options=ctx.backend_options)
-    cache: dict[tuple[float, ...], ShiftOutcome] = {}
-    state: dict[str, Any] = {"n": 0, "last_fail": None, "deadline": None}
-    budget_s = 20.0
+    X = ctx.problem.stages[0].state_set
+    outcomes: dict[tuple[float, ...], ShiftOutcome] = {}
 
-    @hypothesis_seed(ctx.seed)
-    @settings(max_examples=ctx.examples, database=None, deadline=None, derandomize=False,
-              phases=(Phase.explicit, Phase.generate, Phase.shrink), print_blob=False,
-              report_multiple_bugs=False, suppress_health_check=list(HealthCheck))
-    @given(strat)
-    def prop(s: InitialState) -> None:
-        key = (*np.round(s.x0, 12).tolist(), s.t)
-        out = cache.get(key)
-        if out is None:
-            if state["deadline"] is not None and time.perf_counter() > state["deadline"]:
-                reject()  # shrinking budget spent: keep the smallest failure found so far
-            out = shift_outcome(ctrl, s.x0, s.t, tol=ctx.feas_tol)
-            cache[key] = out
-            if state["last_fail"] is None:
-                state["n"] += 1
-                ctx.tick("recursive-feasibility", min(state["n"], ctx.examples), ctx.examples)
+    def evaluate(t: float | None, parts: tuple[np.ndarray, ...]) -> Evaluation | None:
+        tt = float(t or 0.0)
+        out = shift_outcome(ctrl, parts[0], tt, tol=ctx.feas_tol)
+        if not out.feasible:
+            return None  # not a feasible state (a local search's step outside)
+        outcomes[(*np.round(parts[0], 12).tolist(), tt)] = out
+        # within the feasibility tolerance a violation is solver noise: margin 0 (no direction)
+        viol = float(out.candidate_violation)
+        margin = -viol if viol > ctx.feas_tol else 0.0
         if not out.ok:
-            if state["deadline"] is None:
-                state["deadline"] = time.perf_counter() + budget_s
-            state["last_fail"] = out
-            raise _Falsified(out.counterexample())
+            margin = min(margin, -ctx.feas_tol)
+        return margin, not out.ok, {"x0": round_list(parts[0]),
+                                    "candidate_violation": float(out.candidate_violation)}
 
-    note = ""
-    try:
-        with located("sampled feasible states: the OCP, the proof's shifted candidate and the "
-                     "next OCP (every stage's state and input sets)"):
-            prop()
-    except _Falsified:  # the shrunk failure is in state["last_fail"]; anything else: an error
-        pass
-    except Unsatisfiable:
-        note = " (hypothesis found too few feasible states)"
-    return state["n"], state["last_fail"], note
+    with located("sampled feasible states: the OCP, the proof's shifted candidate and the "
+                 "next OCP (every stage's state and input sets)"):
+        rep = search(ctx, "recursive-feasibility", strat.map(lambda s: (s.t, (s.x0,))),
+                     lambda t: [X.at(float(t or 0.0))], evaluate,
+                     phases=(Phase.explicit, Phase.generate, Phase.shrink))
+    if run is not None:
+        record(run, [rep])
+    fail = None
+    if rep.found is not None:
+        fail = outcomes[(*np.round(rep.found.parts[0], 12).tolist(), float(rep.found.t or 0.0))]
+    note = (rep.note.replace("usable samples", "feasible states") +
+            (f", smallest margin {rep.min_margin:.3g}" if rep.min_margin is not None else ""))
+    return rep.examples, fail, note
 
 
 def _closed_loop(ctx: CheckContext) -> tuple[int, ShiftOutcome | None, str]:
@@ -623,7 +623,7 @@ def check_recursive_feasibility(ctx: CheckContext) -> Verdict:
     run = ObligationRun("recursive-feasibility", "Proposition 3.2")
     ctrl = ctx.controller(fresh=True)
     ex, why_not = _exact(ctx, ctrl)
-    n, fail, note = _sampled(ctx, ctrl)
+    n, fail, note = _sampled(ctx, ctrl, run)
     with located("the file's closed loop (every stage's state and input sets)"):
         n_cl, fail_cl, note_cl = _closed_loop(ctx)
     tree = not ctx.graph.is_path

@@ -27,6 +27,7 @@ from mgmpc.proofs._common import (
     round_list,
     signature_times,
 )
+from mgmpc.proofs.falsify import SearchReport, record
 from mgmpc.proofs.projection_sampled import sampled_preimages
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.sets import Polytope
@@ -151,20 +152,23 @@ def check_projection_surjective(ctx: CheckContext) -> Verdict:
     if skip is not None:
         return skip
     n_lp = n_sampled = 0
+    reports: list[SearchReport] = []
     notes = []
     exact = "rank + LP per vertex of Z x V"
     for lk in lks:
         if not _is_linear(lk):
             X, U = _original_sets(lk.parent)
             Z, V = _original_sets(lk.child)
-            n, found = sampled_preimages(ctx, lk, X, U, Z, V, [None],  # type: ignore[arg-type]
-                                         "projection-surjective")
+            n, found, rep = sampled_preimages(ctx, lk, X, U, Z, V, [None],  # type: ignore[arg-type]
+                                              "projection-surjective")
             n_sampled += n
+            reports.append(rep)
+            record(run, reports)
             if found:
                 return run.violated(_method(exact, n_lp, n_sampled, ctx.seed),
                                     _sampled_violation(lk, found, "Z x V"), found)
             notes.append(f"transition {lk.index} (nonlinear projection): no counterexample in "
-                         f"{n} pairs of Z x V (vertices first, seed {ctx.seed})")
+                         f"{n} pairs of Z x V: {rep.summary()}")
             continue
         P: LinearProjection = lk.child.projection  # type: ignore[assignment]
         M = P.matrix
@@ -223,6 +227,7 @@ def check_constraint_projection(ctx: CheckContext) -> Verdict:
     if skip is not None:
         return skip
     n_lp = n_sampled = 0
+    reports: list[SearchReport] = []
     notes = []
     exact = "LP per vertex of Z_n(t) x V_n"
     for lk in lks:
@@ -230,14 +235,17 @@ def check_constraint_projection(ctx: CheckContext) -> Verdict:
         Zs, V = lk.child.state_set, lk.child.input_set
         times = signature_times(ctx.segment_times(lk.child), [(Xs, 0.0), (Zs, 0.0)])
         if not _is_linear(lk):
-            n, found = sampled_preimages(ctx, lk, Xs, U, Zs, V, times, "constraint-projection")
+            n, found, rep = sampled_preimages(ctx, lk, Xs, U, Zs, V, times,
+                                              "constraint-projection")
             n_sampled += n
+            reports.append(rep)
+            record(run, reports)
             if found:
                 return run.violated(_method(exact, n_lp, n_sampled, ctx.seed),
                                     _sampled_violation(lk, found, "Z_n(t) x V_n"), found)
             notes.append(f"transition {lk.index} (nonlinear projection): no counterexample in "
-                         f"{n} pairs of Z_n(t) x V_n at {len(times)} window patterns (vertices "
-                         f"first, seed {ctx.seed})")
+                         f"{n} pairs of Z_n(t) x V_n at {len(times)} window patterns: "
+                         f"{rep.summary()}")
             continue
         P: LinearProjection = lk.child.projection  # type: ignore[assignment]
         Zo, Vo = _original_sets(lk.child)

@@ -1,15 +1,18 @@
 """Sampled ``projection-surjective`` (Assumption 2.1) and ``constraint-projection`` (2.3) for a
 nonlinear projection.
 
-For one transition, one CasADi/IPOPT NLP is built once and re-solved with parameters: given a
-coarse pair ``(z, v)`` (and the right-hand sides of the detailed state set at a time), find
-``(x, u)`` in ``X x U`` with ``Proj(x, u) = (z, v)``, minimising the largest mismatch ``s``.
-The vertices of ``Z x V`` are tried first, then hypothesis draws pairs of ``Z x V`` (at one time
-per pattern of active windows for constraint-projection). Each pair is solved from up to three
-starting points (the projection's right inverse when it has one, the origin, the centre of
-``X x U``) to keep local minima from reading as counterexamples. A pass is "no counterexample in N
-examples (seed S)"; a violation is a pair for which no start reached ``s = 0`` — with a nonlinear
-projection that can also be a local minimum, which the message says.
+For one transition, two CasADi/IPOPT NLPs are built once and re-solved with parameters: given a
+coarse pair ``(z, v)`` (and the right-hand sides of the detailed state set at a time), the depth
+NLP finds the preimage ``Proj(x, u) = (z, v)`` deepest inside ``X x U`` (the pair's margin); when
+it finds none inside, the residual NLP finds ``(x, u)`` in ``X x U`` minimising the largest
+mismatch ``s``. The vertices of ``Z x V`` are tried first, then
+:func:`mgmpc.proofs.falsify.search` looks for a failing pair of ``Z x V`` (at one time per pattern
+of active windows for constraint-projection): hypothesis with ``target()`` on the margin, then a
+local search from the best pairs. The residual is solved from up to three starting points (the
+projection's right inverse when it has one, the origin, the centre of ``X x U``) to keep local
+minima from reading as counterexamples. A pass is "no counterexample in N examples (seed S),
+smallest margin m"; a violation is a pair for which no start reached ``s = 0`` — with a
+nonlinear projection that can also be a local minimum, which the message says.
 """
 
 from __future__ import annotations
@@ -19,23 +22,18 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import seed as hypothesis_seed
-from hypothesis import strategies as st
-from hypothesis.errors import Unsatisfiable
 
 from mgmpc.errors import MgmpcError
 from mgmpc.proofs._common import (
     CheckContext,
     Link,
-    _Falsified,
     finite_rows,
     link_sets,
     located,
     product,
     round_list,
 )
-from mgmpc.proofs.strategies import points_in
+from mgmpc.proofs.falsify import DepthNLP, Evaluation, SearchReport, draws, search
 from mgmpc.sets import Polytope, TimeVaryingSet
 
 __all__ = ["PreimageNLP", "sampled_preimages"]
@@ -88,6 +86,10 @@ class PreimageNLP:
                                 {"x": ca.vertcat(x, u, s), "p": par, "f": s, "g": g},
                                 {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
                                  "ipopt.tol": 1e-10})
+        norms = np.r_[np.linalg.norm(self.HX, axis=1), np.linalg.norm(HU, axis=1)]
+        self.depth_nlp = DepthNLP("mgmpc_preimage_depth", ca.vertcat(x, u), par, eq,
+                                  ca.vertcat(ca.mtimes(ca.DM(self.HX), x),
+                                             ca.mtimes(ca.DM(HU), u)), norms, 1e-9)
         XU = product(X.base if isinstance(X, TimeVaryingSet) else X, U)
         try:
             c, _ = XU.chebyshev_center()
@@ -95,6 +97,33 @@ class PreimageNLP:
         except MgmpcError:  # an empty or unbounded X x U: the origin is still a start
             centre = np.zeros(m.nx + m.nu)
         self.starts = [np.zeros(m.nx + m.nu), centre]
+
+    def depth(self, z: np.ndarray, v: np.ndarray, t: float | None = None) -> float | None:
+        """The depth of the deepest preimage of ``(z, v)`` inside ``X(t) x U`` (the margin).
+
+        Parameters
+        ----------
+        z : numpy.ndarray
+            The coarse state.
+        v : numpy.ndarray
+            The coarse input.
+        t : float or None
+            When ``X`` is taken (None: its time-invariant base).
+
+        Returns
+        -------
+        float or None
+            Positive inside, zero on the boundary, negative outside; None when IPOPT found no
+            point with ``Proj(x, u) = (z, v)``.
+        """
+        P = self.lk.child.projection
+        if P is not None and P.has_lift:
+            xl, ul = P.lift(z, v)
+            y0 = np.concatenate([xl, ul])
+        else:
+            y0 = self.starts[1]
+        return self.depth_nlp.depth(y0, np.concatenate([z, v]),
+                                    np.concatenate([self.rhs(t), self.hU]))
 
     def residual(self, z: np.ndarray, v: np.ndarray, t: float | None = None
                  ) -> tuple[float, dict[str, Any]]:
@@ -140,9 +169,12 @@ class PreimageNLP:
 
 def sampled_preimages(ctx: CheckContext, lk: Link, X: TimeVaryingSet | Polytope, U: Polytope,
                       Z: TimeVaryingSet | Polytope, V: Polytope, times: Sequence[float | None],
-                      name: str) -> tuple[int, dict[str, Any]]:
-    """Vertices, then hypothesis, over ``(z, v)`` in ``Z(t) x V``, each asking for a preimage in
-    ``X(t) x U``.
+                      name: str) -> tuple[int, dict[str, Any], SearchReport]:
+    """Vertices, then a search for failures (:func:`mgmpc.proofs.falsify.search`) over
+    ``(z, v)`` in ``Z(t) x V``, each asking for a preimage in ``X(t) x U``.
+
+    The margin of a pair is the depth of its deepest preimage inside ``X(t) x U``
+    (:meth:`PreimageNLP.depth`), or minus the residual when there is none.
 
     Parameters
     ----------
@@ -160,15 +192,17 @@ def sampled_preimages(ctx: CheckContext, lk: Link, X: TimeVaryingSet | Polytope,
     times : sequence of float or None
         One absolute time per pattern of active windows (None: the time-invariant base sets).
     name : str
-        The obligation (progress reports).
+        The obligation (progress reports, target() label).
 
     Returns
     -------
     examples : int
-        Pairs solved (vertices included).
+        Pairs solved (vertices and local search included).
     counterexample : dict
         Empty when every pair has a preimage; else the pair, its time, the residual and the
         closest detailed pair.
+    report : SearchReport
+        What the search ran and the smallest margin found.
     """
     where = (f"transition {lk.index}: stage {lk.parent.stage + 1}'s state set X and input set U, "
              f"stage {lk.child.stage + 1}'s state set Z and input set V")
@@ -176,47 +210,30 @@ def sampled_preimages(ctx: CheckContext, lk: Link, X: TimeVaryingSet | Polytope,
                  f"'{getattr(lk.child.projection, 'name', '?')}')", link_sets(lk)):
         nlp = PreimageNLP(lk, X, U)
     nz = lk.child.model.nx
-    found: dict[str, Any] = {}
-    count = {"n": 0}
 
     def at(S: TimeVaryingSet | Polytope, t: float | None) -> Polytope:
         if isinstance(S, TimeVaryingSet):
             return S.base if t is None else S.at(t)
         return S
 
-    def one(t: float | None, z: np.ndarray, v: np.ndarray) -> None:
-        count["n"] += 1
-        ctx.tick(name, min(count["n"], ctx.examples), ctx.examples)
+    def evaluate(t: float | None, parts: tuple[np.ndarray, ...]) -> Evaluation:
+        z, v = parts
+        d = nlp.depth(z, v, t)
+        if d is not None and d >= -ctx.tol.lp:
+            return d, False, {"z": round_list(z), "v": round_list(v), "depth": d}
         r, wit = nlp.residual(z, v, t)
-        if r > ctx.tol.lp:
-            found.clear()
-            found.update(transition=lk.index, z=round_list(z), v=round_list(v), residual=r, **wit)
-            if t is not None:
-                found["t"] = float(t)
-            raise _Falsified(r)
+        info: dict[str, Any] = {"transition": lk.index, "z": round_list(z), "v": round_list(v),
+                                "residual": r, **wit}
+        if t is not None:
+            info["t"] = float(t)
+        # no preimage: minus the mismatch; a preimage the depth solve missed: on the boundary
+        return (-r, True, info) if r > ctx.tol.lp else (0.0, False, info)
 
-    try:
-        with located(f"{where} (vertices of Z x V)", link_sets(lk)):
-            for t in times:
-                verts = product(at(Z, t), V).vertices()
-                for vert in verts[:_MAX_VERTICES]:
-                    one(t, vert[:nz], vert[nz:])
-        ts = list(times)
-        pairs = st.sampled_from(ts).flatmap(
-            lambda t: st.tuples(st.just(t), points_in(at(Z, t)), points_in(V)))
-
-        @hypothesis_seed(ctx.seed)
-        @settings(max_examples=ctx.examples, database=None, deadline=None, derandomize=False,
-                  phases=(Phase.generate, Phase.shrink), print_blob=False,
-                  report_multiple_bugs=False, suppress_health_check=list(HealthCheck))
-        @given(pairs)
-        def prop(pair: tuple[float | None, np.ndarray, np.ndarray]) -> None:
-            one(*pair)
-
-        with located(f"{where} (sampled pairs of Z x V)", link_sets(lk)):
-            prop()
-    except _Falsified:  # the counterexample is in `found`; anything else is an error verdict
-        pass
-    except Unsatisfiable:  # too few pairs drawn: the count says how many were checked
-        pass
-    return count["n"], found
+    with located(f"{where} (vertices of Z x V)", link_sets(lk)):
+        verts = [(t, (vert[:nz], vert[nz:])) for t in times
+                 for vert in product(at(Z, t), V).vertices()[:_MAX_VERTICES]]
+    with located(f"{where} (sampled pairs of Z x V)", link_sets(lk)):
+        rep = search(ctx, name, draws(times, lambda t: [at(Z, t), V]),
+                     lambda t: [at(Z, t), V], evaluate, explicit=verts)
+    found = dict(rep.found.info) if rep.found is not None else {}
+    return rep.examples, found, rep

@@ -109,6 +109,11 @@ class Verdict:
     error_kind : {"", "input", "internal"}
         For an error verdict: ``input`` when a :class:`~mgmpc.errors.MgmpcError` was raised (the
         problem cannot be checked as given), ``internal`` for any other exception.
+    search : dict
+        For a sampled obligation, what its search for failures ran and found
+        (:meth:`mgmpc.proofs.falsify.SearchReport.to_dict`): ``examples`` (vertices, drawn,
+        local search), ``seed``, ``min_margin`` (the smallest violation margin found) and
+        ``where`` (that sample); empty otherwise.
     """
 
     obligation: str
@@ -120,6 +125,7 @@ class Verdict:
     counterexample: dict[str, Any] = field(default_factory=dict)
     reason: str = ""
     error_kind: ErrorKind = ""
+    search: dict[str, Any] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -143,4 +149,5 @@ class Verdict:
             "kind": self.kind, "status": self.status, "reason": self.reason,
             "error_kind": self.error_kind, "time_s": round(float(self.time_s), 4),
             "message": self.message, "counterexample": plain(self.counterexample),
+            "search": plain(self.search),
         }

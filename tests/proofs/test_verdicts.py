@@ -113,6 +113,7 @@ def test_check_error_inside_a_sampled_check_is_an_error_not_a_pass(monkeypatch) 
         raise CheckError("raised inside the consistency NLP", {})
 
     monkeypatch.setattr(consistency_sampled.ConsistencyNLP, "residual", boom)
+    monkeypatch.setattr(consistency_sampled.ConsistencyNLP, "depth", boom)  # the margin's solve
     (v,) = check_problem(load(ROOT / "examples" / "robot_drag.toml"), only=["model-consistency"],
                          examples=3)
     assert v.status == "error" and v.error_kind == "internal"
