@@ -197,7 +197,9 @@ def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
                    f"z={found['z']}, v={found['v']} followed by v'={found['v_next']} IPOPT found "
                    f"no detailed (x, u) in X x U projecting onto it whose successor stays in X and "
                    f"hands over to (g(z, v), v') (smallest slack {found['residual']:.3g}; the model "
-                   f"is nonlinear, so this may also be a local minimum). Fix: tighten V_n.")
+                   f"is nonlinear, so this may also be a local minimum; found by "
+                   f"{rep.found.source if rep.found else 'the search'} after {rep.how()}, seed "
+                   f"{ctx.seed}). Fix: tighten V_n.")
             return run.violated(method, msg, found)
         if n == 0:
             return run.unchecked(
