@@ -280,7 +280,6 @@ class _Box:
     """The parametrisation of a product of polytopes by the unit cube (see the module doc)."""
 
     def __init__(self, sets: Sequence[Polytope]) -> None:
-        self.dims = [S.dim for S in sets]
         self.pieces = []
         for S in sets:
             bb = S.bounding_box()
