@@ -19,7 +19,7 @@ demo: $(STAMP)
 	@echo "figures and JSON written to out/"
 
 test: $(STAMP)
-	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest --durations=15
+	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -n 2 --durations=15
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
