@@ -29,6 +29,7 @@ from mgmpc.controller import Controller
 from mgmpc.cost import QuadraticCost
 from mgmpc.errors import ConfigError, MgmpcError, PluginError
 from mgmpc.model import Model
+from mgmpc.multirate import phase_plan
 from mgmpc.problem import Problem, Stage, Transition
 from mgmpc.registry import Registry, registry
 from mgmpc.sets import Box, Polytope, TimeVaryingSet, TimeWindow
@@ -445,7 +446,7 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
         proj = _create(registry_, "projection", tr.projection.plugin,
                        f"transitions[{i}].projection", source, params=params,
                        source=stages[i].model, target=stages[i + 1].model)
-        transitions.append(Transition(proj, tr.exact_shift))
+        transitions.append(Transition(proj, tr.exact_shift, tr.aligned))
     last = stages[-1].model
     terminal = None
     if spec.terminal is not None:
@@ -454,6 +455,10 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
         if spec.terminal.compute is not None:
             terminal = computed_terminal_set(spec.terminal, stages[-1], terminal, source)
     problem = Problem(stages, transitions, terminal, name=spec.name)
+    try:
+        phase_plan(problem)  # refuse a bad aligned multi-rate chain now, not in the controller
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
     x0 = _vector(spec.initial, stages[0].model.states, "initial", source)
     target = None
     if spec.simulation.target is not None:

@@ -135,6 +135,9 @@ class TransitionSpec(Strict):
 
     projection: PluginRef
     exact_shift: bool = False
+    #: pin the coarser stage's nodes to multiples of its own dt (multi-rate chains: the finer
+    #: stage's length cycles with the phase of t; docs/proof.md, "Multi-rate chains")
+    aligned: bool = False
 
 
 class WindowSpec(Strict):

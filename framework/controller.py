@@ -39,7 +39,9 @@ from mgmpc.errors import (
     MeasurementError,
     SolverError,
 )
+from mgmpc.graph import PredictionGraph
 from mgmpc.interrupts import interrupt_guard
+from mgmpc.multirate import phase_plan, phase_problem, warm_start_index
 from mgmpc.problem import Problem
 from mgmpc.shift import shifted_candidate
 from mgmpc.transcription import Transcription
@@ -88,17 +90,6 @@ class StepResult:
     max_violation: float = 0.0
 
 
-def _warm_shift_index(tr: Transcription) -> np.ndarray:
-    """Permutation ``idx`` with ``w_warm = w[idx]``: every trajectory moved one step forward."""
-    idx = np.arange(tr.nw)
-    for L in tr.layouts:
-        for M in (L.X, L.U):
-            if M.shape[1] > 1:
-                src = np.concatenate([np.arange(1, M.shape[1]), [M.shape[1] - 1]])
-                idx[M] = M[:, src]
-    return idx
-
-
 class Controller:
     """Receding-horizon controller for a :class:`~mgmpc.problem.Problem`.
 
@@ -122,32 +113,91 @@ class Controller:
                  backend_options: dict[str, Any] | None = None, feas_tol: float = 1e-6,
                  allow_unsafe: bool = False) -> None:
         self.problem = problem
-        self.graph = problem.graph()
-        self.transcription = Transcription(self.graph)
-        self.backend = backend(self.transcription, **(backend_options or {}),
-                               allow_unsafe=allow_unsafe)
+        # an aligned multi-rate chain has one OCP per phase of t (mgmpc.multirate), built once;
+        # every other problem has one phase
+        self.plan = phase_plan(problem)
+        self.graphs = ([problem.graph()] if self.plan is None else
+                       [phase_problem(problem, self.plan, p).graph()
+                        for p in range(self.plan.period)])
+        self.transcriptions = [Transcription(g) for g in self.graphs]
+        self.backends = [backend(tr, **(backend_options or {}), allow_unsafe=allow_unsafe)
+                         for tr in self.transcriptions]
         self.feas_tol = feas_tol
-        self._shift_idx = _warm_shift_index(self.transcription)
+        n = len(self.transcriptions)
+        h = problem.dt
+        #: ``_shift_idx[p]``: the warm start of phase ``p + 1`` from a solution of phase ``p``
+        self._shift_idx = [warm_start_index(self.transcriptions[p], self.transcriptions[(p + 1) % n],
+                                            h) for p in range(n)]
+        self._phase = self._w_phase = 0  # the last step's phase, and that of the solution kept
         self._w: np.ndarray | None = None
         self._lam: np.ndarray | None = None
         self._t_prev: float | None = None
-        self._elastic: tuple[ca.Function, np.ndarray, np.ndarray] | None = None
-        root = self.graph.root
-        self._u_idx = self.transcription.layouts[0].U[:, 0]
-        self._x_idx = self.transcription.layouts[0].X[:, 0]
+        self._elastic: dict[int, tuple[ca.Function, np.ndarray, np.ndarray]] = {}
+        root = self.graphs[0].root
+        self._u_idxs = [tr.layouts[0].U[:, 0] for tr in self.transcriptions]
+        self._x_idxs = [tr.layouts[0].X[:, 0] for tr in self.transcriptions]
         self._K = None if root.initial_tube is None else np.asarray(root.initial_tube.K, float)
         Hu, hu = problem.stages[0].input_set.finite_rows()
         self._U_rows = (Hu, hu, feas_tol * max(1.0, float(np.max(np.abs(hu), initial=1.0))))
 
+    # ------------------------------------------------------------------ phases
+    def phase_at(self, t: float) -> int:
+        """The phase of the OCP at absolute time ``t`` (0 unless the chain is aligned
+        multi-rate, :mod:`mgmpc.multirate`).
+
+        Parameters
+        ----------
+        t : float
+            Absolute time.
+        """
+        return 0 if self.plan is None else self.plan.phase(t)
+
+    def transcription_at(self, t: float) -> Transcription:
+        """The OCP solved at absolute time ``t`` (its phase's).
+
+        Parameters
+        ----------
+        t : float
+            Absolute time.
+        """
+        return self.transcriptions[self.phase_at(t)]
+
+    def backend_at(self, t: float) -> Backend:
+        """The back end of the OCP at absolute time ``t`` (its phase's).
+
+        Parameters
+        ----------
+        t : float
+            Absolute time.
+        """
+        return self.backends[self.phase_at(t)]
+
+    @property
+    def transcription(self) -> Transcription:
+        """The OCP of the last step's phase (the only one unless the chain is aligned multi-rate)."""
+        return self.transcriptions[self._phase]
+
+    @property
+    def backend(self) -> Backend:
+        """The back end of the last step's phase."""
+        return self.backends[self._phase]
+
+    @property
+    def graph(self) -> PredictionGraph:
+        """The prediction graph of the last step's phase."""
+        return self.graphs[self._phase]
+
     def reset(self) -> None:
-        """Forget every warm start, the back end's own included: the next step behaves exactly as
+        """Forget every warm start, the back ends' own included: the next step behaves exactly as
         the first step of a freshly built controller."""
         self._w = self._lam = self._t_prev = None
-        self.backend.reset()
+        self._phase = self._w_phase = 0
+        for be in self.backends:
+            be.reset()
 
     def _elastic_solver(self) -> tuple[ca.Function, np.ndarray, np.ndarray]:
         """Phase-1 problem, built on first use: equalities hard, inequalities with slacks."""
-        if self._elastic is None:
+        if self._phase not in self._elastic:
             tr = self.transcription
             eq = np.flatnonzero(tr.lbg == tr.ubg)
             ineq = np.flatnonzero(tr.lbg != tr.ubg)
@@ -156,8 +206,8 @@ class Controller:
             nlp = {"x": ca.vertcat(tr.w, s), "p": tr.p, "f": ca.sum1(s), "g": g}
             solver = ca.nlpsol("mgmpc_elastic", "ipopt", nlp,
                                {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False})
-            self._elastic = (solver, eq, ineq)
-        return self._elastic
+            self._elastic[self._phase] = (solver, eq, ineq)
+        return self._elastic[self._phase]
 
     def diagnose(self, x: np.ndarray, t: float, top: int = 8) -> str:
         """The constraints that conflict at state ``x`` and time ``t``, worst first.
@@ -264,20 +314,26 @@ class Controller:
         x, t = self._measurement(x, t)
         w_prev = self._w
         first = w_prev is None
+        prev_phase = self._w_phase
+        self._phase = self.phase_at(t)
+        n_ph = len(self.transcriptions)
+        # the previous solution carries over as a warm start to the next phase only
+        follows = n_ph == 1 or self._phase == (prev_phase + 1) % n_ph
+        lam0 = self._lam if prev_phase == self._phase else None
         if first:
             self.problem.check_initial_state(x, t)
             w0 = None
-        elif self.backend.self_warm_start:
+        elif self.backend.self_warm_start or not follows:
             w0 = None  # the back end warm-starts from its own previous solve
         else:
-            w0 = w_prev[self._shift_idx]  # type: ignore[index]
+            w0 = w_prev[self._shift_idx[prev_phase]]  # type: ignore[index]
         rejected: list[str] = []
         solve_time, iters = 0.0, 0
         outcome = ""
         # the previous multipliers are passed unshifted: measured on robot / robot_full /
         # robot_tube_first (40 steps, IPOPT), shifting them node by node like the primal gave
         # 555 / 953 / 461 iterations in all against 507 / 969 / 420 unshifted, and none 636 / 1152 / 661
-        attempts = [("solved", lambda: self.backend.solve(x, t, w0, self._lam))]
+        attempts = [("solved", lambda: self.backend.solve(x, t, w0, lam0))]
         if not first:
             attempts.append(("solved after a cold retry",
                              lambda: self.backend.solve(x, t, None, None)))
@@ -303,8 +359,9 @@ class Controller:
             cand_reason = "no previous solution to shift (first step)"
             if not first and self._t_prev is not None:
                 try:
-                    cand = shifted_candidate(self.transcription, w_prev,  # type: ignore[arg-type]
-                                             self._t_prev, x_meas=x)
+                    cand = shifted_candidate(self.transcriptions[prev_phase],
+                                             w_prev,  # type: ignore[arg-type]
+                                             self._t_prev, x_meas=x, tr_next=self.transcription)
                     check = check_solution(self.transcription, cand.w, x, t, self.feas_tol)
                     if not check.ok and cand.failures:
                         check = SolutionCheck(False, check.max_violation, check.max_scaled,
@@ -321,11 +378,11 @@ class Controller:
                     cand_reason = f"the shifted candidate of Prop. 3.2 is not feasible: {check.reason}"
             if not outcome:
                 raise self._failure(x, t, rejected, kinds, cand_reason)
-        u = w[self._u_idx]
+        u = w[self._u_idxs[self._phase]]
         if self._K is not None:
-            u = u + self._K @ (x - w[self._x_idx])
+            u = u + self._K @ (x - w[self._x_idxs[self._phase]])
         self._check_input(u, x, t)
-        self._w, self._t_prev = w, t
+        self._w, self._t_prev, self._w_phase = w, t, self._phase
         self._lam = res.lam_g if res is not None else None
         if outcome in ("solved after a cold retry", "fallback solver"):
             status += f" ({outcome.removeprefix('solved ')})"

@@ -87,10 +87,15 @@ class Transition:
         Also require that the finer model's successor of the switch state, under the switch input,
         projects onto the coarser model's second node with some admissible input. This makes the
         shift in the proof of Proposition 3.2 exact (see docs/proof.md).
+    aligned : bool
+        Pin the coarser stage's nodes to absolute-time multiples of its own sampling time: the
+        finer stage's length then cycles with the phase of ``t`` (:mod:`mgmpc.multirate`; docs/proof.md,
+        "Multi-rate chains").
     """
 
     projection: Projection
     exact_shift: bool = False
+    aligned: bool = False
 
 
 @dataclass

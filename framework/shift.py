@@ -211,15 +211,92 @@ def held_disturbance(s: Segment) -> np.ndarray:
     return np.asarray(s.disturbance, float).reshape(s.model.nx, -1)[:, -1].copy()
 
 
+def _refine(model: Model, P: Projection, x: np.ndarray, zv: np.ndarray,
+            input_set: Polytope, state_sets: list[Polytope], u_ref: np.ndarray, d: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, float]:
+    """The first coarse step of an aligned multi-rate transition refined into ``r`` fine steps.
+
+    From the finer stage's switch state ``x``: inputs ``u_0 .. u_{r-1}`` (and the new switch
+    input ``u_r``) in ``input_set`` with ``x_j = f(x_{j-1}, u_{j-1}) + d`` in ``state_sets[j-1]``
+    and ``Proj(x_r, u_r) = zv`` (the coarser stage's reused node). Linear: one LP (HiGHS)
+    minimising the largest residual; nonlinear: least squares (IPOPT) with the sets as constraints.
+    Returns ``(U (nu, r), u_r, residual)``.
+    """
+    r, nu = len(state_sets), model.nu
+    Hu, hu = input_set.finite_rows()
+    if _linear_pair(model, P):
+        A, B, c = model.A, model.B, model.c  # type: ignore[attr-defined]
+        Lp: LinearProjection = P  # type: ignore[assignment]
+        nq = nu * (r + 1)
+        # x_j = Phi_j x + Gam_j q + k_j (q = (u_0 .. u_{r-1}, u_r))
+        xa, Ga = np.asarray(x, float), np.zeros((model.nx, nq))
+        blocks_ub, rhs_ub = [], []
+        for j in range(r):
+            sel = np.zeros((nu, nq))
+            sel[:, j * nu:(j + 1) * nu] = np.eye(nu)
+            xa, Ga = A @ xa + c + d, A @ Ga + B @ sel
+            Hx, hx = state_sets[j].finite_rows()
+            blocks_ub.append(np.hstack([Hx @ Ga, -np.ones((Hx.shape[0], 1))]))
+            rhs_ub.append(hx - Hx @ xa)
+        Px = np.vstack([Lp.Pzx, Lp.Pvx])
+        Pu = np.vstack([Lp.Pzu, Lp.Pvu])
+        last = np.zeros((nu, nq))
+        last[:, r * nu:] = np.eye(nu)
+        E = Px @ Ga + Pu @ last
+        e = zv - Lp.offset - Px @ xa
+        one = np.ones((E.shape[0], 1))
+        blocks_ub += [np.hstack([E, -one]), np.hstack([-E, -one])]
+        rhs_ub += [e, -e]
+        for j in range(r + 1):
+            sel = np.zeros((Hu.shape[0], nq + 1))
+            sel[:, j * nu:(j + 1) * nu] = Hu
+            blocks_ub.append(sel)
+            rhs_ub.append(hu)
+        res = linprog(np.r_[np.zeros(nq), 1.0], A_ub=np.vstack(blocks_ub),
+                      b_ub=np.concatenate(rhs_ub), bounds=[(None, None)] * nq + [(0, None)],
+                      method="highs")
+        if res.status != 0:
+            return np.tile(u_ref.reshape(-1, 1), (1, r)), u_ref.copy(), float("inf")
+        q = np.asarray(res.x[:nq], float)
+        return q[:r * nu].reshape(r, nu).T, q[r * nu:], float(max(res.x[-1], 0.0))
+    q = ca.SX.sym("q", nu * (r + 1))
+    xs = ca.DM(x)
+    g = []
+    for j in range(r):
+        xs = model.f(xs, q[j * nu:(j + 1) * nu]) + ca.DM(d)
+        Hx, hx = state_sets[j].finite_rows()
+        g.append(ca.mtimes(ca.DM(Hx), xs) - hx)
+    zz, vv = P(xs, q[r * nu:])
+    resid = ca.vertcat(zz, vv) - ca.DM(zv)
+    g += [ca.mtimes(ca.DM(Hu), q[j * nu:(j + 1) * nu]) - hu for j in range(r + 1)]
+    solver = ca.nlpsol("refine", "ipopt", {"x": q, "f": ca.sumsqr(resid), "g": ca.vertcat(*g)},
+                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
+    sol = solver(x0=np.tile(u_ref, r + 1), lbg=-np.inf, ubg=0)
+    qv = np.asarray(sol["x"], float).reshape(-1)
+    rv = np.asarray(ca.Function("r", [q], [resid])(qv), float).reshape(-1)
+    gv = np.asarray(ca.Function("g", [q], [ca.vertcat(*g)])(qv), float).reshape(-1)
+    res_v = max(float(np.max(np.abs(rv), initial=0.0)), float(np.max(gv, initial=0.0)))
+    return qv[:r * nu].reshape(r, nu).T, qv[r * nu:], res_v
+
+
 def _shift_path(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], path: list[int],
-                t1: float, tol: float, failures: list[str]
+                t1: float, tol: float, failures: list[str], *,
+                tr_next: Transcription | None = None, moves: list[int] | None = None,
+                aux_old: list[np.ndarray | None] | None = None
                 ) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]], dict[int, np.ndarray]]:
     """Steps 1-3 of the proof along a chain of segments ``path`` (each linked to the previous).
+
+    ``moves[i]`` (:func:`mgmpc.multirate.stage_moves`; default 1 everywhere) says whether segment
+    ``i``'s start moves by one of its steps (1) or stays (0) from the OCP at ``t`` (``tr``) to the
+    one at ``t1`` (``tr_next``, default ``tr``): a segment that stays is reused whole; one that moves
+    while its child stays drops its first node; one that moves with a child of ``r > 1`` times its
+    sampling time refines the child's first step into ``r`` steps (:func:`_refine`).
 
     Returns the new ``(X, U)`` per segment of the path and the exact-shift auxiliary inputs;
     appends to ``failures`` every step that does not go through.
     """
     segs = tr.graph.segments
+    segs1 = (tr if tr_next is None else tr_next).graph.segments
     new: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     aux: dict[int, np.ndarray] = {}
     for pos in range(len(path) - 1, -1, -1):
@@ -228,9 +305,16 @@ def _shift_path(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], p
         X, U = trajs[i]
         N = s.steps
         d = held_disturbance(s)
+        n1 = segs1[i]
+        mv = 1 if moves is None else moves[i]
+        if mv == 0:  # the segment's start stays: every node is reused as it is
+            new[i] = (X.copy(), U.copy())
+            if pos + 1 < len(path) and aux_old is not None and aux_old[path[pos + 1]] is not None:
+                aux[path[pos + 1]] = aux_old[path[pos + 1]]  # type: ignore[assignment]
+            continue
         if pos == len(path) - 1:
             # step 3: reuse v(1..N-1), close with an input keeping the final state in Z_f
-            target = s.state_set.at(t1 + s.t_offset + s.dt * N)
+            target = s.state_set.at(t1 + n1.t_offset + s.dt * n1.steps)
             if s.terminal_set is not None:
                 target = target.intersect(s.terminal_set)
             v_new, res = find_input(s.model, X[:, N], s.input_set, target, s.cost.u_ref, offset=d)
@@ -245,8 +329,42 @@ def _shift_path(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], p
         else:
             child_i = path[pos + 1]
             child = segs[child_i]
-            xN1 = s.model.f(X[:, N], U[:, N]) + d  # step 1: reuse u(1..N)
+            if moves is not None and moves[child_i] == 0:
+                # the child (a coarser, aligned stage) stays: drop the first node, keep the switch
+                Xn, Un = X[:, 1:].copy(), U[:, 1:].copy()
+                if aux_old is not None and aux_old[child_i] is not None:
+                    aux[child_i] = aux_old[child_i]  # type: ignore[assignment]
+                new[i] = (Xn, Un)
+                continue
+            r = int(round(child.dt / s.dt))
             zc, vc = new[child_i][0][:, 0], new[child_i][1][:, 0]
+            if moves is not None and r > 1 and child.projection is not None:
+                # aligned multi-rate: the child's first coarse step, refined into r fine steps
+                # from the switch state x(N) (the r-step consistency condition)
+                t_sw = t1 + n1.t_offset + s.dt * (n1.steps - r)
+                sets = [s.state_set.at(t_sw + s.dt * j) for j in range(1, r + 1)]
+                Uf, u_sw, res = _refine(s.model, child.projection, X[:, N],
+                                        np.concatenate([zc, vc]), s.input_set, sets, U[:, N], d)
+                if res > tol:
+                    failures.append(
+                        f"step 2 (the first coarse step refined into r = {r} fine steps, aligned "
+                        f"multi-rate) between stage {s.stage + 1} ('{s.label}') and stage "
+                        f"{child.stage + 1} ('{child.label}'): from the switch state x(N)="
+                        f"{np.round(X[:, N], 6).tolist()} no admissible inputs reach, through "
+                        f"{r} steps inside the state sets, a state that projects onto the reused "
+                        f"coarse node (z(1), v(1)) = ({np.round(zc, 6).tolist()}, "
+                        f"{np.round(vc, 6).tolist()}); residual {res:.3g} (the r-step consistency "
+                        f"condition)"
+                    )
+                Xf = np.zeros((s.model.nx, r))
+                xj = X[:, N]
+                for j in range(r):
+                    xj = s.model.f(xj, Uf[:, j]) + d
+                    Xf[:, j] = np.asarray(xj, float).reshape(-1)
+                new[i] = (np.column_stack([X[:, 1:], Xf]),
+                          np.column_stack([U[:, 1:N], Uf, u_sw]))
+                continue
+            xN1 = s.model.f(X[:, N], U[:, N]) + d  # step 1: reuse u(1..N)
             exact = child.exact_shift and child.steps >= 2
             if child.projection is None:  # 'continue' link: a tree inside a later stage
                 u_sw, res = U[:, N].copy(), 0.0
@@ -257,7 +375,7 @@ def _shift_path(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], p
                 # through the finer model (the next OCP's exact-shift rows): one joint LP
                 Xc, Uc = new[child_i]
                 if _linear_pair(s.model, child.projection):
-                    X_after = s.state_set.at(t1 + s.t_offset + s.dt * (N + 1))
+                    X_after = s.state_set.at(t1 + n1.t_offset + s.dt * (n1.steps + 1))
                     u_sw, aux[child_i], res = _lift_exact(
                         s.model, child.projection, xN1, zc, vc,  # type: ignore[arg-type]
                         Xc[:, 1], Uc[:, 1], s.input_set, X_after, d)
@@ -600,13 +718,15 @@ def _tree_candidate(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]
 
 
 def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1e-7, *,
-                      x_meas: np.ndarray | None = None) -> ShiftedCandidate:
+                      x_meas: np.ndarray | None = None,
+                      tr_next: Transcription | None = None) -> ShiftedCandidate:
     """Build the candidate for the OCP at ``t + dt`` from the solution ``w`` at ``t``.
 
     Parameters
     ----------
     tr : Transcription
-        The OCP (the same one is used at every time).
+        The OCP at ``t`` (the same one is used at every time unless the chain is aligned
+        multi-rate).
     w : numpy.ndarray
         Solution at time ``t``.
     t : float
@@ -617,9 +737,15 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
         The measured state at ``t + dt``. A scenario tree on the first stage uses it to select
         (or, for linear models, combine) the realised branch; without it the plant is assumed
         nominal (``x_meas = f(x(0), u(0))``). Chains do not need it.
+    tr_next : Transcription, optional
+        The OCP at ``t + dt`` when it differs from ``tr``: the next phase of an aligned
+        multi-rate chain (:mod:`mgmpc.multirate`); the candidate is a decision vector of it.
     """
+    from mgmpc.multirate import stage_moves
+
     g = tr.graph
     segs = g.segments
+    nxt = tr if tr_next is None else tr_next
     if x_meas is not None:
         m0 = segs[0].model
         x_meas = as_vector(x_meas, m0.nx, f"shifted_candidate: x_meas (the measured state "
@@ -632,21 +758,30 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
     trajs = tr.unpack(w)
     failures: list[str] = []
     dt0 = segs[0].dt
-    if any(abs(s.dt - dt0) > 1e-12 for s in segs):
-        failures.append("stages have different sampling times: shifting by one step of stage 1 is "
-                        "not one step of the later stages, so the candidate is only approximate")
     t1 = t + dt0
+    moves = stage_moves(tr, nxt, dt0)
+    if any(mv < 0 for mv in moves):
+        failures.append("stages have different sampling times: shifting by one step of stage 1 is "
+                        "not one step of the later stages, so the candidate is only approximate "
+                        "(aligned = true on the transitions pins the coarser nodes so that it is)")
     why_not = None if g.is_path else _tree_supported(tr)
-    if g.is_path or why_not is not None:
+    if g.is_path or why_not is not None or nxt is not tr:
         if why_not is not None:
             failures.append(f"the prediction graph branches and the candidate for scenario trees "
                             f"does not apply ({why_not}); the candidate reuses the first branch only")
-        new, aux_d = _shift_path(tr, trajs, g.path_to_leaf(), t1, tol, failures)
+        elif not g.is_path:
+            failures.append("the prediction graph branches and the candidate for scenario trees "
+                            "does not cover aligned multi-rate phases; the candidate reuses the "
+                            "first branch only")
+        aux_old = [None if L.W is None else w[L.W] for L in tr.layouts]
+        aligned = tr_next is not None and all(mv >= 0 for mv in moves)
+        new, aux_d = _shift_path(tr, trajs, g.path_to_leaf(), t1, tol, failures, tr_next=nxt,
+                                 moves=moves if aligned else None, aux_old=aux_old)
         full = [new.get(i, trajs[i]) for i in range(len(segs))]
         aux: list[np.ndarray | None] = [aux_d.get(i) for i in range(len(segs))]
     else:
         full, aux = _tree_candidate(tr, trajs, t1, tol, x_meas, failures)
-    wc = tr.pack(full, aux)
+    wc = nxt.pack(full, aux)
     X0, U0 = trajs[0]
     # nominal plant successor: x(1) of the first segment, or f(x(0), u(0)) when the first segment
     # is a scenario tree's root (no steps of its own)
