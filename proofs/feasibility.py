@@ -263,28 +263,28 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
     -------
     ShiftOutcome
     """
-    tr = ctrl.transcription
+    tr, t1 = ctrl.transcription_at(t), t + ctrl.problem.dt
+    tr1, be1 = ctrl.transcription_at(t1), ctrl.backend_at(t1)  # the next phase (multi-rate)
     x0 = np.asarray(x0, float)
     if w is None:
-        res = ctrl.backend.solve(x0, t)
+        res = ctrl.backend_at(t).solve(x0, t)
         if not res.success or tr.violation(res.w, x0, t).max(initial=0.0) > tol:
             return ShiftOutcome(x0, t, feasible=False, tol=tol)
         w = res.w
-    t1 = t + ctrl.problem.dt
     if not ctrl.graph.is_path:  # the proof's shift is defined for chains: re-solve only
         u0 = w[tr.layouts[0].U[:, 0]]
         xn = ctrl.problem.first_model.f(x0, u0) if x_next is None else np.asarray(x_next, float)
-        nxt = ctrl.backend.solve(xn, t1)
-        ok = bool(nxt.success) and tr.violation(nxt.w, xn, t1).max(initial=0.0) <= tol
+        nxt = be1.solve(xn, t1)
+        ok = bool(nxt.success) and tr1.violation(nxt.w, xn, t1).max(initial=0.0) <= tol
         return ShiftOutcome(x0, t, True, xn, resolved=ok, resolve_status=nxt.status, tol=tol)
-    cand = shifted_candidate(tr, w, t, tol=tol)
+    cand = shifted_candidate(tr, w, t, tol=tol, tr_next=None if tr1 is tr else tr1)
     xn = cand.x_next if x_next is None else np.asarray(x_next, float)
-    viol = tr.violation(cand.w, xn, t1)
-    _, ubg = tr.bounds(t1)
-    rows = [f"{tr.label(int(r), t1, ubg)} (violated by {viol[r]:.3g})"
+    viol = tr1.violation(cand.w, xn, t1)
+    _, ubg = tr1.bounds(t1)
+    rows = [f"{tr1.label(int(r), t1, ubg)} (violated by {viol[r]:.3g})"
             for r in np.argsort(-viol)[:4] if viol[r] > tol]
-    nxt = ctrl.backend.solve(xn, t1, cand.w)
-    resolved = bool(nxt.success) and tr.violation(nxt.w, xn, t1).max(initial=0.0) <= tol
+    nxt = be1.solve(xn, t1, cand.w)
+    resolved = bool(nxt.success) and tr1.violation(nxt.w, xn, t1).max(initial=0.0) <= tol
     return ShiftOutcome(x0, t, True, xn, list(cand.failures), float(viol.max(initial=0.0)),
                         rows, resolved, nxt.status, tol)
 
@@ -383,6 +383,7 @@ class ExactOutcome:
     per_state: list[dict[str, Any]] = field(default_factory=list)  # worst states re-chosen by LP
     infeasible: dict[str, Any] | None = None  # a state whose next OCP is infeasible
     grid: tuple[str, list[float]] | None = None  # (family, times): certified on the grid only
+    phases: int = 1  # phases of an aligned multi-rate chain (one LP family per phase transition)
 
 
 def _plant_set(ctx: CheckContext) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
@@ -396,10 +397,48 @@ def _plant_set(ctx: CheckContext) -> tuple[tuple[np.ndarray, np.ndarray] | None,
     return None, "d = 0 (nominal plant)"
 
 
+def _phases(ctrl: Controller) -> list[tuple[Any, Any, Any, Any]]:
+    """Per phase ``p`` of the controller: ``(tr_p, rows_p, tr_next, rows_next)``, the OCP at ``t``
+    of phase ``p`` and the one at ``t + dt`` (phase ``p + 1``), with their affine rows (None
+    when not affine). One entry unless the chain is aligned multi-rate."""
+    trs = ctrl.transcriptions
+    rows = [affine_rows(tr) for tr in trs]
+    n = len(trs)
+    return [(trs[p], rows[p], trs[(p + 1) % n], rows[(p + 1) % n]) for p in range(n)]
+
+
+def _family_at(ctrl: Controller, family: str, times: list[float],
+               D: tuple[np.ndarray, np.ndarray] | None, tol: float,
+               tick: Any = None) -> Any:
+    """:func:`feasibility_exact.check_family` of ``family`` at ``times``, each time with the
+    transcriptions of its phase (one LP family per phase transition), merged in time order."""
+    from mgmpc.proofs import feasibility_exact as fe
+
+    dt = ctrl.problem.dt
+    ph = _phases(ctrl)
+    parts = []
+    groups: list[tuple[int, list[float]]] = []
+    for t in times:  # consecutive runs of one phase, so that merging keeps the time order
+        p = ctrl.phase_at(t)
+        if groups and groups[-1][0] == p:
+            groups[-1][1].append(t)
+        else:
+            groups.append((p, [t]))
+    for p, ts in groups:
+        tr, rows, tr1, rows1 = ph[p]
+        cand = fe.affine_candidate(tr, family, None if tr1 is tr else tr1)
+        parts.append(fe.check_family(tr, rows, cand, dt, ts, D, tol, tick,
+                                     None if tr1 is tr else (tr1, rows1)))
+    if not parts:
+        return fe.ExactResult(family, [])
+    return fe.merge_results(parts)
+
+
 def family_check(ctx: CheckContext, family: str, times: list[float]) -> Any:
     """The exact check of one candidate family at the given pattern times (what
     :func:`_exact` runs per family; a cluster runs it per chunk of times, see
-    :mod:`mgmpc.proofs.distributed`).
+    :mod:`mgmpc.proofs.distributed`). An aligned multi-rate chain checks each time with the
+    OCPs of its phase.
 
     Parameters
     ----------
@@ -415,28 +454,27 @@ def family_check(ctx: CheckContext, family: str, times: list[float]) -> Any:
     feasibility_exact.ExactResult
         The LPs' worst cases at these times.
     """
-    from mgmpc.proofs import feasibility_exact as fe
-
-    tr = ctx.controller().transcription
-    rows = affine_rows(tr)
-    assert rows is not None  # noqa: S101 (only called where the exact check applies)
     D, _ = _plant_set(ctx)
-    return fe.check_family(tr, rows, fe.affine_candidate(tr, family), ctx.problem.dt, times, D,
-                           ctx.tol.lp)
+    return _family_at(ctx.controller(), family, times, D, ctx.tol.lp)
 
 
 def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, str]:
     """The exact check for linear chains, or None and why it does not apply."""
     from mgmpc.proofs import feasibility_exact as fe
 
-    tr = ctrl.transcription
-    rows = affine_rows(tr)
-    why = fe.exact_unsupported(tr, rows is not None)
-    if why is not None:
-        return None, why
-    assert rows is not None  # noqa: S101 (narrowing: exact_unsupported checked it)
+    ph = _phases(ctrl)
+    for tr, rows, tr1, rows1 in ph:
+        why = fe.exact_unsupported(tr, rows is not None and rows1 is not None,
+                                   None if tr1 is tr else tr1)
+        if why is not None:
+            return None, why
     dt = ctx.problem.dt
-    times = fe.pattern_times(tr, dt, start=min(0.0, ctx.t0))
+    n_ph = len(ph)
+    start = min(0.0, ctx.t0)
+    times = sorted(t for p, (tr, _, tr1, _) in enumerate(ph)
+                   for t in fe.pattern_times(tr, dt, start=start,
+                                             tr_next=None if tr1 is tr else tr1,
+                                             phases=None if n_ph == 1 else (p, n_ph)))
     D, d_set = _plant_set(ctx)
     tol = ctx.tol.lp
     results = []
@@ -447,24 +485,29 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
             if ctx.pattern_map is not None:  # the patterns spread over a cluster
                 res = ctx.pattern_map(fam, times)
             else:
-                cand = fe.affine_candidate(tr, fam)
-                res = fe.check_family(tr, rows, cand, dt, times, D, tol,
-                                      lambda k, n: ctx.tick("recursive-feasibility (exact)", k, n))
+                res = _family_at(ctrl, fam, times, D, tol,
+                                 lambda k, n: ctx.tick("recursive-feasibility (exact)", k, n))
         results.append(res)
         if res.holds(tol):
             certified = fam
             break
-    out = ExactOutcome(times, results, sum(r.lps for r in results), certified, d_set)
+    out = ExactOutcome(times, results, sum(r.lps for r in results), certified, d_set,
+                       phases=n_ph)
     if certified is not None:
         return out, ""
     # not for every real t: the OCPs are solved on the grid t0 + k dt only, whose patterns are
     # those of ctx.ocp_times() (up to one step after the last window)
-    grid = fe.distinct_patterns(tr, dt, ctx.ocp_times())
+    ocp_t = np.asarray(ctx.ocp_times(), float)
+    ocp_t = np.concatenate([ocp_t, ocp_t[-1] + dt * np.arange(1, n_ph + 1)])  # every phase after
+    grid = sorted(t for p, (tr, _, tr1, _) in enumerate(ph)
+                  for t in fe.distinct_patterns(
+                      tr, dt, [u for u in ocp_t if ctrl.phase_at(float(u)) == p],
+                      None if tr1 is tr else tr1))
     for fam in fe.FAMILIES:
         with located(f"exact recursive feasibility on the grid t0 + k dt, candidate family "
                      f"'{fam}': LPs over the feasible set of the OCP"):
             res = (ctx.pattern_map(fam, grid) if ctx.pattern_map is not None else
-                   fe.check_family(tr, rows, fe.affine_candidate(tr, fam), dt, grid, D, tol))
+                   _family_at(ctrl, fam, grid, D, tol))
         out.lps += res.lps
         if res.holds(tol):
             out.grid = (fam, grid)
@@ -472,7 +515,8 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
     # no affine family holds: re-choose per state (one LP each) at the worst states found, first
     # the switch inputs alone, then also the last reused input; decide the next OCP there (LP
     # phase 1) before saying "violated"
-    per_fams = [fe.affine_candidate(tr, f) for f in fe.FAMILIES]
+    per_fams = [[fe.affine_candidate(tr, f, None if tr1 is tr else tr1) for f in fe.FAMILIES]
+                for tr, _, tr1, _ in ph]
     seen: set[bytes] = set()
     for res in results:
         for rc in res.violations:
@@ -480,17 +524,19 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
             if key in seen:
                 continue
             seen.add(key)
-            item = fe.describe(tr, rc, dt)
-            for cand in per_fams:
+            p = ctrl.phase_at(rc.t)
+            tr, _, tr1, rows1 = ph[p]
+            item = fe.describe(tr, rc, dt, tr1)
+            for cand in per_fams[p]:
                 with located("exact recursive feasibility: the per-state re-choice (one LP) at a "
                              "worst-case state"):
-                    xn, viol = fe.rechoose_at(tr, rows, cand, rc.y, rc.t + dt)
+                    xn, viol = fe.rechoose_at(tr1, rows1, cand, rc.y, rc.t + dt)
                 item[f"per_state_{cand.family}"] = viol
             item["per_state_violation"] = viol  # the richest family's
             item["x_next"] = round_list(xn)
             out.per_state.append(item)
             if viol > ctx.feas_tol:
-                p1 = lp_phase1(tr, xn, rc.t + dt)
+                p1 = lp_phase1(tr1, xn, rc.t + dt)
                 item["next_ocp_phase1_slack"] = None if p1 is None else p1[0]
                 if p1 is not None and p1[0] > tol and out.infeasible is None:
                     out.infeasible = item
@@ -512,13 +558,22 @@ def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, seco
     fail : ShiftOutcome or None
         The sampled or closed-loop failure, if any.
     """
-    from mgmpc.proofs.feasibility_exact import describe
+    from mgmpc.proofs import feasibility_exact as fe
 
     dt = ctx.problem.dt
+    ctrl = ctx.controller()
+
+    def describe(_tr: Any, rc: Any, dt_: float) -> dict[str, Any]:
+        # the worst case's row belongs to the OCP one step later, in the phase of its time
+        return fe.describe(ctrl.transcription_at(rc.t), rc, dt_, ctrl.transcription_at(rc.t + dt_))
+
     n_t = len(ex.times)
     pats = ("1 activity pattern of the windows at (t, t + dt) (no window)" if n_t == 1 else
             f"{n_t} activity patterns of the windows at (t, t + dt), the last one after every "
             "window has ended")
+    if ex.phases > 1:
+        pats += (f", over the {ex.phases} phases of the aligned multi-rate chain (one LP family "
+                 "per phase transition p -> p + 1)")
     scope = f"for every feasible state and every t >= {min(0.0, ctx.t0):g} ({pats}; {ex.d_set})"
     fams = ", ".join(f"'{r.family}'" for r in ex.results)
     method = (f"exact: LP per row of the next OCP over the feasible set P(t) ({ex.lps} LPs, "
@@ -562,8 +617,13 @@ def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, seco
         return run.holds(method, f"Proposition 3.2 holds for every feasible state and every OCP "
                          f"time t = {ctx.t0:g} + k*{dt:g} s, k >= 0 ({len(grid)} activity patterns "
                          f"of the grid; {ex.d_set}): the shifted candidate of family '{fam}' "
-                         "satisfies every row of the next OCP. Not for every real t: " + off
-                         + " (off the grid)." + sampled_note)
+                         "satisfies every row of the next OCP"
+                         + (f" (over the {ex.phases} phases of the aligned multi-rate chain, one "
+                            "LP family per phase transition p -> p + 1)" if ex.phases > 1 else "")
+                         + ". Not for every real t: " + off + " (off the grid"
+                         + ("; there the coarser nodes are not on multiples of their dt, which "
+                            "the aligned formulation pins relative to the grid" if ex.phases > 1
+                            else "") + ")." + sampled_note)
     worst = [r.worst for r in ex.results if r.worst is not None]
     ce: dict[str, Any] = {"families": {r.family: describe(tr, r.worst, dt) for r in ex.results
                                        if r.worst is not None},

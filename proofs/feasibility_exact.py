@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from mgmpc.graph import Segment
+from mgmpc.multirate import stage_moves
 from mgmpc.projection import LinearProjection
 from mgmpc.shift import held_disturbance
 from mgmpc.transcription import Transcription
@@ -52,7 +53,8 @@ FAMILIES = ("proof", "re-chosen switch input")
 
 
 # --------------------------------------------------------------------------- applicability
-def exact_unsupported(tr: Transcription, affine: bool) -> str | None:
+def exact_unsupported(tr: Transcription, affine: bool,
+                      tr_next: Transcription | None = None) -> str | None:
     """Why the exact check does not apply to ``tr`` (None when it does).
 
     Parameters
@@ -61,13 +63,17 @@ def exact_unsupported(tr: Transcription, affine: bool) -> str | None:
         The OCP.
     affine : bool
         Whether its constraints are affine in ``(w, x0)``.
+    tr_next : Transcription, optional
+        The OCP one step later when it differs (the next phase of an aligned multi-rate chain).
     """
     g = tr.graph
     if not g.is_path:
         return "the prediction graph branches (scenario tree)"
     segs = g.segments
-    if any(abs(s.dt - segs[0].dt) > 1e-12 for s in segs):
-        return "stages have different sampling times"
+    if any(mv < 0 for mv in stage_moves(tr, tr if tr_next is None else tr_next, segs[0].dt)):
+        return ("stages have different sampling times and no aligned transition pins the coarser "
+                "nodes to multiples of their dt (aligned = true; docs/proof.md, \"Multi-rate "
+                "chains\")")
     for s in segs:
         if not s.model.is_linear:
             return f"the model '{s.model.name}' of stage {s.stage + 1} is nonlinear"
@@ -98,12 +104,43 @@ def _hold_input(s: Segment, z: np.ndarray, d: np.ndarray) -> np.ndarray:
     return _right_inverse(B, z - A @ z - c - d, np.asarray(s.cost.u_ref, float))
 
 
-def _candidate(tr: Transcription, x0: np.ndarray, w: np.ndarray, d: np.ndarray, family: str
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """``(w', x0')``: the candidate of ``family`` and the plant's successor (affine in the data)."""
+def _refined(m: Any, P: LinearProjection, x: np.ndarray, zv: np.ndarray, u_old: np.ndarray,
+             u_ref: np.ndarray, r: int, dh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The first coarse step refined into ``r`` fine steps from ``x`` as a fixed affine choice:
+    inputs ``(u_0 .. u_{r-1}, u_r)`` nearest ``(u_old, .., u_old, u_ref)`` with
+    ``Proj(x_r, u_r) = zv`` (least squares); returns ``(U (nu, r), X (nx, r), u_r)``."""
+    A, B, c = m.A, m.B, m.c
+    Px, Pu, off = _proj_mats(P)
+    nu = m.nu
+    nq = nu * (r + 1)
+    xa, Ga = np.asarray(x, float), np.zeros((m.nx, nq))
+    for j in range(r):
+        sel = np.zeros((nu, nq))
+        sel[:, j * nu:(j + 1) * nu] = np.eye(nu)
+        xa, Ga = A @ xa + c + dh, A @ Ga + B @ sel
+    last = np.zeros((nu, nq))
+    last[:, r * nu:] = np.eye(nu)
+    q = _right_inverse(Px @ Ga + Pu @ last, zv - off - Px @ xa,
+                       np.concatenate([np.tile(u_old, r), u_ref]))
+    Uf = q[:r * nu].reshape(r, nu).T
+    Xf = np.zeros((m.nx, r))
+    xj = np.asarray(x, float)
+    for j in range(r):
+        xj = A @ xj + B @ Uf[:, j] + c + dh
+        Xf[:, j] = xj
+    return Uf, Xf, q[r * nu:]
+
+
+def _candidate(tr: Transcription, x0: np.ndarray, w: np.ndarray, d: np.ndarray, family: str,
+               tr_next: Transcription | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(w', x0')``: the candidate of ``family`` and the plant's successor (affine in the data);
+    ``w'`` is a decision vector of ``tr_next`` (default ``tr``), the next phase of an aligned
+    multi-rate chain."""
     segs = tr.graph.segments
     path = tr.graph.path_to_leaf()
     trajs = tr.unpack(w)
+    nxt = tr if tr_next is None else tr_next
+    moves = stage_moves(tr, nxt, segs[0].dt)
     new: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     aux: list[np.ndarray | None] = [None] * len(segs)
     for pos in range(len(path) - 1, -1, -1):
@@ -114,20 +151,33 @@ def _candidate(tr: Transcription, x0: np.ndarray, w: np.ndarray, d: np.ndarray, 
         dh = held_disturbance(s)
         m = s.model
         A, B, c = m.A, m.B, m.c  # type: ignore[attr-defined]
-        if pos == len(path) - 1:
+        ci = path[pos + 1] if pos + 1 < len(path) else None
+        W_old = None if ci is None or tr.layouts[ci].W is None else w[tr.layouts[ci].W]
+        if moves[i] == 0 or (ci is not None and moves[ci] == 0):
+            # the stage stays whole, or drops its first node while the (coarser) next one stays
+            new[i] = (X.copy(), U.copy()) if moves[i] == 0 else (X[:, 1:].copy(), U[:, 1:].copy())
+            if ci is not None:
+                aux[ci] = W_old
+            continue
+        if ci is None:
             v = _hold_input(s, X[:, N], dh)
             Xn = np.column_stack([X[:, 1:], A @ X[:, N] + B @ v + c + dh])
             Un = np.column_stack([U[:, 1:], v]) if N > 0 else v.reshape(-1, 1)
             new[i] = (Xn, Un)
             continue
-        ci = path[pos + 1]
         child = segs[ci]
         Px, Pu, off = _proj_mats(child.projection)  # type: ignore[arg-type]
         Xc, Uc = new[ci]
         zv0 = np.concatenate([Xc[:, 0], Uc[:, 0]])
+        u_ref = np.asarray(s.cost.u_ref, float)
+        r = int(round(child.dt / s.dt))
+        if r > 1:
+            Uf, Xf, u_sw = _refined(m, child.projection, X[:, N], zv0,  # type: ignore[arg-type]
+                                    U[:, N], u_ref, r, dh)
+            new[i] = (np.column_stack([X[:, 1:], Xf]), np.column_stack([U[:, 1:N], Uf, u_sw]))
+            continue
         exact = child.exact_shift and tr.layouts[ci].W is not None
         nu = m.nu
-        u_ref = np.asarray(s.cost.u_ref, float)
         Un = U[:, 1:].copy()
         Xn = X[:, 1:].copy()
         rechoose = family == "re-chosen switch input" and N >= 1
@@ -162,7 +212,7 @@ def _candidate(tr: Transcription, x0: np.ndarray, w: np.ndarray, d: np.ndarray, 
                 aux[ci] = q[nu:]
         new[i] = (np.column_stack([Xn, xN1]), np.column_stack([Un, u_sw]))
     full = [new.get(i, trajs[i]) for i in range(len(segs))]
-    wc = tr.pack(full, aux)
+    wc = nxt.pack(full, aux)
     root = segs[0]
     u_app = trajs[0][1][:, 0]
     if root.initial_tube is not None:
@@ -188,7 +238,8 @@ class AffineCandidate:
         return self.M @ y + self.m, self.S @ y + self.s
 
 
-def affine_candidate(tr: Transcription, family: str) -> AffineCandidate:
+def affine_candidate(tr: Transcription, family: str,
+                     tr_next: Transcription | None = None) -> AffineCandidate:
     """The candidate of ``family`` as an affine map, from its values on a basis of ``y``.
 
     Parameters
@@ -197,6 +248,9 @@ def affine_candidate(tr: Transcription, family: str) -> AffineCandidate:
         A linear chain (:func:`exact_unsupported` is None).
     family : str
         One of :data:`FAMILIES`.
+    tr_next : Transcription, optional
+        The OCP one step later when it differs from ``tr`` (the next phase of an aligned
+        multi-rate chain): ``w'`` is its decision vector.
 
     Returns
     -------
@@ -204,12 +258,13 @@ def affine_candidate(tr: Transcription, family: str) -> AffineCandidate:
     """
     nx0, nw = tr.nx0, tr.nw
     ny = nx0 + nw + nx0
+    nxt = tr if tr_next is None else tr_next
 
     def at(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return _candidate(tr, y[:nx0], y[nx0:nx0 + nw], y[nx0 + nw:], family)
+        return _candidate(tr, y[:nx0], y[nx0:nx0 + nw], y[nx0 + nw:], family, nxt)
 
     w0, s0 = at(np.zeros(ny))
-    M = np.empty((nw, ny))
+    M = np.empty((nxt.nw, ny))
     S = np.empty((nx0, ny))
     for k in range(ny):
         e = np.zeros(ny)
@@ -224,18 +279,29 @@ def affine_candidate(tr: Transcription, family: str) -> AffineCandidate:
                                                                    initial=0.0))
     if err > 1e-8 * (1.0 + np.max(np.abs(wy), initial=0.0)):
         raise ArithmeticError(f"candidate family '{family}' is not affine (mismatch {err:.3g})")
-    return AffineCandidate(family, M, w0, S, s0, _chosen_columns(tr, family))
+    return AffineCandidate(family, M, w0, S, s0, _chosen_columns(tr, family, nxt))
 
 
-def _chosen_columns(tr: Transcription, family: str) -> np.ndarray:
-    """Columns the family chooses: each stage's new last input (the switch input, or the last
-    stage's closing input) and the exact-shift auxiliary inputs; the last stage's new last state
-    (it follows its new input); with ``re-chosen switch input`` also each finer stage's last
-    reused input and the state it reaches."""
+def _chosen_columns(tr: Transcription, family: str, tr_next: Transcription) -> np.ndarray:
+    """Columns of ``tr_next`` the family chooses: each moving stage's new last input (the switch
+    input, or the last stage's closing input) and the exact-shift auxiliary inputs; the last
+    stage's new last state (it follows its new input); with ``re-chosen switch input`` also each
+    finer stage's last reused input and the state it reaches; for an aligned multi-rate refinement
+    the ``r`` new inputs and states and the new switch input. A stage that stays, or that only
+    drops its first node, chooses nothing."""
     path = tr.graph.path_to_leaf()
-    cols: list[np.ndarray] = []
+    moves = stage_moves(tr, tr_next, tr.graph.segments[0].dt)
+    segs = tr.graph.segments
+    cols: list[np.ndarray] = [np.zeros(0, int)]
     for pos, i in enumerate(path):
-        L = tr.layouts[i]
+        L = tr_next.layouts[i]
+        ci = path[pos + 1] if pos + 1 < len(path) else None
+        if moves[i] == 0 or (ci is not None and moves[ci] == 0):
+            continue
+        r = 1 if ci is None else int(round(segs[ci].dt / segs[i].dt))
+        if r > 1:
+            cols += [L.U[:, -(r + 1):].ravel(), L.X[:, -r:].ravel()]
+            continue
         cols.append(L.U[:, -1])
         if pos == len(path) - 1:
             cols.append(L.X[:, -1])
@@ -247,14 +313,17 @@ def _chosen_columns(tr: Transcription, family: str) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- times
-def pattern_times(tr: Transcription, dt: float, start: float = 0.0) -> list[float]:
+def pattern_times(tr: Transcription, dt: float, start: float = 0.0,
+                  tr_next: Transcription | None = None, phases: tuple[int, int] | None = None
+                  ) -> list[float]:
     """One time ``t >= start`` per distinct activity pattern of the windows at ``(t, t + dt)``.
 
     A window row is active at ``t`` iff ``t_lo <= t + offset <= t_hi``
     (:meth:`Transcription.bounds`), so the pattern of ``(t, t + dt)`` is constant between the
-    breakpoints ``t_lo - offset``, ``t_hi - offset`` and the same minus ``dt``. The breakpoints,
-    the midpoints between consecutive ones and one time past the last give every pattern of every
-    real ``t >= start``; the last one is the pattern after every window has ended.
+    breakpoints ``t_lo - offset``, ``t_hi - offset`` of the OCP at ``t`` and the same minus ``dt``
+    for the OCP at ``t + dt``. The breakpoints, the midpoints between consecutive ones and one
+    time past the last give every pattern of every real ``t >= start``; the last one is the
+    pattern after every window has ended.
 
     Parameters
     ----------
@@ -264,23 +333,42 @@ def pattern_times(tr: Transcription, dt: float, start: float = 0.0) -> list[floa
         The sampling time (the shift).
     start : float
         The smallest time considered.
+    tr_next : Transcription, optional
+        The OCP at ``t + dt`` when it differs (default ``tr``).
+    phases : (p, P), optional
+        Only times of phase ``p`` of ``P`` (:func:`mgmpc.multirate.phase_of`): the phase
+        boundaries ``(k + 1/2) dt`` are breakpoints too, up to ``P`` steps past the last window.
 
     Returns
     -------
     list of float
         Increasing times, one per pattern.
     """
-    tv = tr.tv
-    fin_lo, fin_hi = np.isfinite(tv.t_lo), np.isfinite(tv.t_hi)
-    br = np.concatenate([tv.t_lo[fin_lo] - tv.offset[fin_lo], tv.t_hi[fin_hi] - tv.offset[fin_hi]])
-    br = np.unique(np.concatenate([br, br - dt]))
+    from mgmpc.multirate import phase_of
+
+    nxt = tr if tr_next is None else tr_next
+
+    def ends(tv: Any, lag: float) -> np.ndarray:
+        lo, hi = np.isfinite(tv.t_lo), np.isfinite(tv.t_hi)
+        return np.concatenate([tv.t_lo[lo] - tv.offset[lo], tv.t_hi[hi] - tv.offset[hi]]) - lag
+
+    br = np.unique(np.concatenate([ends(tr.tv, 0.0), ends(nxt.tv, dt)]))
     br = br[br >= start]
+    if phases is not None:
+        p, period = phases
+        top = max(float(br.max(initial=start)), start)
+        ks = np.arange(np.floor(start / dt) - 1, np.ceil(top / dt) + period + 2)
+        br = np.concatenate([br, (ks + 0.5) * dt])
+        br = br[br >= start]
     pts = np.unique(np.concatenate([[start], br]))
     cand = np.concatenate([pts, (pts[:-1] + pts[1:]) / 2.0, [pts[-1] + 1.0]])
-    return distinct_patterns(tr, dt, cand)
+    if phases is not None:
+        cand = np.array([t for t in cand if phase_of(float(t), dt, phases[1]) == phases[0]])
+    return distinct_patterns(tr, dt, cand, nxt)
 
 
-def distinct_patterns(tr: Transcription, dt: float, candidates: Any) -> list[float]:
+def distinct_patterns(tr: Transcription, dt: float, candidates: Any,
+                      tr_next: Transcription | None = None) -> list[float]:
     """The first of ``candidates`` (in increasing order) of each distinct activity pattern of
     ``(t, t + dt)``.
 
@@ -292,17 +380,20 @@ def distinct_patterns(tr: Transcription, dt: float, candidates: Any) -> list[flo
         The shift.
     candidates : array_like of float
         Candidate times.
+    tr_next : Transcription, optional
+        The OCP at ``t + dt`` when it differs (default ``tr``).
 
     Returns
     -------
     list of float
         Increasing times, one per pattern met.
     """
-    rows = tr.tv.rows
+    nxt = tr if tr_next is None else tr_next
+    rows, rows1 = tr.tv.rows, nxt.tv.rows
     seen: dict[bytes, float] = {}
     for t in np.sort(np.asarray(candidates, float)):
         key = np.concatenate([tr.bounds(float(t))[1][rows],
-                              tr.bounds(float(t) + dt)[1][rows]]).tobytes()
+                              nxt.bounds(float(t) + dt)[1][rows1]]).tobytes()
         seen.setdefault(key, float(t))
     return sorted(seen.values())
 
@@ -446,7 +537,9 @@ def _normalise(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarray],
                  cand: AffineCandidate, dt: float, times: list[float],
                  D: tuple[np.ndarray, np.ndarray] | None, tol: float,
-                 tick: Callable[[int, int], None] | None = None) -> ExactResult:
+                 tick: Callable[[int, int], None] | None = None,
+                 nxt: tuple[Transcription, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+                 ) -> ExactResult:
     """Every row of the next OCP against the candidate, at every pattern time: LPs over P(t) x D.
 
     Rows whose candidate value is a constant, or a positive multiple of a row of P(t) whose bound
@@ -470,17 +563,21 @@ def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarr
         LP tolerance: an excess above it is a violation.
     tick : callable, optional
         ``tick(done, total)`` per pattern.
+    nxt : (Transcription, rows), optional
+        The OCP at ``t + dt`` and its affine rows when it differs from ``tr`` (the next phase of
+        an aligned multi-rate chain).
 
     Returns
     -------
     ExactResult
     """
     G, Pm, g0 = rows
+    tr1, (G1, Pm1, g01) = (tr, rows) if nxt is None else nxt
     nx0, nw = tr.nx0, tr.nw
     ny = nx0 + nw + nx0
     # next-OCP rows as affine functions of y: r(y) = C y + k
-    C = G @ cand.M + Pm @ cand.S
-    k = G @ cand.m + Pm @ cand.s + g0
+    C = G1 @ cand.M + Pm1 @ cand.S
+    k = G1 @ cand.m + Pm1 @ cand.s + g01
     # P(t) rows in y: lbg - g0 <= [P G 0] y <= ubg(t) - g0
     Ay = np.hstack([Pm, G, np.zeros((G.shape[0], nx0))])
     if D is None:
@@ -500,11 +597,11 @@ def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarr
     match: list[list[int]] = [index.get(np.round(Cn[i], 10).tobytes(), []) for i in range(C.shape[0])]
     const = np.max(np.abs(C), axis=1) <= 1e-12
     out = ExactResult(cand.family, list(times))
-    lbg1 = tr.lbg
+    lbg1 = tr1.lbg
     for n_t, t in enumerate(times):
         _, ub0 = tr.bounds(t)
-        _, ub1 = tr.bounds(t + dt)
-        lo = np.concatenate([lbg1 - g0, d_lo])
+        _, ub1 = tr1.bounds(t + dt)
+        lo = np.concatenate([tr.lbg - g0, d_lo])
         hi = np.concatenate([ub0 - g0, d_hi])
         lp = _LP(Ay, lo, hi)
         st, _, _ = lp.maximise(np.zeros(ny))
@@ -658,7 +755,8 @@ def rechoose_at(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarra
     return xn, max(float(res.x[-1]), excess_rest)
 
 
-def describe(tr: Transcription, rc: RowCheck, dt: float) -> dict[str, Any]:
+def describe(tr: Transcription, rc: RowCheck, dt: float,
+             tr_next: Transcription | None = None) -> dict[str, Any]:
     """Plain numbers of a worst case (for the counterexample).
 
     Parameters
@@ -669,10 +767,13 @@ def describe(tr: Transcription, rc: RowCheck, dt: float) -> dict[str, Any]:
         The worst case.
     dt : float
         The shift.
+    tr_next : Transcription, optional
+        The OCP at ``t + dt`` whose row ``rc.row`` is (default ``tr``).
     """
     from mgmpc.proofs._common import round_list
 
-    out: dict[str, Any] = {"t": rc.t, "row": tr.label(rc.row, rc.t + dt), "side": rc.side,
+    nxt = tr if tr_next is None else tr_next
+    out: dict[str, Any] = {"t": rc.t, "row": nxt.label(rc.row, rc.t + dt), "side": rc.side,
                            "excess": float(rc.excess)}
     if rc.y is not None:
         x0, w, d = split(tr, rc.y)

@@ -115,8 +115,8 @@ def closed_loop_machine(built: Any, *, disturbance: Polytope | None = None, max_
             if not check or getattr(self, "last", None) is None:
                 return
             w, t = self.last  # type: ignore[misc]
-            tr = ctrl.transcription
-            cand = shifted_candidate(tr, w, t, tol=tol)
+            tr = ctrl.transcription_at(self.t)  # the phase of the next OCP (multi-rate chains)
+            cand = shifted_candidate(ctrl.transcription_at(t), w, t, tol=tol, tr_next=tr)
             viol = tr.violation(cand.w, self.x, self.t)
             if viol.max(initial=0.0) > tol:
                 r = int(viol.argmax())

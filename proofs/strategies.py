@@ -247,10 +247,10 @@ def first_ocp_feasible(problem: Any, x0: np.ndarray, t: float, *, backend: Any =
         prob.check_initial_state(np.asarray(x0, float), t)
     except ValueError:
         return False
-    res = ctrl.backend.solve(np.asarray(x0, float), float(t))
+    res = ctrl.backend_at(float(t)).solve(np.asarray(x0, float), float(t))
     if not res.success:
         return False
-    return float(ctrl.transcription.violation(res.w, x0, t).max(initial=0.0)) <= tol
+    return float(ctrl.transcription_at(float(t)).violation(res.w, x0, t).max(initial=0.0)) <= tol
 
 
 def _resolve(problem: Any, backend: Any, options: dict[str, Any] | None
