@@ -172,6 +172,16 @@ class Controller:
         """
         return self.backends[self.phase_at(t)]
 
+    def graph_at(self, t: float) -> PredictionGraph:
+        """The prediction graph of the OCP at absolute time ``t`` (its phase's).
+
+        Parameters
+        ----------
+        t : float
+            Absolute time.
+        """
+        return self.graphs[self.phase_at(t)]
+
     @property
     def transcription(self) -> Transcription:
         """The OCP of the last step's phase (the only one unless the chain is aligned multi-rate)."""

@@ -74,7 +74,7 @@ def plot_predictions(result: Result, path: Path | str, t: float = 1.5) -> Path:
     k = int(np.argmin(np.abs(result.time[: len(result.predictions)] - t)))
     pred = result.predictions[k]
     t0 = float(result.time[k])
-    graph = result.controller.graph
+    graph = result.controller.graph_at(t0)  # the OCP of t0's phase (aligned multi-rate chains)
     first = result.controller.problem.stages[0].state_set
     # one column per stage; the branches of a scenario tree are drawn over each other
     stages = sorted({seg.stage for seg in graph.segments})

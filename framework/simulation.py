@@ -104,10 +104,10 @@ class Result:
     def prediction_violations(self) -> dict[int, float]:
         """Per stage: the largest violation of its (possibly tightened) state and input sets, and
         of the terminal set on the last node of a leaf, over all recorded predictions."""
-        graph = self.controller.graph
         worst: dict[int, float] = {}
         for k, pred in enumerate(self.predictions):
             t = float(self.time[k])
+            graph = self.controller.graph_at(t)  # the OCP of t's phase (aligned multi-rate chains)
             for seg, (X, U) in zip(graph.segments, pred, strict=True):
                 vx = _row_violations(seg.state_set, X, t + seg.node_times())
                 vu = np.maximum(U.T @ seg.input_set.H.T - seg.input_set.h, 0.0) if U.size else 0.0
@@ -161,10 +161,10 @@ class Result:
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready dictionary (see docs/cli.md for the fields)."""
-        graph = self.controller.graph
         preds = []
         for k, pred in enumerate(self.predictions):
             t = float(self.time[k])
+            graph = self.controller.graph_at(t)  # the OCP of t's phase (aligned multi-rate chains)
             stages = []
             for seg, (X, U) in zip(graph.segments, pred, strict=True):
                 stages.append({

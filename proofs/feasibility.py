@@ -271,7 +271,7 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
         if not res.success or tr.violation(res.w, x0, t).max(initial=0.0) > tol:
             return ShiftOutcome(x0, t, feasible=False, tol=tol)
         w = res.w
-    if not ctrl.graph.is_path:  # the proof's shift is defined for chains: re-solve only
+    if not tr.graph.is_path:  # the proof's shift is defined for chains: re-solve only
         u0 = w[tr.layouts[0].U[:, 0]]
         xn = ctrl.problem.first_model.f(x0, u0) if x_next is None else np.asarray(x_next, float)
         nxt = be1.solve(xn, t1)
