@@ -15,7 +15,7 @@ from importlib import resources
 from pathlib import Path
 
 __all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
-           "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO"]
+           "ROBOT_MULTIRATE", "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO"]
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,8 @@ ROBOT_FULL = Example("robot_full.toml", "paper Section IV baseline: detailed mod
 ROBOT_PAPER = Example("robot_paper.toml", "paper Section IV, literal formulation (u(ks) free)")
 ROBOT_THREE_LEVEL = Example("robot_three_level.toml", "Section V: three granularities, one dt")
 ROBOT_THREE_STAGE = Example("robot_three_stage.toml", "Section V: three stages, coarser dt = 1 s")
+ROBOT_MULTIRATE = Example("robot_multirate.toml",
+                          "Section V: three stages, coarser dt = 1 s pinned to whole seconds")
 ROBOT_DRAG = Example("robot_drag.toml", "nonlinear detailed model (quadratic drag)")
 ROBOT_TUBE_FIRST = Example("robot_tube_first.toml", "Section V: robust (tube) first stage")
 ROBOT_SCENARIO = Example("robot_scenario.toml", "scenario tree on the first stage")

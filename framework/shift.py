@@ -252,13 +252,25 @@ def _refine(model: Model, P: Projection, x: np.ndarray, zv: np.ndarray,
             sel[:, j * nu:(j + 1) * nu] = Hu
             blocks_ub.append(sel)
             rhs_ub.append(hu)
-        res = linprog(np.r_[np.zeros(nq), 1.0], A_ub=np.vstack(blocks_ub),
-                      b_ub=np.concatenate(rhs_ub), bounds=[(None, None)] * nq + [(0, None)],
-                      method="highs")
+        A_ub, b_ub = np.vstack(blocks_ub), np.concatenate(rhs_ub)
+        res = linprog(np.r_[np.zeros(nq), 1.0], A_ub=A_ub, b_ub=b_ub,
+                      bounds=[(None, None)] * nq + [(0, None)], method="highs")
         if res.status != 0:
             return np.tile(u_ref.reshape(-1, 1), (1, r)), u_ref.copy(), float("inf")
-        q = np.asarray(res.x[:nq], float)
-        return q[:r * nu].reshape(r, nu).T, q[r * nu:], float(max(res.x[-1], 0.0))
+        q, s_min = np.asarray(res.x[:nq], float), float(max(res.x[-1], 0.0))
+        # among the inputs with that residual, the nearest (1-norm) to u_ref held r + 1 times
+        # (for a coarse model that holds its input: the coarse input applied r times)
+        ref = np.tile(u_ref, r + 1)
+        eye = np.eye(nq)
+        A2 = np.block([[A_ub, np.zeros((A_ub.shape[0], nq))],
+                       [eye, np.zeros((nq, 1)), -eye], [-eye, np.zeros((nq, 1)), -eye]])
+        b2 = np.concatenate([b_ub, ref, -ref])
+        res2 = linprog(np.r_[np.zeros(nq + 1), np.ones(nq)], A_ub=A2, b_ub=b2,
+                       bounds=[(None, None)] * nq + [(0, s_min + 1e-9)] + [(0, None)] * nq,
+                       method="highs")
+        if res2.status == 0:
+            q = np.asarray(res2.x[:nq], float)
+        return q[:r * nu].reshape(r, nu).T, q[r * nu:], s_min
     q = ca.SX.sym("q", nu * (r + 1))
     xs = ca.DM(x)
     g = []
