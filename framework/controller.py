@@ -19,6 +19,11 @@ The applied input is checked against the first stage's input set U as well (a tu
 law ``u = v + K (x - z)`` included): outside U the step raises
 :class:`~mgmpc.errors.InputLimitError`. A non-finite or wrong-length measurement is refused
 (:class:`~mgmpc.errors.MeasurementError`, :class:`~mgmpc.errors.DimensionError`).
+
+An aligned multi-rate chain (:mod:`mgmpc.multirate`) has one OCP per phase of ``t``, each
+transcribed once with its own back end; a step solves the OCP of its time's phase, warm-started
+from the previous solution mapped node by node at equal absolute times, and its shifted candidate
+goes from the previous phase's OCP to this one's.
 """
 
 from __future__ import annotations
@@ -205,10 +210,11 @@ class Controller:
         for be in self.backends:
             be.reset()
 
-    def _elastic_solver(self) -> tuple[ca.Function, np.ndarray, np.ndarray]:
-        """Phase-1 problem, built on first use: equalities hard, inequalities with slacks."""
-        if self._phase not in self._elastic:
-            tr = self.transcription
+    def _elastic_solver(self, p: int) -> tuple[ca.Function, np.ndarray, np.ndarray]:
+        """Phase-1 problem of the OCP of phase ``p``, built on first use: equalities hard,
+        inequalities with slacks."""
+        if p not in self._elastic:
+            tr = self.transcriptions[p]
             eq = np.flatnonzero(tr.lbg == tr.ubg)
             ineq = np.flatnonzero(tr.lbg != tr.ubg)
             s = ca.SX.sym("s", ineq.size)
@@ -216,8 +222,8 @@ class Controller:
             nlp = {"x": ca.vertcat(tr.w, s), "p": tr.p, "f": ca.sum1(s), "g": g}
             solver = ca.nlpsol("mgmpc_elastic", "ipopt", nlp,
                                {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False})
-            self._elastic[self._phase] = (solver, eq, ineq)
-        return self._elastic[self._phase]
+            self._elastic[p] = (solver, eq, ineq)
+        return self._elastic[p]
 
     def diagnose(self, x: np.ndarray, t: float, top: int = 8) -> str:
         """The constraints that conflict at state ``x`` and time ``t``, worst first.
@@ -236,8 +242,8 @@ class Controller:
 
         ``decided`` is False when the phase-1 solve itself did not converge, so that neither
         feasibility nor infeasibility is confirmed."""
-        tr = self.transcription
-        solver, eq, ineq = self._elastic_solver()
+        tr = self.transcription_at(t)
+        solver, eq, ineq = self._elastic_solver(self.phase_at(t))
         lbg, ubg = tr.bounds(t)
         w0 = tr.initial_guess(x)
         with interrupt_guard():
