@@ -18,6 +18,8 @@ from mgmpc.config import (
     MAX_SCENARIOS,
     ConstraintsSpec,
     CostSpec,
+    NormCostSpec,
+    NormSpec,
     PluginRef,
     ProblemSpec,
     RowSpec,
@@ -26,7 +28,7 @@ from mgmpc.config import (
     validation_error_to_config_error,
 )
 from mgmpc.controller import Controller
-from mgmpc.cost import QuadraticCost
+from mgmpc.cost import NormBound, NormCost, QuadraticCost, SoftPenalty
 from mgmpc.errors import ConfigError, MgmpcError, PluginError
 from mgmpc.model import Model
 from mgmpc.problem import Problem, Stage, Transition
@@ -208,9 +210,11 @@ def _params(plugin: Any, ref: PluginRef, where: str, source: str) -> BaseModel:
         ) from None
 
 
-def _cost(c: CostSpec, m: Model, where: str, source: str) -> QuadraticCost:
+def _cost(c: CostSpec, m: Model, where: str, source: str,
+          cons: ConstraintsSpec | None = None, soft_windows: tuple[SoftPenalty | None, ...] = ()
+          ) -> QuadraticCost:
     try:
-        return QuadraticCost.build(
+        cost = QuadraticCost.build(
             m.nx, m.nu, c.Q, c.R, c.P,
             _vector(c.x_ref, m.states, f"{where}.x_ref", source, fill=0.0),
             _vector(c.u_ref, m.inputs, f"{where}.u_ref", source, fill=0.0),
@@ -218,6 +222,45 @@ def _cost(c: CostSpec, m: Model, where: str, source: str) -> QuadraticCost:
         )
     except MgmpcError as exc:
         raise ConfigError(str(exc)) from None
+    cwhere = where.removesuffix(".cost") + ".constraints"
+
+    def names(spec: NormSpec | NormCostSpec, at: str) -> tuple[str, tuple[int, ...], tuple[str, ...]]:
+        on, given = ("states", spec.states) if spec.states is not None else ("inputs", spec.inputs)
+        pool = m.states if on == "states" else m.inputs
+        return on, tuple(_index(pool, k, f"{at}.{on}", source) for k in given or []), tuple(given or [])
+
+    def sub(vals: dict[str, float] | None, chosen: tuple[str, ...], at: str) -> tuple[float, ...]:
+        if not vals:
+            return ()
+        for k in vals:
+            if k not in chosen:
+                raise ConfigError(f"{source}: {at}: '{k}' is not one of the names {list(chosen)} "
+                                  f"the norm is taken over; give values for those names.")
+        return tuple(float(vals.get(k, 0.0)) for k in chosen)
+
+    bounds = []
+    for j, nb in enumerate(cons.norms if cons is not None else []):
+        at = f"{cwhere}.norms[{j}]"
+        on, idx, nm = names(nb, at)
+        bounds.append(NormBound(on, idx, float(nb.max), nm, sub(nb.center, nm, f"{at}.center")))
+    norm_costs = []
+    for j, nc in enumerate(c.norms):
+        at = f"{where}.norms[{j}]"
+        on, idx, nm = names(nc, at)
+        norm_costs.append(NormCost(on, idx, np.inf if nc.p == "inf" else 1.0, float(nc.weight),
+                                   sub(nc.ref, nm, f"{at}.ref")))
+    soft = cons.soft if cons is not None else None
+    soft_names: tuple[str, ...] = ()
+    if soft is not None and soft.states is not None:
+        soft_names = tuple(m.states[_index(m.states, k, f"{cwhere}.soft.states", source)]
+                           for k in soft.states)
+    return replace(
+        cost,
+        q=None if c.q is None else _vector(c.q, m.states, f"{where}.q", source, fill=0.0),
+        r=None if c.r is None else _vector(c.r, m.inputs, f"{where}.r", source, fill=0.0),
+        norm_costs=tuple(norm_costs), norm_bounds=tuple(bounds),
+        soft_states=None if soft is None else SoftPenalty(float(soft.weight), soft.norm),
+        soft_state_names=soft_names, soft_windows=soft_windows)
 
 
 def _check_tree_size(stages: list[Stage], source: str) -> None:
@@ -404,6 +447,7 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
             _set(cons.inputs, cons.input_rows, model.inputs, f"{where}.constraints.inputs", source))
         # windows: every obstacle applies to the stages whose models have its states
         windows = []
+        soft_windows: list[SoftPenalty | None] = []
         for j, ob in enumerate(spec.obstacles):
             if all(k in model.states for k in ob.states):
                 Wset = _box(ob.states, model.states, f"obstacles[{j}].states", source)
@@ -415,6 +459,8 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
                         f"during the window."
                     )
                 windows.append(TimeWindow(ob.t[0], ob.t[1], Wset))
+                soft_windows.append(None if ob.soft is None else
+                                    SoftPenalty(float(ob.soft.weight), ob.soft.norm))
                 used_obstacles.add(j)
         model = model.with_sets(X, U)
         splug = registry_.get("scheme", st.scheme.plugin)
@@ -422,7 +468,7 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
                          params=_params(splug, st.scheme, f"{where}.scheme", source))
         stages.append(Stage(
             model=model, steps=st.steps,
-            cost=_cost(st.cost, model, f"{where}.cost", source),
+            cost=_cost(st.cost, model, f"{where}.cost", source, cons, tuple(soft_windows)),
             state_set=TimeVaryingSet(X, windows, name=f"{where} state set"), input_set=U,
             scheme=scheme, name=st.name or model.name,
         ))

@@ -28,7 +28,8 @@ from mgmpc.errors import ConfigError
 
 __all__ = [
     "ProblemSpec", "StageSpec", "TransitionSpec", "PluginRef", "ConstraintsSpec", "CostSpec",
-    "WindowSpec", "TerminalSpec", "SimulationSpec", "TargetSpec", "BackendSpec", "RowSpec",
+    "WindowSpec", "TerminalSpec", "SoftSpec", "StateSoftSpec", "NormSpec", "NormCostSpec",
+    "SimulationSpec", "TargetSpec", "BackendSpec", "RowSpec",
     "load_problem_file", "validation_error_to_config_error", "MAX_STAGES", "MAX_STAGE_STEPS",
     "MAX_HORIZON", "MAX_SIMULATION_STEPS", "MAX_SCENARIOS", "MAX_PREDICTION_NODES",
     "MAX_DISTURBANCE", "MAX_NESTING", "MAX_VALUES", "MAX_FILE_BYTES", "LIMITS_DOC",
@@ -91,27 +92,86 @@ class RowSpec(Strict):
     le: float
 
 
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+
+class SoftSpec(Strict):
+    """An exact penalty making constraints soft: ``weight * sum(s)`` (``l1``) or
+    ``weight * sum(s**2)`` (``l2``) of the slacks ``s >= 0`` by which the rows may be exceeded."""
+
+    weight: Positive
+    norm: typing.Literal["l1", "l2"] = "l1"
+
+
+class StateSoftSpec(SoftSpec):
+    """:class:`SoftSpec` for a stage's state bounds and rows; ``states``: only the rows on these
+    states (default: all of them)."""
+
+    states: list[str] | None = None
+
+
+class _OverNames(Strict):
+    """A norm over named states or inputs: exactly one of ``states`` and ``inputs``, no name twice."""
+
+    states: list[str] | None = Field(default=None, min_length=1)
+    inputs: list[str] | None = Field(default=None, min_length=1)
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> _OverNames:
+        if (self.states is None) == (self.inputs is None):
+            raise ValueError("give exactly one of 'states' or 'inputs' (the names the norm is "
+                             "taken over)")
+        names = self.states or self.inputs or []
+        if len(set(names)) != len(names):
+            raise ValueError(f"names repeat in {names}; give each once")
+        return self
+
+
+class NormSpec(_OverNames):
+    """A Euclidean bound ``||(z_1, ..., z_k) - center||_2 <= max`` on named states or inputs of a
+    stage, at every node (a second-order cone)."""
+
+    max: Positive
+    center: dict[str, Finite] | None = None
+
+
 class ConstraintsSpec(Strict):
-    """Bounds by name (``px = [0, 30]``) and optional general rows."""
+    """Bounds by name (``px = [0, 30]``), optional general rows, Euclidean norm bounds, and
+    whether the state constraints are soft."""
 
     states: dict[str, Interval] = Field(default_factory=dict)
     inputs: dict[str, Interval] = Field(default_factory=dict)
     state_rows: list[RowSpec] = Field(default_factory=list)
     input_rows: list[RowSpec] = Field(default_factory=list)
+    norms: list[NormSpec] = Field(default_factory=list)
+    soft: StateSoftSpec | None = None
 
 
 Weight = list[float] | list[list[float]]
 Ref = dict[str, float] | list[float]
 
 
+class NormCostSpec(_OverNames):
+    """A cost term ``weight * ||z - ref||_p`` (``p`` = 1 or ``"inf"``) on named states or inputs
+    at every stage node."""
+
+    p: typing.Literal[1, "inf"]
+    weight: Positive
+    ref: dict[str, Finite] | None = None
+
+
 class CostSpec(Strict):
-    """Quadratic tracking cost; ``Q``/``R``/``P`` as diagonals or full matrices."""
+    """Quadratic tracking cost; ``Q``/``R``/``P`` as diagonals or full matrices; linear
+    (economic) terms ``q``/``r``; 1- and inf-norm terms ``norms``."""
 
     Q: Weight
     R: Weight
     P: Weight | None = None
     x_ref: Ref | None = None
     u_ref: Ref | None = None
+    q: Ref | None = None
+    r: Ref | None = None
+    norms: list[NormCostSpec] = Field(default_factory=list)
 
 
 class StageSpec(Strict):
@@ -143,6 +203,7 @@ class WindowSpec(Strict):
     name: str | None = None
     t: Interval
     states: dict[str, Interval]
+    soft: SoftSpec | None = None
 
     @field_validator("t")
     @classmethod

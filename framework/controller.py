@@ -72,6 +72,9 @@ class StepResult:
         failed and by how much).
     max_violation : float
         Largest violation of the OCP's rows by the applied decision vector (unscaled).
+    slack : numpy.ndarray
+        The slacks of the soft rows in the applied decision vector (empty without soft
+        constraints): by how much each soft row is exceeded.
     """
 
     u: np.ndarray
@@ -86,6 +89,7 @@ class StepResult:
     outcome: str = "solved"
     rejected: list[str] = field(default_factory=list)
     max_violation: float = 0.0
+    slack: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _warm_shift_index(tr: Transcription) -> np.ndarray:
@@ -335,7 +339,7 @@ class Controller:
             u=u, status=status, success=res is not None, fallback=outcome == "shifted candidate",
             solve_time_s=solve_time, wall_time_s=time.perf_counter() - t_wall,
             iterations=iters, objective=objective, w=w, outcome=outcome, rejected=rejected,
-            max_violation=check.max_violation,
+            max_violation=check.max_violation, slack=self.transcription.slack(w),
         )
 
     def _check_input(self, u: np.ndarray, x: np.ndarray, t: float) -> None:

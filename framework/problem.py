@@ -207,6 +207,8 @@ class Problem:
         S = stage.state_set.at(t)
         if stage.scheme.name == "tube":
             return  # with a tube the nominal x(0) is free; feasibility is the OCP's business
+        if stage.cost.soft_states is not None or any(stage.cost.soft_windows):
+            return  # soft state constraints: a start outside them is the slacks' business
         if not S.contains(x0, tol):
             bad = [
                 f"{stage.model.states[k]}={x0[k]:g}"

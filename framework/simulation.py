@@ -421,6 +421,8 @@ def simulate(
                     "outcome": r.outcome, "rejected": r.rejected, "max_violation": r.max_violation,
                     "solve_time_s": r.solve_time_s, "wall_time_s": r.wall_time_s,
                     "iterations": r.iterations, "objective": r.objective,
+                    **({"slack_max": float(r.slack.max()), "slack_sum": float(r.slack.sum())}
+                       if r.slack.size else {}),
                 })
                 if pred is not None:
                     preds.append(pred)

@@ -16,10 +16,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from mgmpc.cost import SoftPenalty
 from mgmpc.graph import PredictionGraph, Segment
 from mgmpc.sets import TimeVaryingSet
 
-__all__ = ["Transcription", "ConstraintBlock", "SegmentLayout", "TimeVaryingRows", "VariableBounds",
+__all__ = ["Transcription", "ConstraintBlock", "ConeRow", "NormTerm", "SegmentLayout",
+           "TimeVaryingRows", "VariableBounds",
            "RowGroups", "row_name"]
 
 
@@ -41,6 +43,31 @@ class SegmentLayout:
     X: np.ndarray  # (nx, N+1) indices into w
     U: np.ndarray  # (nu, N or N+1) indices into w
     W: np.ndarray | None  # (nu_parent,) exact-shift auxiliary input of the parent model
+
+
+@dataclass(frozen=True)
+class ConeRow:
+    """Row ``row`` of ``g`` is the second-order cone ``||w[cols] + m||_2 <= radius``, written in
+    ``g`` as ``||w[cols] + m||^2 <= radius^2`` (smooth, so every back end can evaluate it and the
+    controller verifies it like every other row); conic back ends read this record instead."""
+
+    row: int
+    cols: np.ndarray
+    m: np.ndarray
+    radius: float
+    segment: int
+
+
+@dataclass(frozen=True)
+class NormTerm:
+    """A cost term ``weight * ||w[cols] + m||_p`` (``p`` 1 or inf), kept out of ``f`` (not
+    smooth): conic back ends add it, the others refuse a transcription that has one."""
+
+    cols: np.ndarray
+    m: np.ndarray
+    p: float
+    weight: float
+    segment: int
 
 
 @dataclass
@@ -202,6 +229,12 @@ class Transcription:
         self._ub: list[np.ndarray] = []
         self._tv: list[tuple[np.ndarray, TimeVaryingSet, np.ndarray, np.ndarray]] = []
         self._nrows = 0
+        # soft constraints (slacks appended to w at the end), cones and norm terms
+        self._slacks: list[ca.SX] = []
+        self._soft_cost = ca.SX(0)
+        self.soft_rows: list[int] = []
+        self.cones: list[ConeRow] = []
+        self.norm_terms: list[NormTerm] = []
         cost = ca.SX(0)
         self.weights = self._effective_weights(segs)
         for i, s in enumerate(segs):
@@ -263,6 +296,8 @@ class Transcription:
                 self._ineq(ca.vec(ca.mtimes(ca.DM(Hu), U)), np.tile(hu, U.shape[1]),
                            "input", i, np.repeat(np.arange(U.shape[1]), Hu.shape[0]),
                            np.tile(Hu, (U.shape[1], 1)), names_u)
+            # Euclidean norm bounds (second-order cones) and norm costs of the stage
+            self._conic(i, s, first)
             # terminal set
             if s.terminal_set is not None and not graph.children(i):
                 Tf = s.terminal_set
@@ -280,7 +315,14 @@ class Transcription:
             else:
                 seg_cost += c.terminal(X[:, N])
             cost += self.weights[i] * seg_cost
-        self.f = cost
+        if self._slacks:
+            self.slack_index = np.arange(self.nw, self.nw + sum(v.shape[0] for v in self._slacks))
+            self.w = ca.vertcat(self.w, *self._slacks)
+            self.nw = self.w.shape[0]
+        else:
+            self.slack_index = np.zeros(0, int)
+        self.f = cost + self._soft_cost
+        self._soft_set = frozenset(self.soft_rows)
         self.g = ca.vertcat(*self._g) if self._g else ca.SX(0, 1)
         self.lbg = np.concatenate(self._lb) if self._lb else np.zeros(0)
         self.ubg = np.concatenate(self._ub) if self._ub else np.zeros(0)
@@ -358,9 +400,111 @@ class Transcription:
         expr = ca.vec(ca.mtimes(ca.DM(H), Xn))
         offsets = owner.t_offset + owner.dt * nodes.astype(float)
         ub = S.rhs(offsets)[:, keep].ravel()  # placeholder for t = 0, replaced in bounds()
+        pens = self._penalties(S, keep, owner, names)
+        soft = np.tile([p is not None for p in pens], nodes.size)
+        if soft.any():
+            expr = self._soften(expr, soft, np.tile(np.array(pens, dtype=object), nodes.size), seg)
         start = self._push(expr, np.full(expr.shape[0], -np.inf), ub, kind, seg,
                            np.repeat(nodes, M), np.tile(H, (nodes.size, 1)), names)
+        self.soft_rows.extend((start + np.flatnonzero(soft)).tolist())
         self._tv.append((np.arange(start, start + expr.shape[0]), S, offsets, keep))
+
+    # ------------------------------------------------------------------ soft rows, cones, norms
+    @staticmethod
+    def _penalties(S: TimeVaryingSet, keep: np.ndarray, owner: Segment, names: tuple[str, ...]
+                   ) -> list[SoftPenalty | None]:
+        """Per kept row of ``S`` the penalty that makes it soft (None: hard), from the owner's
+        cost: ``soft_states`` for base rows (only rows on ``soft_state_names`` when given),
+        ``soft_windows[j]`` for the rows of window ``j``."""
+        c = owner.cost
+        H_all, _, own = S.stacked()
+        sel = np.array([not c.soft_state_names or n in c.soft_state_names for n in names])
+        out: list[SoftPenalty | None] = []
+        for k in np.flatnonzero(keep):
+            j = int(own[k])
+            if j < 0:
+                on_sel = not np.any(np.abs(H_all[k][~sel]) > 0)
+                out.append(c.soft_states if on_sel else None)
+            else:
+                out.append(c.soft_windows[j] if j < len(c.soft_windows) else None)
+        return out
+
+    def _soften(self, expr: ca.SX, soft: np.ndarray, pens: np.ndarray, seg: int) -> ca.SX:
+        """``expr - s`` on the soft rows with new slacks ``s >= 0`` (rows of kind ``slack``) and
+        their penalties (times the segment's weight) added to the cost."""
+        k = int(soft.sum())
+        sl = ca.SX.sym(f"slack{len(self._slacks)}", k)
+        self._slacks.append(sl)
+        where = np.flatnonzero(soft)
+        E = np.zeros((expr.shape[0], k))
+        E[where, np.arange(k)] = 1.0
+        for pen in {id(p): p for p in pens[where]}.values():  # one term per distinct penalty
+            mine = [j for j, r in enumerate(where) if pens[r] is pen]
+            self._soft_cost += self.weights[seg] * pen.penalty(sl[mine])
+        names = tuple(f"slack[{len(self.soft_rows) + j}]" for j in range(k))
+        self._push(-sl, np.full(k, -np.inf), np.zeros(k), "slack", seg, -1, -np.eye(k), names)
+        return expr - ca.mtimes(ca.DM(E), sl)
+
+    def _conic(self, i: int, s: Segment, first: int) -> None:
+        """Rows of the segment's norm bounds (one per node) and its norm cost terms."""
+        L, c = self.layouts[i], s.cost
+        for nb in c.norm_bounds:
+            idx = np.asarray(nb.index, int)
+            cols_all = (L.X[:, first:] if nb.on == "states" else L.U)[idx]
+            nodes = np.arange(first, s.steps + 1) if nb.on == "states" else np.arange(L.U.shape[1])
+            m = -nb.centre
+            exprs = [ca.sumsqr(self.w[[int(q) for q in cols_all[:, j]]] + ca.DM(m))
+                     for j in range(cols_all.shape[1])]
+            if not exprs:
+                continue
+            start = self._push(ca.vertcat(*exprs), np.full(len(exprs), -np.inf),
+                               np.full(len(exprs), nb.radius ** 2), "norm-bound", i, nodes, None,
+                               (nb.describe(),))
+            self.cones.extend(ConeRow(start + j, cols_all[:, j].copy(), m, nb.radius, i)
+                              for j in range(len(exprs)))
+        for nc in c.norm_costs:
+            idx = np.asarray(nc.index, int)
+            ref = np.asarray(nc.ref, float) if nc.ref else np.zeros(idx.size)
+            M = L.X if nc.on == "states" else L.U
+            for j in range(s.steps):
+                self.norm_terms.append(NormTerm(M[idx, j].copy(), -ref, float(nc.p),
+                                                self.weights[i] * nc.weight, i))
+
+    def slack(self, wv: np.ndarray) -> np.ndarray:
+        """The slacks of the soft rows in ``wv`` (empty without soft constraints).
+
+        Parameters
+        ----------
+        wv : numpy.ndarray
+            Decision vector.
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        return np.asarray(wv, float)[self.slack_index]
+
+    def features(self) -> dict[str, list[str]]:
+        """What the OCP uses beyond a QP with hard polytopic rows, with where (for refusals):
+        ``{"norm-bound": ["stage 2 ('coarse')"], "norm-cost": [...], "soft": [...]}``.
+
+        Returns
+        -------
+        dict of str to list of str
+        """
+        def where(i: int) -> str:
+            seg = self.graph.segments[i]
+            return f"stage {seg.stage + 1} ('{seg.label}')"
+
+        out: dict[str, list[str]] = {}
+        for key, items in (("norm-bound", [c.segment for c in self.cones]),
+                           ("norm-cost", [n.segment for n in self.norm_terms])):
+            if items:
+                out[key] = list(dict.fromkeys(where(i) for i in items))
+        if self.soft_rows:
+            out["soft"] = list(dict.fromkeys(where(b.segment) for b in self.blocks
+                                             if b.kind == "slack"))
+        return out
 
     def _flatten_tv(self, tol: float = 1e-9) -> TimeVaryingRows:
         """Concatenate the time-varying blocks into flat arrays (same rule as ``S.rhs``)."""
@@ -495,11 +639,14 @@ class Transcription:
                 node = int(b.nodes[k])
                 tt = t + s.t_offset + s.dt * node
                 where = f"stage {s.stage + 1} ('{s.label}'), step {node}, t={tt:g} s"
+                if b.kind == "norm-bound":
+                    return f"{where}: norm bound {b.names[0]}"
                 if b.H is None:
                     nm = b.names[k % len(b.names)] if b.names else f"row {k}"
                     return f"{where}: {b.kind} equality on {nm}"
                 bound = (ubg if ubg is not None else self.bounds(t)[1])[row]
-                return f"{where}: {b.kind} constraint {row_name(b.H[k], bound, b.names)}"
+                soft = " (soft: with its slack)" if row in self._soft_set else ""
+                return f"{where}: {b.kind} constraint {row_name(b.H[k], bound, b.names)}{soft}"
         return f"row {row}"
 
     def unpack(self, wv: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:

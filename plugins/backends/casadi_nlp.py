@@ -22,6 +22,7 @@ import numpy as np
 from mgmpc.backend import Backend, SolveResult
 from mgmpc.backend_options import Opt, check_options, check_solver_name
 from mgmpc.errors import BackendError, ConfigError
+from mgmpc.features import refuse_features
 from mgmpc.interrupts import interrupt_guard
 from mgmpc.transcription import Transcription
 
@@ -158,6 +159,7 @@ class CasadiBackend(Backend):
             who=f"back end 'casadi', solver '{solver}'", nested=(solver,),
             allow_unsafe=allow_unsafe)
         super().__init__(transcription, allow_unsafe=allow_unsafe)
+        refuse_features(transcription, "casadi", ("soft", "norm-bound"))
         tr = transcription
         opts = dict(_DEFAULT_IPOPT) if solver == "ipopt" else {}
         opts.update(checked)

@@ -132,9 +132,6 @@ class CvxpyBackend(Backend):
     supports_trees: ClassVar[bool] = True
     solvers: ClassVar[tuple[str, ...]] = tuple(SOLVERS)
     allowed_options: ClassVar[dict[str, dict[str, Opt]]] = _OPTIONS
-    #: The features of a problem file beyond a QP this back end takes (see :mod:`mgmpc.features`).
-    features: ClassVar[frozenset[str]] = frozenset({"norm-bound", "norm-cost", "soft", "reference",
-                                                    "linear-cost"})
 
     def __init__(self, transcription: Transcription, solver: str = DEFAULT_SOLVER,
                  options: dict[str, Any] | None = None, polish: bool = True, *,
@@ -238,12 +235,12 @@ class CvxpyBackend(Backend):
             self._c_win = cp.multiply(self._active, self._Awin @ v - self._bwin) <= 1 - self._active
             cons.append(self._c_win)
         for cb in cones:  # ||M v + m||_2 <= r
-            cons.append(cp.SOC(cp.Constant(cb.radius), cb.M @ v[: nw] + cb.m))
+            cons.append(cp.SOC(cp.Constant(cb.radius), v[cb.cols] + cb.m))
         self._polishable = not cones and not getattr(tr, "norm_terms", ())
         self._f0 = float(f0)
         obj: Any = 0.5 * cp.quad_form(v, cp.psd_wrap(sp.csc_matrix(Hd))) + cvec @ v + float(f0)
         for nt in getattr(tr, "norm_terms", ()):
-            obj = obj + nt.weight * cp.norm(nt.M @ v[:nw] + nt.m, nt.p)
+            obj = obj + nt.weight * cp.norm(v[nt.cols] + nt.m, nt.p)
         self.problem = cp.Problem(cp.Minimize(obj), cons)
         if not self.problem.is_dpp():  # by construction; a failure is a bug here, not user input
             raise BackendError("back end 'cvxpy': the problem is not DPP (a bug in mgmpc's cvxpy "

@@ -34,6 +34,7 @@ import scipy.sparse as sp
 from mgmpc.backend import Backend, SolveResult
 from mgmpc.backend_options import Opt, check_options, check_solver_name
 from mgmpc.errors import BackendError, ConfigError, UnsupportedProblemError
+from mgmpc.features import refuse_features
 from mgmpc.transcription import Transcription
 
 __all__ = ["QPBackend", "QPData", "SOLVERS", "DEFAULT_SOLVER"]
@@ -614,6 +615,7 @@ class QPBackend(Backend):
                                 who=f"back end 'qp', solver '{solver}'",
                                 allow_unsafe=allow_unsafe)
         super().__init__(transcription, allow_unsafe=allow_unsafe)
+        refuse_features(transcription, "qp", ("soft",))
         self.qp = QPData(transcription)
         self.solver_name = solver
         self.self_warm_start = _ADAPTERS[solver].self_warm_start
