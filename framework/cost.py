@@ -87,6 +87,32 @@ class NormBound:
         """The centre as an array (zeros when not given)."""
         return np.asarray(self.center, float) if self.center else np.zeros(len(self.index))
 
+    def ellipsoid(self) -> Any:
+        """The ball in the coordinates ``index`` (:class:`mgmpc.sets.Ellipsoid`)."""
+        from mgmpc.sets import Ellipsoid
+
+        return Ellipsoid.ball(self.centre, self.radius, name=self.describe())
+
+    def inner_polytope(self, n: int) -> Any:
+        """A polytope in all ``n`` coordinates inside the bound: the ball's inscribed box on
+        ``index`` (half-width ``radius / sqrt(k)``), the other coordinates free.
+
+        Parameters
+        ----------
+        n : int
+            Number of states or inputs of the stage.
+
+        Returns
+        -------
+        mgmpc.sets.Polytope
+        """
+        from mgmpc.sets import Box
+
+        lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
+        box = self.ellipsoid().inner_box()
+        lb[list(self.index)], ub[list(self.index)] = box.lb, box.ub
+        return Box(lb, ub, name=f"inner box of {self.describe()}")
+
     def describe(self) -> str:
         """``||(vx, vy)||_2 <= 1.5``."""
         c = self.centre

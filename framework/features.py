@@ -10,9 +10,11 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from mgmpc.errors import ConfigError
+from mgmpc.graph import Segment
+from mgmpc.sets import Polytope
 from mgmpc.transcription import Transcription
 
-__all__ = ["FEATURES", "refuse_features"]
+__all__ = ["FEATURES", "refuse_features", "inner_input_set"]
 
 #: feature -> (what it is, in words; the built-in back ends that take it)
 FEATURES: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -45,3 +47,27 @@ def refuse_features(tr: Transcription, backend: str, supported: Iterable[str]) -
             f"can: {', '.join(repr(b) for b in who)}; choose one of them (backend.plugin, or "
             f"--backend) or remove the feature from the problem file."
         )
+
+
+def inner_input_set(seg: Segment) -> Polytope:
+    """The segment's input set inside its input norm bounds: ``input_set`` intersected with the
+    inscribed box of each Euclidean bound on inputs (:meth:`mgmpc.cost.NormBound.inner_polytope`).
+
+    Constructions that need a polytope (the shifted candidate's closing input, the terminal-set
+    check) choose their inputs here, so what they choose satisfies the cones too.
+
+    Parameters
+    ----------
+    seg : Segment
+        A prediction segment.
+
+    Returns
+    -------
+    Polytope
+        ``seg.input_set`` itself when the stage has no input norm bounds.
+    """
+    U = seg.input_set
+    for nb in seg.cost.norm_bounds:
+        if nb.on == "inputs":
+            U = U.intersect(nb.inner_polytope(seg.model.nu))
+    return U

@@ -24,6 +24,7 @@ from scipy.optimize import linprog
 
 from mgmpc._arrays import as_vector
 from mgmpc.errors import ConfigError
+from mgmpc.features import inner_input_set
 from mgmpc.graph import Segment
 from mgmpc.model import Model
 from mgmpc.projection import LinearProjection, Projection
@@ -233,7 +234,9 @@ def _shift_path(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], p
             target = s.state_set.at(t1 + s.t_offset + s.dt * N)
             if s.terminal_set is not None:
                 target = target.intersect(s.terminal_set)
-            v_new, res = find_input(s.model, X[:, N], s.input_set, target, s.cost.u_ref, offset=d)
+            # inside the stage's input norm bounds too (their inscribed boxes: a polytope)
+            v_new, res = find_input(s.model, X[:, N], inner_input_set(s), target, s.cost.u_ref,
+                                    offset=d)
             if res > tol:
                 failures.append(
                     f"step 3 (terminal set, (4f)) of stage {s.stage + 1} ('{s.label}'): no input in "

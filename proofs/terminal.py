@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from mgmpc.features import inner_input_set
 from mgmpc.proofs._common import CheckContext, ObligationRun, located, round_list, signature_times
 from mgmpc.proofs.tightening import inclusion_counterexample
 from mgmpc.proofs.verdict import Verdict
@@ -82,7 +83,8 @@ def check_terminal_invariance(ctx: CheckContext) -> Verdict:
                     lam = rng.dirichlet(np.ones(pts.shape[0]), size=ctx.examples)
                     pts = np.vstack([pts, lam @ pts])
                 for z in pts:
-                    v, res = find_input(seg.model, z, seg.input_set, T, seg.cost.u_ref)
+                    # inputs inside the stage's norm bounds too (their inscribed boxes)
+                    v, res = find_input(seg.model, z, inner_input_set(seg), T, seg.cost.u_ref)
                     n_lp += 1
                     if res > ctx.tol.lp:
                         ce2: dict[str, Any] = {"stage": seg.stage + 1, "t": float(tau),
