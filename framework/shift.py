@@ -654,4 +654,6 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
     # nominal plant successor: x(1) of the first segment, or f(x(0), u(0)) when the first segment
     # is a scenario tree's root (no steps of its own)
     x_next = X0[:, 1].copy() if X0.shape[1] > 1 else segs[0].model.f(X0[:, 0], U0[:, 0])
+    if tr.soft_rows:  # soft rows are not hard: their slacks take whatever excess the shift leaves
+        wc = tr.fill_slack(wc, x_next if x_meas is None else x_meas, t1)
     return ShiftedCandidate(w=wc, x_next=np.asarray(x_next, float), failures=failures)

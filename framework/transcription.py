@@ -484,6 +484,31 @@ class Transcription:
         """
         return np.asarray(wv, float)[self.slack_index]
 
+    def fill_slack(self, wv: np.ndarray, x0: np.ndarray, t: float) -> np.ndarray:
+        """``wv`` with each soft row's slack set to the excess of the row without it (0 when it
+        holds): the smallest slacks that make every soft row hold.
+
+        Parameters
+        ----------
+        wv : numpy.ndarray
+            Decision vector (its slacks are replaced).
+        x0 : numpy.ndarray
+            Measured state.
+        t : float
+            Absolute time of the OCP.
+
+        Returns
+        -------
+        numpy.ndarray
+            A copy.
+        """
+        out = np.array(wv, dtype=float)
+        out[self.slack_index] = 0.0
+        g = self.constraints(out, x0)[self.soft_rows]
+        ub = self.bounds(t)[1][self.soft_rows]
+        out[self.slack_index] = np.maximum(g - ub, 0.0)
+        return out
+
     def features(self) -> dict[str, list[str]]:
         """What the OCP uses beyond a QP with hard polytopic rows, with where (for refusals):
         ``{"norm-bound": ["stage 2 ('coarse')"], "norm-cost": [...], "soft": [...]}``.

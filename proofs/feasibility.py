@@ -37,13 +37,17 @@ def _diagnose_lines(ctrl: Controller, x: np.ndarray, t: float) -> list[str]:
     return [ln.strip() for ln in text.splitlines() if ln.strip()]
 
 
-def affine_rows(tr: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def affine_rows(tr: Any, cones_as_zero: bool = False
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The OCP's constraints as ``g(w, x0) = G w + P x0 + g0`` when they are affine, else None.
 
     Parameters
     ----------
     tr : Transcription
         The transcribed OCP.
+    cones_as_zero : bool
+        Give the norm-bound rows (``tr.cones``) zero coefficients instead of refusing them: for
+        the exact check, which treats them apart (:func:`feasibility_exact.check_family`).
 
     Returns
     -------
@@ -53,10 +57,15 @@ def affine_rows(tr: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     import casadi as ca
 
     wp = ca.vertcat(tr.w, tr.p)
-    J = ca.jacobian(tr.g, wp)
+    g = tr.g
+    if cones_as_zero and len(getattr(tr, "cones", ())) > 0:
+        g = ca.SX(tr.g)
+        for c in tr.cones:
+            g[c.row] = 0
+    J = ca.jacobian(g, wp)
     if J.shape[0] and ca.depends_on(J, wp):
         return None
-    Jf = ca.Function("mgmpc_affine_rows", [tr.w, tr.p], [J, tr.g])
+    Jf = ca.Function("mgmpc_affine_rows", [tr.w, tr.p], [J, g])
     Jv, g0 = Jf(np.zeros(tr.nw), np.zeros(tr.nx0))
     Jd = np.asarray(ca.DM(Jv).full(), float)
     return Jd[:, :tr.nw], Jd[:, tr.nw:], np.asarray(ca.DM(g0).full(), float).reshape(-1)
@@ -418,7 +427,7 @@ def family_check(ctx: CheckContext, family: str, times: list[float]) -> Any:
     from mgmpc.proofs import feasibility_exact as fe
 
     tr = ctx.controller().transcription
-    rows = affine_rows(tr)
+    rows = affine_rows(tr, cones_as_zero=True)
     assert rows is not None  # noqa: S101 (only called where the exact check applies)
     D, _ = _plant_set(ctx)
     return fe.check_family(tr, rows, fe.affine_candidate(tr, family), ctx.problem.dt, times, D,
@@ -430,7 +439,7 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
     from mgmpc.proofs import feasibility_exact as fe
 
     tr = ctrl.transcription
-    rows = affine_rows(tr)
+    rows = affine_rows(tr, cones_as_zero=True)  # norm-bound rows: SOCPs in check_family
     why = fe.exact_unsupported(tr, rows is not None)
     if why is not None:
         return None, why
@@ -497,6 +506,23 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
     return out, ""
 
 
+def _conic_note(tr: Any, ex: ExactOutcome) -> str:
+    """What the exact check did with soft rows and norm-bound rows, for the verdict."""
+    notes = []
+    soft = len(getattr(tr, "soft_rows", ()))
+    if soft:
+        notes.append(f" {soft} soft row(s) are not hard: their slacks take any excess, so the "
+                     "next OCP's soft rows are no obligation (the guarantee covers the hard rows "
+                     "only).")
+    cones = len(getattr(tr, "cones", ()))
+    if cones:
+        socps = sum(r.socps for r in ex.results)
+        notes.append(f" {cones} norm-bound row(s) (second-order cones): checked by their "
+                     f"arguments (constant or reused) and {socps} SOCP(s) over the exact P(t); "
+                     "LPs over P(t)'s polytopic part bound the other rows.")
+    return "".join(notes)
+
+
 def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, second: str,
                    fail: ShiftOutcome | None) -> Verdict:
     """The verdict of a linear chain: the exact check decides, the sampled one is a second opinion.
@@ -524,7 +550,7 @@ def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, seco
     method = (f"exact: LP per row of the next OCP over the feasible set P(t) ({ex.lps} LPs, "
               f"{n_t} patterns, candidate families {fams}); second opinion {second}")
     proof = ex.results[0]
-    proof_note = ""
+    proof_note = _conic_note(ctx.controller().transcription, ex)
     if proof.worst is not None and not proof.holds(ctx.tol.lp):
         w = describe(ctx.controller().transcription, proof.worst, dt)
         proof_note = (f" The proof's own candidate (family 'proof') fails: worst case "

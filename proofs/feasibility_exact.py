@@ -407,6 +407,82 @@ class _LP:
         return str(res.message), float("nan"), None
 
 
+class _SOCP:
+    """``max c y`` over ``{lo <= A y <= hi}`` intersected with the OCP's norm-bound cones, one
+    DPP-parametrised cvxpy problem (the objective a Parameter), solved with Clarabel."""
+
+    def __init__(self, A: np.ndarray, lo: np.ndarray, hi: np.ndarray, cones: list[Any],
+                 offset: int) -> None:
+        import cvxpy as cp
+
+        n = A.shape[1]
+        self.y, self.c = cp.Variable(n), cp.Parameter(n)
+        eq = lo == hi
+        up, dn = ~eq & np.isfinite(hi), ~eq & np.isfinite(lo)
+        cons: list[Any] = []
+        for mask, make in ((eq, lambda M, b: M @ self.y == b), (up, lambda M, b: M @ self.y <= b)):
+            if mask.any():
+                cons.append(make(A[mask], (lo if mask is eq else hi)[mask]))
+        if dn.any():
+            cons.append(A[dn] @ self.y >= lo[dn])
+        cons += [cp.SOC(cp.Constant(c.radius), self.y[offset + c.cols] + c.m) for c in cones]
+        self.prob = cp.Problem(cp.Maximize(self.c @ self.y), cons)
+        self.solves = 0
+
+    def maximise(self, c: np.ndarray) -> tuple[str, float, np.ndarray | None]:
+        """``("optimal" | "unbounded" | "infeasible" | other, value, maximiser)``."""
+        import cvxpy as cp
+
+        self.solves += 1
+        self.c.value = np.asarray(c, float)
+        try:
+            self.prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10,
+                            tol_feas=1e-10)
+        except cp.error.SolverError as exc:
+            return f"solver error ({exc})", float("nan"), None
+        st = str(self.prob.status)
+        if st in ("optimal", "optimal_inaccurate"):
+            return "optimal", float(self.prob.value), np.asarray(self.y.value, float)
+        if st.startswith("unbounded"):
+            return "unbounded", float("inf"), None
+        if st.startswith("infeasible"):
+            return "infeasible", float("-inf"), None
+        return st, float("nan"), None
+
+
+def _cone_excess(cone: Any, cand: AffineCandidate, cones: list[Any], soc: _SOCP, offset: int,
+                 ny: int) -> tuple[float, np.ndarray | None]:
+    """``max ||z(y)||_2 - radius`` of one norm-bound row of the next OCP (``z`` the candidate's
+    argument), decided as the module docstring says; raises when it cannot be decided."""
+    Cz = cand.M[cone.cols]
+    kz = cand.m[cone.cols] + cone.m
+    if np.max(np.abs(Cz), initial=0.0) <= 1e-12:
+        return float(np.linalg.norm(kz) - cone.radius), None
+    for old in cones:  # the argument of a row of P(t): its radius bounds it
+        if old.cols.size != cone.cols.size or old.radius > cone.radius:
+            continue
+        E = np.zeros((old.cols.size, ny))
+        E[np.arange(old.cols.size), offset + old.cols] = 1.0
+        if np.allclose(Cz, E, atol=1e-12) and np.allclose(kz, old.m, atol=1e-12):
+            return float(old.radius - cone.radius), None
+    bound = np.zeros(cone.cols.size)
+    for j in range(cone.cols.size):
+        hi = soc.maximise(Cz[j])
+        lo = soc.maximise(-Cz[j])
+        if hi[0] != "optimal" or lo[0] != "optimal":
+            raise ArithmeticError(f"SOCP over P(t) ended '{hi[0]}'/'{lo[0]}' for norm-bound row "
+                                  f"{cone.row}")
+        bound[j] = max(abs(hi[1] + kz[j]), abs(-lo[1] + kz[j]))
+    ex = float(np.linalg.norm(bound) - cone.radius)
+    if ex > 0:
+        raise ArithmeticError(
+            f"norm-bound row {cone.row}: the candidate's argument is neither a constant nor a "
+            f"reused norm-bound argument, and its per-component bounds over P(t) reach "
+            f"{np.linalg.norm(bound):.6g} > {cone.radius:g}; the exact check cannot decide it "
+            f"(the maximum of a norm over a convex set is not a convex problem)")
+    return ex, None
+
+
 # --------------------------------------------------------------------------- the check
 @dataclass
 class RowCheck:
@@ -430,6 +506,8 @@ class ExactResult:
     worst: RowCheck | None = None  # the largest excess over all rows and patterns
     violations: list[RowCheck] = field(default_factory=list)  # per pattern the KEEP largest > tol
     empty: list[float] = field(default_factory=list)  # pattern times with P(t) empty
+    socps: int = 0  # SOCPs over the exact P(t) (norm-bound rows only)
+    soft_skipped: int = 0  # soft rows of the next OCP: not hard, no obligation
 
     def holds(self, tol: float) -> bool:
         """Every row holds at every pattern (up to ``tol``)."""
@@ -501,6 +579,10 @@ def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarr
     const = np.max(np.abs(C), axis=1) <= 1e-12
     out = ExactResult(cand.family, list(times))
     lbg1 = tr.lbg
+    cones = list(getattr(tr, "cones", ()))
+    soft = set(getattr(tr, "soft_rows", ()))
+    skip = soft | {c.row for c in cones}
+    out.soft_skipped = len(soft) * len(times)
     for n_t, t in enumerate(times):
         _, ub0 = tr.bounds(t)
         _, ub1 = tr.bounds(t + dt)
@@ -512,7 +594,10 @@ def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarr
             out.empty.append(t)  # no feasible state at this pattern: nothing to carry over
             continue
         local: list[RowCheck] = []
+        soc = _SOCP(Ay, lo, hi, cones, nx0) if cones else None
         for i in range(C.shape[0]):
+            if i in skip:
+                continue
             for side, bound in (("upper", ub1[i]), ("lower", lbg1[i])):
                 if not np.isfinite(bound):
                     continue
@@ -540,7 +625,17 @@ def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarr
                     ex = float("inf")
                 else:
                     raise ArithmeticError(f"LP over P(t={t:g}) ended '{st}' for row {i}")
+                if soc is not None and ex > tol:  # the LP relaxes the cones: decide exactly
+                    st, val, y = soc.maximise(sgn * C[i])
+                    if st not in ("optimal", "unbounded"):
+                        raise ArithmeticError(f"SOCP over P(t={t:g}) ended '{st}' for row {i}")
+                    ex = val + sgn * k[i] - sgn * bound if st == "optimal" else float("inf")
                 _record(out, RowCheck(i, side, t, float(ex), y), tol, local)
+        if soc is not None:
+            for cone in cones:
+                ex, y = _cone_excess(cone, cand, cones, soc, nx0, ny)
+                _record(out, RowCheck(cone.row, "upper", t, ex, y), tol, local)
+            out.socps += soc.solves
         local.sort(key=lambda r: -r.excess)
         out.violations += local[:KEEP]
         if tick is not None:
@@ -567,6 +662,8 @@ def merge_results(parts: list[ExactResult]) -> ExactResult:
     out = ExactResult(parts[0].family, [t for p in parts for t in p.times])
     for p in parts:
         out.lps += p.lps
+        out.socps += p.socps
+        out.soft_skipped += p.soft_skipped
         out.rows_implied += p.rows_implied
         if p.worst is not None and (out.worst is None or p.worst.excess > out.worst.excess):
             out.worst = p.worst
@@ -624,6 +721,9 @@ def rechoose_at(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarra
     """
     from scipy.optimize import linprog
 
+    if getattr(tr, "cones", ()):
+        raise ArithmeticError("the per-state re-choice (one LP) does not take norm-bound rows "
+                              "(second-order cones)")
     G, Pm, g0 = rows
     wc, xn = cand(y)
     r = G @ wc + Pm @ xn + g0
