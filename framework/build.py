@@ -28,7 +28,7 @@ from mgmpc.config import (
     validation_error_to_config_error,
 )
 from mgmpc.controller import Controller
-from mgmpc.cost import NormBound, NormCost, QuadraticCost, SoftPenalty
+from mgmpc.cost import NormBound, NormCost, QuadraticCost, ReferenceTable, SoftPenalty
 from mgmpc.errors import ConfigError, MgmpcError, PluginError
 from mgmpc.model import Model
 from mgmpc.problem import Problem, Stage, Transition
@@ -249,6 +249,13 @@ def _cost(c: CostSpec, m: Model, where: str, source: str,
         on, idx, nm = names(nc, at)
         norm_costs.append(NormCost(on, idx, np.inf if nc.p == "inf" else 1.0, float(nc.weight),
                                    sub(nc.ref, nm, f"{at}.ref")))
+    table = None
+    if c.x_ref_table is not None:
+        at = f"{where}.x_ref_table.states"
+        idx = tuple(_index(m.states, k, at, source) for k in c.x_ref_table.states)
+        table = ReferenceTable(np.asarray(c.x_ref_table.t, float),
+                               np.asarray(list(c.x_ref_table.states.values()), float).T, idx,
+                               np.asarray(cost.x_ref, float))
     soft = cons.soft if cons is not None else None
     soft_names: tuple[str, ...] = ()
     if soft is not None and soft.states is not None:
@@ -260,7 +267,7 @@ def _cost(c: CostSpec, m: Model, where: str, source: str,
         r=None if c.r is None else _vector(c.r, m.inputs, f"{where}.r", source, fill=0.0),
         norm_costs=tuple(norm_costs), norm_bounds=tuple(bounds),
         soft_states=None if soft is None else SoftPenalty(float(soft.weight), soft.norm),
-        soft_state_names=soft_names, soft_windows=soft_windows)
+        soft_state_names=soft_names, soft_windows=soft_windows, x_ref_t=table)
 
 
 def _check_tree_size(stages: list[Stage], source: str) -> None:

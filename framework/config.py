@@ -29,6 +29,7 @@ from mgmpc.errors import ConfigError
 __all__ = [
     "ProblemSpec", "StageSpec", "TransitionSpec", "PluginRef", "ConstraintsSpec", "CostSpec",
     "WindowSpec", "TerminalSpec", "SoftSpec", "StateSoftSpec", "NormSpec", "NormCostSpec",
+    "ReferenceTableSpec",
     "SimulationSpec", "TargetSpec", "BackendSpec", "RowSpec",
     "load_problem_file", "validation_error_to_config_error", "MAX_STAGES", "MAX_STAGE_STEPS",
     "MAX_HORIZON", "MAX_SIMULATION_STEPS", "MAX_SCENARIOS", "MAX_PREDICTION_NODES",
@@ -160,6 +161,24 @@ class NormCostSpec(_OverNames):
     ref: dict[str, Finite] | None = None
 
 
+class ReferenceTableSpec(Strict):
+    """A state reference by absolute time: ``t = [...]`` and per named state its values at those
+    times (linear in between, held beyond the ends)."""
+
+    t: list[Finite] = Field(min_length=2)
+    states: dict[str, list[Finite]] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _shape(self) -> ReferenceTableSpec:
+        if any(b <= a for a, b in zip(self.t, self.t[1:], strict=False)):
+            raise ValueError(f"t must be strictly increasing, found {self.t}")
+        for k, vals in self.states.items():
+            if len(vals) != len(self.t):
+                raise ValueError(f"states.{k} has {len(vals)} values for {len(self.t)} times; "
+                                 f"give one value per entry of t")
+        return self
+
+
 class CostSpec(Strict):
     """Quadratic tracking cost; ``Q``/``R``/``P`` as diagonals or full matrices; linear
     (economic) terms ``q``/``r``; 1- and inf-norm terms ``norms``."""
@@ -172,6 +191,7 @@ class CostSpec(Strict):
     q: Ref | None = None
     r: Ref | None = None
     norms: list[NormCostSpec] = Field(default_factory=list)
+    x_ref_table: ReferenceTableSpec | None = None
 
 
 class StageSpec(Strict):

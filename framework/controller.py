@@ -319,7 +319,7 @@ class Controller:
                                           f"its construction failed ({type(exc).__name__}: {exc})")
                 if check.ok:
                     w, outcome = cand.w, "shifted candidate"
-                    objective = self.transcription.objective(w, x)
+                    objective = self.transcription.objective_at(w, x, t)
                     status = "fallback: shifted candidate (Prop. 3.2)"
                 else:
                     cand_reason = f"the shifted candidate of Prop. 3.2 is not feasible: {check.reason}"

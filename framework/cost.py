@@ -9,6 +9,7 @@ the transcription finds them there whatever the scheme did to the sets.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,7 +20,8 @@ from numpy.typing import ArrayLike
 from mgmpc._arrays import as_float_array, as_matrix, as_vector
 from mgmpc.errors import DimensionError, ModelError
 
-__all__ = ["QuadraticCost", "SoftPenalty", "NormBound", "NormCost", "SOFT_NORMS"]
+__all__ = ["QuadraticCost", "SoftPenalty", "NormBound", "NormCost", "ReferenceTable",
+           "SOFT_NORMS"]
 
 #: Penalties of soft constraints: ``l1`` (exact: a weight above the constraint's multiplier
 #: leaves a feasible OCP's solution unchanged) and ``l2`` (smooth, never exact).
@@ -146,6 +148,37 @@ class NormCost:
 
 
 @dataclass(frozen=True)
+class ReferenceTable:
+    """A state reference by absolute time: ``values`` at ``times``, linear in between, held
+    beyond the ends; the states not in ``index`` keep ``base``.
+
+    Parameters
+    ----------
+    times : numpy.ndarray, shape (n,)
+        Strictly increasing, finite.
+    values : numpy.ndarray, shape (n, k)
+        Reference of the states ``index`` at each time.
+    index : tuple of int
+        Which states the table gives.
+    base : numpy.ndarray, shape (nx,)
+        The reference of every state (the stage's ``x_ref``).
+    """
+
+    times: np.ndarray
+    values: np.ndarray
+    index: tuple[int, ...]
+    base: np.ndarray
+
+    def __call__(self, t: Any) -> np.ndarray:
+        """References at the times ``t``: shape ``(len(t), nx)``."""
+        tt = np.atleast_1d(np.asarray(t, float))
+        out = np.tile(self.base, (tt.size, 1))
+        for col, k in enumerate(self.index):
+            out[:, k] = np.interp(tt, self.times, self.values[:, col])
+        return out
+
+
+@dataclass(frozen=True)
 class QuadraticCost:
     """Stage cost ``l(x, u)`` and terminal cost ``V_f(x)`` of one stage.
 
@@ -171,6 +204,10 @@ class QuadraticCost:
         See ``soft_states``.
     soft_windows : tuple of (SoftPenalty or None)
         Per time window of the stage's state set (in its order), the penalty making it soft.
+    x_ref_t : callable or None
+        A time-varying state reference: ``x_ref_t(times)`` gives shape ``(len(times), nx)``
+        for absolute times (e.g. a :class:`ReferenceTable`, or any function of ``t``); it
+        replaces ``x_ref`` in the stage and terminal costs at each node's own time.
 
     Use :meth:`build`, which checks shapes, symmetry and definiteness.
     """
@@ -187,6 +224,7 @@ class QuadraticCost:
     soft_states: SoftPenalty | None = None
     soft_state_names: tuple[str, ...] = ()
     soft_windows: tuple[SoftPenalty | None, ...] = ()
+    x_ref_t: Callable[[np.ndarray], np.ndarray] | None = None
 
     @classmethod
     def build(

@@ -11,6 +11,7 @@ can say which constraints conflict.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -323,6 +324,7 @@ class Transcription:
             self.slack_index = np.zeros(0, int)
         self.f = cost + self._soft_cost
         self._soft_set = frozenset(self.soft_rows)
+        self._refs = self._reference_layout()
         self.g = ca.vertcat(*self._g) if self._g else ca.SX(0, 1)
         self.lbg = np.concatenate(self._lb) if self._lb else np.zeros(0)
         self.ubg = np.concatenate(self._ub) if self._ub else np.zeros(0)
@@ -483,6 +485,79 @@ class Transcription:
         numpy.ndarray
         """
         return np.asarray(wv, float)[self.slack_index]
+
+    # ------------------------------------------------------------------ references by time
+    def _reference_layout(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float,
+                                              np.ndarray, Callable[[np.ndarray], np.ndarray]]]:
+        """Per segment with a time-varying reference: (state columns (N+1, nx), node offsets,
+        weights (N+1, nx, nx), segment weight, the constant x_ref, the reference function)."""
+        out = []
+        g = self.graph
+        for i, s in enumerate(g.segments):
+            c = s.cost
+            if c.x_ref_t is None:
+                continue
+            N = s.steps
+            kids = g.children(i)
+            last = c.Q if kids and all(g.segments[k].link == "continue" for k in kids) else c.P
+            W = np.stack([c.Q] * N + [last])
+            out.append((self.layouts[i].X.T, s.node_times(), W, float(self.weights[i]),
+                        np.asarray(c.x_ref, float), c.x_ref_t))
+        return out
+
+    @property
+    def has_references(self) -> bool:
+        """Some stage tracks a reference that changes with time (:meth:`reference_terms`)."""
+        return bool(self._refs)
+
+    def reference_terms(self, t: float) -> tuple[np.ndarray, float]:
+        """``(c, k)``: at time ``t`` the objective is ``f(w, x0) + c'w + k``.
+
+        A time-varying reference ``r = x_ref + delta`` turns each term ``(x - r)'W(x - r)`` into
+        the constant-reference one (in ``f``) minus ``2 delta'W x`` plus
+        ``2 delta'W x_ref + delta'W delta``; so every back end that takes a linear cost term
+        tracks it, and nothing is rebuilt.
+
+        Parameters
+        ----------
+        t : float
+            Absolute time of the OCP.
+
+        Returns
+        -------
+        tuple
+            ``c`` of length ``nw`` and the constant ``k``.
+        """
+        c = np.zeros(self.nw)
+        k = 0.0
+        for cols, offsets, W, weight, x_ref, fn in self._refs:
+            delta = np.asarray(fn(t + offsets), dtype=float) - x_ref
+            Wd = np.einsum("jab,jb->ja", W, delta)
+            c[cols] += -2.0 * weight * Wd
+            k += weight * float(np.sum(Wd * (2.0 * x_ref + delta)))
+        return c, k
+
+    def objective_at(self, wv: np.ndarray, x0: np.ndarray, t: float) -> float:
+        """The objective at time ``t``: :meth:`objective` plus the reference terms.
+
+        Parameters
+        ----------
+        wv : numpy.ndarray
+            Decision vector.
+        x0 : numpy.ndarray
+            Measured state.
+        t : float
+            Absolute time.
+
+        Returns
+        -------
+        float
+        """
+        f = self.objective(wv, x0)
+        if not self._refs:
+            return f
+        c, k = self.reference_terms(t)
+        return f + float(c @ np.asarray(wv, float)) + k
 
     def fill_slack(self, wv: np.ndarray, x0: np.ndarray, t: float) -> np.ndarray:
         """``wv`` with each soft row's slack set to the excess of the row without it (0 when it

@@ -170,7 +170,11 @@ class CasadiBackend(Backend):
         g = tr.g[vb.rest_rows.tolist()]
         if np.any(vb.rest_scale != 1.0):
             g = g / ca.DM(vb.rest_scale)
-        self._nlp = {"x": tr.w, "p": tr.p, "f": tr.f, "g": g}
+        f, p = tr.f, tr.p
+        if tr.has_references:  # references by time: a linear term c(t)'w, c a parameter
+            cref = ca.SX.sym("reference_cost", tr.nw)
+            f, p = f + ca.dot(cref, tr.w), ca.vertcat(p, cref)
+        self._nlp = {"x": tr.w, "p": p, "f": f, "g": g}
         # cold: the user's options over the defaults without the warm-start ones
         cold = {k: v for k, v in opts.items()
                 if not (k in _WARM_ONLY and _DEFAULT_IPOPT.get(k, object()) == v)}
@@ -223,6 +227,10 @@ class CasadiBackend(Backend):
             "x0": tr.initial_guess(x0) if w0 is None else w0,
             "p": x0, "lbx": lbx, "ubx": ubx, "lbg": lbr, "ubg": ubr,
         }
+        k_ref = 0.0
+        if tr.has_references:
+            c_ref, k_ref = tr.reference_terms(t)
+            args["p"] = np.concatenate([x0, c_ref])
         nr = vb.rest_rows.size
         solver = self._solver
         if lam_g0 is not None and lam_g0.shape == (nr + tr.nw,):
@@ -247,7 +255,7 @@ class CasadiBackend(Backend):
         return SolveResult(
             g=self._rows(w, g_solver),
             w=w, status=status, success=status in _OK or bool(stats.get("success", False)),
-            objective=float(sol["f"]), solve_time_s=float(stats.get("t_wall_total", wall)),
+            objective=float(sol["f"]) + k_ref, solve_time_s=float(stats.get("t_wall_total", wall)),
             iterations=int(stats.get("iter_count", -1)),
             lam_g=np.concatenate([np.asarray(sol["lam_g"], float).reshape(-1),
                                   np.asarray(sol["lam_x"], float).reshape(-1)]),

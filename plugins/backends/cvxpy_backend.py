@@ -218,6 +218,7 @@ class CvxpyBackend(Backend):
         self._Awin = A[win_pos].tocsr()
         self._bwin = tv.h[win_mask] - g0v[win_pos]
         self._H, self._c = sp.csc_matrix(Hd), cvec
+        self._c_now = cvec  # with the reference terms of the step being solved
 
         v = cp.Variable(nw + nx0, name="v")
         self._x0 = cp.Parameter(nx0, name="x0")
@@ -241,6 +242,11 @@ class CvxpyBackend(Backend):
         obj: Any = 0.5 * cp.quad_form(v, cp.psd_wrap(sp.csc_matrix(Hd))) + cvec @ v + float(f0)
         for nt in getattr(tr, "norm_terms", ()):
             obj = obj + nt.weight * cp.norm(v[nt.cols] + nt.m, nt.p)
+        # references by time: a linear term c(t)'w (a Parameter), see Transcription.reference_terms
+        self._cref = cp.Parameter(nw, name="reference_cost") if tr.has_references else None
+        if self._cref is not None:
+            obj = obj + self._cref @ v[:nw]
+            self._cref.value = np.zeros(nw)
         self.problem = cp.Problem(cp.Minimize(obj), cons)
         if not self.problem.is_dpp():  # by construction; a failure is a bug here, not user input
             raise BackendError("back end 'cvxpy': the problem is not DPP (a bug in mgmpc's cvxpy "
@@ -333,7 +339,7 @@ class CvxpyBackend(Backend):
         tol = 1e-9
         # sparse LU (a dense one is no faster at these sizes once BLAS threads compete)
         for _ in range(self.polish_rounds):  # a few active-set corrections of the guess
-            rhs = np.r_[-self._c, beq, bub[act]]
+            rhs = np.r_[-self._c_now, beq, bub[act]]
             m = rhs.size - n
             Aa = sp.vstack([self._Aeq, Aub[act]]).tocsc()
             K = sp.bmat([[self._H, Aa.T], [Aa, None]], format="csc")
@@ -367,6 +373,12 @@ class CvxpyBackend(Backend):
         x0 = np.asarray(x0, float)
         self._x0.value = x0
         act_w = self._activity(t)
+        k_ref = 0.0
+        self._c_now = self._c
+        if self._cref is not None:
+            c_ref, k_ref = self.transcription.reference_terms(t)
+            self._cref.value = c_ref
+            self._c_now = self._c + np.r_[c_ref, np.zeros(x0.size)]
         if self._active.size:
             self._active.value = act_w
         name = self.solver_name
@@ -398,9 +410,10 @@ class CvxpyBackend(Backend):
             w = np.array(vv[:nw], dtype=float)
         polish_s = time.perf_counter() - t1
         if polished:
-            obj = 0.5 * float(vv @ (self._H @ vv)) + float(self._c @ vv) + self._f0
+            obj = 0.5 * float(vv @ (self._H @ vv)) + float(self._c_now @ vv) + self._f0
         else:
             obj = float(self.problem.value) if ok and self.problem.value is not None else np.inf
+        obj += k_ref
         g = self.rows(w, x0) if ok else None
         iters = int(stats.num_iters) if stats is not None and stats.num_iters is not None else 0
         return SolveResult(w=w, status=status, success=ok, objective=obj, solve_time_s=solver_s,

@@ -101,7 +101,8 @@ class QPData:
         J = ca.jacobian(tr.g, w)
         Jp = ca.jacobian(tr.g, p)
         self._refuse_nonaffine(tr, J, Jp, wp)
-        self.q_depends_on_p = bool(ca.depends_on(grad, p))
+        # the linear term changes per step with x0, or with t (references by time)
+        self.q_depends_on_p = bool(ca.depends_on(grad, p)) or tr.has_references
         Gq = ca.jacobian(grad, p)
         f0 = ca.substitute(tr.f, w, ca.DM.zeros(tr.nw))
         fn = ca.Function("qp_data", [w, p], [H, grad, Gq, J, Jp, tr.g, f0, ca.gradient(f0, p),
@@ -276,16 +277,21 @@ class _Solver:
         v += c
         return v
 
-    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None
-                 ) -> tuple[np.ndarray, str, bool, float, float, int]:
-        """Solve at state ``x0`` and time ``t`` (objective without ``QPData.constant``)."""
+    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None,
+                 dq: np.ndarray | None = None) -> tuple[np.ndarray, str, bool, float, float, int]:
+        """Solve at state ``x0`` and time ``t`` (objective without ``QPData.constant``); ``dq``
+        is added to the linear cost term (references by time)."""
         qp = self.qp
         if not qp.affine:
             l, u = qp.bounds(x0, t)
-            return self.solve(qp.q(x0), l, u, w0)
+            q = qp.q(x0)
+            return self.solve(q if dq is None else q + dq, l, u, w0)
         v = self._data(x0, t)
         m = qp.m
-        return self.solve(v[2 * m:], v[:m], v[m:2 * m], w0)
+        q = v[2 * m:]
+        if dq is not None:
+            q += dq
+        return self.solve(q, v[:m], v[m:2 * m], w0)
 
     def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, w0: np.ndarray | None
               ) -> tuple[np.ndarray, str, bool, float, float, int]:
@@ -442,20 +448,24 @@ class _Condensed(_Solver):
         return np.concatenate([f, np.maximum(l0[self._in] - shift, -M),
                                np.minimum(u0[self._in] - shift, M), a, r1])
 
-    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None
-                 ) -> tuple[np.ndarray, str, bool, float, float, int]:
+    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None,
+                 dq: np.ndarray | None = None) -> tuple[np.ndarray, str, bool, float, float, int]:
         if not self.qp.affine:
-            return super().solve_at(x0, t, w0)
+            return super().solve_at(x0, t, w0, dq)
         v = self._data(x0, t)
         sf, sl, su, sw = self._sl
         f = v[sf]
+        extra = 0.0
+        if dq is not None:  # c'w = (Z'c)'y + c'w_p
+            f += self.Z.T @ dq
+            extra = float(dq @ v[sw])
         y, _, flag, st, it = self._run(f, v[sl], v[su])
         w = self.Z @ y
         w += v[sw]
         # not DAQP's value: with a singular H (scenario trees) it is that of a regularised QP
         with np.errstate(over="ignore", invalid="ignore"):  # absurd x0: verification rejects it
             f += self._Hh @ y
-            obj = float(y @ f) + self._r0 + float(x0 @ v[sw.stop:])
+            obj = float(y @ f) + self._r0 + float(x0 @ v[sw.stop:]) + extra
         return w, _daqp_status(flag), flag in _DAQP_OK, obj, st, it
 
     def _run(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -630,8 +640,9 @@ class QPBackend(Backend):
         self._fallback: _Solver | None = None
 
     def _result(self, answer: tuple[np.ndarray, str, bool, float, float, int], x0: np.ndarray,
-                name: str) -> SolveResult:
+                name: str, k_ref: float = 0.0) -> SolveResult:
         w, status, ok, obj, st, it = answer
+        obj += k_ref
         w = np.array(w, dtype=float)  # a copy: PIQP returns a view that its next solve overwrites
         if not status.startswith(name):
             status = f"{name}: {status}"
@@ -642,7 +653,13 @@ class QPBackend(Backend):
 
     def solve(self, x0: np.ndarray, t: float, w0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None) -> SolveResult:
-        return self._result(self._solver.solve_at(x0, t, w0), x0, self.solver_name)
+        dq, k = self._reference(t)
+        return self._result(self._solver.solve_at(x0, t, w0, dq), x0, self.solver_name, k)
+
+    def _reference(self, t: float) -> tuple[np.ndarray | None, float]:
+        """The linear cost term and constant of references by time (None, 0 without)."""
+        tr = self.transcription
+        return tr.reference_terms(t) if tr.has_references else (None, 0.0)
 
     def fallback_solve(self, x0: np.ndarray, t: float) -> SolveResult | None:
         """The fallback solver's answer (built on first use), or None without one."""
@@ -650,7 +667,8 @@ class QPBackend(Backend):
             return None
         if self._fallback is None:
             self._fallback = _ADAPTERS[self.fallback_name](self.qp, {})
-        return self._result(self._fallback.solve_at(x0, t, None), x0, self.fallback_name)
+        dq, k = self._reference(t)
+        return self._result(self._fallback.solve_at(x0, t, None, dq), x0, self.fallback_name, k)
 
     def reset(self) -> None:
         """Reset the main and the fallback solver's own warm starts."""
