@@ -15,7 +15,8 @@ from importlib import resources
 from pathlib import Path
 
 __all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
-           "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO"]
+           "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO", "ROBOT_SOFT", "ROBOT_NORM",
+           "ROBOT_TRACKING"]
 
 
 @dataclass(frozen=True)
@@ -47,3 +48,6 @@ ROBOT_THREE_STAGE = Example("robot_three_stage.toml", "Section V: three stages, 
 ROBOT_DRAG = Example("robot_drag.toml", "nonlinear detailed model (quadratic drag)")
 ROBOT_TUBE_FIRST = Example("robot_tube_first.toml", "Section V: robust (tube) first stage")
 ROBOT_SCENARIO = Example("robot_scenario.toml", "scenario tree on the first stage")
+ROBOT_SOFT = Example("robot_soft.toml", "start outside the state set, soft state constraints")
+ROBOT_NORM = Example("robot_norm.toml", "Euclidean speed bound ||v||_2 <= 1.5 (second-order cone)")
+ROBOT_TRACKING = Example("robot_tracking.toml", "tracking a moving target (reference by time)")

@@ -138,10 +138,11 @@ def test_qp_settings_are_checked_per_solver(examples_dir) -> None:
 
 def test_every_allowed_option_is_documented(examples_dir) -> None:
     from mgmpc.plugins.backends.casadi_nlp import CasadiBackend
+    from mgmpc.plugins.backends.cvxpy_backend import CvxpyBackend
     from mgmpc.plugins.backends.qp import QPBackend
 
     doc = (examples_dir.parent / "docs" / "problem-files.md").read_text()
-    missing = [k for cls in (CasadiBackend, QPBackend) for opts in cls.allowed_options.values()
+    missing = [k for cls in (CasadiBackend, QPBackend, CvxpyBackend) for opts in cls.allowed_options.values()
                for k in opts if f"`{k}`" not in doc]
     assert missing == []
 
