@@ -31,7 +31,7 @@ def row_name(a: np.ndarray, bound: float, names: tuple[str, ...]) -> str:
     nz = np.flatnonzero(np.abs(a) > 1e-12)
     if nz.size == 1:
         k = int(nz[0])
-        val = bound / a[k]
+        val = bound / a[k] + 0.0  # + 0.0: no "-0" for a zero bound
         return f"{names[k]} {'<=' if a[k] > 0 else '>='} {val:.6g}"
     terms = " + ".join(f"{a[k]:.3g}*{names[k]}" for k in nz)
     return f"{terms} <= {bound:.6g}"
@@ -405,7 +405,8 @@ class Transcription:
         pens = self._penalties(S, keep, owner, names)
         soft = np.tile([p is not None for p in pens], nodes.size)
         if soft.any():
-            expr = self._soften(expr, soft, np.tile(np.array(pens, dtype=object), nodes.size), seg)
+            expr = self._soften(expr, soft, np.tile(np.array(pens, dtype=object), nodes.size), seg,
+                                np.repeat(nodes, M))
         start = self._push(expr, np.full(expr.shape[0], -np.inf), ub, kind, seg,
                            np.repeat(nodes, M), np.tile(H, (nodes.size, 1)), names)
         self.soft_rows.extend((start + np.flatnonzero(soft)).tolist())
@@ -431,9 +432,11 @@ class Transcription:
                 out.append(c.soft_windows[j] if j < len(c.soft_windows) else None)
         return out
 
-    def _soften(self, expr: ca.SX, soft: np.ndarray, pens: np.ndarray, seg: int) -> ca.SX:
-        """``expr - s`` on the soft rows with new slacks ``s >= 0`` (rows of kind ``slack``) and
-        their penalties (times the segment's weight) added to the cost."""
+    def _soften(self, expr: ca.SX, soft: np.ndarray, pens: np.ndarray, seg: int,
+                nodes: np.ndarray) -> ca.SX:
+        """``expr - s`` on the soft rows with new slacks ``s >= 0`` (rows of kind ``slack``, at
+        the nodes of the rows they relax) and their penalties (times the segment's weight) added
+        to the cost."""
         k = int(soft.sum())
         sl = ca.SX.sym(f"slack{len(self._slacks)}", k)
         self._slacks.append(sl)
@@ -444,7 +447,8 @@ class Transcription:
             mine = [j for j, r in enumerate(where) if pens[r] is pen]
             self._soft_cost += self.weights[seg] * pen.penalty(sl[mine])
         names = tuple(f"slack[{len(self.soft_rows) + j}]" for j in range(k))
-        self._push(-sl, np.full(k, -np.inf), np.zeros(k), "slack", seg, -1, -np.eye(k), names)
+        self._push(-sl, np.full(k, -np.inf), np.zeros(k), "slack", seg, nodes[where], -np.eye(k),
+                   names)
         return expr - ca.mtimes(ca.DM(E), sl)
 
     def _conic(self, i: int, s: Segment, first: int) -> None:
