@@ -218,6 +218,14 @@ class CvxpyBackend(Backend):
         self._Awin = A[win_pos].tocsr()
         self._bwin = tv.h[win_mask] - g0v[win_pos]
         self._H, self._c = sp.csc_matrix(Hd), cvec
+        # polishing: the KKT matrix of every row, regularised (see polish)
+        self._Aub_all = sp.vstack([self._Aub, self._Awin]).tocsr()
+        self._bub_all = np.r_[self._bub, self._bwin]
+        ne, mu = self._Aeq.shape[0], self._Aub_all.shape[0]
+        self._reg = np.r_[np.full(nw + nx0, 1e-11), np.full(ne + mu, -1e-11)]
+        K = sp.bmat([[self._H, self._Aeq.T, self._Aub_all.T], [self._Aeq, None, None],
+                     [self._Aub_all, None, None]], format="csr")
+        self._Kreg = (K + sp.diags(self._reg)).tocsr()
         self._c_now = cvec  # with the reference terms of the step being solved
 
         v = cp.Variable(nw + nx0, name="v")
@@ -317,44 +325,45 @@ class CvxpyBackend(Backend):
         """
         import scipy.sparse.linalg as sla
 
-        on = act_w > 0.5
-        Aub = sp.vstack([self._Aub, self._Awin[on]]).tocsr()
-        bub = np.r_[self._bub, self._bwin[on]]
+        on = np.r_[np.ones(self._bub.size, bool), act_w > 0.5]  # rows that hold now
         duals = []
-        for con, mask in ((self._c_ub, None), (self._c_win, on)):
+        for con, mask in ((self._c_ub, None), (self._c_win, act_w > 0.5)):
             if con is None:
                 continue
             d = con.dual_value
             if d is None:
                 return None
             d = np.asarray(d, float).reshape(-1)
-            duals.append(d if mask is None else d[mask])
+            duals.append(d if mask is None else np.where(mask, d, 0.0))
         y = np.concatenate(duals) if duals else np.zeros(0)
+        Aub, bub = self._Aub_all, self._bub_all
         slack = bub - Aub @ v
-        act = y > np.maximum(slack, 0.0)
+        act = on & (y > np.maximum(slack, 0.0))
         beq = self._beq_c.copy()
         beq[-x0.size:] = x0
         n, neq = v.size, self._Aeq.shape[0]
         scale = np.maximum(1.0, np.abs(bub))
         tol = 1e-9
-        # sparse LU (a dense one is no faster at these sizes once BLAS threads compete)
+        head = np.arange(n + neq)
+        # the regularised KKT matrix of every row is assembled once (build); a round takes the
+        # rows of its active set out of it and factorises that (sparse LU: a dense one is no
+        # faster at these sizes once BLAS threads compete)
         for _ in range(self.polish_rounds):  # a few active-set corrections of the guess
+            idx = np.r_[head, n + neq + np.flatnonzero(act)]
+            Kr = self._Kreg[idx][:, idx].tocsc()
+            reg = self._reg[idx]
             rhs = np.r_[-self._c_now, beq, bub[act]]
-            m = rhs.size - n
-            Aa = sp.vstack([self._Aeq, Aub[act]]).tocsc()
-            K = sp.bmat([[self._H, Aa.T], [Aa, None]], format="csc")
-            reg = sp.diags(np.r_[np.full(n, 1e-11), np.full(m, -1e-11)])
             try:
-                solve = sla.splu((K + reg).tocsc()).solve
+                solve = sla.splu(Kr).solve
             except RuntimeError:
                 return None
             z = solve(rhs)
-            for _ in range(5):  # iterative refinement against the unregularised system
-                z += solve(rhs - K @ z)
+            for _ in range(3):  # iterative refinement against the unregularised system
+                z += solve(rhs - (Kr @ z - reg * z))
             if not np.all(np.isfinite(z)):
                 return None
             vp, lam = z[:n], z[n + neq:]
-            viol = (Aub @ vp - bub) / scale > tol
+            viol = on & ((Aub @ vp - bub) / scale > tol)
             neg = lam < -1e-8
             if viol.any():
                 act |= viol
