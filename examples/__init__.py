@@ -15,7 +15,8 @@ from importlib import resources
 from pathlib import Path
 
 __all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
-           "ROBOT_MULTIRATE", "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO"]
+           "ROBOT_MULTIRATE", "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO", "ROBOT_SOFT",
+           "ROBOT_NORM", "ROBOT_TRACKING"]
 
 
 @dataclass(frozen=True)
@@ -49,3 +50,6 @@ ROBOT_MULTIRATE = Example("robot_multirate.toml",
 ROBOT_DRAG = Example("robot_drag.toml", "nonlinear detailed model (quadratic drag)")
 ROBOT_TUBE_FIRST = Example("robot_tube_first.toml", "Section V: robust (tube) first stage")
 ROBOT_SCENARIO = Example("robot_scenario.toml", "scenario tree on the first stage")
+ROBOT_SOFT = Example("robot_soft.toml", "start outside the state set, soft state constraints")
+ROBOT_NORM = Example("robot_norm.toml", "Euclidean speed bound ||v||_2 <= 1.5 (second-order cone)")
+ROBOT_TRACKING = Example("robot_tracking.toml", "tracking a moving target (reference by time)")

@@ -80,6 +80,9 @@ class StepResult:
         failed and by how much).
     max_violation : float
         Largest violation of the OCP's rows by the applied decision vector (unscaled).
+    slack : numpy.ndarray
+        The slacks of the soft rows in the applied decision vector (empty without soft
+        constraints): by how much each soft row is exceeded.
     """
 
     u: np.ndarray
@@ -94,6 +97,7 @@ class StepResult:
     outcome: str = "solved"
     rejected: list[str] = field(default_factory=list)
     max_violation: float = 0.0
+    slack: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 class Controller:
@@ -389,7 +393,7 @@ class Controller:
                                           f"its construction failed ({type(exc).__name__}: {exc})")
                 if check.ok:
                     w, outcome = cand.w, "shifted candidate"
-                    objective = self.transcription.objective(w, x)
+                    objective = self.transcription.objective_at(w, x, t)
                     status = "fallback: shifted candidate (Prop. 3.2)"
                 else:
                     cand_reason = f"the shifted candidate of Prop. 3.2 is not feasible: {check.reason}"
@@ -409,7 +413,7 @@ class Controller:
             u=u, status=status, success=res is not None, fallback=outcome == "shifted candidate",
             solve_time_s=solve_time, wall_time_s=time.perf_counter() - t_wall,
             iterations=iters, objective=objective, w=w, outcome=outcome, rejected=rejected,
-            max_violation=check.max_violation,
+            max_violation=check.max_violation, slack=self.transcription.slack(w),
         )
 
     def _check_input(self, u: np.ndarray, x: np.ndarray, t: float) -> None:

@@ -65,7 +65,8 @@ class QPData:
         J = ca.jacobian(tr.g, w)
         Jp = ca.jacobian(tr.g, p)
         self._refuse_nonaffine(tr, J, Jp, wp)
-        self.q_depends_on_p = bool(ca.depends_on(grad, p))
+        # the linear term changes per step with x0, or with t (references by time)
+        self.q_depends_on_p = bool(ca.depends_on(grad, p)) or tr.has_references
         Gq = ca.jacobian(grad, p)
         f0 = ca.substitute(tr.f, w, ca.DM.zeros(tr.nw))
         fn = ca.Function("qp_data", [w, p], [H, grad, Gq, J, Jp, tr.g, f0, ca.gradient(f0, p),

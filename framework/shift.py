@@ -24,6 +24,7 @@ from scipy.optimize import linprog
 
 from mgmpc._arrays import as_vector
 from mgmpc.errors import ConfigError
+from mgmpc.features import inner_input_set
 from mgmpc.graph import Segment
 from mgmpc.model import Model
 from mgmpc.projection import LinearProjection, Projection
@@ -329,7 +330,9 @@ def _shift_path(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], p
             target = s.state_set.at(t1 + n1.t_offset + s.dt * n1.steps)
             if s.terminal_set is not None:
                 target = target.intersect(s.terminal_set)
-            v_new, res = find_input(s.model, X[:, N], s.input_set, target, s.cost.u_ref, offset=d)
+            # inside the stage's input norm bounds too (their inscribed boxes: a polytope)
+            v_new, res = find_input(s.model, X[:, N], inner_input_set(s), target, s.cost.u_ref,
+                                    offset=d)
             if res > tol:
                 failures.append(
                     f"step 3 (terminal set, (4f)) of stage {s.stage + 1} ('{s.label}'): no input in "
@@ -805,4 +808,6 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1
     # nominal plant successor: x(1) of the first segment, or f(x(0), u(0)) when the first segment
     # is a scenario tree's root (no steps of its own)
     x_next = X0[:, 1].copy() if X0.shape[1] > 1 else segs[0].model.f(X0[:, 0], U0[:, 0])
+    if tr.soft_rows:  # soft rows are not hard: their slacks take whatever excess the shift leaves
+        wc = tr.fill_slack(wc, x_next if x_meas is None else x_meas, t1)
     return ShiftedCandidate(w=wc, x_next=np.asarray(x_next, float), failures=failures)

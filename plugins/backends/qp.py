@@ -22,6 +22,7 @@ import numpy as np
 from mgmpc.backend import Backend, SolveResult
 from mgmpc.backend_options import Opt, check_options, check_solver_name
 from mgmpc.errors import ConfigError
+from mgmpc.features import refuse_features
 from mgmpc.plugins.backends.qp_solvers import ADAPTERS as _ADAPTERS
 from mgmpc.plugins.backends.qp_solvers import Answer, QPSolver
 from mgmpc.qp_form import QPData
@@ -125,6 +126,7 @@ class QPBackend(Backend):
                                 who=f"back end 'qp', solver '{solver}'",
                                 allow_unsafe=allow_unsafe)
         super().__init__(transcription, allow_unsafe=allow_unsafe)
+        refuse_features(transcription, "qp", ("soft",))
         self.qp = QPData(transcription)
         self.solver_name = solver
         self.self_warm_start = _ADAPTERS[solver].self_warm_start
@@ -138,7 +140,7 @@ class QPBackend(Backend):
         self.fallback_name = None if fallback == solver else fallback
         self._fallback: QPSolver | None = None
 
-    def _result(self, answer: Answer, x0: np.ndarray) -> SolveResult:
+    def _result(self, answer: Answer, x0: np.ndarray, k_ref: float = 0.0) -> SolveResult:
         w = np.array(answer.w, dtype=float)  # a copy: PIQP returns a view its next solve overwrites
         ok = answer.success
         # the rows only for an answer the controller will verify (it skips a claimed failure)
@@ -150,7 +152,13 @@ class QPBackend(Backend):
 
     def solve(self, x0: np.ndarray, t: float, w0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None) -> SolveResult:
-        return self._result(self._solver.solve_at(x0, t, w0), x0)
+        dq, k = self._reference(t)
+        return self._result(self._solver.solve_at(x0, t, w0, dq), x0, k)
+
+    def _reference(self, t: float) -> tuple[np.ndarray | None, float]:
+        """The linear cost term and constant of references by time (None, 0 without)."""
+        tr = self.transcription
+        return tr.reference_terms(t) if tr.has_references else (None, 0.0)
 
     def fallback_solve(self, x0: np.ndarray, t: float) -> SolveResult | None:
         """The fallback solver's answer (built on first use), or None without one."""
@@ -158,7 +166,8 @@ class QPBackend(Backend):
             return None
         if self._fallback is None:
             self._fallback = _ADAPTERS[self.fallback_name](self.qp, {})
-        return self._result(self._fallback.solve_at(x0, t, None), x0)
+        dq, k = self._reference(t)
+        return self._result(self._fallback.solve_at(x0, t, None, dq), x0, k)
 
     def reset(self) -> None:
         """Reset the main and the fallback solver's own warm starts."""

@@ -121,16 +121,21 @@ class QPSolver:
         v += c
         return v
 
-    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None
-                 ) -> Answer:
-        """Solve at state ``x0`` and time ``t`` (objective without ``QPData.constant``)."""
+    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None,
+                 dq: np.ndarray | None = None) -> Answer:
+        """Solve at state ``x0`` and time ``t`` (objective without ``QPData.constant``); ``dq``
+        is added to the linear cost term (references by time)."""
         qp = self.qp
         if not qp.affine:
             l, u = qp.bounds(x0, t)
-            return self.solve(qp.q(x0), l, u, w0)
+            q = qp.q(x0)
+            return self.solve(q if dq is None else q + dq, l, u, w0)
         v = self._data(x0, t)
         m = qp.m
-        return self.solve(v[2 * m:], v[:m], v[m:2 * m], w0)
+        q = v[2 * m:]
+        if dq is not None:
+            q += dq
+        return self.solve(q, v[:m], v[m:2 * m], w0)
 
     def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, w0: np.ndarray | None
               ) -> Answer:
@@ -201,20 +206,24 @@ class CondensedQPSolver(QPSolver):
         return np.concatenate([f, np.maximum(l0[self._in] - shift, -M),
                                np.minimum(u0[self._in] - shift, M), a, r1])
 
-    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None
-                 ) -> Answer:
+    def solve_at(self, x0: np.ndarray, t: float, w0: np.ndarray | None,
+                 dq: np.ndarray | None = None) -> Answer:
         if not self.qp.affine:
-            return super().solve_at(x0, t, w0)
+            return super().solve_at(x0, t, w0, dq)
         v = self._data(x0, t)
         sf, sl, su, sw = self._sl
         f = v[sf]
+        extra = 0.0
+        if dq is not None:  # c'w = (Z'c)'y + c'w_p
+            f += self.Z.T @ dq
+            extra = float(dq @ v[sw])
         y, _, flag, st, it = self._run(f, v[sl], v[su])
         w = self.Z @ y
         w += v[sw]
         # not DAQP's value: with a singular H (scenario trees) it is that of a regularised QP
         with np.errstate(over="ignore", invalid="ignore"):  # absurd x0: verification rejects it
             f += self._Hh @ y
-            obj = float(y @ f) + self._r0 + float(x0 @ v[sw.stop:])
+            obj = float(y @ f) + self._r0 + float(x0 @ v[sw.stop:]) + extra
         return self.answer(w, int(flag), self.status_text(flag), obj, st, it)
 
     def _run(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray
