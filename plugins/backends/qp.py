@@ -146,7 +146,7 @@ class QPBackend(Backend):
         # the rows only for an answer the controller will verify (it skips a claimed failure)
         g = self.qp.rows(w, x0) if ok and w.shape == (self.transcription.nw,) else None
         return SolveResult(w=w, status=answer.raw_status, success=ok,
-                           objective=answer.objective + self.qp.constant(x0),
+                           objective=answer.objective + self.qp.constant(x0) + k_ref,
                            solve_time_s=answer.solve_time, iterations=answer.iterations, g=g,
                            normalised=answer.status)
 

@@ -25,7 +25,9 @@ def test_start_outside_the_state_set_reaches_the_target_with_soft_constraints(
     # py(1) = py(0) + dt * vy(0) = 1.4 whatever the input: the first OCP needs 0.4 of slack on
     # py <= 1 at node 1, and none once the robot is back inside
     assert slack[0] == pytest.approx(0.4, abs=1e-6)
-    assert np.all(slack[1:] <= 1e-6)
+    # (1e-5, not 0: OSQP stops at eps 1e-7 on the scaled rows; its slacks of later steps are
+    # 1e-30 .. 1.5e-6 depending on the warm start, against the 0.4 the first step needs)
+    assert np.all(slack[1:] <= 1e-5)
     assert res.steps[0]["slack_sum"] == pytest.approx(0.4, abs=1e-5)  # exact l1: one row only
 
 
