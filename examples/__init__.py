@@ -15,7 +15,8 @@ from importlib import resources
 from pathlib import Path
 
 __all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
-           "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO"]
+           "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO", "BUILDING", "BUILDING_FULL",
+           "BUILDING_TUBE", "BUILDING_SCENARIO"]
 
 
 @dataclass(frozen=True)
@@ -47,3 +48,7 @@ ROBOT_THREE_STAGE = Example("robot_three_stage.toml", "Section V: three stages, 
 ROBOT_DRAG = Example("robot_drag.toml", "nonlinear detailed model (quadratic drag)")
 ROBOT_TUBE_FIRST = Example("robot_tube_first.toml", "Section V: robust (tube) first stage")
 ROBOT_SCENARIO = Example("robot_scenario.toml", "scenario tree on the first stage")
+BUILDING = Example("building.toml", "thermal zone: 3R3C detailed, lumped coarse, comfort windows")
+BUILDING_FULL = Example("building_full.toml", "thermal zone baseline: 3R3C model only")
+BUILDING_TUBE = Example("building_tube.toml", "thermal zone, outdoor temperature under a tube")
+BUILDING_SCENARIO = Example("building_scenario.toml", "thermal zone, outdoor temperature scenario tree")

@@ -392,6 +392,8 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
     """
     stages: list[Stage] = []
     used_obstacles: set[int] = set()
+    timed = [(f"obstacles[{j}]", ob) for j, ob in enumerate(spec.obstacles)] + [
+        (f"windows[{j}]", ob) for j, ob in enumerate(spec.windows)]
     for i, st in enumerate(spec.stages):
         where = f"stages[{i}]"
         plugin = registry_.get("model", st.model.plugin)
@@ -404,12 +406,12 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
             _set(cons.inputs, cons.input_rows, model.inputs, f"{where}.constraints.inputs", source))
         # windows: every obstacle applies to the stages whose models have its states
         windows = []
-        for j, ob in enumerate(spec.obstacles):
+        for j, (key, ob) in enumerate(timed):
             if all(k in model.states for k in ob.states):
-                Wset = _box(ob.states, model.states, f"obstacles[{j}].states", source)
+                Wset = _box(ob.states, model.states, f"{key}.states", source)
                 if X.intersect(Wset).is_empty():
                     raise ConfigError(
-                        f"{source}: obstacles[{j}].states: {dict(ob.states)} does not intersect the "
+                        f"{source}: {key}.states: {dict(ob.states)} does not intersect the "
                         f"state set of stages[{i}] ('{st.name or model.name}'): no state would be "
                         f"admissible during t in {list(ob.t)}; give the region the state must stay in "
                         f"during the window."
@@ -427,11 +429,11 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
             scheme=scheme, name=st.name or model.name,
         ))
     all_states = tuple(dict.fromkeys(n for s in stages for n in s.model.states))
-    for j, ob in enumerate(spec.obstacles):
+    for j, (key, ob) in enumerate(timed):
         if j not in used_obstacles:
             unknown = [k for k in ob.states if k not in all_states]
             raise ConfigError(
-                f"{source}: obstacles[{j}].states: "
+                f"{source}: {key}.states: "
                 + (f"{unknown} {'is not a state' if len(unknown) == 1 else 'are not states'} of any "
                    f"stage; {_closest(unknown[0], all_states)}" if unknown else
                    f"no single stage has all of {list(ob.states)}; ")

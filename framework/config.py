@@ -245,6 +245,8 @@ class ProblemSpec(Strict):
         return stages
     transitions: list[TransitionSpec] = Field(default_factory=list)
     obstacles: list[WindowSpec] = Field(default_factory=list)
+    # the same tables under a name without the robot's meaning (time-varying bounds of any system)
+    windows: list[WindowSpec] = Field(default_factory=list)
     terminal: TerminalSpec | None = None
     initial: dict[str, float]
     simulation: SimulationSpec = Field(default_factory=SimulationSpec)

@@ -26,7 +26,24 @@ def _whole_space(n: int, name: str) -> Polytope:
     return Box(np.full(n, -np.inf), np.full(n, np.inf), name=name)
 
 
-class Model:
+class Sizes:
+    """``nx`` and ``nu`` of anything with ``states`` and ``inputs`` names (models, ODEs)."""
+
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+
+    @property
+    def nx(self) -> int:
+        """Number of states."""
+        return len(self.states)
+
+    @property
+    def nu(self) -> int:
+        """Number of inputs."""
+        return len(self.inputs)
+
+
+class Model(Sizes):
     """A discrete-time model ``x+ = f(x, u)`` with state set X and input set U.
 
     Parameters
@@ -71,17 +88,6 @@ class Model:
         self.state_set = self._check_set(state_set, self.nx, "state_set")
         self.input_set = self._check_set(input_set, self.nu, "input_set")
         self._function: ca.Function | None = None
-
-    # ------------------------------------------------------------------ sizes
-    @property
-    def nx(self) -> int:
-        """Number of states."""
-        return len(self.states)
-
-    @property
-    def nu(self) -> int:
-        """Number of inputs."""
-        return len(self.inputs)
 
     def _check_set(self, s: Polytope | None, n: int, what: str) -> Polytope:
         if s is None:

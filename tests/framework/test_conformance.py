@@ -21,6 +21,9 @@ def test_model_plugins_conform(name: str) -> None:
     if name == "linear":
         params = {"states": ["a", "b"], "inputs": ["u"], "dt": 0.1,
                   "A": [[1, 0.1], [0, 1]], "B": [[0], [0.1]]}
+    elif name == "linear-ode":  # continuous-time matrices
+        params = {"states": ["a", "b"], "inputs": ["u"], "dt": 0.1,
+                  "A": [[0, 1], [-1, -0.5]], "B": [[0], [1]]}
     check_model_plugin(plugin, params)
 
 
