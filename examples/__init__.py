@@ -16,7 +16,7 @@ from pathlib import Path
 
 __all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
            "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO", "BUILDING", "BUILDING_FULL",
-           "BUILDING_TUBE", "BUILDING_SCENARIO"]
+           "BUILDING_TUBE", "BUILDING_SCENARIO", "BUILDING_TUBE_FULL", "BUILDING_SCENARIO_FULL"]
 
 
 @dataclass(frozen=True)
@@ -52,3 +52,5 @@ BUILDING = Example("building.toml", "thermal zone: 3R3C detailed, lumped coarse,
 BUILDING_FULL = Example("building_full.toml", "thermal zone baseline: 3R3C model only")
 BUILDING_TUBE = Example("building_tube.toml", "thermal zone, outdoor temperature under a tube")
 BUILDING_SCENARIO = Example("building_scenario.toml", "thermal zone, outdoor temperature scenario tree")
+BUILDING_TUBE_FULL = Example("building_tube_full.toml", "baseline of building_tube: 3R3C tube stage only")
+BUILDING_SCENARIO_FULL = Example("building_scenario_full.toml", "baseline of building_scenario: 3R3C tree only")
