@@ -16,7 +16,8 @@ from pathlib import Path
 
 __all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
            "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO", "BUILDING", "BUILDING_FULL",
-           "BUILDING_TUBE", "BUILDING_SCENARIO", "BUILDING_TUBE_FULL", "BUILDING_SCENARIO_FULL"]
+           "BUILDING_TUBE", "BUILDING_SCENARIO", "BUILDING_TUBE_FULL", "BUILDING_SCENARIO_FULL",
+           "VEHICLE", "VEHICLE_FULL"]
 
 
 @dataclass(frozen=True)
@@ -54,3 +55,5 @@ BUILDING_TUBE = Example("building_tube.toml", "thermal zone, outdoor temperature
 BUILDING_SCENARIO = Example("building_scenario.toml", "thermal zone, outdoor temperature scenario tree")
 BUILDING_TUBE_FULL = Example("building_tube_full.toml", "baseline of building_tube: 3R3C tube stage only")
 BUILDING_SCENARIO_FULL = Example("building_scenario_full.toml", "baseline of building_scenario: 3R3C tree only")
+VEHICLE = Example("vehicle.toml", "road vehicle: bicycle, point mass, single integrator; lane closures")
+VEHICLE_FULL = Example("vehicle_full.toml", "road vehicle baseline: kinematic bicycle only")

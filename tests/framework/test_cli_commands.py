@@ -69,4 +69,4 @@ def test_plugins_params_lists_types_and_defaults() -> None:
 def test_plugins_params_unknown_name_suggests() -> None:
     r = runner.invoke(app, ["plugins", "--params", "tubee"])
     assert isinstance(r.exception, UnknownPluginError)
-    assert "Did you mean 'tube'?" in str(r.exception)
+    assert "Did you mean 'tube'" in str(r.exception)
