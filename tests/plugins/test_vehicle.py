@@ -106,8 +106,8 @@ def test_vehicle_reaches_the_goal_around_the_lane_closures(runs: tuple[mgmpc.Res
 
 
 def test_vehicle_cost_against_full_mpc(runs: tuple[mgmpc.Result, mgmpc.Result]) -> None:
-    """Same goal step; the MG closed loop costs 14 % more (it overshoots to py = 4.7 before 6 s)."""
+    """Same goal step; the MG closed loop costs 0.2 % more than full bicycle MPC."""
     res, full = runs
     assert full.failure is None and full.steps_to_target() == 50
     ratio = res.closed_loop_cost() / full.closed_loop_cost()
-    assert 1.10 < ratio < 1.18, ratio
+    assert 1.0 <= ratio < 1.005, ratio
