@@ -17,7 +17,7 @@ from pathlib import Path
 __all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
            "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO", "BUILDING", "BUILDING_FULL",
            "BUILDING_TUBE", "BUILDING_SCENARIO", "BUILDING_TUBE_FULL", "BUILDING_SCENARIO_FULL",
-           "VEHICLE", "VEHICLE_FULL"]
+           "VEHICLE", "VEHICLE_FULL", "QUADROTOR", "QUADROTOR_FULL"]
 
 
 @dataclass(frozen=True)
@@ -57,3 +57,5 @@ BUILDING_TUBE_FULL = Example("building_tube_full.toml", "baseline of building_tu
 BUILDING_SCENARIO_FULL = Example("building_scenario_full.toml", "baseline of building_scenario: 3R3C tree only")
 VEHICLE = Example("vehicle.toml", "road vehicle: bicycle, point mass, single integrator; lane closures")
 VEHICLE_FULL = Example("vehicle_full.toml", "road vehicle baseline: kinematic bicycle only")
+QUADROTOR = Example("quadrotor.toml", "planar quadrotor (6 states) and point mass; climb over a wall")
+QUADROTOR_FULL = Example("quadrotor_full.toml", "planar quadrotor baseline: 6-state model only")

@@ -1,0 +1,1 @@
+"""A planar quadrotor (6 states, nonlinear) reduced to a point mass."""
