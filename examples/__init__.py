@@ -16,7 +16,9 @@ from pathlib import Path
 
 __all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
            "ROBOT_MULTIRATE", "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO", "ROBOT_SOFT",
-           "ROBOT_NORM", "ROBOT_TRACKING"]
+           "ROBOT_NORM", "ROBOT_TRACKING", "BUILDING", "BUILDING_FULL", "BUILDING_TUBE",
+           "BUILDING_SCENARIO", "BUILDING_TUBE_FULL", "BUILDING_SCENARIO_FULL", "VEHICLE",
+           "VEHICLE_FULL", "QUADROTOR", "QUADROTOR_FULL"]
 
 
 @dataclass(frozen=True)
@@ -53,3 +55,13 @@ ROBOT_SCENARIO = Example("robot_scenario.toml", "scenario tree on the first stag
 ROBOT_SOFT = Example("robot_soft.toml", "start outside the state set, soft state constraints")
 ROBOT_NORM = Example("robot_norm.toml", "Euclidean speed bound ||v||_2 <= 1.5 (second-order cone)")
 ROBOT_TRACKING = Example("robot_tracking.toml", "tracking a moving target (reference by time)")
+BUILDING = Example("building.toml", "thermal zone: 3R3C detailed, lumped coarse, comfort windows")
+BUILDING_FULL = Example("building_full.toml", "thermal zone baseline: 3R3C model only")
+BUILDING_TUBE = Example("building_tube.toml", "thermal zone, outdoor temperature under a tube")
+BUILDING_SCENARIO = Example("building_scenario.toml", "thermal zone, outdoor temperature scenario tree")
+BUILDING_TUBE_FULL = Example("building_tube_full.toml", "baseline of building_tube: 3R3C tube stage only")
+BUILDING_SCENARIO_FULL = Example("building_scenario_full.toml", "baseline of building_scenario: 3R3C tree only")
+VEHICLE = Example("vehicle.toml", "road vehicle: bicycle, point mass, single integrator; lane closures")
+VEHICLE_FULL = Example("vehicle_full.toml", "road vehicle baseline: kinematic bicycle only")
+QUADROTOR = Example("quadrotor.toml", "planar quadrotor (6 states) and point mass; climb over a wall")
+QUADROTOR_FULL = Example("quadrotor_full.toml", "planar quadrotor baseline: 6-state model only")
