@@ -11,6 +11,12 @@
 Both return a :class:`~mgmpc.model.LinearModel` with box state and input sets, and
 :data:`THERMAL_DISTURBANCE` / :data:`MASS_CHAIN_DISTURBANCE` give disturbance half-widths by
 state name for ``TubeScheme``.
+
+* :func:`rc_air_chain_toml`: a two-stage problem file with a hidden state: a 3-state RC model
+  (air, wall, slab; dt = 1) for 2 steps, then an air-only model ``Ta+ = Ta + h`` whose input is
+  the total heat entering the air, ``h = 0.1 (Tw - Ta) + 0.05 (Ts - Ta) + 0.5 q``. Wall and slab
+  are hidden from the coarse model; :data:`RC_AIR_HEAT_BOUND` is the largest uniformly
+  consistent heat bound (derived in ``tests/framework/test_consistency.py``).
 """
 
 from __future__ import annotations
@@ -21,7 +27,12 @@ import scipy.linalg
 from mgmpc.model import LinearModel
 from mgmpc.sets import Box
 
-__all__ = ["thermal_model", "mass_chain_model", "THERMAL_DISTURBANCE", "MASS_CHAIN_DISTURBANCE"]
+__all__ = ["thermal_model", "mass_chain_model", "THERMAL_DISTURBANCE", "MASS_CHAIN_DISTURBANCE",
+           "rc_air_chain_toml", "RC_AIR_HEAT_BOUND"]
+
+#: The largest heat bound b of :func:`rc_air_chain_toml` for which uniform model consistency
+#: holds: ``2.5 - 0.15 (4 - b) >= b``, i.e. ``b = 1.9 / 0.85``.
+RC_AIR_HEAT_BOUND = 1.9 / 0.85
 
 #: Half-widths (K per step) of the additive disturbance of :func:`thermal_model`.
 THERMAL_DISTURBANCE = {"T_air": 0.05, "T_wall": 0.02, "T_slab": 0.01}
@@ -95,3 +106,60 @@ def mass_chain_model(dt: float = 0.1) -> LinearModel:
     lim = np.tile([1.0, 2.0, 4.0], n)
     return LinearModel("mass-chain", states, tuple(f"u{i}" for i in range(1, n + 1)), dt, A, B,
                        state_set=Box(-lim, lim), input_set=Box([-4.0] * n, [4.0] * n))
+
+
+def rc_air_chain_toml(heat_bound: float = 5.0, scheme: str = "") -> str:
+    """The problem file (TOML text) of the RC chain with a hidden wall and slab.
+
+    Parameters
+    ----------
+    heat_bound : float
+        The coarse heat bound ``|h| <= heat_bound`` as declared.
+    scheme : str
+        A TOML inline table for the air stage's scheme (e.g.
+        ``'{ plugin = "consistency" }'``); empty: nominal.
+
+    Returns
+    -------
+    str
+        Detailed stage: states ``Ta, Tw, Ts`` in [18, 22], input ``q`` in [-5, 5]; the air stage
+        (4 steps) keeps ``Ta``; ``exact_shift`` on the transition.
+    """
+    line = f"scheme = {scheme}\n" if scheme else ""
+    return f"""name = "rc_thermal"
+description = "Three-state RC thermal model; the coarse model keeps the air temperature"
+initial = {{ Ta = 20.0, Tw = 20.0, Ts = 20.0 }}
+
+[[stages]]
+name = "detailed"
+model = {{ plugin = "linear", params = {{ name = "rc3", states = ["Ta", "Tw", "Ts"], inputs = ["q"], \
+dt = 1.0, A = [[0.85, 0.1, 0.05], [0.05, 0.95, 0.0], [0.02, 0.0, 0.98]], B = [[0.5], [0.0], [0.0]] }} }}
+steps = 2
+constraints.states = {{ Ta = [18.0, 22.0], Tw = [18.0, 22.0], Ts = [18.0, 22.0] }}
+constraints.inputs = {{ q = [-5.0, 5.0] }}
+cost = {{ Q = [1.0, 0.0, 0.0], R = [0.1], x_ref = {{ Ta = 21.0 }}, u_ref = [0.0] }}
+
+[[stages]]
+name = "air"
+model = {{ plugin = "linear", params = {{ name = "air", states = ["Ta"], inputs = ["h"], dt = 1.0, \
+A = [[1.0]], B = [[1.0]] }} }}
+steps = 4
+constraints.states = {{ Ta = [18.0, 22.0] }}
+constraints.inputs = {{ h = [{-heat_bound!r}, {heat_bound!r}] }}
+cost = {{ Q = [1.0], R = [1.0], x_ref = {{ Ta = 21.0 }}, u_ref = [0.0] }}
+{line}
+[[transitions]]
+# z = Ta, v = the heat entering the air: 0.1 (Tw - Ta) + 0.05 (Ts - Ta) + 0.5 q
+projection = {{ plugin = "linear", params = {{ Pzx = [[1.0, 0.0, 0.0]], Pzu = [[0.0]], \
+Pvx = [[-0.15, 0.1, 0.05]], Pvu = [[0.5]] }} }}
+exact_shift = true
+
+[terminal]
+states = {{ Ta = [18.0, 22.0] }}
+
+[simulation]
+steps = 10
+
+[backend]
+plugin = "casadi"
+""".replace("\\\n", "")

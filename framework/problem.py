@@ -168,14 +168,17 @@ class Problem:
         segments: list[Segment] = []
         frontier: list[int | None] = [None]
         t_offset = 0.0
+        prev_root: int | None = None
         for i, stage in enumerate(self.stages):
             ctx = SchemeContext(
                 index=i, n_stages=self.n_stages,
                 previous=self.stages[i - 1] if i else None,
                 transition=self.transitions[i - 1] if i else None,
                 t_offset=t_offset,
+                previous_segment=segments[prev_root] if prev_root is not None else None,
             )
             new_frontier: list[int | None] = []
+            prev_root = len(segments)
             for parent in frontier:
                 base = len(segments)
                 local = stage.scheme.expand(stage, ctx)

@@ -22,13 +22,18 @@ __all__ = ["Scheme", "SchemeContext"]
 
 @dataclass(frozen=True)
 class SchemeContext:
-    """Where in the chain the stage sits."""
+    """Where in the chain the stage sits.
+
+    ``previous_segment`` is the previous stage's root segment as its scheme made it (its sets
+    tightened), for schemes that derive their sets from what the finer stage's optimiser sees.
+    """
 
     index: int
     n_stages: int
     previous: Stage | None
     transition: Transition | None
     t_offset: float
+    previous_segment: Segment | None = None
 
     @property
     def is_first(self) -> bool:

@@ -36,7 +36,7 @@ from mgmpc.proofs._common import (
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.sets import Polytope
 
-__all__ = ["check_model_consistency", "consistent_pair"]
+__all__ = ["check_model_consistency", "check_uniform_consistency", "consistent_pair"]
 
 
 def consistent_pair(lk: Link, t: float, z: np.ndarray, v: np.ndarray, v_next: np.ndarray | None
@@ -188,11 +188,109 @@ def check_model_consistency(ctx: CheckContext) -> Verdict:
                            "projects onto it with a successor in X"
                            + (" that projects onto (g(z, v), v')" if vn is not None else "")
                            + f" (smallest residual {r:.3g}). Fix: tighten the coarse input set "
-                           "V_n to what the detailed inputs can realise in one step (for the "
-                           "robot |v| <= dt F_max / (2 m)), e.g. with scheme "
-                           "'robot-granularity' or a tube.")
+                           "V_n to what the detailed inputs can realise in one step, e.g. "
+                           "computed with scheme 'consistency'.")
                     return run.violated(f"exact: LP per vertex ({n_lp} LPs)", msg, ce)
         notes.append(f"transition {lk.index}: {count} vertices of (Z_n x V_n) x V_n at "
                      f"{len(times)} window patterns are realised by the detailed model"
                      + ("" if with_next else " (different sampling times: literal 2.5 only)"))
     return run.holds(f"exact: LP per vertex ({n_lp} LPs)", "; ".join(notes) + ".")
+
+
+def _switch_times(ctx: CheckContext, lk: Link, r: int) -> list[float]:
+    """One switch time per pattern of the windows the uniform condition meets."""
+    Xs, Zs = lk.parent.state_set, lk.child.state_set
+    dtf, dtc = lk.parent.dt, lk.child.dt
+    cands = np.concatenate([ctx.ocp_times() + lk.child.t_offset + k * dtf for k in range(r)])
+    probes = ([(Xs, k * dtf) for k in range(-1, r + 1)]
+              + [(Zs, 0.0), (Zs, dtc), (Zs, 2 * dtc)])
+    return signature_times(cands, probes)
+
+
+def _hidden_text(lk: Link, hidden: dict[int, tuple[float, float]]) -> str:
+    names = lk.parent.model.states
+    if not hidden:
+        return "no hidden detailed state (the projection determines x from (z, v))"
+    return "hidden detailed states " + ", ".join(
+        f"{names[i]} in [{lo:.6g}, {hi:.6g}]" for i, (lo, hi) in sorted(hidden.items()))
+
+
+def check_uniform_consistency(ctx: CheckContext) -> Verdict:
+    """Uniform model consistency at every transition, at one time per window pattern.
+
+    For every detailed state ``x`` that can occur at the switch (``X(t)`` intersected with the
+    one-step image of ``X(t - dt) x U``), every switch input ``w`` with ``(z, v) = Proj(x, w)``
+    in ``Z_n(t) x V_n`` and ``g(z, v)`` in ``Z_n``, and every next coarse input ``v'`` in ``V_n``
+    (with its coarse successor in ``Z_n``), there must be detailed inputs realising the coarse
+    step inside ``X`` (over ``r`` fine steps when ``dt_coarse = r dt_fine``) and handing over to
+    ``v'`` (:mod:`mgmpc.consistency`). Exact for linear models (one LP per vertex of the set of
+    such ``(x, w, v')``); sampled otherwise (:func:`~mgmpc.proofs.consistency_sampled.check_uniform_sampled`).
+    This is what step 2 of the proof of Proposition 3.2 uses; ``model-consistency`` is the
+    paper's existential wording (``x`` chosen freely), which is weaker when the projection hides
+    detailed states.
+
+    Parameters
+    ----------
+    ctx : CheckContext
+
+    Returns
+    -------
+    Verdict
+    """
+    from mgmpc.consistency import LinearTransition, TransitionSets, check_uniform, rate_ratio
+
+    run = ObligationRun("uniform-consistency", "Assumption 2.5 (uniform)")
+    lks, skip = chain_links(ctx, run, "a single stage: no coarse model to check.", lambda lk: None)
+    if skip is not None:
+        return skip
+    if any(_nonlinear_link(lk) is not None for lk in lks):
+        from mgmpc.proofs.consistency_sampled import check_uniform_sampled
+
+        return check_uniform_sampled(ctx, run, lks, lambda lk: _switch_times(ctx, lk, 1))
+    n_lp = 0
+    notes = []
+    for lk in lks:
+        where = f"transition {lk.index}"
+        r = rate_ratio(lk.parent.dt, lk.child.dt, where)
+        tr = LinearTransition.from_models(lk.parent.model, lk.child.model, lk.child.projection,
+                                          where)
+        times = _switch_times(ctx, lk, r)
+        hidden: dict[int, tuple[float, float]] = {}
+        count = 0
+        for t in times:
+            with located(f"transition {lk.index} at t={t:g} s: the uniform consistency LPs over "
+                         f"the switch states of stage {lk.parent.stage + 1} (state set X, input "
+                         f"set U) and stage {lk.child.stage + 1}'s Z_n and V_n", link_sets(lk)):
+                S = TransitionSets.at(tr, lk.parent.state_set, lk.parent.input_set,
+                                      lk.child.state_set, lk.child.input_set, t, lk.parent.dt,
+                                      reach=True, lookahead=lk.child.steps >= 2)
+                res = check_uniform(tr, S)
+            n_lp += res.n_lp
+            count += res.n_lp
+            for i, (lo, hi) in res.hidden.items():
+                a, b = hidden.get(i, (lo, hi))
+                hidden[i] = (min(a, lo), max(b, hi))
+            if res.residual > ctx.tol.lp:
+                w = res.worst
+                ce: dict[str, Any] = {"transition": lk.index, "t": t, "residual": res.residual,
+                                      **{k: round_list(np.asarray(v)) for k, v in w.items()},
+                                      "fine_steps": r,
+                                      "hidden_state_bounds": {
+                                          lk.parent.model.states[i]: [lo, hi]
+                                          for i, (lo, hi) in res.hidden.items()}}
+                msg = (f"transition {lk.index} at t={t:g} s: from the detailed switch state "
+                       f"x={ce['x']} (coarse node z={ce['z']}, v={ce['v']}), followed by "
+                       f"v'={ce['v_next']}, no detailed inputs in U realise the coarse step "
+                       f"inside X{'' if r == 1 else f' over {r} fine steps'} and hand over to "
+                       f"v' (smallest residual {res.residual:.3g}); {_hidden_text(lk, res.hidden)} "
+                       "over the switch states. The paper's existential Assumption 2.5 may still "
+                       "hold (some other x), but the proof's shift starts from this x. Fix: "
+                       "compute the coarse input set with scheme 'consistency' "
+                       "(mgmpc.consistency.consistent_input_set), or tighten V_n.")
+                return run.violated(f"exact: LP per vertex ({n_lp} LPs)", msg, ce)
+        notes.append(f"transition {lk.index}: {count} vertices of (switch state, switch input, "
+                     f"next coarse input) at {len(times)} window patterns are realised"
+                     + ("" if r == 1 else f" over r = {r} fine steps")
+                     + f"; {_hidden_text(lk, hidden)}")
+    return run.holds(f"exact: LP per vertex ({n_lp} LPs)",
+                     "for every switch state and every t >= 0: " + "; ".join(notes) + ".")

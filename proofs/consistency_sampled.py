@@ -33,7 +33,7 @@ from mgmpc.proofs._common import (
 from mgmpc.proofs.strategies import points_in
 from mgmpc.proofs.verdict import Verdict
 
-__all__ = ["ConsistencyNLP", "check_sampled"]
+__all__ = ["ConsistencyNLP", "check_sampled", "check_uniform_sampled"]
 
 
 class ConsistencyNLP:
@@ -180,5 +180,134 @@ def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
         total += n
         notes.append(f"transition {lk.index}: no counterexample in {n} sampled coarse "
                      f"triples at {len(ts)} window patterns")
+    return run.holds(f"sampled: {total} examples, seed {ctx.seed} (IPOPT per example)",
+                     "; ".join(notes) + ".")
+
+
+def _uniform_link(ctx: CheckContext, lk: Link, ts: list[float]) -> tuple[int, dict[str, Any]]:
+    """Hypothesis on one transition for ``uniform-consistency``: the detailed switch state is
+    drawn (not chosen by the solver) and only the inputs ``(u, u')`` are solved for."""
+    with located(f"transition {lk.index}: building the consistency NLP (model "
+                 f"'{lk.parent.model.name}', projection, state set X and input set U of stage "
+                 f"{lk.parent.stage + 1})"):
+        nlp = ConsistencyNLP(lk)
+    fine, coarse = lk.parent, lk.child
+    Xs, U, Zs, V, g, P = (fine.state_set, fine.input_set, coarse.state_set, coarse.input_set,
+                          coarse.model, coarse.projection)
+    tol = ctx.tol.equality
+    draw = st.sampled_from(ts).flatmap(lambda t: st.tuples(
+        st.just(t), points_in(Xs, t=t), points_in(U), points_in(V)))
+    found: dict[str, Any] = {}
+    count = {"n": 0}
+
+    @hypothesis_seed(ctx.seed)
+    @settings(max_examples=ctx.examples, database=None, deadline=None, derandomize=False,
+              phases=(Phase.generate, Phase.shrink), print_blob=False,
+              report_multiple_bugs=False, suppress_health_check=list(HealthCheck))
+    @given(draw)
+    def prop(d: tuple[float, np.ndarray, np.ndarray, np.ndarray]) -> None:
+        t, x, w, vn = d
+        z, v = (np.asarray(a, float).reshape(-1) for a in P(x, w))  # type: ignore[misc]
+        z1 = np.asarray(g.f(z, v), float).reshape(-1)
+        if not (Zs.contains(z, t, tol) and V.contains(v, tol) and Zs.contains(z1, t + coarse.dt, tol)
+                and Zs.contains(np.asarray(g.f(z1, vn), float).reshape(-1), t + 2 * coarse.dt, tol)):
+            return  # not a switch the coarse OCP can produce
+        count["n"] += 1
+        ctx.tick("uniform-consistency", min(count["n"], ctx.examples), ctx.examples)
+        r, wit = _residual_at_state(nlp, t, x, z, v, vn)
+        if r > ctx.tol.lp:
+            found.clear()
+            found.update(transition=lk.index, t=t, x=round_list(x), w=round_list(w),
+                         z=round_list(z), v=round_list(v), v_next=round_list(vn), residual=r,
+                         closest=wit)
+            raise _Falsified(r)
+
+    try:
+        with located(f"transition {lk.index}: sampled switch states x of stage "
+                     f"{lk.parent.stage + 1}'s state set X with coarse inputs of stage "
+                     f"{lk.child.stage + 1}'s input set V_n"):
+            prop()
+    except _Falsified:  # the counterexample is in `found`; anything else is an error verdict
+        pass
+    except Unsatisfiable:
+        pass
+    return count["n"], found
+
+
+def _residual_at_state(nlp: ConsistencyNLP, t: float, x: np.ndarray, z: np.ndarray,
+                       v: np.ndarray, v_next: np.ndarray) -> tuple[float, dict[str, Any]]:
+    """:meth:`ConsistencyNLP.residual` with the detailed state fixed to ``x`` (bounds)."""
+    lk = nlp.lk
+    z1 = lk.child.model.f(z, v)
+    rhs0 = lk.parent.state_set.rhs(np.array([t]))[0]
+    rhs1 = lk.parent.state_set.rhs(np.array([t + lk.parent.dt]))[0]
+    ubg = np.concatenate([np.zeros(2 * nlp.n_eq), rhs0, rhs1, nlp.hU, nlp.hU])
+    n = nlp.nx + 2 * nlp.nu + 1
+    x0 = np.zeros(n)
+    x0[:nlp.nx] = x
+    x0[-1] = 1.0
+    lbx = np.r_[x, np.full(2 * nlp.nu, -np.inf), 0.0]
+    ubx = np.r_[x, np.full(2 * nlp.nu + 1, np.inf)]
+    sol = nlp.solver(x0=x0, p=np.concatenate([z, v, np.asarray(z1, float).reshape(-1), v_next]),
+                     lbg=-np.inf, ubg=ubg, lbx=lbx, ubx=ubx)
+    y = np.asarray(sol["x"], float).reshape(-1)
+    ok = nlp.solver.stats().get("success", False)
+    nx, nu = nlp.nx, nlp.nu
+    return (float(y[-1]) if ok else float("inf"),
+            {"u": round_list(y[nx:nx + nu]), "u_next": round_list(y[nx + nu:nx + 2 * nu]),
+             "solver_ok": bool(ok)})
+
+
+def check_uniform_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
+                          times_of: Any) -> Verdict:
+    """Sampled ``uniform-consistency`` for nonlinear models or projections.
+
+    Hypothesis draws a detailed switch state ``x`` in ``X(t)``, a switch input ``w`` in ``U`` and
+    a next coarse input ``v'`` in ``V_n``, keeps the draws whose coarse node
+    ``(z, v) = Proj(x, w)`` and coarse successors the coarse OCP can use, and solves (IPOPT) for
+    ``(u, u')`` with ``x`` held fixed.
+
+    Parameters
+    ----------
+    ctx : CheckContext
+    run : ObligationRun
+    lks : list of Link
+        The transitions to check.
+    times_of : callable
+        ``times_of(link)``: one absolute time per pattern of active windows.
+
+    Returns
+    -------
+    Verdict
+    """
+    total = 0
+    notes = []
+    for lk in lks:
+        if abs(lk.parent.dt - lk.child.dt) > ctx.tol.equality:
+            return run.unchecked(
+                "different sampling times",
+                f"transition {lk.index}: different sampling times and a nonlinear model: the "
+                "sampled uniform check follows one coarse step with one detailed step, so this "
+                "transition is not checked. Fix: give both stages the same sampling time, or "
+                "linear models.")
+        ts = [float(t) for t in times_of(lk)]
+        n, found = _uniform_link(ctx, lk, ts)
+        method = f"sampled: {n} examples, seed {ctx.seed} (IPOPT per example)"
+        if found:
+            msg = (f"transition {found['transition']} at t={found['t']:g} s: from the detailed "
+                   f"switch state x={found['x']} (coarse node z={found['z']}, v={found['v']}), "
+                   f"followed by v'={found['v_next']}, IPOPT found no detailed inputs (u, u') in U "
+                   f"that realise the coarse step inside X and hand over to v' (smallest slack "
+                   f"{found['residual']:.3g}; the model is nonlinear, so this may also be a local "
+                   "minimum). Fix: tighten V_n.")
+            return run.violated(method, msg, found)
+        if n == 0:
+            return run.unchecked(
+                f"transition {lk.index}: no switch drawn",
+                f"transition {lk.index}: hypothesis drew no switch state whose coarse node the "
+                "coarse OCP can use, so nothing was checked. Fix: raise --examples.")
+        total += n
+        notes.append(f"transition {lk.index}: no counterexample in {n} sampled switch states "
+                     f"at {len(ts)} window patterns")
     return run.holds(f"sampled: {total} examples, seed {ctx.seed} (IPOPT per example)",
                      "; ".join(notes) + ".")

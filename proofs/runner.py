@@ -12,7 +12,7 @@ from typing import Any
 from mgmpc.build import BuiltProblem, load
 from mgmpc.errors import CheckError, ConfigError, MgmpcError
 from mgmpc.proofs._common import DEFAULT_EXAMPLES, DEFAULT_SEED, CheckContext
-from mgmpc.proofs.consistency import check_model_consistency
+from mgmpc.proofs.consistency import check_model_consistency, check_uniform_consistency
 from mgmpc.proofs.feasibility import check_initial_feasibility, check_recursive_feasibility
 from mgmpc.proofs.projection import check_constraint_projection, check_projection_surjective
 from mgmpc.proofs.terminal import check_terminal_invariance
@@ -46,6 +46,9 @@ OBLIGATIONS: dict[str, Obligation] = {o.name: o for o in [
     Obligation("model-consistency", "Assumption 2.5",
                "nominal coarse pairs are realised by detailed pairs whose successor stays in X",
                check_model_consistency),
+    Obligation("uniform-consistency", "Assumption 2.5 (uniform)",
+               "from every detailed switch state, detailed inputs realise the coarse step inside "
+               "X and hand over to every next coarse input", check_uniform_consistency),
     Obligation("terminal-invariance", "(4f)",
                "Z_f is control invariant for the last stage inside its tightened sets",
                check_terminal_invariance),

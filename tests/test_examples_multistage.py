@@ -27,7 +27,7 @@ def test_three_level_is_certified(examples_dir) -> None:
     """Every obligation holds, recursive-feasibility exactly: the planar stage covers every window
     (its 7-step first version is tests/proofs/broken/three_level_hidden_window.toml, rejected)."""
     verdicts = check_file(examples_dir / "robot_three_level.toml", examples=8, seed=0)
-    assert len(verdicts) == 7
+    assert len(verdicts) == 8
     assert {v.obligation: v.status for v in verdicts} == {
         v.obligation: "not-applicable" if v.obligation == "tube-feasible" else "holds"
         for v in verdicts}

@@ -248,9 +248,9 @@ def test_different_sampling_times_refused_by_robot_projection_and_scheme(tmp_pat
     assert "same dt" in str(exc.value) or "one sampling time" in str(exc.value)
 
 
-def test_velocity_bound_derivation_needs_an_integrator(tmp_path, examples_dir) -> None:
-    from mgmpc.errors import SchemeError
-
+def test_velocity_bound_is_computed_for_a_damped_velocity(tmp_path, examples_dir) -> None:
+    """No integrator needed any more: with vx+ = 0.9 vx + Fx, |F| <= 3, the hand-over from every
+    coarse v to every next v' needs |v' - 0.9 v| <= 3, worst at v' = b, v = -b: 1.9 b <= 3."""
     damped = ('model = { plugin = "linear", params = { name = "damped", states = ["px", "vx", "py", "vy"], '
               'inputs = ["Fx", "Fy"], dt = 0.5, A = [[1, 0.5, 0, 0], [0, 0.9, 0, 0], [0, 0, 1, 0.5], '
               '[0, 0, 0, 0.9]], B = [[0, 0], [1, 0], [0, 0], [0, 1]] } }')
@@ -259,8 +259,8 @@ def test_velocity_bound_derivation_needs_an_integrator(tmp_path, examples_dir) -
     text = f.read_text().replace('projection = { plugin = "robot" }',
                                  'projection = { plugin = "select", params = { z = ["px", "py"], v = ["vx", "vy"] } }')
     f.write_text(text)
-    with pytest.raises(SchemeError, match="needs 'vx' to be a pure integrator"):
-        load(f).problem.graph()
+    seg = load(f).problem.graph().segments[1]
+    np.testing.assert_allclose(seg.input_set.bounding_box().ub, [3 / 1.9] * 2, rtol=1e-7)
 
 
 def test_run_steps_must_be_positive_and_partial_run_exits_1(tmp_path, examples_dir) -> None:

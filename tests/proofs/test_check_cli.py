@@ -27,7 +27,7 @@ def test_robot_exits_0_with_every_obligation(tmp_path: Path) -> None:
         assert name in p.stdout
     # robot-granularity tightens without a tube: Assumption 2.4 does not apply, and the summary
     # line says so instead of "7 of 7 hold"
-    assert "7 obligations: 6 hold, 1 not applicable (exit 0)" in p.stdout
+    assert "8 obligations: 7 hold, 1 not applicable (exit 0)" in p.stdout
     assert "Running HiGHS" not in p.stdout  # highspy's banner stays out of the table
     data = json.loads(out.read_text())
     assert [v["status"] for v in data["verdicts"]] == ["holds"] * 2 + ["not-applicable"] + \

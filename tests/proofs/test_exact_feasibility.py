@@ -10,6 +10,7 @@ import pytest
 from proofs_helpers import BROKEN, ROOT
 
 from mgmpc.build import BuiltProblem, load
+from mgmpc.examples.linear_models import rc_air_chain_toml
 from mgmpc.proofs import check_problem
 from mgmpc.proofs import feasibility_exact as fe
 from mgmpc.proofs._common import CheckContext
@@ -205,47 +206,6 @@ def test_a_plant_disturbance_three_times_d_breaks_recursive_feasibility(tmp_path
 
 
 # ---------------------------------------------------------------------------- a hidden state
-_RC = """
-name = "rc_thermal"
-description = "Three-state RC thermal model; the coarse model keeps the air temperature"
-initial = { Ta = 20.0, Tw = 20.0, Ts = 20.0 }
-
-[[stages]]
-name = "detailed"
-model = { plugin = "linear", params = { name = "rc3", states = ["Ta", "Tw", "Ts"], inputs = ["q"],
-          dt = 1.0, A = [[0.85, 0.1, 0.05], [0.05, 0.95, 0.0], [0.02, 0.0, 0.98]],
-          B = [[0.5], [0.0], [0.0]] } }
-steps = 2
-constraints.states = { Ta = [18.0, 22.0], Tw = [18.0, 22.0], Ts = [18.0, 22.0] }
-constraints.inputs = { q = [-5.0, 5.0] }
-cost = { Q = [1.0, 0.0, 0.0], R = [0.1], x_ref = { Ta = 21.0 }, u_ref = [0.0] }
-
-[[stages]]
-name = "air"
-model = { plugin = "linear", params = { name = "air", states = ["Ta"], inputs = ["h"], dt = 1.0,
-          A = [[1.0]], B = [[1.0]] } }
-steps = 4
-constraints.states = { Ta = [18.0, 22.0] }
-constraints.inputs = { h = [-BOUND, BOUND] }
-cost = { Q = [1.0], R = [1.0], x_ref = { Ta = 21.0 }, u_ref = [0.0] }
-
-[[transitions]]
-# z = Ta, v = the heat entering the air: 0.1 (Tw - Ta) + 0.05 (Ts - Ta) + 0.5 q
-projection = { plugin = "linear", params = { Pzx = [[1.0, 0.0, 0.0]], Pzu = [[0.0]],
-               Pvx = [[-0.15, 0.1, 0.05]], Pvu = [[0.5]] } }
-exact_shift = true
-
-[terminal]
-states = { Ta = [18.0, 22.0] }
-
-[simulation]
-steps = 10
-
-[backend]
-plugin = "casadi"
-"""
-
-
 @pytest.mark.parametrize(("bound", "holds"), [(2.2, True), (2.3, False)])
 def test_a_hidden_state_makes_a_loose_coarse_input_bound_fail(tmp_path: Path, bound: float,
                                                               holds: bool) -> None:
@@ -254,9 +214,7 @@ def test_a_hidden_state_makes_a_loose_coarse_input_bound_fail(tmp_path: Path, bo
     every hidden Tw, Ts in [18, 22], i.e. 2.5 - 0.15 (4 - b) >= b, b <= 1.9 / 0.85 = 2.235.
     The existential model-consistency holds for both bounds; the exact recursive feasibility
     certifies 2.2 and rejects 2.3 (q would need 5.11 > 5)."""
-    # TOML inline tables must be on one line: join the indented continuation lines
-    text = _RC.replace("BOUND", str(bound)).replace("\n          ", " ").replace("\n" + " " * 15, " ")
-    ctx = _variant(tmp_path, f"rc_{bound}", text)
+    ctx = _variant(tmp_path, f"rc_{bound}", rc_air_chain_toml(bound))
     vs = {v.obligation: v for v in check_problem(ctx, only=["model-consistency",
                                                             "recursive-feasibility"], examples=2)}
     assert vs["model-consistency"].status == "holds"

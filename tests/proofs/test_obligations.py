@@ -29,14 +29,16 @@ def _ctx(built: BuiltProblem, problem: object = None) -> CheckContext:
 def test_robot_every_obligation_holds(robot: BuiltProblem) -> None:
     vs = _by_name(check_problem(robot, examples=6, seed=1))
     assert list(vs) == ["projection-surjective", "constraint-projection", "tube-feasible",
-                        "model-consistency", "terminal-invariance", "initial-feasibility",
-                        "recursive-feasibility"]
+                        "model-consistency", "uniform-consistency", "terminal-invariance",
+                        "initial-feasibility", "recursive-feasibility"]
     for v in vs.values():
         expected = "not-applicable" if v.obligation == "tube-feasible" else "holds"
         assert v.status == expected, (v.obligation, v.message)
         assert v.counterexample == {}
     assert vs["tube-feasible"].reason == "no tube"  # robot-granularity tightens without a tube
     assert vs["model-consistency"].method.startswith("exact")
+    assert vs["uniform-consistency"].method.startswith("exact: LP per vertex")
+    assert "for every switch state and every t >= 0" in vs["uniform-consistency"].message
     assert vs["recursive-feasibility"].method.startswith("exact: LP per row of the next OCP")
     assert "second opinion sampled: 6 examples, seed 1" in vs["recursive-feasibility"].method
     assert "closed loop: 40 steps" in vs["recursive-feasibility"].method

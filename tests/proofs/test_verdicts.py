@@ -135,7 +135,7 @@ def _unbounded_coarse_inputs(tmp_path: Path) -> Path:
 
 def test_unbounded_coarse_input_set_is_an_error_naming_the_set(tmp_path: Path) -> None:
     vs = _by_name(check_problem(load(_unbounded_coarse_inputs(tmp_path)), examples=2))
-    assert len(vs) == 7  # every obligation ran
+    assert len(vs) == 8  # every obligation ran
     for name in ("projection-surjective", "constraint-projection", "model-consistency"):
         v = vs[name]
         assert v.status == "error" and v.error_kind == "input", (name, v.status, v.message)

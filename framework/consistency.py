@@ -1,0 +1,754 @@
+"""Uniform model consistency between a detailed and a coarse linear model, checked and computed.
+
+The paper's Assumption 2.5 is existential: *some* detailed state realises each coarse step. Step 2
+of the proof of Proposition 3.2 needs it for the detailed state the previous solution actually
+reaches at the switch, so this module works with the **uniform** statement. For a transition from a
+fine model ``x+ = A x + B u + c`` (sets ``X``, ``U``) to a coarse model ``z+ = Ag z + Bg v + cg``
+(sets ``Z``, ``V``) through an affine projection ``(z, v) = Proj(x, u) = Px x + Pu u + p0``, with
+``dt_coarse = r dt_fine`` (``r`` a positive integer):
+
+    for every ``y = (x, w, v')`` in ``Q``, i.e.
+
+    * ``x`` in ``X_switch`` (the detailed states that can occur at the switch: ``X`` intersected
+      with the one-step image ``A X ⊕ B U ⊕ c``, or ``X`` itself with ``reach=False``),
+    * ``w`` in ``U`` with ``(z, v) = Proj(x, w)`` in ``Z x V`` (the coarse node ``x`` stands for),
+    * ``g(z, v)`` in ``Z`` (the coarse OCP only uses steps that stay in its state set),
+    * ``v'`` in ``V`` with ``g(g(z, v), v')`` in ``Z`` (the next coarse input, with its step),
+
+    there are fine inputs ``u_1 .. u_r`` and ``u'`` in ``U`` with ``Proj(x, u_1) = (z, v)``, the
+    fine states ``x_1 .. x_r`` of the ``r`` steps in ``X``, and ``Proj(x_r, u') = (g(z, v), v')``.
+
+The fine steps realise the coarse step exactly and hand over to the next coarse input, from *every*
+switch state, not from one. The disturbance set of a tube does not enter (the ``D = {0}``
+condition). For fixed sets the set of ``y`` that admit ``(u_1 .. u_r, u')`` is the projection of a
+polyhedron, hence convex, so :func:`check_uniform` (one LP per vertex of ``Q``) is exact.
+:func:`affine_residual` certifies the statement with one LP through LP duality, for inputs chosen
+as an affine function of ``y`` (sufficient; exact whenever the realising inputs are affine in ``y``,
+as for integrators and for the hidden-state thermal model). :func:`consistent_input_set` computes
+the largest scaling ``V_n = c + lam (V - c)`` of a declared coarse input set about a centre ``c``
+for which the certificate holds (bisection on ``lam``), and reports the ranges of the hidden
+detailed states (those ``Proj`` does not determine) over ``X_switch``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+from mgmpc.errors import ModelError, SetError
+from mgmpc.sets import Polytope, TimeVaryingSet
+
+__all__ = ["LinearTransition", "TransitionSets", "UniformResult", "ConsistencyResult",
+           "switch_states", "hidden_components", "hidden_bounds", "outer_set", "check_uniform",
+           "affine_residual", "consistent_input_set", "rate_ratio"]
+
+#: Largest certificate excess the computation accepts (stricter than the checker's 1e-7).
+LP_TOL = 1e-9
+
+
+def rate_ratio(dt_fine: float, dt_coarse: float, where: str = "the transition") -> int:
+    """The integer ``r`` with ``dt_coarse = r dt_fine``.
+
+    Parameters
+    ----------
+    dt_fine, dt_coarse : float
+        Sampling times of the finer and the coarser model.
+    where : str
+        Names the transition in the error message.
+
+    Returns
+    -------
+    int
+        ``r >= 1``.
+
+    Raises
+    ------
+    ModelError
+        When ``dt_coarse / dt_fine`` is not a positive integer.
+    """
+    q = float(dt_coarse) / float(dt_fine)
+    r = int(round(q))
+    if r < 1 or abs(q - r) > 1e-9 * max(1.0, q):
+        raise ModelError(
+            f"{where}: uniform consistency needs one sampling time or an integer multiple "
+            f"(dt_coarse = r dt_fine), found dt_fine = {dt_fine:g} s and dt_coarse = "
+            f"{dt_coarse:g} s (ratio {q:g}); choose sampling times whose ratio is an integer.")
+    return r
+
+
+@dataclass(frozen=True)
+class LinearTransition:
+    """The linear data of one transition (fine model, coarse model, affine projection).
+
+    Parameters
+    ----------
+    A, B, c : numpy.ndarray
+        Fine model ``x+ = A x + B u + c``.
+    Ag, Bg, cg : numpy.ndarray
+        Coarse model ``z+ = Ag z + Bg v + cg``.
+    Px, Pu, p0 : numpy.ndarray
+        Projection ``(z, v) = Px x + Pu u + p0`` (``z`` rows first, then ``v`` rows).
+    r : int
+        Fine steps per coarse step (``dt_coarse = r dt_fine``).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+    Ag: np.ndarray
+    Bg: np.ndarray
+    cg: np.ndarray
+    Px: np.ndarray
+    Pu: np.ndarray
+    p0: np.ndarray
+    r: int = 1
+
+    @classmethod
+    def from_models(cls, fine: object, coarse: object, projection: object,
+                    where: str = "the transition") -> LinearTransition:
+        """Build from a fine and a coarse :class:`~mgmpc.model.LinearModel` and a linear projection.
+
+        Parameters
+        ----------
+        fine, coarse : LinearModel
+            Models exposing ``A``, ``B``, ``c`` and ``dt``.
+        projection : LinearProjection
+            Exposes ``Pzx``, ``Pzu``, ``Pvx``, ``Pvu`` and ``offset``.
+        where : str
+            Names the transition in error messages.
+
+        Returns
+        -------
+        LinearTransition
+
+        Raises
+        ------
+        ModelError
+            When a model is not linear, the projection not affine, or the sampling times are not
+            integer multiples.
+        """
+        for role, m in (("fine", fine), ("coarse", coarse)):
+            if not getattr(m, "is_linear", False):
+                raise ModelError(
+                    f"{where}: the {role} model '{getattr(m, 'name', m)}' is not linear; the "
+                    "uniform consistency computation needs linear models (A, B, c). Use a linear "
+                    "model, or give the coarse sets explicitly and let the checker sample them.")
+        if not all(hasattr(projection, k) for k in ("Pzx", "Pzu", "Pvx", "Pvu", "offset")):
+            raise ModelError(
+                f"{where}: the projection '{getattr(projection, 'name', projection)}' is not "
+                "affine (no Pzx, Pzu, Pvx, Pvu matrices); the uniform consistency computation "
+                "needs an affine projection.")
+        P = projection
+        r = rate_ratio(fine.dt, coarse.dt, where)  # type: ignore[attr-defined]
+        return cls(np.asarray(fine.A, float), np.asarray(fine.B, float),  # type: ignore[attr-defined]
+                   np.asarray(fine.c, float), np.asarray(coarse.A, float),  # type: ignore[attr-defined]
+                   np.asarray(coarse.B, float), np.asarray(coarse.c, float),  # type: ignore[attr-defined]
+                   np.vstack([P.Pzx, P.Pvx]), np.vstack([P.Pzu, P.Pvu]),  # type: ignore[attr-defined]
+                   np.asarray(P.offset, float), r)  # type: ignore[attr-defined]
+
+    @property
+    def nx(self) -> int:
+        """Fine state dimension."""
+        return self.A.shape[0]
+
+    @property
+    def nu(self) -> int:
+        """Fine input dimension."""
+        return self.B.shape[1]
+
+    @property
+    def nz(self) -> int:
+        """Coarse state dimension."""
+        return self.Ag.shape[0]
+
+    @property
+    def nv(self) -> int:
+        """Coarse input dimension."""
+        return self.Bg.shape[1]
+
+    @property
+    def uses_switch_input(self) -> bool:
+        """Whether the projection reads the fine input (``Pu != 0``): then ``w`` is part of ``y``."""
+        return bool(np.any(np.abs(self.Pu) > 0.0))
+
+
+@dataclass(frozen=True)
+class TransitionSets:
+    """The sets of one transition at one time (one activity pattern of the windows).
+
+    Parameters
+    ----------
+    X : sequence of Polytope
+        Fine state sets at the switch and after each of the ``r`` fine steps (``r + 1`` sets).
+    U : Polytope
+        Fine input set (the finer stage's set as the optimiser sees it).
+    Z : sequence of Polytope
+        Coarse state sets at the switch, one and two coarse steps later (the last may be None:
+        no constraint on ``g(g(z, v), v')``).
+    V : Polytope
+        Coarse input set.
+    X_before : Polytope or None
+        Fine state set one fine step before the switch (for ``X_switch``); None: ``X_switch = X``.
+    X_switch : Polytope or None
+        The switch states when already computed (then ``X_before`` is not used).
+    """
+
+    X: Sequence[Polytope]
+    U: Polytope
+    Z: Sequence[Polytope | None]
+    V: Polytope
+    X_before: Polytope | None = None
+    X_switch: Polytope | None = None
+
+    def switch_set(self, tr: LinearTransition) -> Polytope:
+        """``X_switch`` (:func:`switch_states`), or the precomputed one.
+
+        Parameters
+        ----------
+        tr : LinearTransition
+            The transition.
+
+        Returns
+        -------
+        Polytope
+        """
+        if self.X_switch is not None:
+            return self.X_switch
+        return switch_states(tr, self.X[0], self.U, self.X_before)
+
+    @classmethod
+    def at(cls, tr: LinearTransition, fine_states: TimeVaryingSet, fine_inputs: Polytope,
+           coarse_states: TimeVaryingSet, coarse_inputs: Polytope, t: float, dt_fine: float,
+           reach: bool = True, lookahead: bool = True) -> TransitionSets:
+        """The sets at the switch time ``t`` (windows evaluated at the node times).
+
+        Parameters
+        ----------
+        tr : LinearTransition
+            The transition (for ``r``).
+        fine_states, coarse_states : TimeVaryingSet
+            State sets of the two stages.
+        fine_inputs, coarse_inputs : Polytope
+            Input sets of the two stages.
+        t : float
+            Absolute time of the switch node.
+        dt_fine : float
+            Fine sampling time.
+        reach : bool
+            Intersect the switch states with the one-step image of ``X(t - dt_fine)``.
+        lookahead : bool
+            Constrain ``g(g(z, v), v')`` to ``Z(t + 2 dt_coarse)`` (the coarse stage has a node
+            there inside its state set).
+
+        Returns
+        -------
+        TransitionSets
+        """
+        dtc = tr.r * dt_fine
+        return cls(X=[fine_states.at(t + k * dt_fine) for k in range(tr.r + 1)], U=fine_inputs,
+                   Z=[coarse_states.at(t), coarse_states.at(t + dtc),
+                      coarse_states.at(t + 2 * dtc) if lookahead else None],
+                   V=coarse_inputs, X_before=fine_states.at(t - dt_fine) if reach else None)
+
+
+@dataclass
+class UniformResult:
+    """The outcome of :func:`check_uniform`.
+
+    Parameters
+    ----------
+    residual : float
+        Largest LP residual over the vertices of ``Q`` (0: uniform consistency holds).
+    worst : dict
+        The worst vertex (``x``, ``w``, ``v_next``, ``z``, ``v``) and the closest fine inputs.
+    n_lp : int
+        Number of LPs solved.
+    hidden : dict
+        Range ``[lo, hi]`` over ``X_switch`` of every hidden fine state, by index.
+    """
+
+    residual: float
+    worst: dict[str, list[float]] = field(default_factory=dict)
+    n_lp: int = 0
+    hidden: dict[int, tuple[float, float]] = field(default_factory=dict)
+
+
+@dataclass
+class ConsistencyResult:
+    """The outcome of :func:`consistent_input_set`.
+
+    Parameters
+    ----------
+    input_set : Polytope
+        The computed coarse input set ``V_n = c + scale (V - c)``.
+    scale : float
+        The factor ``lam`` in ``[0, 1]`` (1: the declared set is already consistent).
+    centre : numpy.ndarray
+        The centre ``c`` of the scaling.
+    hidden : dict
+        Range ``[lo, hi]`` over ``X_switch`` of every hidden fine state, by index.
+    residual : float
+        The certificate's residual at ``scale`` (at most the tolerance).
+    n_lp : int
+        Number of LPs solved.
+    time_s : float
+        Wall-clock time of the computation.
+    method : str
+        How the set is certified.
+    """
+
+    input_set: Polytope
+    scale: float
+    centre: np.ndarray
+    hidden: dict[int, tuple[float, float]]
+    residual: float
+    n_lp: int
+    time_s: float
+    method: str = "affine selection certified by LP duality"
+
+
+def _rows(P: Polytope) -> tuple[np.ndarray, np.ndarray]:
+    return P.finite_rows()
+
+
+def _product(*sets: Polytope) -> Polytope:
+    """The Cartesian product of polytopes (block-diagonal H-representation)."""
+    Hs = [_rows(P) for P in sets]
+    H = np.zeros((sum(h.shape[0] for _, h in Hs), sum(P.dim for P in sets)))
+    i = j = 0
+    for (Hi, _), P in zip(Hs, sets, strict=True):
+        H[i:i + Hi.shape[0], j:j + P.dim] = Hi
+        i += Hi.shape[0]
+        j += P.dim
+    return Polytope(H, np.concatenate([h for _, h in Hs]))
+
+
+def switch_states(tr: LinearTransition, X: Polytope, U: Polytope,
+                  X_before: Polytope | None) -> Polytope:
+    """``X_switch = X ∩ (A X_before ⊕ B U ⊕ c)`` (``X`` when ``X_before`` is None).
+
+    Parameters
+    ----------
+    tr : LinearTransition
+        The transition.
+    X : Polytope
+        Fine state set at the switch.
+    U : Polytope
+        Fine input set.
+    X_before : Polytope or None
+        Fine state set one fine step earlier.
+
+    Returns
+    -------
+    Polytope
+        The detailed states that can occur at the switch node.
+    """
+    if X_before is None:
+        return X
+    img = _product(X_before, U).linear_image(np.hstack([tr.A, tr.B]), tr.c)
+    return X.intersect(img)
+
+
+def hidden_components(tr: LinearTransition, tol: float = 1e-9) -> list[int]:
+    """Indices of the fine states that ``Proj`` does not determine from ``(z, v)``.
+
+    State ``i`` is determined when ``(e_i, 0)`` lies in the row space of ``[Px Pu]``.
+
+    Parameters
+    ----------
+    tr : LinearTransition
+        The transition.
+    tol : float
+        Tolerance of the least-squares test.
+
+    Returns
+    -------
+    list of int
+    """
+    M = np.hstack([tr.Px, tr.Pu])
+    out = []
+    for i in range(tr.nx):
+        e = np.zeros(tr.nx + tr.nu)
+        e[i] = 1.0
+        coef = np.linalg.lstsq(M.T, e, rcond=None)[0]
+        if np.linalg.norm(M.T @ coef - e) > tol:
+            out.append(i)
+    return out
+
+
+def hidden_bounds(tr: LinearTransition, Xs: Polytope) -> dict[int, tuple[float, float]]:
+    """Range of each hidden fine state over ``X_switch`` (two LPs each).
+
+    Parameters
+    ----------
+    tr : LinearTransition
+        The transition.
+    Xs : Polytope
+        The switch states (:func:`switch_states`).
+
+    Returns
+    -------
+    dict
+        ``{index: (lo, hi)}``.
+    """
+    out = {}
+    for i in hidden_components(tr):
+        e = np.zeros(tr.nx)
+        e[i] = 1.0
+        out[i] = (float(-Xs.support(-e)), float(Xs.support(e)))
+    return out
+
+
+def _y_dim(tr: LinearTransition) -> int:
+    return tr.nx + (tr.nu if tr.uses_switch_input else 0) + tr.nv
+
+
+def _maps(tr: LinearTransition) -> tuple[np.ndarray, ...]:
+    """Affine maps of ``y = (x, [w], v')``: x, w, v', (z, v) and g(z, v) as ``M y + m``."""
+    nx, nu, nv, nz = tr.nx, tr.nu, tr.nv, tr.nz
+    ny = _y_dim(tr)
+    Sx = np.zeros((nx, ny))
+    Sx[:, :nx] = np.eye(nx)
+    Sw = np.zeros((nu, ny))
+    if tr.uses_switch_input:
+        Sw[:, nx:nx + nu] = np.eye(nu)
+    Sv1 = np.zeros((nv, ny))
+    Sv1[:, ny - nv:] = np.eye(nv)
+    Mzv = tr.Px @ Sx + tr.Pu @ Sw  # (z, v) = Mzv y + p0
+    Mz, Mv = Mzv[:nz], Mzv[nz:]
+    mz, mv = tr.p0[:nz], tr.p0[nz:]
+    Mg = tr.Ag @ Mz + tr.Bg @ Mv
+    mg = tr.Ag @ mz + tr.Bg @ mv + tr.cg
+    return Sx, Sw, Sv1, Mz, mz, Mv, mv, Mg, mg
+
+
+def outer_set(tr: LinearTransition, S: TransitionSets) -> Polytope:
+    """The polytope ``Q`` of ``y = (x, w, v')`` (``w`` only when ``Pu != 0``).
+
+    Parameters
+    ----------
+    tr : LinearTransition
+        The transition.
+    S : TransitionSets
+        The sets at one time.
+
+    Returns
+    -------
+    Polytope
+        In ``R^(nx [+ nu] + nv)``.
+    """
+    Sx, Sw, Sv1, Mz, mz, Mv, mv, Mg, mg = _maps(tr)
+    Xs = S.switch_set(tr)
+    parts = [(Xs, Sx, np.zeros(tr.nx)), (S.Z[0], Mz, mz), (S.V, Mv, mv), (S.Z[1], Mg, mg),
+             (S.V, Sv1, np.zeros(tr.nv))]
+    if tr.uses_switch_input:
+        parts.append((S.U, Sw, np.zeros(tr.nu)))
+    if S.Z[2] is not None:
+        parts.append((S.Z[2], tr.Ag @ Mg + tr.Bg @ Sv1, tr.Ag @ mg + tr.cg))
+    H, h = [], []
+    for P, M, m in parts:
+        Hp, hp = _rows(P)
+        H.append(Hp @ M)
+        h.append(hp - Hp @ m)
+    return Polytope(np.vstack(H), np.concatenate(h))
+
+
+def _inner(tr: LinearTransition, S: TransitionSets) -> tuple[np.ndarray, ...]:
+    """Rows in ``q = (u_1 .. u_r, u')``: ``G q <= g0 + Gy y`` and ``E q = e0 + Ey y``.
+
+    The first ``n_hard`` rows of ``G`` are the input sets (the last item returned)."""
+    Sx, Sw, Sv1, Mz, mz, Mv, mv, Mg, mg = _maps(tr)
+    nx, nu, r = tr.nx, tr.nu, tr.r
+    nq = (r + 1) * nu
+    ny = _y_dim(tr)
+    G, Gy, g0 = [], [], []
+    HU, hU = _rows(S.U)
+    for k in range(r + 1):  # every input in U
+        sel = np.zeros((nu, nq))
+        sel[:, k * nu:(k + 1) * nu] = np.eye(nu)
+        G.append(HU @ sel)
+        Gy.append(np.zeros((HU.shape[0], ny)))
+        g0.append(hU)
+    # x_k = A^k x + sum_j A^(k-1-j) B u_(j+1) + sum_j A^j c  =  Xq_k q + Xy_k y + xc_k
+    Xq, Xy, xc = np.zeros((nx, nq)), Sx.copy(), np.zeros(nx)
+    for k in range(1, r + 1):
+        Xq = tr.A @ Xq
+        Xq[:, (k - 1) * nu:k * nu] += tr.B
+        Xy = tr.A @ Xy
+        xc = tr.A @ xc + tr.c
+        HX, hX = _rows(S.X[k])
+        G.append(HX @ Xq)
+        Gy.append(-HX @ Xy)
+        g0.append(hX - HX @ xc)
+    # Proj(x, u_1) = Proj(x, w):  Pu u_1 = Pu w
+    E, Ey, e0 = [], [], []
+    if tr.uses_switch_input:
+        sel = np.zeros((nu, nq))
+        sel[:, :nu] = np.eye(nu)
+        E.append(tr.Pu @ sel)
+        Ey.append(tr.Pu @ Sw)
+        e0.append(np.zeros(tr.Pu.shape[0]))
+    # Proj(x_r, u') = (g(z, v), v')
+    sel = np.zeros((nu, nq))
+    sel[:, r * nu:] = np.eye(nu)
+    target_y = np.vstack([Mg, Sv1])
+    target_m = np.concatenate([mg, np.zeros(tr.nv)])
+    E.append(tr.Px @ Xq + tr.Pu @ sel)
+    Ey.append(target_y - tr.Px @ Xy)
+    e0.append(target_m - tr.p0 - tr.Px @ xc)
+    Em, Eym = np.vstack(E), np.vstack(Ey)
+    keep = np.any(np.abs(np.hstack([Em, Eym])) > 0.0, axis=1) | (np.abs(np.concatenate(e0)) > 0)
+    return (np.vstack(G), np.vstack(Gy), np.concatenate(g0), Em[keep], Eym[keep],
+            np.concatenate(e0)[keep], (r + 1) * HU.shape[0])
+
+
+def _residual(inner: tuple[np.ndarray, ...], y: np.ndarray) -> tuple[float, np.ndarray | None]:
+    """Smallest ``s >= 0`` with the inputs in ``U`` and the state rows and equalities met up to
+    ``s`` at ``y`` (one LP): the residual is in the units of the states and the projection."""
+    G, Gy, g0, E, Ey, e0, n_hard = inner
+    g = g0 + Gy @ y
+    e = e0 + Ey @ y
+    nq = G.shape[1]
+    slack = np.ones((G.shape[0], 1))
+    slack[:int(n_hard)] = 0.0
+    onee = np.ones((E.shape[0], 1))
+    A_ub = np.vstack([np.hstack([G, -slack]), np.hstack([E, -onee]), np.hstack([-E, -onee])])
+    b_ub = np.concatenate([g, e, -e])
+    cost = np.zeros(nq + 1)
+    cost[-1] = 1.0
+    res = linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * nq + [(0, None)],
+                  method="highs")
+    if res.status != 0:
+        return float("inf"), None
+    return float(max(res.x[-1], 0.0)), np.asarray(res.x[:nq], float)
+
+
+def _split(tr: LinearTransition, y: np.ndarray) -> dict[str, list[float]]:
+    nx, nu = tr.nx, tr.nu
+    out = {"x": [float(a) for a in y[:nx]]}
+    if tr.uses_switch_input:
+        out["w"] = [float(a) for a in y[nx:nx + nu]]
+    out["v_next"] = [float(a) for a in y[len(y) - tr.nv:]]
+    zv = tr.Px @ y[:nx] + tr.p0 + (tr.Pu @ y[nx:nx + nu] if tr.uses_switch_input else 0.0)
+    out["z"] = [float(a) for a in zv[:tr.nz]]
+    out["v"] = [float(a) for a in zv[tr.nz:]]
+    return out
+
+
+def check_uniform(tr: LinearTransition, S: TransitionSets) -> UniformResult:
+    """Exact check of uniform consistency: one LP per vertex of ``Q``.
+
+    Parameters
+    ----------
+    tr : LinearTransition
+        The transition.
+    S : TransitionSets
+        The sets at one time.
+
+    Returns
+    -------
+    UniformResult
+        Residual 0 (up to the LP tolerance) when it holds; otherwise the worst vertex.
+
+    Raises
+    ------
+    UnboundedSetError
+        When ``Q`` is unbounded (a set without bounds).
+    """
+    Xs = S.switch_set(tr)
+    hidden = hidden_bounds(tr, Xs) if not Xs.is_empty() else {}
+    Q = outer_set(tr, S)
+    if Q.is_empty():
+        return UniformResult(0.0, {}, 0, hidden)
+    if not Q.is_bounded():
+        raise SetError(
+            "uniform consistency: the set Q of switch states, coarse inputs and next coarse "
+            "inputs is unbounded; expected bounded fine state set X, input set U and coarse "
+            "input set V. Bound them.")
+    inner = _inner(tr, S)
+    worst_r, worst = 0.0, {}
+    verts = Q.vertices()
+    for y in verts:
+        r, q = _residual(inner, y)
+        if r > worst_r:
+            worst_r = r
+            worst = _split(tr, y)
+            if q is not None:
+                worst["closest_inputs"] = [float(a) for a in q]
+    return UniformResult(worst_r, worst, len(verts), hidden)
+
+
+def affine_residual(tr: LinearTransition, S: TransitionSets) -> float:
+    """Certificate of uniform consistency with inputs ``q = K y + k`` (one LP, LP duality).
+
+    For every inequality row ``G_i q <= g0_i + Gy_i y`` the multipliers ``l_i >= 0`` give
+    ``max over Q of (G_i K - Gy_i) y <= l_i^T hQ`` with ``l_i^T HQ = G_i K - Gy_i``; the
+    equalities ``E K = Ey``, ``E k = e0`` hold identically. The LP minimises the largest excess.
+
+    Parameters
+    ----------
+    tr : LinearTransition
+        The transition.
+    S : TransitionSets
+        The sets at one time.
+
+    Returns
+    -------
+    float
+        The smallest excess (``<= 0`` up to the tolerance: certified; ``inf``: no affine
+        selection meets the equalities).
+    """
+    Q = outer_set(tr, S)
+    HQ, hQ = _rows(Q)
+    G, Gy, g0, E, Ey, e0, _ = _inner(tr, S)
+    nq, ny = G.shape[1], HQ.shape[1]
+    mi, mq, me = G.shape[0], HQ.shape[0], E.shape[0]
+    nK = nq * ny
+    n = nK + nq + mi * mq + 1  # vec(K) row-major, k, multipliers, s
+    is_ = nK + nq + mi * mq
+    # sum_a G_ia K_ab - sum_j L_ij HQ_jb = Gy_ib
+    eq_rows, eq_rhs = [], []
+    GK = sp.kron(sp.csr_matrix(G), sp.identity(ny))  # (mi*ny, nq*ny)
+    LH = sp.kron(sp.identity(mi), sp.csr_matrix(HQ.T))  # (mi*ny, mi*mq)
+    eq_rows.append(sp.hstack([GK, sp.csr_matrix((mi * ny, nq)), -LH,
+                              sp.csr_matrix((mi * ny, 1))]))
+    eq_rhs.append(Gy.reshape(-1))
+    if me:
+        EK = sp.kron(sp.csr_matrix(E), sp.identity(ny))
+        eq_rows.append(sp.hstack([EK, sp.csr_matrix((me * ny, nq + mi * mq + 1))]))
+        eq_rhs.append(Ey.reshape(-1))
+        eq_rows.append(sp.hstack([sp.csr_matrix((me, nK)), sp.csr_matrix(E),
+                                  sp.csr_matrix((me, mi * mq + 1))]))
+        eq_rhs.append(e0)
+    # l_i^T hQ + G_i k - s <= g0_i
+    ub = sp.hstack([sp.csr_matrix((mi, nK)), sp.csr_matrix(G),
+                    sp.kron(sp.identity(mi), sp.csr_matrix(hQ[None, :])),
+                    sp.csr_matrix(-np.ones((mi, 1)))])
+    cost = np.zeros(n)
+    cost[is_] = 1.0
+    bounds = ([(None, None)] * (nK + nq) + [(0, None)] * (mi * mq) + [(-1.0, None)])
+    res = linprog(cost, A_ub=ub.tocsr(), b_ub=g0, A_eq=sp.vstack(eq_rows).tocsr(),
+                  b_eq=np.concatenate(eq_rhs), bounds=bounds, method="highs")
+    if res.status != 0:
+        return float("inf")
+    return float(res.x[is_])
+
+
+def _scaled(V: Polytope, c: np.ndarray, lam: float) -> Polytope:
+    H, h = _rows(V)
+    return Polytope(H, H @ c + lam * (h - H @ c))
+
+
+def consistent_input_set(tr: LinearTransition, X: TimeVaryingSet | Polytope, U: Polytope,
+                         Z: TimeVaryingSet | Polytope, V: Polytope, *, reach: bool = True,
+                         lookahead: bool = True, centre: np.ndarray | None = None,
+                         tol: float = LP_TOL, where: str = "the transition") -> ConsistencyResult:
+    """The largest ``V_n = c + lam (V - c)``, ``lam`` in ``[0, 1]``, with uniform consistency.
+
+    The sets are taken without their time windows (the base sets); the checker's
+    ``uniform-consistency`` obligation verifies the result at every window pattern.
+
+    Parameters
+    ----------
+    tr : LinearTransition
+        The transition.
+    X, Z : TimeVaryingSet or Polytope
+        Fine and coarse state sets.
+    U : Polytope
+        Fine input set (as the finer stage's optimiser sees it, e.g. tube-tightened).
+    V : Polytope
+        Declared coarse input set.
+    reach : bool
+        Restrict the switch states to the one-step image of ``X`` (:func:`switch_states`).
+    lookahead : bool
+        Constrain ``g(g(z, v), v')`` to ``Z`` (the coarse stage has at least two steps).
+    centre : numpy.ndarray, optional
+        The centre ``c`` of the scaling (default: the Chebyshev centre of ``V``).
+    tol : float
+        Largest certificate excess that counts as consistent.
+    where : str
+        Names the transition in error messages.
+
+    Returns
+    -------
+    ConsistencyResult
+
+    Raises
+    ------
+    SetError
+        When ``V`` is unbounded, ``centre`` lies outside ``V``, or not even ``V_n = {c}`` is
+        consistent.
+    """
+    t0 = time.perf_counter()
+    Xb = X.base if isinstance(X, TimeVaryingSet) else X
+    Zb = Z.base if isinstance(Z, TimeVaryingSet) else Z
+    if not V.is_bounded():
+        raise SetError(f"{where}: the coarse input set V is unbounded; expected a bounded set to "
+                       "scale. Bound every coarse input.")
+    c = V.chebyshev_center()[0] if centre is None else np.asarray(centre, float)
+    if not V.contains(c):
+        raise SetError(f"{where}: the centre {np.round(c, 6).tolist()} of the scaling lies "
+                       "outside the coarse input set V; give a centre inside V.")
+    Xs = switch_states(tr, Xb, U, Xb if reach else None)
+    n_lp = 0
+
+    def excess(lam: float) -> float:
+        nonlocal n_lp
+        n_lp += 1
+        S = TransitionSets([Xb] * (tr.r + 1), U, [Zb, Zb, Zb if lookahead else None],
+                           _scaled(V, c, lam), X_switch=Xs)
+        return affine_residual(tr, S)
+
+    lo, hi = 0.0, 1.0
+    e_hi = excess(1.0)
+    if e_hi <= tol:
+        lo, e_lo = 1.0, e_hi
+    else:
+        e_lo = excess(0.0)
+        if e_lo > tol:
+            raise SetError(
+                f"{where}: no scaling of the coarse input set about {np.round(c, 6).tolist()} is "
+                f"uniformly consistent (even V_n = {{c}} leaves an excess of {e_lo:.3g}); the "
+                "fine model cannot hold the coarse model's steady state inside its sets. Give a "
+                "centre the fine model can hold, or widen the fine sets.")
+        # the excess is 0 on the consistent side and grows (piecewise linearly) beyond it: a
+        # secant through the two nearest inconsistent points, bisection as the safeguard, and a
+        # probe 1e-6 above each consistent point; usually a handful of LPs
+        bad = [(1.0, e_hi)]
+        for _ in range(60):
+            if hi - lo <= 1e-6:
+                break
+            lam = 0.5 * (lo + hi)
+            if len(bad) >= 2:
+                (l1, e1), (l2, e2) = sorted(bad)[:2]
+                if e2 != e1:
+                    sec = l1 - e1 * (l2 - l1) / (e2 - e1)
+                    if lo < sec < hi:
+                        lam = sec
+            e = excess(lam)
+            if e > tol:
+                hi = lam
+                bad.append((lam, e))
+                continue
+            lo = lam
+            probe = min(hi, lo + 1e-6)
+            e_p = excess(probe)
+            if e_p > tol:
+                hi = probe
+                bad.append((probe, e_p))
+                break
+            lo = probe
+        snap = round(lo, 9)  # a round number when the exact one is (1.5 m/s, not 1.4999999)
+        if hi > snap > lo:
+            e_s = excess(snap)
+            if e_s <= tol:
+                lo = snap
+        e_lo = excess(lo)
+    hidden = hidden_bounds(tr, Xs)
+    return ConsistencyResult(_scaled(V, c, lo), lo, c, hidden, max(e_lo, 0.0), n_lp,
+                             time.perf_counter() - t0)
