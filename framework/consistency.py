@@ -507,25 +507,47 @@ def _inner(tr: LinearTransition, S: TransitionSets) -> tuple[np.ndarray, ...]:
             np.concatenate(e0)[keep], (r + 1) * HU.shape[0])
 
 
-def _residual(inner: tuple[np.ndarray, ...], y: np.ndarray) -> tuple[float, np.ndarray | None]:
-    """Smallest ``s >= 0`` with the inputs in ``U`` and the state rows and equalities met up to
-    ``s`` at ``y`` (one LP): the residual is in the units of the states and the projection."""
+def _residuals(inner: tuple[np.ndarray, ...], Y: np.ndarray, chunk: int = 256
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Per row ``y`` of ``Y``: the smallest ``s >= 0`` with the inputs in ``U`` and the state rows
+    and equalities met up to ``s`` (the residual is in the units of the states and the
+    projection), and the inputs attaining it.
+
+    The LPs of ``chunk`` points are solved as one block-diagonal LP (HiGHS) minimising the sum of
+    their residuals; the blocks share no variable, so each block's part is its own optimum.
+    """
     G, Gy, g0, E, Ey, e0, n_hard = inner
-    g = g0 + Gy @ y
-    e = e0 + Ey @ y
     nq = G.shape[1]
     slack = np.ones((G.shape[0], 1))
     slack[:int(n_hard)] = 0.0
     onee = np.ones((E.shape[0], 1))
-    A_ub = np.vstack([np.hstack([G, -slack]), np.hstack([E, -onee]), np.hstack([-E, -onee])])
-    b_ub = np.concatenate([g, e, -e])
-    cost = np.zeros(nq + 1)
-    cost[-1] = 1.0
-    res = linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * nq + [(0, None)],
-                  method="highs")
-    if res.status != 0:
-        return float("inf"), None
-    return float(max(res.x[-1], 0.0)), np.asarray(res.x[:nq], float)
+    blk = sp.csr_matrix(np.vstack([np.hstack([G, -slack]), np.hstack([E, -onee]),
+                                   np.hstack([-E, -onee])]))
+    res_r = np.full(len(Y), np.inf)
+    res_q = np.full((len(Y), nq), np.nan)
+    for a in range(0, len(Y), chunk):
+        Yc = Y[a:a + chunk]
+        k = len(Yc)
+        g = g0[None, :] + Yc @ Gy.T
+        e = e0[None, :] + Yc @ Ey.T
+        b_ub = np.hstack([g, e, -e]).reshape(-1)
+        cost = np.tile(np.r_[np.zeros(nq), 1.0], k)
+        bounds = [(None, None)] * nq + [(0, None)]
+        res = linprog(cost, A_ub=sp.kron(sp.identity(k), blk, format="csr"), b_ub=b_ub,
+                      bounds=bounds * k, method="highs")
+        if res.status == 0:
+            sol = np.asarray(res.x, float).reshape(k, nq + 1)
+            res_r[a:a + k] = np.maximum(sol[:, -1], 0.0)
+            res_q[a:a + k] = sol[:, :nq]
+        else:  # an infeasible block (empty U): solve one by one to find which
+            for i in range(k):
+                r1 = linprog(np.r_[np.zeros(nq), 1.0], A_ub=blk,
+                             b_ub=np.concatenate([g[i], e[i], -e[i]]), bounds=bounds,
+                             method="highs")
+                if r1.status == 0:
+                    res_r[a + i] = max(float(r1.x[-1]), 0.0)
+                    res_q[a + i] = r1.x[:nq]
+    return res_r, res_q
 
 
 def _split(tr: LinearTransition, y: np.ndarray) -> dict[str, list[float]]:
@@ -570,17 +592,15 @@ def check_uniform(tr: LinearTransition, S: TransitionSets) -> UniformResult:
             "uniform consistency: the set Q of switch states, coarse inputs and next coarse "
             "inputs is unbounded; expected bounded fine state set X, input set U and coarse "
             "input set V. Bound them.")
-    inner = _inner(tr, S)
-    worst_r, worst = 0.0, {}
     verts = Q.vertices()
-    for y in verts:
-        r, q = _residual(inner, y)
-        if r > worst_r:
-            worst_r = r
-            worst = _split(tr, y)
-            if q is not None:
-                worst["closest_inputs"] = [float(a) for a in q]
-    return UniformResult(worst_r, worst, len(verts), hidden)
+    r, q = _residuals(_inner(tr, S), verts)
+    i = int(np.argmax(r))
+    if not r[i] > 0.0:
+        return UniformResult(0.0, {}, len(verts), hidden)
+    worst = _split(tr, verts[i])
+    if np.all(np.isfinite(q[i])):
+        worst["closest_inputs"] = [float(a) for a in q[i]]
+    return UniformResult(float(r[i]), worst, len(verts), hidden)
 
 
 def affine_residual(tr: LinearTransition, S: TransitionSets) -> float:

@@ -16,7 +16,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, assume, given, settings
 from hypothesis import seed as hypothesis_seed
 from hypothesis import strategies as st
 from hypothesis.errors import Unsatisfiable
@@ -211,7 +211,7 @@ def _uniform_link(ctx: CheckContext, lk: Link, ts: list[float]) -> tuple[int, di
         z1 = np.asarray(g.f(z, v), float).reshape(-1)
         if not (Zs.contains(z, t, tol) and V.contains(v, tol) and Zs.contains(z1, t + coarse.dt, tol)
                 and Zs.contains(np.asarray(g.f(z1, vn), float).reshape(-1), t + 2 * coarse.dt, tol)):
-            return  # not a switch the coarse OCP can produce
+            assume(False)  # not a switch the coarse OCP can produce: draw again (not counted)
         count["n"] += 1
         ctx.tick("uniform-consistency", min(count["n"], ctx.examples), ctx.examples)
         r, wit = _residual_at_state(nlp, t, x, z, v, vn)

@@ -31,10 +31,10 @@ def test_robot_exits_0_with_every_obligation(tmp_path: Path) -> None:
     assert "Running HiGHS" not in p.stdout  # highspy's banner stays out of the table
     data = json.loads(out.read_text())
     assert [v["status"] for v in data["verdicts"]] == ["holds"] * 2 + ["not-applicable"] + \
-        ["holds"] * 4
+        ["holds"] * 5
     assert data["verdicts"][2]["reason"] == "no tube"
-    assert [v["kind"] for v in data["verdicts"]] == ["exact"] * 7
-    assert "for every feasible state and every t >= 0" in data["verdicts"][6]["message"]
+    assert [v["kind"] for v in data["verdicts"]] == ["exact"] * 8
+    assert "for every feasible state and every t >= 0" in data["verdicts"][-1]["message"]
     assert data["examples"] == 3 and data["seed"] == 0
 
 
