@@ -265,7 +265,9 @@ class UniformResult:
     residual : float
         Largest LP residual over the vertices of ``Q`` (0: uniform consistency holds).
     worst : dict
-        The worst vertex (``x``, ``w``, ``v_next``, ``z``, ``v``) and the closest fine inputs.
+        The worst vertex (``x``, ``w``, ``v_next``, ``z``, ``v``), the closest fine inputs inside
+        ``U``, and, when some inputs realise it exactly inside ``X``, ``input_excess`` (how far
+        outside ``U`` the nearest of them is) with those ``realising_inputs``.
     n_lp : int
         Number of LPs solved.
     hidden : dict
@@ -507,20 +509,21 @@ def _inner(tr: LinearTransition, S: TransitionSets) -> tuple[np.ndarray, ...]:
             np.concatenate(e0)[keep], (r + 1) * HU.shape[0])
 
 
-def _residuals(inner: tuple[np.ndarray, ...], Y: np.ndarray, chunk: int = 256
-               ) -> tuple[np.ndarray, np.ndarray]:
+def _residuals(inner: tuple[np.ndarray, ...], Y: np.ndarray, chunk: int = 256,
+               soft_inputs: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Per row ``y`` of ``Y``: the smallest ``s >= 0`` with the inputs in ``U`` and the state rows
     and equalities met up to ``s`` (the residual is in the units of the states and the
-    projection), and the inputs attaining it.
+    projection), and the inputs attaining it. With ``soft_inputs``: the smallest excess of the
+    input rows with every state row and equality met (``inf`` when none meets them).
 
     The LPs of ``chunk`` points are solved as one block-diagonal LP (HiGHS) minimising the sum of
     their residuals; the blocks share no variable, so each block's part is its own optimum.
     """
     G, Gy, g0, E, Ey, e0, n_hard = inner
     nq = G.shape[1]
-    slack = np.ones((G.shape[0], 1))
-    slack[:int(n_hard)] = 0.0
-    onee = np.ones((E.shape[0], 1))
+    slack = np.zeros((G.shape[0], 1)) if soft_inputs else np.ones((G.shape[0], 1))
+    slack[:int(n_hard)] = 1.0 if soft_inputs else 0.0
+    onee = (np.zeros if soft_inputs else np.ones)((E.shape[0], 1))
     blk = sp.csr_matrix(np.vstack([np.hstack([G, -slack]), np.hstack([E, -onee]),
                                    np.hstack([-E, -onee])]))
     res_r = np.full(len(Y), np.inf)
@@ -600,6 +603,10 @@ def check_uniform(tr: LinearTransition, S: TransitionSets) -> UniformResult:
     worst = _split(tr, verts[i])
     if np.all(np.isfinite(q[i])):
         worst["closest_inputs"] = [float(a) for a in q[i]]
+    r_in, q_in = _residuals(_inner(tr, S), verts[i:i + 1], soft_inputs=True)
+    if np.isfinite(r_in[0]):  # how far outside U the inputs that realise it exactly would be
+        worst["input_excess"] = [float(r_in[0])]
+        worst["realising_inputs"] = [float(a) for a in q_in[0]]
     return UniformResult(float(r[i]), worst, len(verts), hidden)
 
 

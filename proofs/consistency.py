@@ -282,7 +282,10 @@ def check_uniform_consistency(ctx: CheckContext) -> Verdict:
                        f"x={ce['x']} (coarse node z={ce['z']}, v={ce['v']}), followed by "
                        f"v'={ce['v_next']}, no detailed inputs in U realise the coarse step "
                        f"inside X{'' if r == 1 else f' over {r} fine steps'} and hand over to "
-                       f"v' (smallest residual {res.residual:.3g}); {_hidden_text(lk, res.hidden)} "
+                       f"v' (smallest residual {res.residual:.3g}"
+                       + (f"; inputs that realise it exactly leave U by {w['input_excess'][0]:.3g}"
+                          if "input_excess" in w else "")
+                       + f"); {_hidden_text(lk, res.hidden)} "
                        "over the switch states. The paper's existential Assumption 2.5 may still "
                        "hold (some other x), but the proof's shift starts from this x. Fix: "
                        "compute the coarse input set with scheme 'consistency' "

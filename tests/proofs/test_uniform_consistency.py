@@ -29,9 +29,10 @@ def _rc(tmp_path: Path, bound: float, scheme: str = "") -> Path:
 @pytest.mark.parametrize("bound", [2.3, 2.25])
 def test_rc_heat_bound_slightly_too_loose_is_rejected_while_existential_holds(
         tmp_path: Path, bound: float) -> None:
-    """The hand-over from a hot air node with a cold wall and slab (hm(x+) at its smallest)
-    needs q' = 2 (b + 0.15 (4 - b)) > 5 for b > 1.9 / 0.85 = 2.2353 (test_consistency.py derives
-    it); the paper's existential 2.5 picks a warmer wall and slab and holds."""
+    """The hand-over to h' = -b from the coldest air node Ta+ = 18 + b with a hot wall and slab
+    (hm(x+) = 0.15 (4 - b), its largest) needs |q'| = 2 (0.85 b + 0.6) > 5 for b > 1.9 / 0.85 =
+    2.2353 (test_consistency.py derives it): 5.11 for b = 2.3, the 0.11 of the exact recursive
+    feasibility check. The paper's existential 2.5 picks a cooler wall and slab and holds."""
     vs = _check(_rc(tmp_path, bound), "model-consistency", "uniform-consistency")
     assert vs["model-consistency"].status == "holds"
     u = vs["uniform-consistency"]
@@ -41,6 +42,8 @@ def test_rc_heat_bound_slightly_too_loose_is_rejected_while_existential_holds(
     # the residual spreads it over the state row and the projection equality (0.5 q' = ...)
     excess = 0.85 * (bound - RC_AIR_HEAT_BOUND)
     assert 0.3 * excess < ce["residual"] <= excess + 1e-9
+    assert ce["input_excess"] == [pytest.approx(1.7 * bound - 3.8, abs=1e-6)]  # q' beyond 5
+    assert ce["x"] == [pytest.approx(22.0)] * 3 and ce["v_next"] == [pytest.approx(-bound)]
     assert sorted(ce["hidden_state_bounds"]) == ["Ts", "Tw"]
     assert abs(ce["v_next"][0]) == pytest.approx(bound)
     assert "hidden detailed states Tw in [18, 22], Ts in [18, 22]" in u.message
@@ -83,6 +86,7 @@ def test_three_level_hidden_window_fails_by_0_65(tmp_path: Path) -> None:
     assert ce["residual"] == pytest.approx(0.65, abs=1e-6)
     assert ce["x"][1] == pytest.approx(1.0)  # py at the top of its hidden range
     assert ce["hidden_state_bounds"] == {"py": [-1.0, 1.0]}
+    assert ce["input_excess"] == [pytest.approx(1.3, abs=1e-6)]  # vy = -2.8 to reach -0.4
     assert exit_code([u]) == 1
 
 
@@ -96,6 +100,7 @@ def test_loose_robot_velocity_bound_is_rejected(tmp_path: Path) -> None:
     u = _check(f, "uniform-consistency")["uniform-consistency"]
     assert u.status == "violated"
     assert u.counterexample["residual"] == pytest.approx(0.2, abs=1e-6)  # 3.2 - 3 in m/s
+    assert u.counterexample["input_excess"] == [pytest.approx(0.2, abs=1e-6)]  # F = 3.2 N
 
 
 def test_nonlinear_detailed_model_is_sampled() -> None:
