@@ -44,8 +44,9 @@ from mgmpc.errors import ModelError, SetError
 from mgmpc.sets import Polytope, TimeVaryingSet
 
 __all__ = ["LinearTransition", "TransitionSets", "UniformResult", "ConsistencyResult",
-           "switch_states", "hidden_components", "hidden_bounds", "outer_set", "check_uniform",
-           "affine_residual", "consistent_input_set", "rate_ratio"]
+           "switch_states", "hidden_components", "projection_hidden_states", "hidden_bounds",
+           "outer_set", "check_uniform", "affine_residual", "consistent_input_set", "rate_ratio",
+           "representable_states"]
 
 #: Largest certificate excess the computation accepts (stricter than the checker's 1e-7).
 LP_TOL = 1e-9
@@ -302,6 +303,10 @@ class ConsistencyResult:
         Wall-clock time of the computation.
     method : str
         How the set is certified.
+    state_set : Polytope or None
+        ``Z ∩ Proj_z(X x U)`` when the declared coarse state set is not inside the states the
+        fine stage can stand for (the computation used it; the coarse stage needs it); None when
+        ``Z`` is inside.
     """
 
     input_set: Polytope
@@ -312,6 +317,7 @@ class ConsistencyResult:
     n_lp: int
     time_s: float
     method: str = "affine selection certified by LP duality"
+    state_set: Polytope | None = None
 
 
 def _rows(P: Polytope) -> tuple[np.ndarray, np.ndarray]:
@@ -356,6 +362,35 @@ def switch_states(tr: LinearTransition, X: Polytope, U: Polytope,
     return X.intersect(img)
 
 
+def representable_states(tr: LinearTransition, X: Polytope, U: Polytope, Z: Polytope,
+                         tol: float = 1e-9) -> Polytope | None:
+    """``Z ∩ Proj_z(X x U)`` when ``Z`` is not inside that image, else None.
+
+    A coarse node outside the image stands for no fine state, and a coarse step into it cannot be
+    realised by any: uniform consistency then holds only for ``V_n = {c}``.
+
+    Parameters
+    ----------
+    tr : LinearTransition
+        The transition.
+    X, U : Polytope
+        Fine state and input sets.
+    Z : Polytope
+        Coarse state set.
+    tol : float
+        Containment tolerance.
+
+    Returns
+    -------
+    Polytope or None
+    """
+    nz = tr.nz
+    img = _product(X, U).linear_image(np.hstack([tr.Px[:nz], tr.Pu[:nz]]), tr.p0[:nz])
+    if img.contains_set(Z, tol):
+        return None
+    return Z.intersect(img)
+
+
 def hidden_components(tr: LinearTransition, tol: float = 1e-9) -> list[int]:
     """Indices of the fine states that ``Proj`` does not determine from ``(z, v)``.
 
@@ -372,10 +407,29 @@ def hidden_components(tr: LinearTransition, tol: float = 1e-9) -> list[int]:
     -------
     list of int
     """
-    M = np.hstack([tr.Px, tr.Pu])
+    return projection_hidden_states(tr.Px, tr.Pu, tol)
+
+
+def projection_hidden_states(Px: np.ndarray, Pu: np.ndarray, tol: float = 1e-9) -> list[int]:
+    """Indices of the states ``x_i`` that ``(z, v) = Px x + Pu u + p0`` does not determine.
+
+    Parameters
+    ----------
+    Px, Pu : numpy.ndarray
+        The projection's state and input matrices (``z`` rows, then ``v`` rows).
+    tol : float
+        Tolerance of the least-squares test.
+
+    Returns
+    -------
+    list of int
+    """
+    Px, Pu = np.atleast_2d(np.asarray(Px, float)), np.atleast_2d(np.asarray(Pu, float))
+    nx, nu = Px.shape[1], Pu.shape[1]
+    M = np.hstack([Px, Pu])
     out = []
-    for i in range(tr.nx):
-        e = np.zeros(tr.nx + tr.nu)
+    for i in range(nx):
+        e = np.zeros(nx + nu)
         e[i] = 1.0
         coef = np.linalg.lstsq(M.T, e, rcond=None)[0]
         if np.linalg.norm(M.T @ coef - e) > tol:
@@ -674,7 +728,8 @@ def _scaled(V: Polytope, c: np.ndarray, lam: float) -> Polytope:
 def consistent_input_set(tr: LinearTransition, X: TimeVaryingSet | Polytope, U: Polytope,
                          Z: TimeVaryingSet | Polytope, V: Polytope, *, reach: bool = True,
                          lookahead: bool = True, centre: np.ndarray | None = None,
-                         tol: float = LP_TOL, where: str = "the transition") -> ConsistencyResult:
+                         tol: float = LP_TOL, where: str = "the transition",
+                         states: bool = True) -> ConsistencyResult:
     """The largest ``V_n = c + lam (V - c)``, ``lam`` in ``[0, 1]``, with uniform consistency.
 
     The sets are taken without their time windows (the base sets); the checker's
@@ -700,6 +755,9 @@ def consistent_input_set(tr: LinearTransition, X: TimeVaryingSet | Polytope, U: 
         Largest certificate excess that counts as consistent.
     where : str
         Names the transition in error messages.
+    states : bool
+        Intersect ``Z`` with the coarse states the fine stage can stand for when it is not
+        inside them (:func:`representable_states`; returned as ``state_set``).
 
     Returns
     -------
@@ -714,6 +772,9 @@ def consistent_input_set(tr: LinearTransition, X: TimeVaryingSet | Polytope, U: 
     t0 = time.perf_counter()
     Xb = X.base if isinstance(X, TimeVaryingSet) else X
     Zb = Z.base if isinstance(Z, TimeVaryingSet) else Z
+    Zr = representable_states(tr, Xb, U, Zb) if states else None
+    if Zr is not None:
+        Zb = Zr
     if not V.is_bounded():
         raise SetError(f"{where}: the coarse input set V is unbounded; expected a bounded set to "
                        "scale. Bound every coarse input.")
@@ -778,4 +839,4 @@ def consistent_input_set(tr: LinearTransition, X: TimeVaryingSet | Polytope, U: 
         e_lo = excess(lo)
     hidden = hidden_bounds(tr, Xs)
     return ConsistencyResult(_scaled(V, c, lo), lo, c, hidden, max(e_lo, 0.0), n_lp,
-                             time.perf_counter() - t0)
+                             time.perf_counter() - t0, state_set=Zr)

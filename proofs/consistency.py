@@ -1,16 +1,25 @@
-"""Obligation ``model-consistency`` (Assumption 2.5): the detailed model realises every nominal
-coarse step exactly (the ``D = {0}`` condition: the disturbance set of a tube does not enter it).
+"""Obligations ``model-consistency`` (Assumption 2.5 as the paper words it, existential in the
+detailed state) and ``uniform-consistency`` (the same for every detailed switch state, which is
+what step 2 of the proof of Proposition 3.2 uses). Both are the ``D = {0}`` condition: the
+detailed model realises the nominal coarse step exactly; the disturbance set of a tube does not
+enter.
 
+``model-consistency``:
 For every transition and every triple ``(z, v, v')`` the nominal coarse OCP can use at a switch
 (``z`` in ``Z_n(t)``, ``v`` and ``v'`` in ``V_n``, ``g(z, v)`` in ``Z_n(t + dt)``) there must be
 a detailed pair ``(x, u)`` in ``X(t) x U`` with ``Proj(x, u) = (z, v)``, a successor
 ``x+ = f(x, u)`` in ``X(t + dt)``, and an admissible ``u'`` with ``Proj(x+, u') = (g(z, v), v')``:
-the detailed model can follow one coarse step and hand over to the next coarse input. This is
-what step 2 of the proof of Proposition 3.2 needs. For linear models and projections the set of
+the detailed model can follow one coarse step and hand over to the next coarse input. The LP
+chooses ``x``; step 2 of the proof cannot (the previous solution fixed it), so this is weaker than
+``uniform-consistency`` whenever the projection hides detailed states, and equivalent when
+``Proj`` determines ``x`` from ``(z, v)`` (the robot). For linear models and projections the set of
 such triples is a polytope and the set of consistent ones is convex, so one LP per vertex is an
 exact certificate. When the stages have different sampling times only the literal statement of
 Assumption 2.5 (``x+`` in ``X``) is checked. A nonlinear model or projection gets the sampled check
 of :mod:`mgmpc.proofs.consistency_sampled`.
+
+``uniform-consistency``: :func:`check_uniform_consistency` (:mod:`mgmpc.consistency`, docs/proof.md
+"Uniform model consistency").
 """
 
 from __future__ import annotations
@@ -193,8 +202,22 @@ def check_model_consistency(ctx: CheckContext) -> Verdict:
                     return run.violated(f"exact: LP per vertex ({n_lp} LPs)", msg, ce)
         notes.append(f"transition {lk.index}: {count} vertices of (Z_n x V_n) x V_n at "
                      f"{len(times)} window patterns are realised by the detailed model"
-                     + ("" if with_next else " (different sampling times: literal 2.5 only)"))
+                     + ("" if with_next else " (different sampling times: literal 2.5 only)")
+                     + _existential_note(lk))
     return run.holds(f"exact: LP per vertex ({n_lp} LPs)", "; ".join(notes) + ".")
+
+
+def _existential_note(lk: Link) -> str:
+    """Why a pass of the existential check says little when the projection hides states."""
+    from mgmpc.consistency import projection_hidden_states
+
+    P: LinearProjection = lk.child.projection  # type: ignore[assignment]
+    hidden = [lk.parent.model.states[i] for i in projection_hidden_states(
+        np.vstack([P.Pzx, P.Pvx]), np.vstack([P.Pzu, P.Pvu]))]
+    if not hidden:
+        return ""
+    return (f" by some detailed state (existential; {', '.join(hidden)} hidden by the projection: "
+            "uniform-consistency checks every switch state)")
 
 
 def _switch_times(ctx: CheckContext, lk: Link, r: int) -> list[float]:

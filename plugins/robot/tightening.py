@@ -82,6 +82,7 @@ class RobotGranularityScheme(ConsistencyScheme):
             bounds = dict(self.explicit)
             b = np.array([bounds.get(n, np.inf) for n in stage.model.inputs])
             V_n = stage.input_set.intersect(Box(-b, b))
+            Z_base = None
         else:
             fine = ctx.previous_segment.model if ctx.previous_segment is not None else \
                 ctx.previous.model
@@ -104,14 +105,15 @@ class RobotGranularityScheme(ConsistencyScheme):
                     "transition's projection."
                 ) from exc
             res = consistent_stage_inputs(stage, ctx, self.name, projection=by_name)
-            V_n = res.input_set
+            V_n, Z_base = res.input_set, res.state_set
             ub = V_n.bounding_box().ub
             bounds = {n: float(ub[i]) for i, n in enumerate(stage.model.inputs)}
             self.computed = {"scale": res.scale, "time_s": res.time_s,
                              "hidden_state_bounds": {fine.states[i]: [lo, hi]
-                                                     for i, (lo, hi) in res.hidden.items()}}
+                                                     for i, (lo, hi) in res.hidden.items()},
+                             "state_set_tightened": res.state_set is not None}
         self.derived = bounds
-        return [self._segment(stage, ctx, V_n)]
+        return [self._segment(stage, ctx, V_n, Z_base)]
 
     def describe(self) -> dict[str, object]:
         """Derived numbers for reports."""

@@ -6,6 +6,9 @@ projection: the scheme replaces the declared coarse input set ``V`` by the large
 model realises every coarse step from every switch state and hands over to every next coarse
 input, inside the finer stage's sets as its optimiser sees them (tightened by its own scheme), over
 ``r`` fine steps when ``dt_coarse = r dt_fine`` (:func:`mgmpc.consistency.consistent_input_set`).
+When the declared state set reaches outside the coarse states the finer stage can stand for
+(``Proj_z(X x U)``, e.g. a tube's tightened ``X``), its base is intersected with them first
+(``state_set_tightened`` in the meta).
 Optionally the time windows of the stage's state set are enlarged by ``window_margin``
 (:meth:`mgmpc.sets.TimeVaryingSet.tighten_windows`). The computed numbers are in ``segment.meta``:
 ``input_bounds`` (the bounding box of ``V_n`` by input name), ``scale``, ``hidden_state_bounds``
@@ -23,6 +26,7 @@ from mgmpc.errors import MgmpcError, SchemeError
 from mgmpc.graph import Segment
 from mgmpc.problem import Stage
 from mgmpc.scheme import Scheme, SchemeContext
+from mgmpc.sets import Polytope
 
 __all__ = ["ConsistencyScheme", "consistent_stage_inputs", "consistency_meta"]
 
@@ -108,7 +112,8 @@ def consistency_meta(stage: Stage, res: ConsistencyResult, fine_states: tuple[st
                              for n, lo, hi in zip(stage.model.inputs, bb.lb, bb.ub, strict=True)},
             "scale": res.scale,
             "hidden_state_bounds": {fine_states[i]: [lo, hi] for i, (lo, hi) in res.hidden.items()},
-            "time_s": res.time_s, "certificate": res.method}
+            "time_s": res.time_s, "certificate": res.method,
+            "state_set_tightened": res.state_set is not None}
 
 
 class ConsistencyScheme(Scheme):
@@ -149,11 +154,12 @@ class ConsistencyScheme(Scheme):
         fine = ctx.previous_segment.model if ctx.previous_segment is not None else \
             ctx.previous.model  # type: ignore[union-attr]
         self.computed = consistency_meta(stage, res, fine.states)
-        return [self._segment(stage, ctx, res.input_set)]
+        return [self._segment(stage, ctx, res.input_set, res.state_set)]
 
-    def _segment(self, stage: Stage, ctx: SchemeContext, V_n: object) -> Segment:
-        Z_n = (stage.state_set.tighten_windows(self.window_margin) if self.window_margin > 0
-               else stage.state_set)
+    def _segment(self, stage: Stage, ctx: SchemeContext, V_n: object,
+                 Z_base: Polytope | None = None) -> Segment:
+        Z = stage.state_set if Z_base is None else stage.state_set.intersect_base(Z_base)
+        Z_n = Z.tighten_windows(self.window_margin) if self.window_margin > 0 else Z
         seg = self.segment(stage, ctx, state_set=Z_n, input_set=V_n)
         seg.meta.update(self.describe())
         seg.meta.update(original_state_set=stage.state_set, original_input_set=stage.input_set)

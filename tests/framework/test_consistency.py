@@ -14,6 +14,7 @@ from mgmpc.consistency import (
     hidden_bounds,
     hidden_components,
     rate_ratio,
+    representable_states,
     switch_states,
 )
 from mgmpc.errors import ModelError, SetError
@@ -167,6 +168,21 @@ def test_switch_states_are_the_reachable_part_of_x() -> None:
     np.testing.assert_allclose([bb.lb[0], bb.ub[0]], [-3.0, 3.0])
     assert hidden_components(tr) == [0]  # (z, v) = (0, u): the state is hidden
     assert hidden_bounds(tr, Xs) == {0: (pytest.approx(-3.0), pytest.approx(3.0))}
+
+
+def test_a_coarse_state_set_wider_than_the_fine_one_is_cut_to_its_projection() -> None:
+    """RC: Ta in [17, 23] declared for the air model while the detailed Ta is in [18, 22]."""
+    tr, fine, air = _rc()
+    assert representable_states(tr, fine.state_set, fine.input_set, air.state_set) is None
+    wide = Box([17.0], [23.0])
+    cut = representable_states(tr, fine.state_set, fine.input_set, wide)
+    assert cut is not None and cut.equals(Box([18.0], [22.0]))
+    res = consistent_input_set(tr, fine.state_set, fine.input_set, wide, air.input_set)
+    assert res.state_set is not None and res.state_set.equals(Box([18.0], [22.0]))
+    assert res.input_set.bounding_box().ub[0] == pytest.approx(RC_AIR_HEAT_BOUND, abs=1e-6)
+    off = consistent_input_set(tr, fine.state_set, fine.input_set, wide, air.input_set,
+                               states=False)
+    assert off.state_set is None and off.input_set.bounding_box().ub[0] == pytest.approx(0.0)
 
 
 # ---------------------------------------------------------------------------- bad input

@@ -129,3 +129,24 @@ def test_nonlinear_finer_model_needs_the_bound_given() -> None:
     """robot_drag gives the bound explicitly; the consistency scheme refuses a nonlinear model."""
     g = load(EXAMPLES / "robot_drag.toml").problem.graph()
     np.testing.assert_allclose(g.segments[1].input_set.bounding_box().ub, [1.4, 1.4])
+
+
+def test_a_state_set_reaching_past_the_tubes_x_n_is_cut_to_it(tmp_path) -> None:
+    """robot_tube_first with m = 0.6: the tube's X_n has px >= 0.13027 > 0.13, the declared
+    coarse bound. A coarse step onto px = 0.13 stands for no detailed state, so without cutting Z
+    only V_n = {0} would be consistent; cut to Proj_z(X_n x U_n), the velocity bound is again
+    dt F_n / (2 m) with the tube's F_n."""
+    text = (EXAMPLES / "robot_tube_first.toml").read_text().replace(
+        "params = { m = 0.5, dt = 0.5 }", "params = { m = 0.6, dt = 0.5 }")
+    g = load(_file(tmp_path, text)).problem.graph()
+    xn = g.segments[0].state_set.base.bounding_box()
+    f_n = g.segments[0].input_set.bounding_box().ub[0]
+    seg = g.segments[1]
+    assert seg.meta["state_set_tightened"] is True
+    zb = seg.state_set.base.bounding_box()
+    assert zb.lb[0] == pytest.approx(xn.lb[0]) and zb.lb[0] > 0.13
+    assert zb.ub[1] == pytest.approx(xn.ub[2]) and zb.ub[1] < 0.87
+    assert seg.input_set.bounding_box().ub[0] == pytest.approx(0.5 * f_n / 0.6 / 2, rel=1e-6)
+    # the shipped file (m = 0.5) keeps its typed state set: it lies inside X_n's projection
+    assert load(EXAMPLES / "robot_tube_first.toml").problem.graph().segments[1].meta[
+        "state_set_tightened"] is False

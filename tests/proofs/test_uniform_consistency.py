@@ -35,6 +35,7 @@ def test_rc_heat_bound_slightly_too_loose_is_rejected_while_existential_holds(
     feasibility check. The paper's existential 2.5 picks a cooler wall and slab and holds."""
     vs = _check(_rc(tmp_path, bound), "model-consistency", "uniform-consistency")
     assert vs["model-consistency"].status == "holds"
+    assert "existential; Tw, Ts hidden by the projection" in vs["model-consistency"].message
     u = vs["uniform-consistency"]
     assert u.status == "violated" and u.kind == "exact", u.message
     ce = u.counterexample
@@ -66,8 +67,10 @@ def test_rc_with_the_consistency_scheme_is_certified(tmp_path: Path) -> None:
 
 
 def test_robot_and_multi_rate_three_stage_hold_exactly(robot: BuiltProblem) -> None:
-    u = _check(robot, "uniform-consistency")["uniform-consistency"]
+    vs = _check(robot, "uniform-consistency", "model-consistency")
+    u = vs["uniform-consistency"]
     assert u.status == "holds" and u.kind == "exact"
+    assert "existential" not in vs["model-consistency"].message  # nothing hidden: (E) <=> (U)
     assert "no hidden detailed state" in u.message
     u3 = _check(EXAMPLES / "robot_three_stage.toml", "uniform-consistency")["uniform-consistency"]
     assert u3.status == "holds" and u3.kind == "exact", u3.message
