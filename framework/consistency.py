@@ -772,6 +772,42 @@ def consistent_input_set(tr: LinearTransition, X: TimeVaryingSet | Polytope, U: 
     t0 = time.perf_counter()
     Xb = X.base if isinstance(X, TimeVaryingSet) else X
     Zb = Z.base if isinstance(Z, TimeVaryingSet) else Z
+    key = _key(tr, Xb, U, Zb, V, reach, lookahead, centre, tol, states)
+    if key in _CACHE:  # the same problem built again (a file loaded twice, a sweep's repeats)
+        return _CACHE[key]
+    res = _compute(tr, Xb, U, Zb, V, reach, lookahead, centre, tol, where, states, t0)
+    if len(_CACHE) >= 64:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = res
+    return res
+
+
+_CACHE: dict[bytes, ConsistencyResult] = {}
+
+
+def _key(tr: LinearTransition, *args: object) -> bytes:
+    """A digest of everything :func:`consistent_input_set` depends on."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for m in (tr.A, tr.B, tr.c, tr.Ag, tr.Bg, tr.cg, tr.Px, tr.Pu, tr.p0, tr.r):
+        h.update(np.ascontiguousarray(np.asarray(m, float)).tobytes() + b"|")
+    for a in args:
+        if isinstance(a, Polytope):
+            h.update(np.ascontiguousarray(a.H).tobytes() + b"/"
+                     + np.ascontiguousarray(a.h).tobytes())
+        elif isinstance(a, np.ndarray):
+            h.update(np.ascontiguousarray(a, float).tobytes())
+        else:
+            h.update(repr(a).encode())
+        h.update(b"|")
+    return h.digest()
+
+
+def _compute(tr: LinearTransition, Xb: Polytope, U: Polytope, Zb: Polytope, V: Polytope,
+             reach: bool, lookahead: bool, centre: np.ndarray | None, tol: float, where: str,
+             states: bool, t0: float) -> ConsistencyResult:
+    """The body of :func:`consistent_input_set` (uncached)."""
     Zr = representable_states(tr, Xb, U, Zb) if states else None
     if Zr is not None:
         Zb = Zr

@@ -232,3 +232,14 @@ def test_unbounded_q_is_an_error_in_the_check() -> None:
     S = TransitionSets([X] * 2, fine.input_set, [Z] * 3, coarse.input_set)
     with pytest.raises(SetError, match="unbounded"):
         check_uniform(tr, S)
+
+
+def test_the_same_computation_is_answered_from_the_cache() -> None:
+    """A file loaded twice (or a sweep's repeats) reuses the result; any change recomputes."""
+    tr, fine, coarse = _robot()
+    a = _compute(tr, fine, coarse)
+    assert _compute(tr, fine, coarse) is a
+    b = _compute(tr, fine, coarse, reach=False)
+    assert b is not a and b.input_set.bounding_box().ub.tolist() == [1.5, 1.5]
+    tr2, fine2, coarse2 = _robot(fmax=2.0)
+    assert _compute(tr2, fine2, coarse2).input_set.bounding_box().ub[0] == pytest.approx(1.0)
