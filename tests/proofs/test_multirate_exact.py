@@ -78,10 +78,12 @@ def test_a_window_between_two_coarser_nodes_is_rejected(tmp_path: Path) -> None:
 
 
 def test_a_coarser_bound_too_loose_for_two_fine_steps_is_rejected(tmp_path: Path) -> None:
+    # the computed bound of the coarser stage (1.5) overridden by a typed one, too loose
     path = _variant(tmp_path, "robot_multirate.toml", [
-        ("constraints.inputs = { vx = [-1.5, 1.5], vy = [-1.5, 1.5] }",
-         "constraints.inputs = { vx = [-2.0, 2.0], vy = [-2.0, 2.0] }"),
-        ("velocity_bound = { vx = 1.5, vy = 1.5 }", "velocity_bound = { vx = 2.0, vy = 2.0 }")])
+        ('scheme = { plugin = "robot-granularity", params = { obstacle_margin = 0.1 } }\n\n'
+         '[[transitions]]',
+         'scheme = { plugin = "robot-granularity", params = { obstacle_margin = 0.1, '
+         'velocity_bound = { vx = 2.0, vy = 2.0 } } }\n\n[[transitions]]')])
     rf = _verdicts(path)["recursive-feasibility"]
     assert rf.status == "violated" and rf.kind == "exact"  # type: ignore[attr-defined]
     proof = rf.counterexample["families"]["proof"]  # type: ignore[attr-defined]
@@ -104,7 +106,7 @@ def test_check_cli_exit_codes(tmp_path: Path) -> None:
     p = subprocess.run([str(mgmpc), "check", "examples/robot_multirate.toml", "--examples", "3"],
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert "7 obligations: 6 hold, 1 not applicable (exit 0)" in p.stdout
+    assert "8 obligations: 7 hold, 1 not applicable (exit 0)" in p.stdout
     bad = _variant(tmp_path, "robot_multirate.toml", [("params = { dt = 1.0 } }",
                                                        "params = { dt = 0.75 } }")])
     p = subprocess.run([str(mgmpc), "check", str(bad)], capture_output=True, text=True,
