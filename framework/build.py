@@ -27,10 +27,11 @@ from mgmpc.config import (
 )
 from mgmpc.controller import Controller
 from mgmpc.cost import QuadraticCost
-from mgmpc.errors import ConfigError, MgmpcError, PluginError
+from mgmpc.errors import ConfigError, MgmpcError, PluginError, SchemeError
 from mgmpc.model import Model
 from mgmpc.problem import Problem, Stage, Transition
 from mgmpc.registry import Registry, registry
+from mgmpc.scheme import ComposedScheme, Scheme
 from mgmpc.sets import Box, Polytope, TimeVaryingSet, TimeWindow
 from mgmpc.simulation import Result, Target, simulate
 
@@ -366,6 +367,23 @@ def _create(registry_: Registry, kind: str, name: str, where: str, file: str, /,
         raise PluginError(f"{file}: {where}.plugin: {exc}") from exc.__cause__
 
 
+def _scheme(registry_: Registry, ref: PluginRef | list[PluginRef], where: str, source: str) -> Scheme:
+    """The stage's scheme: one table, or a list applied in order (a :class:`ComposedScheme`)."""
+    refs = ref if isinstance(ref, list) else [ref]
+    parts = []
+    for k, r in enumerate(refs):
+        loc = f"{where}[{k}]" if isinstance(ref, list) else where
+        plug = registry_.get("scheme", r.plugin)
+        parts.append(_create(registry_, "scheme", r.plugin, loc, source,
+                             params=_params(plug, r, loc, source)))
+    if not isinstance(ref, list) or len(parts) == 1:
+        return parts[0]  # type: ignore[no-any-return]
+    try:
+        return ComposedScheme(parts)
+    except SchemeError as exc:
+        raise ConfigError(f"{source}: {where}: {exc}") from None
+
+
 def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
                   registry_: Registry = registry, allow_unsafe: bool = False) -> BuiltProblem:
     """Instantiate every plugin named in ``spec`` and chain the stages.
@@ -417,9 +435,7 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
                 windows.append(TimeWindow(ob.t[0], ob.t[1], Wset))
                 used_obstacles.add(j)
         model = model.with_sets(X, U)
-        splug = registry_.get("scheme", st.scheme.plugin)
-        scheme = _create(registry_, "scheme", st.scheme.plugin, f"{where}.scheme", source,
-                         params=_params(splug, st.scheme, f"{where}.scheme", source))
+        scheme = _scheme(registry_, st.scheme, f"{where}.scheme", source)
         stages.append(Stage(
             model=model, steps=st.steps,
             cost=_cost(st.cost, model, f"{where}.cost", source),

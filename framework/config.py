@@ -22,7 +22,7 @@ from typing import Annotated, Any
 
 import tomllib
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator, model_validator
 
 from mgmpc.errors import ConfigError
 
@@ -114,6 +114,9 @@ class CostSpec(Strict):
     u_ref: Ref | None = None
 
 
+_SCHEME_LIST = TypeAdapter(Annotated[list[PluginRef], Field(min_length=1)])
+
+
 class StageSpec(Strict):
     """One stage of the chain."""
 
@@ -122,7 +125,20 @@ class StageSpec(Strict):
     steps: int = Field(ge=1)
     constraints: ConstraintsSpec = Field(default_factory=ConstraintsSpec)
     cost: CostSpec
-    scheme: PluginRef = Field(default_factory=lambda: PluginRef(plugin="nominal"))
+    scheme: PluginRef | list[PluginRef] = Field(
+        default_factory=lambda: PluginRef(plugin="nominal"),
+        description="one scheme table, or a list of them applied in order (mgmpc.scheme.ComposedScheme)")
+
+    @field_validator("scheme", mode="wrap")
+    @classmethod
+    def _scheme_table_or_list(cls, v: Any, handler: Any) -> PluginRef | list[PluginRef]:
+        # dispatch on the shape, so an error names one key path (not both union members)
+        if isinstance(v, list):
+            return _SCHEME_LIST.validate_python(v)
+        if isinstance(v, (dict, PluginRef)):
+            return PluginRef.model_validate(v)
+        raise ValueError(f"expected a table {{ plugin = \"...\", params = {{ ... }} }} or a "
+                         f"list of such tables (applied in order), found {_short_repr(v)}")
 
     @field_validator("steps")
     @classmethod
