@@ -198,17 +198,25 @@ def clip_to_projection(P: LinearProjection, X: TimeVaryingSet, U: Polytope, Z: T
     nz, nv = Z.dim, V.dim
     pts = _breakpoints([X, Z])
 
+    def smallest(sets: list[Polytope], Gf: FloatArray) -> FloatArray:
+        # a pattern where the previous stage admits no state at all (contradicting windows) has
+        # an empty image and bounds nothing: no OCP is feasible then, the checker names it
+        out = np.full(len(Gf), np.inf)
+        for S in sets:
+            try:
+                out = np.minimum(out, image_support(P, S, U, Gf))
+            except EmptySetError:
+                continue
+        return out
+
     def bound_z(times: list[float] | None) -> Bound:
         def f(G: FloatArray) -> FloatArray:
             Gf = np.hstack([G, np.zeros((len(G), nv))])
-            if times is None:
-                return image_support(P, X.base, U, Gf)
-            return np.min([image_support(P, X.at(t), U, Gf) for t in times], axis=0)
+            return smallest([X.base] if times is None else [X.at(t) for t in times], Gf)
         return f
 
     def bound_v(G: FloatArray) -> FloatArray:
-        Gf = np.hstack([np.zeros((len(G), nz)), G])
-        return np.min([image_support(P, X.at(t), U, Gf) for t in _times(pts)], axis=0)
+        return smallest([X.at(t) for t in _times(pts)], np.hstack([np.zeros((len(G), nz)), G]))
 
     Vn = clip_rows(V, bound_v)
     base = clip_rows(Z.base, bound_z(None))

@@ -167,13 +167,20 @@ def test_a_window_of_the_previous_stage_becomes_a_window_of_the_later_one() -> N
     np.testing.assert_allclose(image_support(_proj(), X.at(2.5), U, G), [-0.5, 1.0])  # type: ignore[arg-type]
 
 
-def test_a_declared_window_is_merged_not_duplicated() -> None:
+def _obstacle_in(t0: float, t1: float) -> TimeVaryingSet:
+    """The coarse set with its obstacle py >= 0.4 in [3, 3.5], clipped to the image of a finer
+    set whose obstacle py >= 0.6 holds in [t0, t1]."""
     obstacle = Box([-np.inf, -np.inf, 0.6, -np.inf], [np.inf, np.inf, np.inf, np.inf])
-    X = TimeVaryingSet(Box([0, -3, -1, -3], [30, 3, 1, 3]), [TimeWindow(3.0, 3.5, obstacle)])
+    X = TimeVaryingSet(Box([0, -3, -1, -3], [30, 3, 1, 3]), [TimeWindow(t0, t1, obstacle)])
     Z = TimeVaryingSet(Box([0, -1], [30, 1]),
                        [TimeWindow(3.0, 3.5, Box([-np.inf, 0.4], [np.inf, 1.0]))])
     Zn, _ = clip_to_projection(_proj(), X, Box([-3, -3], [3, 3]), Z, Box([-3, -3], [3, 3]),
                                "stage 2")  # type: ignore[arg-type]
+    return Zn
+
+
+def test_a_declared_window_is_merged_not_duplicated() -> None:
+    Zn = _obstacle_in(3.0, 3.5)
     (w,) = Zn.windows
     assert isinstance(w.set, Box)
     np.testing.assert_allclose(w.set.lb[1], 0.6)
@@ -183,12 +190,8 @@ def test_a_declared_window_is_merged_not_duplicated() -> None:
 def test_a_window_row_gets_the_smallest_bound_over_its_interval() -> None:
     # the finer obstacle covers only part of the coarse window: the coarse row is bounded by
     # the smaller image (conservative, so Z_n(t) lies inside the image at every t)
-    obstacle = Box([-np.inf, -np.inf, 0.6, -np.inf], [np.inf, np.inf, np.inf, np.inf])
-    X = TimeVaryingSet(Box([0, -3, -1, -3], [30, 3, 1, 3]), [TimeWindow(3.2, 3.3, obstacle)])
-    Z = TimeVaryingSet(Box([0, -1], [30, 1]),
-                       [TimeWindow(3.0, 3.5, Box([-np.inf, 0.4], [np.inf, 1.0]))])
-    Zn, _ = clip_to_projection(_proj(), X, Box([-3, -3], [3, 3]), Z, Box([-3, -3], [3, 3]),
-                               "stage 2")  # type: ignore[arg-type]
+    Zn = _obstacle_in(3.2, 3.3)
+    assert len(Zn.windows) == 1
     for t in (3.0, 3.25, 3.5):
         assert Zn.at(t).support(np.array([0.0, -1.0])) == pytest.approx(-0.6)
     assert Zn.at(2.0).support(np.array([0.0, -1.0])) == pytest.approx(1.0)
