@@ -124,7 +124,7 @@ def clip_rows(S: Polytope, bound: Bound, *, context: Polytope | None = None,
     return Polytope(np.vstack([S.H, G[k:][add]]), np.concatenate([h, b[k:][add]]), name=S.name)
 
 
-def clip_to_set(S: Polytope, bound_set: Polytope) -> Polytope:
+def clip_to_set(S: Polytope, bound_set: Polytope, reference: Polytope | None = None) -> Polytope:
     """``S ∩ bound_set`` with only the rows that cut (see :func:`clip_rows`).
 
     Parameters
@@ -133,14 +133,28 @@ def clip_to_set(S: Polytope, bound_set: Polytope) -> Polytope:
         The set to clip (the terminal set).
     bound_set : Polytope
         The set it must lie in (the last segment's state set).
+    reference : Polytope, optional
+        Clip only in the directions where ``bound_set`` is smaller than ``reference`` (the
+        declared state set): the tightening is carried, and a mismatch with the declared set
+        itself is left for the checker to report.
 
     Returns
     -------
     Polytope
-        ``S`` itself when it already lies inside ``bound_set``.
+        ``S`` itself when nothing cuts.
     """
     rows = None if isinstance(bound_set, Box) else bound_set.finite_rows()[0]  # Box: the axes
-    return clip_rows(S, bound_set.support_many, directions=rows)
+
+    def bound(G: FloatArray) -> FloatArray:
+        h = bound_set.support_many(G)
+        return h if reference is None else _tighter(h, reference.support_many(G))
+
+    return clip_rows(S, bound, directions=rows)
+
+
+def _tighter(h: FloatArray, h_ref: FloatArray) -> FloatArray:
+    """``h`` where it is below ``h_ref`` (a tightening), ``+inf`` elsewhere."""
+    return np.where(h < h_ref - _eps(h_ref), h, np.inf)
 
 
 def _breakpoints(sets: Sequence[TimeVaryingSet]) -> list[float]:
@@ -166,7 +180,9 @@ def _times(points: list[float], lo: float = -np.inf, hi: float = np.inf) -> list
 
 
 def clip_to_projection(P: LinearProjection, X: TimeVaryingSet, U: Polytope, Z: TimeVaryingSet,
-                       V: Polytope, where: str) -> tuple[TimeVaryingSet, Polytope]:
+                       V: Polytope, where: str,
+                       declared: tuple[TimeVaryingSet, Polytope] | None = None
+                       ) -> tuple[TimeVaryingSet, Polytope]:
     """Clip a later stage's ``(Z, V)`` to ``Proj(X(t) x U)`` (Assumption 2.3), row-wise.
 
     Parameters
@@ -183,6 +199,12 @@ def clip_to_projection(P: LinearProjection, X: TimeVaryingSet, U: Polytope, Z: T
         Its input set.
     where : str
         The stage, for messages.
+    declared : (TimeVaryingSet, Polytope), optional
+        The finer stage's declared sets. When given, only what the finer stage's tightening
+        removed from the image is carried: a direction is clipped only where
+        ``Proj(X(t) x U)`` is smaller than ``Proj(X_declared(t) x U_declared)``, so a later
+        stage that does not fit the declared image (a wrong projection, a loosening scheme) is
+        left as it is, for the checker's ``constraint-projection`` to explain.
 
     Returns
     -------
@@ -196,27 +218,31 @@ def clip_to_projection(P: LinearProjection, X: TimeVaryingSet, U: Polytope, Z: T
         projection of the previous stage's.
     """
     nz, nv = Z.dim, V.dim
-    pts = _breakpoints([X, Z])
+    pts = _breakpoints([X, Z] + ([] if declared is None else [declared[0]]))
 
-    def smallest(sets: list[Polytope], Gf: FloatArray) -> FloatArray:
-        # a pattern where the previous stage admits no state at all (contradicting windows) has
-        # an empty image and bounds nothing: no OCP is feasible then, the checker names it
+    def smallest(times: list[float] | None, Gf: FloatArray) -> FloatArray:
+        # at each pattern (None: the base sets), the image support, or with ``declared`` only
+        # where it is below the declared image's; a pattern where the previous stage admits no
+        # state at all (contradicting windows) bounds nothing: the checker names it
         out = np.full(len(Gf), np.inf)
-        for S in sets:
+        for t in [None] if times is None else times:
             try:
-                out = np.minimum(out, image_support(P, S, U, Gf))
+                h = image_support(P, X.base if t is None else X.at(t), U, Gf)
+                if declared is not None:
+                    Xd = declared[0].base if t is None else declared[0].at(t)
+                    h = _tighter(h, image_support(P, Xd, declared[1], Gf))
             except EmptySetError:
                 continue
+            out = np.minimum(out, h)
         return out
 
     def bound_z(times: list[float] | None) -> Bound:
         def f(G: FloatArray) -> FloatArray:
-            Gf = np.hstack([G, np.zeros((len(G), nv))])
-            return smallest([X.base] if times is None else [X.at(t) for t in times], Gf)
+            return smallest(times, np.hstack([G, np.zeros((len(G), nv))]))
         return f
 
     def bound_v(G: FloatArray) -> FloatArray:
-        return smallest([X.at(t) for t in _times(pts)], np.hstack([np.zeros((len(G), nz)), G]))
+        return smallest(_times(pts), np.hstack([np.zeros((len(G), nz)), G]))
 
     Vn = clip_rows(V, bound_v)
     base = clip_rows(Z.base, bound_z(None))

@@ -172,9 +172,11 @@ class Problem:
           ``ctx.previous_declared`` the stage as declared;
         * after the scheme, a later segment's sets are clipped to the projection of the previous
           stage's expanded sets when the projection is linear (Assumption 2.3 with ``X_n``,
-          ``U_n``; :func:`mgmpc.chain.clip_to_projection`, windows included), the declared sets
-          kept in ``segment.tightening``;
-        * the terminal set is clipped to the last segments' state set (:func:`mgmpc.chain.clip_to_set`).
+          ``U_n``; :func:`mgmpc.chain.clip_to_projection`, windows included), in the directions
+          where the previous stage's expansion made that projection smaller than the projection
+          of its declared sets; the declared sets are kept in ``segment.tightening``;
+        * the terminal set is clipped to the last segments' state set where that is tighter than
+          the last stage's declared one (:func:`mgmpc.chain.clip_to_set`).
         """
         if self._graph is not None:
             return self._graph
@@ -195,7 +197,7 @@ class Problem:
                 base = len(segments)
                 local = stage.scheme.expand(stage, ctx)
                 if previous is not None and transition is not None:
-                    _carry(local, stage, previous, transition, cache,
+                    _carry(local, stage, previous, self.stages[i - 1], transition, cache,
                            f"stage {i + 1} ('{stage.name}')")
                 for k, seg in enumerate(local):
                     if k == 0:
@@ -214,7 +216,8 @@ class Problem:
             if j is not None and self.terminal_set is not None:
                 S = segments[j].state_set.base
                 if id(S) not in clipped:
-                    clipped[id(S)] = clip_to_set(self.terminal_set, S)
+                    clipped[id(S)] = clip_to_set(self.terminal_set, S,
+                                                 reference=self.stages[-1].state_set.base)
                     if clipped[id(S)].is_empty():
                         raise EmptySetError(
                             f"problem '{self.name}': the terminal set does not meet the state set "
@@ -252,11 +255,15 @@ class Problem:
             )
 
 
-def _carry(local: list[Segment], stage: Stage, previous: Stage, transition: Transition,
-           cache: dict[tuple[int, int], tuple[TimeVaryingSet, Polytope]], where: str) -> None:
+def _carry(local: list[Segment], stage: Stage, previous: Stage, declared: Stage,
+           transition: Transition, cache: dict[tuple[int, int], tuple[TimeVaryingSet, Polytope]],
+           where: str) -> None:
     """Clip the segments of a later stage to the projection of the previous stage's sets.
 
-    Only for a linear projection (a nonlinear one is the checker's business, by sampling).
+    Only what the previous stage's expansion removed from the projection of its ``declared``
+    sets is carried; a later stage that does not fit the declared projection is the checker's
+    to explain. Only for a linear projection (a nonlinear one is the checker's business, by
+    sampling).
     A segment whose sets change keeps the declared ones in ``segment.tightening``; ``cache``
     (per stage) holds the clipped sets by the identity of the segment's sets.
     """
@@ -268,7 +275,8 @@ def _carry(local: list[Segment], stage: Stage, previous: Stage, transition: Tran
         key = (id(seg.state_set), id(seg.input_set))
         if key not in done:
             done[key] = clip_to_projection(P, previous.state_set, previous.input_set,
-                                           seg.state_set, seg.input_set, where)
+                                           seg.state_set, seg.input_set, where,
+                                           declared=(declared.state_set, declared.input_set))
         Z, V = done[key]
         if Z is seg.state_set and V is seg.input_set:
             continue

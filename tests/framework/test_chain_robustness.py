@@ -146,6 +146,30 @@ def test_unchanged_sets_stay_the_same_objects() -> None:
     assert Zn is Z and Vn is V
 
 
+def test_only_the_previous_stage_s_tightening_is_carried() -> None:
+    # declared X: px in [0, 30], py in [-1, 1]; expanded X_n: px in [0.1, 29.9] (py as declared).
+    # The later Z declares py in [-2, 2], beyond the declared image: that mismatch is left for
+    # the checker's constraint-projection; the tightening of px is carried
+    Xd = TimeVaryingSet(Box([0, -3, -1, -3], [30, 3, 1, 3]))
+    Xn = TimeVaryingSet(Box([0.1, -3, -1, -3], [29.9, 3, 1, 3]))
+    U = Box([-3, -3], [3, 3])
+    Z = TimeVaryingSet(Box([0, -2], [30, 2]))
+    Zn, Vn = clip_to_projection(_proj(), Xn, U, Z, U, "stage 2", declared=(Xd, U))  # type: ignore[arg-type]
+    assert isinstance(Zn.base, Box) and Vn is U
+    np.testing.assert_allclose(Zn.base.lb, [0.1, -2.0])
+    np.testing.assert_allclose(Zn.base.ub, [29.9, 2.0])
+    # without a tightening upstream nothing is clipped, whatever the later stage declares
+    Zs, _ = clip_to_projection(_proj(), Xd, U, Z, U, "stage 2", declared=(Xd, U))  # type: ignore[arg-type]
+    assert Zs is Z
+    # without `declared` the plain image clips py too
+    Zp, _ = clip_to_projection(_proj(), Xn, U, Z, U, "stage 2")  # type: ignore[arg-type]
+    np.testing.assert_allclose(Zp.base.ub, [29.9, 1.0])  # type: ignore[attr-defined]
+    # the terminal set likewise: clipped where the last state set is tighter than declared
+    Zf = Box([0, -1.5], [30, 1.5])
+    out = clip_to_set(Zf, Box([0.1, -1], [29.9, 1]), reference=Box([0, -1], [30, 1]))
+    np.testing.assert_allclose(out.ub, [29.9, 1.5])  # type: ignore[attr-defined]
+
+
 def test_a_window_of_the_previous_stage_becomes_a_window_of_the_later_one() -> None:
     # the finer stage has an obstacle (py >= 0.5 for t in [2, 3]) and a velocity window; the
     # coarse stage declares neither: it gets the obstacle, and V the smallest velocity image
