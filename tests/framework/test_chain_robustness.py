@@ -23,6 +23,7 @@ from mgmpc.plugins.robot.tightening import RobotGranularityScheme
 from mgmpc.plugins.schemes.scenario_tree import ScenarioTreeScheme
 from mgmpc.plugins.schemes.tube import TubeScheme
 from mgmpc.problem import Problem, Stage, Transition
+from mgmpc.proofs import check_problem
 from mgmpc.scheme import ComposedScheme, Scheme, SchemeContext
 from mgmpc.sets import Box, Polytope, TimeVaryingSet, TimeWindow
 
@@ -397,6 +398,13 @@ def test_a_scheme_list_in_a_problem_file_composes(tmp_path: Path, examples_dir: 
     assert seg.state_set.base.support(np.array([1.0, 0.0])) == pytest.approx(30 - e)
     # U ⊖ K Omega = 3 - 0.02, then the velocity rule's 1.4744 from the first stage's U_n
     assert seg.input_set.support(np.array([1.0, 0.0])) == pytest.approx(_hand_tube()["b"])
+    # the checker reads the composed segment's typed fields: the coarse tube is verified against
+    # the declared sets, and the clipped sets lie in the projection of the tightened detailed ones
+    vs = {v.obligation: v for v in check_problem(built, only=["tube-feasible",
+                                                              "constraint-projection"])}
+    assert vs["tube-feasible"].status == "holds", vs["tube-feasible"].message
+    assert "stage 2 ('coarse'): tube RPI and X_n ⊕ Omega ⊆ X" in vs["tube-feasible"].message
+    assert vs["constraint-projection"].status == "holds", vs["constraint-projection"].message
     one = load(_with_scheme(tmp_path, examples_dir, "scheme = [" + GRAN[9:] + "]"))
     assert isinstance(one.problem.stages[1].scheme, RobotGranularityScheme)
 
