@@ -27,6 +27,7 @@ from pydantic import (
     ConfigDict,
     Field,
     PrivateAttr,
+    TypeAdapter,
     ValidationError,
     field_validator,
     model_validator,
@@ -202,6 +203,9 @@ class CostSpec(Strict):
     x_ref_table: ReferenceTableSpec | None = None
 
 
+_SCHEME_LIST = TypeAdapter(Annotated[list[PluginRef], Field(min_length=1)])
+
+
 class StageSpec(Strict):
     """One stage of the chain."""
 
@@ -210,7 +214,20 @@ class StageSpec(Strict):
     steps: int = Field(ge=1)
     constraints: ConstraintsSpec = Field(default_factory=ConstraintsSpec)
     cost: CostSpec
-    scheme: PluginRef = Field(default_factory=lambda: PluginRef(plugin="nominal"))
+    scheme: PluginRef | list[PluginRef] = Field(
+        default_factory=lambda: PluginRef(plugin="nominal"),
+        description="one scheme table, or a list of them applied in order (mgmpc.scheme.ComposedScheme)")
+
+    @field_validator("scheme", mode="wrap")
+    @classmethod
+    def _scheme_table_or_list(cls, v: Any, handler: Any) -> PluginRef | list[PluginRef]:
+        # dispatch on the shape, so an error names one key path (not both union members)
+        if isinstance(v, list):
+            return _SCHEME_LIST.validate_python(v)
+        if isinstance(v, (dict, PluginRef)):
+            return PluginRef.model_validate(v)
+        raise ValueError(f"expected a table {{ plugin = \"...\", params = {{ ... }} }} or a "
+                         f"list of such tables (applied in order), found {_short_repr(v)}")
 
     @field_validator("steps")
     @classmethod
