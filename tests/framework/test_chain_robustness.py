@@ -4,6 +4,7 @@ schemes compose (``mgmpc.scheme.ComposedScheme``, ``scheme = [ {...}, {...} ]``)
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
@@ -83,24 +84,27 @@ def test_robot_tube_first_derives_the_coarse_sets_from_the_tube(examples_dir: Pa
     np.testing.assert_allclose(decl.input_set.ub, [3.0, 3.0])
     e = hand["e_p"]
     Z = coarse.state_set
-    assert isinstance(Z.base, Box)
-    np.testing.assert_allclose(Z.base.lb, [e, -1 + e], atol=1e-9)
-    np.testing.assert_allclose(Z.base.ub, [30 - e, 1 - e], atol=1e-9)
+    # a box (the consistency scheme's cut to Proj(X_n) may state it with more rows)
+    zb = Z.base.bounding_box()
+    assert Z.base.equals(zb)
+    np.testing.assert_allclose(zb.lb, [e, -1 + e], atol=1e-9)
+    np.testing.assert_allclose(zb.ub, [30 - e, 1 - e], atol=1e-9)
     # the obstacles grow by the projected tube: py >= 0.4 + e in [3, 3.5], py <= -0.3 - e in [7, 7.5]
     (w1, w2) = Z.windows
     assert (w1.t_start, w1.t_end, w2.t_start, w2.t_end) == (3.0, 3.5, 7.0, 7.5)
     assert w1.set.support(np.array([0.0, -1.0])) == pytest.approx(-(0.4 + e), abs=1e-9)
     assert w2.set.support(np.array([0.0, 1.0])) == pytest.approx(-0.3 - e, abs=1e-9)
     # the velocity rule sees U_n: b = dt * (3 - h_{K Omega}) / m / 2
-    assert isinstance(coarse.input_set, Box)
-    np.testing.assert_allclose(coarse.input_set.ub, [hand["b"]] * 2, atol=1e-9)
+    vb = coarse.input_set.bounding_box()
+    assert coarse.input_set.equals(vb)
+    np.testing.assert_allclose(vb.ub, [hand["b"]] * 2, atol=1e-9)
     assert coarse.report["velocity_bound"]["vx"] == pytest.approx(hand["b"], abs=1e-12)
     # the declared sets stay on record for the checker; the terminal set is clipped likewise
     assert coarse.tightening is not None and coarse.tightening.state_set is decl.state_set
     Zf = coarse.terminal_set
-    assert isinstance(Zf, Box)
-    np.testing.assert_allclose(Zf.lb, [e, -1 + e], atol=1e-9)
-    np.testing.assert_allclose(Zf.ub, [30 - e, 1 - e], atol=1e-9)
+    assert Zf is not None and Zf.equals(Zf.bounding_box())
+    np.testing.assert_allclose(Zf.bounding_box().lb, [e, -1 + e], atol=1e-9)
+    np.testing.assert_allclose(Zf.bounding_box().ub, [30 - e, 1 - e], atol=1e-9)
     assert built.problem.terminal_set is not None
     np.testing.assert_allclose(built.problem.terminal_set.ub, [30.0, 1.0])  # as declared
 
@@ -266,7 +270,11 @@ def test_chains_without_tightening_upstream_are_unchanged(examples_dir: Path) ->
         assert all(s.terminal_set is prob.terminal_set for s in g.segments[-1:])
         for i, seg in enumerate(g.segments[1:], start=1):
             stage = prob.stages[i]
-            ctx = SchemeContext(i, prob.n_stages, prob.stages[i - 1], prob.transitions[i - 1], 0.0)
+            prev = g.segments[i - 1]  # a path: the previous stage's root segment, as expanded
+            seen = dataclasses.replace(prob.stages[i - 1], state_set=prev.state_set,
+                                       input_set=prev.input_set)
+            ctx = SchemeContext(i, prob.n_stages, seen, prob.transitions[i - 1], 0.0,
+                                previous_declared=prob.stages[i - 1], previous_segment=prev)
             (alone,) = stage.scheme.expand(stage, ctx)
             H1, h1, _ = seg.state_set.stacked()
             H2, h2, _ = alone.state_set.stacked()

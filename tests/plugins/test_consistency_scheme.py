@@ -57,9 +57,12 @@ def test_consistency_scheme_with_a_window_margin_equals_robot_granularity(tmp_pa
 
 def test_robot_outputs_unchanged_in_every_shipped_example() -> None:
     """The velocity bounds the examples had before the bound was computed (1.5 m/s; the tube
-    example declares 1.47 <= 1.4744, which the computation keeps)."""
+    example declares the physical |v| <= 3 and gets dt F_n / (2 m) = 1.4744 with the tube's
+    F_n = 2.9488)."""
+    # F_n = 3 - h_{K Omega} = 2.9487627 (derived by hand in tests/framework/test_chain_robustness.py)
+    b_tube = 0.5 * 2.9487627 / 0.5 / 2
     expected = {"robot": [[1.5, 1.5]], "robot_paper": [[1.5, 1.5]],
-                "robot_scenario": [[1.5, 1.5]], "robot_tube_first": [[1.47, 1.47]],
+                "robot_scenario": [[1.5, 1.5]], "robot_tube_first": [[b_tube, b_tube]],
                 "robot_three_level": [[1.5, 1.5], [1.5]],
                 "robot_three_stage": [[1.5, 1.5], [1.5, 1.5]]}
     for name, ubs in expected.items():
@@ -67,7 +70,9 @@ def test_robot_outputs_unchanged_in_every_shipped_example() -> None:
         later = [s for s in g.segments if s.stage > 0]
         firsts = {s.stage: s for s in reversed(later)}
         got = [firsts[k].input_set.bounding_box().ub.tolist() for k in sorted(firsts)]
-        assert got == ubs, name
+        assert len(got) == len(ubs), name
+        for g_k, u_k in zip(got, ubs, strict=True):
+            assert g_k == pytest.approx(u_k, abs=1e-6), name
 
 
 def test_three_stage_types_no_velocity_bound_and_computes_stage_3_over_two_fine_steps() -> None:
@@ -81,13 +86,11 @@ def test_three_stage_types_no_velocity_bound_and_computes_stage_3_over_two_fine_
 
 
 def test_the_finer_stage_is_seen_as_its_scheme_tightened_it(tmp_path) -> None:
-    """robot_tube_first with a declared coarse |v| <= 3: the computation uses the tube's
+    """robot_tube_first declares the coarse |v| <= 3: the computation uses the tube's
     U_n = |F| <= 2.9488 (not the declared 3), so b = 0.5 * 2.9488 / 0.5 / 2 = 1.4744."""
     text = (EXAMPLES / "robot_tube_first.toml").read_text()
-    old = "constraints.inputs = { vx = [-1.47, 1.47], vy = [-1.47, 1.47] }"
-    assert old in text
-    f = _file(tmp_path, text.replace(old, "constraints.inputs = { vx = [-3.0, 3.0], vy = [-3.0, 3.0] }"))
-    g = load(f).problem.graph()
+    assert "constraints.inputs = { vx = [-3.0, 3.0], vy = [-3.0, 3.0] }" in text
+    g = load(EXAMPLES / "robot_tube_first.toml").problem.graph()
     u_n = g.segments[0].input_set.bounding_box().ub[0]
     b = g.segments[1].input_set.bounding_box().ub[0]
     assert u_n == pytest.approx(2.9488, abs=1e-4)
@@ -147,6 +150,10 @@ def test_a_state_set_reaching_past_the_tubes_x_n_is_cut_to_it(tmp_path) -> None:
     assert zb.lb[0] == pytest.approx(xn.lb[0]) and zb.lb[0] > 0.13
     assert zb.ub[1] == pytest.approx(xn.ub[2]) and zb.ub[1] < 0.87
     assert seg.input_set.bounding_box().ub[0] == pytest.approx(0.5 * f_n / 0.6 / 2, rel=1e-6)
-    # the shipped file (m = 0.5) keeps its typed state set: it lies inside X_n's projection
-    assert load(EXAMPLES / "robot_tube_first.toml").problem.graph().segments[1].report[
-        "state_set_tightened"] is False
+    # the shipped file (m = 0.5) declares the physical [0, 30] x [-1, 1], which reaches past
+    # X_n's projection too: cut to it, the tube's 0.1229 from each wall
+    shipped = load(EXAMPLES / "robot_tube_first.toml").problem.graph().segments
+    assert shipped[1].report["state_set_tightened"] is True
+    sb = shipped[1].state_set.base.bounding_box()
+    xb = shipped[0].state_set.base.bounding_box()
+    assert sb.lb[0] == pytest.approx(xb.lb[0]) and sb.ub[1] == pytest.approx(xb.ub[2])

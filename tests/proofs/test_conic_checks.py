@@ -23,6 +23,7 @@ def test_robot_with_euclidean_speed_bound_is_certified() -> None:
     assert {k: v.status for k, v in verdicts.items()} == {
         "projection-surjective": "holds", "constraint-projection": "holds",
         "tube-feasible": "not-applicable", "model-consistency": "holds",
+        "uniform-consistency": "holds",
         "terminal-invariance": "holds", "initial-feasibility": "holds",
         "recursive-feasibility": "holds"}
     rf = verdicts["recursive-feasibility"]
