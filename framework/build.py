@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -523,7 +524,12 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
         terminal = _set(spec.terminal.states, spec.terminal.state_rows, last.states,
                         "terminal.states", source)
         if spec.terminal.compute is not None:
-            terminal = computed_terminal_set(spec.terminal, stages[-1], terminal, source)
+            # from the last stage as the optimiser sees it: its sets after its scheme and the
+            # chain's tightening (a first-stage tube reaches it), not as declared
+            seen = Problem(stages, transitions, None, name=spec.name).graph().segments[-1]
+            last_seen = dataclasses.replace(stages[-1], state_set=seen.state_set,
+                                            input_set=seen.input_set)
+            terminal = computed_terminal_set(spec.terminal, last_seen, terminal, source)
     problem = Problem(stages, transitions, terminal, name=spec.name)
     try:
         phase_plan(problem)  # refuse a bad aligned multi-rate chain now, not in the controller

@@ -60,12 +60,13 @@ def test_robot_example_computes_the_box_it_used_to_type() -> None:
 
 def test_mpi_under_lqr_matches_the_hand_derivation() -> None:
     """Coarse integrator z+ = z + dt v, dt = 0.5, Q = R = I: the scalar Riccati equation gives
-    P = (0.25 + sqrt(1.0625)) / 0.5 and K = dt P / (R + dt^2 P) = 0.78078; with |v| <= 3 the MPI
-    set about px = 30 is px >= 30 - 3 / K = 26.1577 (py: |K py| <= 3 is implied by |py| <= 1)."""
+    P = (0.25 + sqrt(1.0625)) / 0.5 and K = dt P / (R + dt^2 P) = 0.78078; with the stage's
+    tightened |v| <= 1.5 (the velocity bound the optimiser sees, not the declared 3) the MPI set
+    about px = 30 is px >= 30 - 1.5 / K = 28.0788 (py: |K py| <= 1.5 is implied by |py| <= 1)."""
     P = (0.25 + np.sqrt(1.0625)) / 0.5
     K = 0.5 * P / (1 + 0.25 * P)
     O = _terminal(_data("robot.toml"), compute="mpi")
-    assert _extent(O)[2] == pytest.approx(-(30 - 3 / K), abs=1e-6)
+    assert _extent(O)[2] == pytest.approx(-(30 - 1.5 / K), abs=1e-6)
     assert _extent(O)[:2] == [30.0, 1.0] and _extent(O)[3] == 1.0
 
 
@@ -118,3 +119,21 @@ def test_no_equilibrium_and_nonlinear_models_are_refused() -> None:
     drag["stages"][0].pop("scheme", None)
     with pytest.raises(ConfigError, match="nonlinear; a computed terminal set needs a linear model"):
         _terminal(drag, compute="control-invariant")
+
+
+def test_a_computed_terminal_set_sees_the_chains_tightening() -> None:
+    """Behind a first-stage tube the last stage's sets are tightened by the projected tube
+    (e = 0.1229 from each wall); a computed terminal set lies in them, not in the declared
+    [0, 30] x [-1, 1], and is control invariant under the stage's tightened V_n."""
+    data = _data("robot_tube_first.toml")
+    Zf = _terminal(data, compute="control-invariant", about={"px": 29.0, "py": 0.0})
+    built_seg = build_problem(ProblemSpec.model_validate(data), source="t").problem.graph()
+    last = built_seg.segments[-1]
+    ext = _extent(Zf)  # max px, max py, -min px, -min py
+    hi_px, hi_py, lo_px, lo_py = ext[0], ext[1], -ext[2], -ext[3]
+    zb = last.state_set.base.bounding_box()
+    assert hi_px == pytest.approx(zb.ub[0], abs=1e-6) and lo_px == pytest.approx(zb.lb[0], abs=1e-6)
+    assert hi_py == pytest.approx(zb.ub[1], abs=1e-6) and lo_py == pytest.approx(zb.lb[1], abs=1e-6)
+    assert zb.lb[0] == pytest.approx(0.122921, abs=1e-6)  # not the declared 0
+    m = last.model
+    assert _control_invariant(Zf, m.A, m.B, last.input_set)  # type: ignore[attr-defined]
