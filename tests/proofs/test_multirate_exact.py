@@ -78,8 +78,12 @@ def test_a_window_between_two_coarser_nodes_is_rejected(tmp_path: Path) -> None:
 
 
 def test_a_coarser_bound_too_loose_for_two_fine_steps_is_rejected(tmp_path: Path) -> None:
-    # the computed bound of the coarser stage (1.5) overridden by a typed one, too loose
+    # the computed bound of the coarser stage (1.5) overridden by a typed one, too loose; the
+    # coarse stage types its own 1.5 (so the chain carries no tightening from it that would clip
+    # the coarser stage back to 1.5)
     path = _variant(tmp_path, "robot_multirate.toml", [
+        ("constraints.inputs = { vx = [-3.0, 3.0], vy = [-3.0, 3.0] }",
+         "constraints.inputs = { vx = [-1.5, 1.5], vy = [-1.5, 1.5] }"),
         ('scheme = { plugin = "robot-granularity", params = { obstacle_margin = 0.1 } }\n\n'
          '[[transitions]]',
          'scheme = { plugin = "robot-granularity", params = { obstacle_margin = 0.1, '
