@@ -38,9 +38,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.optimize import linprog
 
 from mgmpc.errors import ModelError, SetError
+from mgmpc.lp import solve_lp
 from mgmpc.sets import Polytope, TimeVaryingSet
 
 __all__ = ["LinearTransition", "TransitionSets", "UniformResult", "ConsistencyResult",
@@ -590,18 +590,17 @@ def _residuals(inner: tuple[np.ndarray, ...], Y: np.ndarray, chunk: int = 256,
         b_ub = np.hstack([g, e, -e]).reshape(-1)
         cost = np.tile(np.r_[np.zeros(nq), 1.0], k)
         bounds = [(None, None)] * nq + [(0, None)]
-        res = linprog(cost, A_ub=sp.kron(sp.identity(k), blk, format="csr"), b_ub=b_ub,
-                      bounds=bounds * k, method="highs")
-        if res.status == 0:
+        res = solve_lp(cost, A_ub=sp.kron(sp.identity(k), blk, format="csr"), b_ub=b_ub,
+                      bounds=bounds * k)
+        if res.success:
             sol = np.asarray(res.x, float).reshape(k, nq + 1)
             res_r[a:a + k] = np.maximum(sol[:, -1], 0.0)
             res_q[a:a + k] = sol[:, :nq]
         else:  # an infeasible block (empty U): solve one by one to find which
             for i in range(k):
-                r1 = linprog(np.r_[np.zeros(nq), 1.0], A_ub=blk,
-                             b_ub=np.concatenate([g[i], e[i], -e[i]]), bounds=bounds,
-                             method="highs")
-                if r1.status == 0:
+                r1 = solve_lp(np.r_[np.zeros(nq), 1.0], A_ub=blk,
+                             b_ub=np.concatenate([g[i], e[i], -e[i]]), bounds=bounds)
+                if r1.success:
                     res_r[a + i] = max(float(r1.x[-1]), 0.0)
                     res_q[a + i] = r1.x[:nq]
     return res_r, res_q
@@ -713,9 +712,9 @@ def affine_residual(tr: LinearTransition, S: TransitionSets) -> float:
     cost = np.zeros(n)
     cost[is_] = 1.0
     bounds = ([(None, None)] * (nK + nq) + [(0, None)] * (mi * mq) + [(-1.0, None)])
-    res = linprog(cost, A_ub=ub.tocsr(), b_ub=g0, A_eq=sp.vstack(eq_rows).tocsr(),
-                  b_eq=np.concatenate(eq_rhs), bounds=bounds, method="highs")
-    if res.status != 0:
+    res = solve_lp(cost, A_ub=ub.tocsr(), b_ub=g0, A_eq=sp.vstack(eq_rows).tocsr(),
+                  b_eq=np.concatenate(eq_rhs), bounds=bounds)
+    if not res.success:
         return float("inf")
     return float(res.x[is_])
 

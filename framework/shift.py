@@ -20,12 +20,12 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import linprog
 
 from mgmpc._arrays import as_vector
 from mgmpc.errors import ConfigError
 from mgmpc.features import inner_input_set
 from mgmpc.graph import Segment
+from mgmpc.lp import solve_lp
 from mgmpc.model import Model
 from mgmpc.projection import LinearProjection, Projection
 from mgmpc.sets import Polytope
@@ -83,9 +83,8 @@ def find_input(model: Model, x: np.ndarray, input_set: Polytope, target: Polytop
         obj = np.concatenate([np.zeros(nu), [1.0]])
         A_ub = np.block([[Ht @ B, -np.ones((Ht.shape[0], 1))], [Hu, np.zeros((Hu.shape[0], 1))]])
         b_ub = np.concatenate([ht - Ht @ (A @ x + c), hu])
-        res = linprog(obj, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * nu + [(0, None)],
-                      method="highs")
-        if res.status != 0:
+        res = solve_lp(obj, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * nu + [(0, None)])
+        if not res.success:
             return (np.zeros(nu) if u_ref is None else u_ref), float("inf")
         return np.asarray(res.x[:nu]), float(max(res.x[-1], 0.0))
     u = ca.SX.sym("u", nu)
@@ -114,9 +113,8 @@ def lift_input(projection: Projection, x: np.ndarray, z: np.ndarray, v: np.ndarr
         one = np.ones((m, 1))
         A_ub = np.block([[Aeq, -one], [-Aeq, -one], [Hu, np.zeros((Hu.shape[0], 1))]])
         b_ub = np.concatenate([beq, -beq, hu])
-        res = linprog(obj, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * nu + [(0, None)],
-                      method="highs")
-        if res.status != 0:
+        res = solve_lp(obj, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * nu + [(0, None)])
+        if not res.success:
             return np.zeros(nu), float("inf")
         return np.asarray(res.x[:nu]), float(max(res.x[-1], 0.0))
     u = ca.SX.sym("u", nu)
@@ -167,9 +165,8 @@ def _lift_exact(model: Model, P: LinearProjection, x: np.ndarray, z0: np.ndarray
     b_ub = np.concatenate([e, -e, hx - Hx @ xa_const, hu, hu])
     obj = np.zeros(2 * nu + 1)
     obj[-1] = 1.0
-    res = linprog(obj, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * (2 * nu) + [(0, None)],
-                  method="highs")
-    if res.status != 0:
+    res = solve_lp(obj, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * (2 * nu) + [(0, None)])
+    if not res.success:
         return np.zeros(nu), np.zeros(nu), float("inf")
     z = np.asarray(res.x, float)
     return z[:nu], z[nu:2 * nu], float(max(z[-1], 0.0))
@@ -254,9 +251,9 @@ def _refine(model: Model, P: Projection, x: np.ndarray, zv: np.ndarray,
             blocks_ub.append(sel)
             rhs_ub.append(hu)
         A_ub, b_ub = np.vstack(blocks_ub), np.concatenate(rhs_ub)
-        res = linprog(np.r_[np.zeros(nq), 1.0], A_ub=A_ub, b_ub=b_ub,
-                      bounds=[(None, None)] * nq + [(0, None)], method="highs")
-        if res.status != 0:
+        res = solve_lp(np.r_[np.zeros(nq), 1.0], A_ub=A_ub, b_ub=b_ub,
+                      bounds=[(None, None)] * nq + [(0, None)])
+        if not res.success:
             return np.tile(u_ref.reshape(-1, 1), (1, r)), u_ref.copy(), float("inf")
         q, s_min = np.asarray(res.x[:nq], float), float(max(res.x[-1], 0.0))
         # among the inputs with that residual, the nearest (1-norm) to u_ref held r + 1 times
@@ -266,10 +263,9 @@ def _refine(model: Model, P: Projection, x: np.ndarray, zv: np.ndarray,
         A2 = np.block([[A_ub, np.zeros((A_ub.shape[0], nq))],
                        [eye, np.zeros((nq, 1)), -eye], [-eye, np.zeros((nq, 1)), -eye]])
         b2 = np.concatenate([b_ub, ref, -ref])
-        res2 = linprog(np.r_[np.zeros(nq + 1), np.ones(nq)], A_ub=A2, b_ub=b2,
-                       bounds=[(None, None)] * nq + [(0, s_min + 1e-9)] + [(0, None)] * nq,
-                       method="highs")
-        if res2.status == 0:
+        res2 = solve_lp(np.r_[np.zeros(nq + 1), np.ones(nq)], A_ub=A2, b_ub=b2,
+                       bounds=[(None, None)] * nq + [(0, s_min + 1e-9)] + [(0, None)] * nq)
+        if res2.success:
             q = np.asarray(res2.x[:nq], float)
         return q[:r * nu].reshape(r, nu).T, q[r * nu:], s_min
     q = ca.SX.sym("q", nu * (r + 1))
@@ -498,10 +494,10 @@ def realised_combination(model: Model, realisations: np.ndarray, d: np.ndarray
     one = np.ones((nx, 1))
     A_ub = np.block([[Dm.T, -one], [-Dm.T, -one]])
     b_ub = np.concatenate([d, -d])
-    res = linprog(np.r_[np.zeros(r), 1.0], A_ub=A_ub, b_ub=b_ub,
+    res = solve_lp(np.r_[np.zeros(r), 1.0], A_ub=A_ub, b_ub=b_ub,
                   A_eq=np.r_[np.ones(r), 0.0].reshape(1, -1), b_eq=[1.0],
-                  bounds=[(0, None)] * (r + 1), method="highs")
-    if res.status != 0 or res.x[-1] >= gaps[j]:
+                  bounds=[(0, None)] * (r + 1))
+    if not res.success or res.x[-1] >= gaps[j]:
         return lam, float(gaps[j])
     lam = np.clip(np.asarray(res.x[:r], float), 0.0, None)
     return lam / lam.sum(), float(np.max(np.abs(Dm.T @ (lam / lam.sum()) - d)))
@@ -562,9 +558,9 @@ def repair(tr: Transcription, wc: np.ndarray, x0: np.ndarray, t: float, columns:
     A = sparse.vstack([Gr[up], -Gr[dn]]).tocsr()
     b = np.concatenate([hi[up] - g0[up], g0[dn] - lo[dn]])
     col_s = sparse.csr_matrix(-np.ones((A.shape[0], 1)))
-    res = linprog(np.r_[np.zeros(n), 1.0], A_ub=sparse.hstack([A, col_s]), b_ub=b,
-                  bounds=[(None, None)] * n + [(0, None)], method="highs")
-    if res.status != 0:
+    res = solve_lp(np.r_[np.zeros(n), 1.0], A_ub=sparse.hstack([A, col_s]), b_ub=b,
+                  bounds=[(None, None)] * n + [(0, None)])
+    if not res.success:
         return wc, float("inf")
     s = float(max(res.x[-1], 0.0))
     step = np.asarray(res.x[:n], float)
@@ -574,9 +570,9 @@ def repair(tr: Transcription, wc: np.ndarray, x0: np.ndarray, t: float, columns:
         A2 = sparse.vstack([sparse.hstack([A, sparse.csr_matrix((A.shape[0], n))]),
                             sparse.hstack([eye, -eye]), sparse.hstack([-eye, -eye])])
         b2 = np.concatenate([b, np.zeros(2 * n)])
-        res2 = linprog(np.r_[np.zeros(n), np.ones(n)], A_ub=A2, b_ub=b2,
-                       bounds=[(None, None)] * n + [(0, None)] * n, method="highs")
-        if res2.status == 0:
+        res2 = solve_lp(np.r_[np.zeros(n), np.ones(n)], A_ub=A2, b_ub=b2,
+                       bounds=[(None, None)] * n + [(0, None)] * n)
+        if res2.success:
             step = np.asarray(res2.x[:n], float)
     out = wc.copy()
     out[columns] += step

@@ -20,6 +20,7 @@ from hypothesis import Phase
 
 from mgmpc.controller import Controller
 from mgmpc.errors import ControlStepError, InfeasibleError, InitialStateError, SolverError
+from mgmpc.lp import solve_lp
 from mgmpc.proofs._common import CheckContext, ObligationRun, located, round_list
 from mgmpc.proofs.strategies import feasible_initial_states, times
 from mgmpc.proofs.verdict import Verdict
@@ -89,7 +90,6 @@ def lp_phase1(tr: Any, x0: np.ndarray, t: float) -> tuple[float, np.ndarray] | N
     (s, w) or None
         The optimal slack and point, or None when the OCP is not affine (or the LP failed).
     """
-    from scipy.optimize import linprog
 
     rows = affine_rows(tr)
     if rows is None:
@@ -103,9 +103,8 @@ def lp_phase1(tr: Any, x0: np.ndarray, t: float) -> tuple[float, np.ndarray] | N
     b = np.concatenate([ubg[hi] - c0[hi], c0[lo] - lbg[lo]])
     cost = np.zeros(tr.nw + 1)
     cost[-1] = 1.0
-    res = linprog(cost, A_ub=A, b_ub=b, bounds=[(None, None)] * tr.nw + [(0, None)],
-                  method="highs")
-    if res.status != 0:
+    res = solve_lp(cost, A_ub=A, b_ub=b, bounds=[(None, None)] * tr.nw + [(0, None)])
+    if not res.success:
         return None
     return float(res.x[-1]), np.asarray(res.x[:-1], float)
 

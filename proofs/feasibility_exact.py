@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from mgmpc.graph import Segment
-from mgmpc.lp import quiet_highs
+from mgmpc.lp import FixedLP, solve_lp
 from mgmpc.multirate import stage_moves
 from mgmpc.projection import LinearProjection
 from mgmpc.shift import held_disturbance
@@ -404,75 +404,14 @@ def distinct_patterns(tr: Transcription, dt: float, candidates: Any,
 
 
 # --------------------------------------------------------------------------- LPs
-class _LP:
-    """``max c y`` over a fixed polytope ``{lo <= A y <= hi}`` with changing objectives (HiGHS).
+class _LP(FixedLP):
+    """``max c y`` over a fixed polytope ``{lo <= A y <= hi}`` with changing objectives
+    (:class:`mgmpc.lp.FixedLP`: HiGHS keeps the model and warm-starts from the last basis)."""
 
-    highspy keeps the model and warm-starts from the last basis; without it, scipy's HiGHS.
-    """
-
-    def __init__(self, A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
-        self.A, self.lo, self.hi = A, lo, hi
-        self.n = A.shape[1]
-        self.solves = 0
-        try:
-            import highspy
-        except ImportError:  # pragma: no cover - highspy comes with cvxpy
-            self._h = None
-            return
-        h = quiet_highs()
-        inf = highspy.kHighsInf
-        lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = self.n, A.shape[0]
-        lp.col_cost_ = np.zeros(self.n)
-        lp.col_lower_ = np.full(self.n, -inf)
-        lp.col_upper_ = np.full(self.n, inf)
-        lp.row_lower_ = np.where(np.isfinite(lo), lo, -inf)
-        lp.row_upper_ = np.where(np.isfinite(hi), hi, inf)
-        import scipy.sparse as sp
-
-        Ac = sp.csc_matrix(A)
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_ = Ac.indptr
-        lp.a_matrix_.index_ = Ac.indices
-        lp.a_matrix_.value_ = Ac.data
-        lp.sense_ = highspy.ObjSense.kMaximize
-        h.passModel(lp)
-        self._h, self._hs = h, highspy
-        self._idx = np.arange(self.n, dtype=np.int32)
-
-    def maximise(self, c: np.ndarray) -> tuple[str, float, np.ndarray | None]:
-        """``("optimal" | "unbounded" | "infeasible" | other, value, maximiser)``."""
-        self.solves += 1
-        if self._h is None:
-            return self._scipy(c)
-        h, hs = self._h, self._hs
-        h.changeColsCost(self.n, self._idx, np.asarray(c, float))
-        h.run()
-        st = h.getModelStatus()
-        if st == hs.HighsModelStatus.kOptimal:
-            return "optimal", float(h.getInfo().objective_function_value), np.asarray(
-                h.getSolution().col_value, float)
-        if st in (hs.HighsModelStatus.kUnbounded, hs.HighsModelStatus.kUnboundedOrInfeasible):
-            return "unbounded", float("inf"), None
-        if st == hs.HighsModelStatus.kInfeasible:
-            return "infeasible", float("-inf"), None
-        return h.modelStatusToString(st), float("nan"), None
-
-    def _scipy(self, c: np.ndarray) -> tuple[str, float, np.ndarray | None]:
-        from scipy.optimize import linprog
-
-        hi_m, lo_m = np.isfinite(self.hi), np.isfinite(self.lo)
-        A_ub = np.vstack([self.A[hi_m], -self.A[lo_m]])
-        b_ub = np.concatenate([self.hi[hi_m], -self.lo[lo_m]])
-        res = linprog(-np.asarray(c, float), A_ub=A_ub, b_ub=b_ub,
-                      bounds=[(None, None)] * self.n, method="highs")
-        if res.status == 0:
-            return "optimal", float(-res.fun), np.asarray(res.x, float)
-        if res.status == 3:
-            return "unbounded", float("inf"), None
-        if res.status == 2:
-            return "infeasible", float("-inf"), None
-        return str(res.message), float("nan"), None
+    def maximise(self, c: np.ndarray) -> tuple[str, float, np.ndarray | None]:  # type: ignore[override]
+        """``("optimal" | "unbounded" | "infeasible" | "error", value, maximiser)``."""
+        r = super().maximise(c)
+        return r.status, r.fun, r.x
 
 
 class _SOCP:
@@ -796,7 +735,6 @@ def rechoose_at(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarra
     t1 : float
         The next OCP's time.
     """
-    from scipy.optimize import linprog
 
     if getattr(tr, "cones", ()):
         raise ArithmeticError("the per-state re-choice (one LP) does not take norm-bound rows "
@@ -826,11 +764,11 @@ def rechoose_at(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarra
     A_ub = np.vstack([np.hstack([Gc[up], one_u]), np.hstack([-Gc[dn], one_d])])
     b_ub = np.concatenate([ubg[up] - r[up], r[dn] - lbg[dn]])
     A_eq = np.hstack([Gc[eq], np.zeros((int(eq.sum()), 1))])
-    res = linprog(np.r_[np.zeros(n), 1.0], A_ub=A_ub if A_ub.shape[0] else None,
+    res = solve_lp(np.r_[np.zeros(n), 1.0], A_ub=A_ub if A_ub.shape[0] else None,
                   b_ub=b_ub if A_ub.shape[0] else None, A_eq=A_eq if A_eq.shape[0] else None,
                   b_eq=(lbg[eq] - r[eq]) if A_eq.shape[0] else None,
-                  bounds=[(None, None)] * n + [(0, None)], method="highs")
-    if res.status != 0:
+                  bounds=[(None, None)] * n + [(0, None)])
+    if not res.success:
         return xn, float("inf")
     return xn, max(float(res.x[-1]), excess_rest)
 

@@ -238,13 +238,15 @@ def test_a_window_between_grid_times_is_certified_on_the_grid_only(tmp_path: Pat
 
 def test_the_lp_helper_agrees_with_scipy_and_reports_unbounded_and_infeasible() -> None:
     A = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    from scipy.optimize import linprog
+
     lp = fe._LP(A, np.array([0.0, 0.0, -np.inf]), np.array([2.0, 3.0, 4.0]))
-    ref = fe._LP(A, lp.lo, lp.hi)
-    ref._h = None  # scipy's HiGHS (linprog), the fallback without highspy
+    A_ub = np.vstack([A, -A[:2]])
+    b_ub = np.r_[2.0, 3.0, 4.0, 0.0, 0.0]
     for c in ([1.0, 1.0], [1.0, -2.0], [-1.0, 0.5]):
         st, val, y = lp.maximise(np.array(c))
-        st_r, val_r, _ = ref.maximise(np.array(c))
-        assert st == st_r == "optimal" and val == pytest.approx(val_r, abs=1e-9)
+        ref = linprog(-np.array(c), A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * 2)
+        assert st == "optimal" and ref.status == 0 and val == pytest.approx(-ref.fun, abs=1e-9)
         assert y is not None and np.all(A @ y <= lp.hi + 1e-9)
     assert lp.maximise(np.array([1.0, 1.0]))[1] == pytest.approx(4.0)
     half = fe._LP(A[:1], np.array([0.0]), np.array([2.0]))  # y2 free: unbounded along it
