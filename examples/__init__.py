@@ -15,7 +15,9 @@ from importlib import resources
 from pathlib import Path
 
 __all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
-           "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO"]
+           "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO", "BUILDING", "BUILDING_FULL",
+           "BUILDING_TUBE", "BUILDING_SCENARIO", "BUILDING_TUBE_FULL", "BUILDING_SCENARIO_FULL",
+           "VEHICLE", "VEHICLE_FULL", "QUADROTOR", "QUADROTOR_FULL"]
 
 
 @dataclass(frozen=True)
@@ -47,3 +49,13 @@ ROBOT_THREE_STAGE = Example("robot_three_stage.toml", "Section V: three stages, 
 ROBOT_DRAG = Example("robot_drag.toml", "nonlinear detailed model (quadratic drag)")
 ROBOT_TUBE_FIRST = Example("robot_tube_first.toml", "Section V: robust (tube) first stage")
 ROBOT_SCENARIO = Example("robot_scenario.toml", "scenario tree on the first stage")
+BUILDING = Example("building.toml", "thermal zone: 3R3C detailed, lumped coarse, comfort windows")
+BUILDING_FULL = Example("building_full.toml", "thermal zone baseline: 3R3C model only")
+BUILDING_TUBE = Example("building_tube.toml", "thermal zone, outdoor temperature under a tube")
+BUILDING_SCENARIO = Example("building_scenario.toml", "thermal zone, outdoor temperature scenario tree")
+BUILDING_TUBE_FULL = Example("building_tube_full.toml", "baseline of building_tube: 3R3C tube stage only")
+BUILDING_SCENARIO_FULL = Example("building_scenario_full.toml", "baseline of building_scenario: 3R3C tree only")
+VEHICLE = Example("vehicle.toml", "road vehicle: bicycle, point mass, single integrator; lane closures")
+VEHICLE_FULL = Example("vehicle_full.toml", "road vehicle baseline: kinematic bicycle only")
+QUADROTOR = Example("quadrotor.toml", "planar quadrotor (6 states) and point mass; climb over a wall")
+QUADROTOR_FULL = Example("quadrotor_full.toml", "planar quadrotor baseline: 6-state model only")
