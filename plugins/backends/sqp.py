@@ -1,0 +1,470 @@
+"""SQP back end: sequential quadratic programming on OSQP or DAQP, for nonlinear OCPs.
+
+Built once from the transcription (docs/sqp.md):
+
+- the OCP as the IPOPT back end hands it over: rows that bound one variable are variable bounds,
+  the other rows ``r(w, x0)`` (merged where they say the same thing) are constraints
+  (:meth:`~mgmpc.transcription.Transcription.variable_bounds`);
+- one CasADi Function for ``f``, ``grad f``, ``r`` and the nonzeros of ``A = [I; dr/dw]`` in
+  CasADi's column-compressed order, the fixed sparsity OSQP is set up with once (only ``Ax``,
+  ``q``, ``l``, ``u`` change per QP);
+- the Hessian: the cost Hessian (Gauss-Newton; constant for quadratic costs, so it is evaluated
+  once) or the exact Lagrangian Hessian, eigenvalues clipped at ``regularisation``.
+
+A QP in the step ``dw`` at the point ``w``::
+
+    min 1/2 dw' H dw + grad f(w)' dw   s.t.   lbw - w <= dw <= ubw - w,
+                                               lbr - r(w) <= (dr/dw) dw <= ubr - r(w)
+
+Modes: ``"rti"`` solves one QP per step at the warm start the controller passes (the shifted
+previous solution); without a warm start (the first step, the controller's cold retry) it runs
+full SQP from the roll-out. ``"sqp"`` iterates to ``tol`` with an l1 merit-function line search
+(Armijo backtracking). After either, the equality rows are *restored*: Gauss-Newton projections
+onto ``r_eq(w) = b_eq`` with minimal-norm corrections, active and violated inequality rows held,
+variables at a bound left alone, so the answer the controller verifies is feasible, not
+O(|dw|^2) away from it. :meth:`SQPBackend.fallback_solve` is full SQP from the last warm start.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from mgmpc.backend import Backend, SolveResult
+from mgmpc.backend_options import Opt, check_options, check_solver_name
+from mgmpc.errors import ConfigError
+from mgmpc.plugins.backends.qp import _QP_OPTIONS
+from mgmpc.plugins.backends.qp_solvers.daqp import _FLAGS as _DAQP_FLAGS
+from mgmpc.plugins.backends.qp_solvers.daqp import DAQPSolver
+from mgmpc.plugins.backends.qp_solvers.osqp import OSQPSolver
+from mgmpc.transcription import Transcription
+
+__all__ = ["SQPBackend", "MODES", "HESSIANS", "GLOBALISATIONS"]
+
+#: ``"rti"``: one QP per step (real-time iteration); ``"sqp"``: iterate to ``tol``.
+MODES = ("rti", "sqp")
+#: ``"gauss-newton"``: the cost Hessian; ``"exact"``: the Lagrangian's, eigenvalues clipped.
+HESSIANS = ("gauss-newton", "exact")
+#: ``"merit"``: l1 merit-function line search (Armijo); ``"none"``: full steps.
+GLOBALISATIONS = ("merit", "none")
+#: DAQP's infinity: larger bounds are absent.
+_DAQP_INF = 1e30
+#: Sufficient-decrease constant of the Armijo test and the backtracking factor.
+_ARMIJO, _BACKTRACK, _MAX_LS = 1e-4, 0.5, 30
+
+
+@dataclass
+class _QPStep:
+    """One QP's answer: the step, the multipliers ``[bounds; rows]``, statuses, time."""
+
+    dw: np.ndarray
+    y: np.ndarray
+    normalised: str
+    raw: str
+    time_s: float
+    iterations: int
+
+
+def _choice(value: Any, allowed: tuple[str, ...], option: str) -> str:
+    """``value`` if it is one of ``allowed``, else a ConfigError naming the option."""
+    if not isinstance(value, str) or value not in allowed:
+        raise ConfigError(f"back end 'sqp': option '{option}' = {value!r} is not allowed; expected "
+                          f"one of {list(allowed)}.")
+    return value
+
+
+def _number(value: Any, option: str, lo: float, integer: bool = False) -> Any:
+    """``value`` if it is a finite number (an integer when asked) >= ``lo``, else a ConfigError."""
+    ok = isinstance(value, int) if integer else isinstance(value, (int, float))
+    if isinstance(value, bool) or not ok or not np.isfinite(value) or value < lo:
+        kind = "an integer" if integer else "a finite number"
+        raise ConfigError(f"back end 'sqp': option '{option}' = {value!r} is not allowed; expected "
+                          f"{kind} >= {lo:g}.")
+    return value
+
+
+class SQPBackend(Backend):
+    """Nonlinear OCPs (chains of stages) by SQP on OSQP or DAQP; built once per controller.
+
+    Parameters
+    ----------
+    transcription : Transcription
+        The OCP.
+    solver : str
+        ``"osqp"`` (default) or ``"daqp"``, optionally followed by ``":rti"`` or ``":sqp"`` (the
+        mode; the command line's ``--backend sqp:osqp:sqp``).
+    mode : str, optional
+        ``"rti"`` (default) or ``"sqp"`` (:data:`MODES`).
+    options : dict, optional
+        Settings handed to the QP solver (its own names, as for back end ``qp``).
+    hessian : str
+        ``"gauss-newton"`` (default) or ``"exact"`` (:data:`HESSIANS`).
+    globalisation : str
+        ``"merit"`` (default) or ``"none"`` (:data:`GLOBALISATIONS`).
+    max_iter : int
+        SQP iterations of a full SQP solve (>= 1).
+    tol : float
+        Full SQP stops when ``max|dw| <= tol (1 + max|w|)`` and no row is violated by more than
+        ``tol`` (> 0).
+    restore : int
+        Gauss-Newton projections onto the equality rows after the QP(s) (>= 0; 0: none).
+    regularisation : float
+        Smallest eigenvalue the exact Hessian is clipped to (> 0).
+    allow_unsafe : bool
+        Hand QP settings outside the allow-list to the solver unchecked.
+
+    Raises
+    ------
+    ConfigError
+        Unknown option, solver, mode, Hessian or globalisation, or a value out of range.
+    UnsupportedProblemError
+        A branching prediction graph.
+    """
+
+    name: ClassVar[str] = "sqp"
+    supports_trees: ClassVar[bool] = False
+    solvers: ClassVar[tuple[str, ...]] = ("daqp", "osqp")
+    allowed_options: ClassVar[dict[str, dict[str, Opt]]] = {
+        k: _QP_OPTIONS[k] for k in ("daqp", "osqp")}
+
+    def __init__(self, transcription: Transcription, solver: str = "osqp",
+                 mode: str | None = None, options: dict[str, Any] | None = None,
+                 hessian: str = "gauss-newton", globalisation: str = "merit", max_iter: int = 50,
+                 tol: float = 1e-8, restore: int = 6, regularisation: float = 1e-6, *,
+                 allow_unsafe: bool = False, **unknown: object) -> None:
+        if unknown:
+            raise ConfigError(
+                f"back end 'sqp': unknown option(s) {sorted(unknown)}; accepted: solver, mode, "
+                f"options, hessian, globalisation, max_iter, tol, restore, regularisation.")
+        if isinstance(solver, str) and ":" in solver:
+            solver, _, suffix = solver.partition(":")
+            if mode is not None and mode != suffix:
+                raise ConfigError(f"back end 'sqp': solver ':{suffix}' and option 'mode' = "
+                                  f"{mode!r} disagree; give the mode once.")
+            mode = suffix
+        self.mode = _choice("rti" if mode is None else mode, MODES, "mode")
+        self.hessian = _choice(hessian, HESSIANS, "hessian")
+        self.globalisation = _choice(globalisation, GLOBALISATIONS, "globalisation")
+        self.max_iter = int(_number(max_iter, "max_iter", 1, integer=True))
+        self.tol = float(_number(tol, "tol", 1e-300))
+        self.restore = int(_number(restore, "restore", 0, integer=True))
+        self.regularisation = float(_number(regularisation, "regularisation", 1e-300))
+        solver = check_solver_name(solver, self.solvers, who="back end 'sqp'")
+        checked = check_options(options, self.allowed_options[solver], self.unsafe_options,
+                                who=f"back end 'sqp', solver '{solver}'",
+                                allow_unsafe=allow_unsafe)
+        super().__init__(transcription, allow_unsafe=allow_unsafe)
+        self.solver_name = solver
+        defaults = (OSQPSolver if solver == "osqp" else DAQPSolver).settings_default
+        self.settings: dict[str, Any] = {**defaults, **checked}
+        self._build(transcription)
+        self._osqp: Any = None
+        self._last_w0: np.ndarray | None = None
+        self._bound_cache: dict[bytes, tuple[np.ndarray, ...]] = {}
+
+    # ------------------------------------------------------------------ built once
+    def _build(self, tr: Transcription) -> None:
+        """The CasADi Functions, the fixed sparsity of ``A`` and of the Hessian."""
+        vb = tr.variable_bounds()
+        w, p, nw = tr.w, tr.p, tr.nw
+        r = tr.g[vb.rest_rows.tolist()]
+        if np.any(vb.rest_scale != 1.0):
+            r = r / ca.DM(vb.rest_scale)
+        self.nr = int(r.shape[0])
+        Jr = ca.jacobian(r, w)
+        A = ca.vertcat(ca.SX.eye(nw), Jr)
+        colind, row = A.sparsity().get_ccs()
+        self._A = sp.csc_matrix((np.ones(len(row)), np.asarray(row), np.asarray(colind)),
+                                shape=(nw + self.nr, nw))
+        grad = ca.gradient(tr.f, w)
+        lam = ca.SX.sym("lam", self.nr)
+        Hf = ca.hessian(tr.f, w)[0]
+        self._H_const = self.hessian == "gauss-newton" and not ca.depends_on(Hf, ca.vertcat(w, p))
+        outs = [tr.f, grad, r, ca.vertcat(*A.nonzeros()) if A.nnz() else ca.SX(0, 1)]
+        self._lin = ca.Function("sqp_lin", [w, p], outs)
+        self._merit_fn = ca.Function("sqp_merit", [w, p], [tr.f, r])
+        Hexpr = ca.hessian(tr.f + ca.dot(lam, r), w)[0] if self.hessian == "exact" else Hf
+        self._hess = ca.Function("sqp_hess", [w, p, lam], [ca.densify(Hexpr)])
+        self._Hdense = np.zeros((nw, nw))
+        if self._H_const:
+            self._Hdense = self._hessian(np.zeros(nw), np.zeros(tr.nx0), np.zeros(self.nr))
+            self._P = sp.triu(sp.csc_matrix(self._Hdense), format="csc")
+        else:  # every entry of the upper triangle (the Hessian changes per QP)
+            self._P = sp.triu(np.ones((nw, nw)), format="csc")
+        self._P_rows = self._P.indices
+        self._P_cols = np.repeat(np.arange(nw), np.diff(self._P.indptr))
+        # rows that are equalities at every time (dynamics, links, initial state)
+        is_eq = tr.lbg == tr.ubg
+        is_eq[tr.tv.rows] = False
+        self._eq_r = is_eq[vb.rest_rows]
+        self._sense = np.zeros(nw + self.nr, dtype=np.int32)
+        self._sense[nw:][self._eq_r] = 5  # DAQP: equality
+        self._x0_zero = np.zeros(tr.nx0)
+
+    def _hessian(self, w: np.ndarray, x0: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """The QP's Hessian at ``w`` (exact: eigenvalues clipped at ``regularisation``)."""
+        H = np.asarray(self._hess(w, x0, lam), float)
+        H = 0.5 * (H + H.T)
+        if self.hessian == "exact":
+            ev, V = np.linalg.eigh(H)
+            H = (V * np.maximum(ev, self.regularisation)) @ V.T
+        return H
+
+    def _bounds(self, t: float) -> tuple[np.ndarray, ...]:
+        """``(lbw, ubw, lbr, ubr)`` at time ``t`` (cached per activity pattern of the windows)."""
+        tr = self.transcription
+        key = tr.pattern(t)
+        got = self._bound_cache.get(key)
+        if got is None:
+            if len(self._bound_cache) >= 4096:
+                self._bound_cache.clear()
+            got = self._bound_cache[key] = tr.box_bounds(*tr.bounds(t))
+        return got
+
+    # ------------------------------------------------------------------ one QP
+    def _qp(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...],
+            y0: np.ndarray | None) -> tuple[_QPStep, float, np.ndarray, np.ndarray]:
+        """Linearise at ``w`` and solve the QP: ``(step, f(w), grad f(w), r(w))``."""
+        f, grad, r, Anz = self._lin(w, x0)
+        f, grad = float(f), np.asarray(grad, float).reshape(-1)
+        r, Anz = np.asarray(r, float).reshape(-1), np.asarray(Anz, float).reshape(-1)
+        lbw, ubw, lbr, ubr = bnd
+        nw = w.size
+        with np.errstate(invalid="ignore"):
+            lo = np.concatenate([lbw - w, lbr - r])
+            hi = np.concatenate([ubw - w, ubr - r])
+        if not self._H_const:
+            lam = y0[nw:] if y0 is not None and y0.size == nw + self.nr else np.zeros(self.nr)
+            self._Hdense = self._hessian(w, x0, lam)
+        if self.solver_name == "osqp":
+            step = self._osqp_solve(Anz, grad, lo, hi, y0)
+        else:
+            step = self._daqp_solve(Anz, grad, lo, hi)
+        return step, f, grad, r
+
+    def _osqp_solve(self, Anz: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                    y0: np.ndarray | None) -> _QPStep:
+        """OSQP, set up once on the fixed sparsity of ``A`` and ``H``; values updated."""
+        import osqp
+
+        P = self._P
+        if not self._H_const:
+            P.data = self._Hdense[self._P_rows, self._P_cols]
+        if self._osqp is None:
+            self._A.data = Anz.copy()
+            s = osqp.OSQP()
+            try:
+                s.setup(P, q, self._A, lo, hi, **self.settings)
+            except (TypeError, ValueError) as exc:
+                raise ConfigError(f"back end 'sqp', solver 'osqp': the settings were rejected "
+                                  f"({exc}); use OSQP's own setting names.") from exc
+            self._osqp = s
+        else:
+            s = self._osqp
+            if self._H_const:
+                s.update(q=q, l=lo, u=hi, Ax=Anz)
+            else:
+                s.update(q=q, l=lo, u=hi, Ax=Anz, Px=P.data)
+        s.warm_start(x=np.zeros(q.size), y=y0 if y0 is not None and y0.size == lo.size
+                     else np.zeros(lo.size))
+        res = s.solve(raise_error=False)
+        info = res.info
+        raw = osqp.SolverStatus(info.status_val).name
+        return _QPStep(np.asarray(res.x, float), np.asarray(res.y, float),
+                       OSQPSolver.status_map.get(raw, "error"), f"osqp: {info.status}",
+                       float(info.solve_time + info.polish_time), int(info.iter))
+
+    def _daqp_solve(self, Anz: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                    ) -> _QPStep:
+        """DAQP on the dense QP: variable bounds as simple bounds, equality rows as such."""
+        import daqp
+
+        nw = f.size
+        A = self._A
+        A.data = Anz
+        Jr = np.ascontiguousarray(A[nw:].toarray())
+        lo = np.maximum(np.nan_to_num(lo, nan=-_DAQP_INF), -_DAQP_INF)
+        hi = np.minimum(np.nan_to_num(hi, nan=_DAQP_INF), _DAQP_INF)
+        x, _fval, flag, info = daqp.solve(np.ascontiguousarray(self._Hdense), f, Jr, hi, lo,
+                                          self._sense, **self.settings)
+        flag = int(flag)
+        return _QPStep(np.asarray(x, float), np.asarray(info["lam"], float),
+                       DAQPSolver.status_map.get(flag, "error"),
+                       f"daqp: {_DAQP_FLAGS.get(flag, f'exit flag {flag}')}",
+                       float(info["solve_time"] + info["setup_time"]), int(info["iterations"]))
+
+    # ------------------------------------------------------------------ merit and restoration
+    @staticmethod
+    def _violation(w: np.ndarray, r: np.ndarray, bnd: tuple[np.ndarray, ...]) -> np.ndarray:
+        """Per-row violations of the variable bounds and the rows, ``[bounds; rows]``."""
+        lbw, ubw, lbr, ubr = bnd
+        return np.concatenate([np.maximum(np.maximum(lbw - w, w - ubw), 0.0),
+                               np.maximum(np.maximum(lbr - r, r - ubr), 0.0)])
+
+    def _merit(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...],
+               mu: float) -> float:
+        """The l1 merit ``f(w) + mu * sum of violations`` (inf for a non-finite point)."""
+        f, r = self._merit_fn(w, x0)
+        v = float(f) + mu * float(np.sum(self._violation(w, np.asarray(r, float).reshape(-1),
+                                                          bnd)))
+        return v if np.isfinite(v) else np.inf
+
+    def _restore_eq(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]
+                    ) -> tuple[np.ndarray, int, float]:
+        """Gauss-Newton projections onto the equality rows: ``(w, projections, residual)``.
+
+        Each correction is the minimal-norm ``d`` with ``J_S d = -res_S`` over the variables
+        not at a bound, where ``S`` holds the equality rows and the inequality rows that are
+        active or violated (held at their bound), so the correction does not move them."""
+        lbw, ubw, lbr, ubr = bnd
+        nw = w.size
+        w = np.clip(w, lbw, ubw)
+        res_max = np.inf
+        for k in range(self.restore + 1):
+            _f, _g, r, Anz = self._lin(w, x0)
+            r = np.asarray(r, float).reshape(-1)
+            target = np.clip(r, lbr, ubr)
+            target[self._eq_r] = lbr[self._eq_r]
+            scale = 1.0 + np.abs(np.where(np.isfinite(target), target, 0.0))
+            near = 1e-9 * scale
+            S = self._eq_r | (r <= lbr + near) | (r >= ubr - near)
+            res = r[S] - target[S]
+            res_max = float(np.max(np.abs(res) / scale[S], initial=0.0))
+            if res_max <= 1e-11 or k == self.restore or not np.isfinite(res_max):
+                return w, k, res_max
+            A = self._A
+            A.data = np.asarray(Anz, float).reshape(-1)
+            J = A[nw:].tocsr()[np.flatnonzero(S)].toarray()
+            free = (w > lbw) & (w < ubw)
+            Jf = J[:, free]
+            M = Jf @ Jf.T
+            try:
+                z = sla.cho_solve(sla.cho_factor(M + 1e-14 * np.eye(M.shape[0]) * max(
+                    1.0, float(np.max(np.diag(M), initial=1.0)))), res)
+                d = -Jf.T @ z
+            except (np.linalg.LinAlgError, ValueError):
+                d = -np.linalg.lstsq(Jf, res, rcond=None)[0]
+            w = w.copy()
+            w[free] += d
+            w = np.clip(w, lbw, ubw)
+        return w, self.restore, res_max
+
+    # ------------------------------------------------------------------ the iterations
+    def _sqp(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...], max_iter: int,
+             y0: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None, str, str, dict[str, Any]]:
+        """Up to ``max_iter`` QPs from ``w``: ``(w, y, normalised, raw, statistics)``."""
+        lbw, ubw = bnd[0], bnd[1]
+        w = np.clip(w, lbw, ubw)
+        mu = 0.0
+        merit: list[float] = []
+        alphas: list[float] = []
+        qp_time, qp_iters, it = 0.0, 0, 0
+        y = y0
+        normalised, raw = "max_iter", f"maximum SQP iterations ({max_iter}) reached"
+        for it in range(1, max_iter + 1):
+            step, f, grad, r = self._qp(w, x0, bnd, y)
+            qp_time += step.time_s
+            qp_iters += step.iterations
+            if step.normalised not in ("optimal", "optimal_inaccurate"):
+                normalised, raw = step.normalised, f"QP {it}: {step.raw}"
+                break
+            dw, y = step.dw, step.y
+            viol = self._violation(w, r, bnd)
+            if max_iter > 1 and float(np.max(np.abs(dw), initial=0.0)) <= self.tol * (
+                    1.0 + float(np.max(np.abs(w), initial=0.0))) and float(
+                    np.max(viol, initial=0.0)) <= self.tol:
+                normalised, raw = "optimal", f"converged ({it} QPs; {step.raw})"
+                merit.append(f + mu * float(np.sum(viol)))
+                break
+            alpha = 1.0
+            if self.globalisation == "merit" and max_iter > 1:
+                mu = max(mu, 1.1 * float(np.max(np.abs(y), initial=0.0)) + 1e-8)
+                phi0 = f + mu * float(np.sum(viol))
+                D = float(grad @ dw) - mu * float(np.sum(viol))
+                if not merit:
+                    merit.append(phi0)
+                for _ in range(_MAX_LS):
+                    phi = self._merit(w + alpha * dw, x0, bnd, mu)
+                    if phi <= phi0 + _ARMIJO * alpha * min(D, 0.0):
+                        break
+                    alpha *= _BACKTRACK
+                else:
+                    normalised, raw = "error", f"line search failed at SQP iteration {it}"
+                    break
+                merit.append(phi)
+            w = np.clip(w + alpha * dw, lbw, ubw)
+            alphas.append(alpha)
+            if max_iter == 1:
+                normalised, raw = step.normalised, f"one QP (real-time iteration; {step.raw})"
+        stats = {"merit": merit, "steps": alphas, "qp_time_s": qp_time, "qp_iterations": qp_iters,
+                 "sqp_iterations": it}
+        return w, y, normalised, raw, stats
+
+    def _solve_from(self, w0: np.ndarray, x0: np.ndarray, t: float, max_iter: int,
+                    y0: np.ndarray | None, label: str) -> SolveResult:
+        """SQP (``max_iter`` QPs at most) from ``w0``, the equalities restored after it."""
+        t_wall = time.perf_counter()
+        bnd = self._bounds(t)
+        if np.any(bnd[0] > bnd[1]) or np.any(bnd[2] > bnd[3]):
+            return SolveResult(w=w0, success=False, objective=float("nan"), status=f"sqp ({label}"
+                               f"): infeasible (a lower bound above its upper bound)",
+                               solve_time_s=0.0, iterations=0, normalised="infeasible")
+        try:
+            w, y, normalised, raw, stats = self._sqp(w0, x0, bnd, max_iter, y0)
+        except (RuntimeError, np.linalg.LinAlgError) as exc:  # CasADi evaluation, linear algebra
+            return SolveResult(w=w0, success=False, objective=float("nan"), status=f"sqp ({label}"
+                               f"): error ({type(exc).__name__}: {exc})", solve_time_s=0.0,
+                               iterations=0, normalised="error")
+        restored, projections, residual = (w, 0, 0.0)
+        if normalised in ("optimal", "optimal_inaccurate") and self.restore:
+            restored, projections, residual = self._restore_eq(w, x0, bnd)
+            if not residual <= 1e-9:
+                normalised = "error"
+                raw += f"; equality restoration left a residual of {residual:.3g}"
+        stats.update(restoration_projections=projections, restoration_residual=residual,
+                     restoration_shift=float(np.max(np.abs(restored - w), initial=0.0)),
+                     mode=label, wall_time_s=time.perf_counter() - t_wall)
+        w = restored
+        return SolveResult(w=w, status=f"sqp ({label}): {raw}",
+                           success=normalised in ("optimal", "optimal_inaccurate"),
+                           objective=self.transcription.objective(w, x0),
+                           solve_time_s=float(stats["qp_time_s"]),
+                           iterations=int(stats["sqp_iterations"]), lam_g=y, extra=stats,
+                           normalised=normalised)
+
+    def solve(self, x0: np.ndarray, t: float, w0: np.ndarray | None = None,
+              lam_g0: np.ndarray | None = None) -> SolveResult:
+        """One QP at the warm start ``w0`` (``mode = "rti"``), or SQP to ``tol``; without a warm
+        start, full SQP from the roll-out with zero inputs. The equalities are restored after."""
+        if w0 is None:
+            return self._solve_from(self.transcription.initial_guess(x0), x0, t, self.max_iter,
+                                    None, "sqp, cold")
+        self._last_w0 = np.array(w0, float)
+        if self.mode == "rti":
+            return self._solve_from(self._last_w0, x0, t, 1, lam_g0, "rti")
+        return self._solve_from(self._last_w0, x0, t, self.max_iter, lam_g0, "sqp")
+
+    def fallback_solve(self, x0: np.ndarray, t: float) -> SolveResult | None:
+        """Full SQP (line search) from the last warm start; None before any warm start or in
+        ``mode = "sqp"`` (the first attempt already was)."""
+        if self._last_w0 is None or self.mode == "sqp":
+            return None
+        return self._solve_from(self._last_w0, x0, t, self.max_iter, None, "sqp, fallback")
+
+    def reset(self) -> None:
+        """Forget the QP solver's workspace and the last warm start."""
+        self._osqp = None
+        self._last_w0 = None
+
+    def limit_hint(self, kind: str) -> str:
+        """Which option to raise for an iteration limit."""
+        if kind != "iteration-limit":
+            return ""
+        return (f"raise backend option 'max_iter' (now {self.max_iter}) or the QP solver's "
+                f"'options.{'max_iter' if self.solver_name == 'osqp' else 'iter_limit'}'")
