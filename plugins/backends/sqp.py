@@ -133,7 +133,7 @@ class SQPBackend(Backend):
     allowed_options: ClassVar[dict[str, dict[str, Opt]]] = {
         k: _QP_OPTIONS[k] for k in ("daqp", "osqp")}
 
-    def __init__(self, transcription: Transcription, solver: str = "osqp",
+    def __init__(self, transcription: Transcription, solver: str = "daqp",
                  mode: str | None = None, options: dict[str, Any] | None = None,
                  hessian: str = "gauss-newton", globalisation: str = "merit", max_iter: int = 50,
                  tol: float = 1e-8, restore: int = 6, regularisation: float = 1e-6, *,
@@ -205,7 +205,18 @@ class SQPBackend(Backend):
         self._eq_r = is_eq[vb.rest_rows]
         self._sense = np.zeros(nw + self.nr, dtype=np.int32)
         self._sense[nw:][self._eq_r] = 5  # DAQP: equality
-        self._x0_zero = np.zeros(tr.nx0)
+        # the nonzeros of A below the identity: dr/dw as a dense matrix by one scatter
+        rows_a = np.asarray(row)
+        self._jk = np.flatnonzero(rows_a >= nw)
+        self._jr = rows_a[self._jk] - nw
+        self._jc = np.repeat(np.arange(nw), np.diff(np.asarray(colind)))[self._jk]
+        self._J = np.zeros((self.nr, nw))
+
+    def _jacobian(self, Anz: np.ndarray) -> np.ndarray:
+        """``dr/dw`` (dense) from the nonzeros of ``A``."""
+        J = self._J
+        J[self._jr, self._jc] = Anz[self._jk]
+        return J
 
     def _hessian(self, w: np.ndarray, x0: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """The QP's Hessian at ``w`` (exact: eigenvalues clipped at ``regularisation``)."""
@@ -234,6 +245,7 @@ class SQPBackend(Backend):
         f, grad, r, Anz = self._lin(w, x0)
         f, grad = float(f), np.asarray(grad, float).reshape(-1)
         r, Anz = np.asarray(r, float).reshape(-1), np.asarray(Anz, float).reshape(-1)
+        self._last_Anz = Anz
         lbw, ubw, lbr, ubr = bnd
         nw = w.size
         with np.errstate(invalid="ignore"):
@@ -285,12 +297,9 @@ class SQPBackend(Backend):
         """DAQP on the dense QP: variable bounds as simple bounds, equality rows as such."""
         import daqp
 
-        nw = f.size
-        A = self._A
-        A.data = Anz
-        Jr = np.ascontiguousarray(A[nw:].toarray())
-        lo = np.maximum(np.nan_to_num(lo, nan=-_DAQP_INF), -_DAQP_INF)
-        hi = np.minimum(np.nan_to_num(hi, nan=_DAQP_INF), _DAQP_INF)
+        Jr = self._jacobian(Anz)
+        lo = np.maximum(lo, -_DAQP_INF)
+        hi = np.minimum(hi, _DAQP_INF)
         x, _fval, flag, info = daqp.solve(np.ascontiguousarray(self._Hdense), f, Jr, hi, lo,
                                           self._sense, **self.settings)
         flag = int(flag)
@@ -298,6 +307,36 @@ class SQPBackend(Backend):
                        DAQPSolver.status_map.get(flag, "error"),
                        f"daqp: {_DAQP_FLAGS.get(flag, f'exit flag {flag}')}",
                        float(info["solve_time"] + info["setup_time"]), int(info["iterations"]))
+
+    def _elastic_qp(self, w: np.ndarray, grad: np.ndarray, r: np.ndarray,
+                    bnd: tuple[np.ndarray, ...], rho: float) -> tuple[_QPStep, float]:
+        """The elastic QP (Sl1QP) when the linearisation is inconsistent: every row gets slacks
+        ``s+, s- >= 0`` penalised by ``rho`` (and ``1e-4 s's / 2``, which keeps it well posed):
+        ``(step, sum of the slacks)``. Solved by OSQP, set up anew, whatever the main solver
+        (a rare path: measured 0.2 s on the quadrotor; DAQP took 0.5-13 s on the same QP)."""
+        import osqp
+
+        lbw, ubw, lbr, ubr = bnd
+        nw, nr = w.size, self.nr
+        J = sp.csc_matrix(self._jacobian(self._last_Anz))
+        n = nw + 2 * nr
+        P = sp.block_diag([sp.triu(sp.csc_matrix(self._Hdense)), 1e-4 * sp.eye(2 * nr)],
+                          format="csc")
+        I_r = sp.eye(nr, format="csc")
+        A = sp.vstack([sp.eye(n, format="csc"), sp.hstack([J, I_r, -I_r])], format="csc")
+        lo = np.concatenate([lbw - w, np.zeros(2 * nr), lbr - r])
+        hi = np.concatenate([ubw - w, np.full(2 * nr, np.inf), ubr - r])
+        s = osqp.OSQP()
+        s.setup(P, np.concatenate([grad, np.full(2 * nr, rho)]), A, lo, hi, verbose=False,
+                eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polishing=True)
+        res = s.solve(raise_error=False)
+        info = res.info
+        x, yv = np.asarray(res.x, float), np.asarray(res.y, float)
+        raw = osqp.SolverStatus(info.status_val).name
+        step = _QPStep(x[:nw], np.concatenate([yv[:nw], yv[n:]]),
+                       OSQPSolver.status_map.get(raw, "error"), f"elastic osqp: {info.status}",
+                       float(info.solve_time + info.polish_time), int(info.iter))
+        return step, float(np.sum(x[nw:]))
 
     # ------------------------------------------------------------------ merit and restoration
     @staticmethod
@@ -323,7 +362,6 @@ class SQPBackend(Backend):
         not at a bound, where ``S`` holds the equality rows and the inequality rows that are
         active or violated (held at their bound), so the correction does not move them."""
         lbw, ubw, lbr, ubr = bnd
-        nw = w.size
         w = np.clip(w, lbw, ubw)
         res_max = np.inf
         for k in range(self.restore + 1):
@@ -338,9 +376,7 @@ class SQPBackend(Backend):
             res_max = float(np.max(np.abs(res) / scale[S], initial=0.0))
             if res_max <= 1e-11 or k == self.restore or not np.isfinite(res_max):
                 return w, k, res_max
-            A = self._A
-            A.data = np.asarray(Anz, float).reshape(-1)
-            J = A[nw:].tocsr()[np.flatnonzero(S)].toarray()
+            J = self._jacobian(np.asarray(Anz, float).reshape(-1))[S]
             free = (w > lbw) & (w < ubw)
             Jf = J[:, free]
             M = Jf @ Jf.T
@@ -366,32 +402,47 @@ class SQPBackend(Backend):
         alphas: list[float] = []
         qp_time, qp_iters, it = 0.0, 0, 0
         y = y0
+        elastic = 0
         normalised, raw = "max_iter", f"maximum SQP iterations ({max_iter}) reached"
         for it in range(1, max_iter + 1):
             step, f, grad, r = self._qp(w, x0, bnd, y)
             qp_time += step.time_s
             qp_iters += step.iterations
+            slack = 0.0
+            if step.normalised == "infeasible" and max_iter > 1:
+                # an inconsistent linearisation (far from a solution): the elastic QP instead,
+                # its penalty above every multiplier met so far, so the l1 merit still decreases
+                mu = max(mu, 1e3)
+                step, slack = self._elastic_qp(w, grad, r, bnd, mu)
+                elastic += 1
+                qp_time += step.time_s
+                qp_iters += step.iterations
             if step.normalised not in ("optimal", "optimal_inaccurate"):
                 normalised, raw = step.normalised, f"QP {it}: {step.raw}"
                 break
             dw, y = step.dw, step.y
             viol = self._violation(w, r, bnd)
+            vsum = float(np.sum(viol))
             if max_iter > 1 and float(np.max(np.abs(dw), initial=0.0)) <= self.tol * (
-                    1.0 + float(np.max(np.abs(w), initial=0.0))) and float(
-                    np.max(viol, initial=0.0)) <= self.tol:
-                normalised, raw = "optimal", f"converged ({it} QPs; {step.raw})"
-                merit.append(f + mu * float(np.sum(viol)))
+                    1.0 + float(np.max(np.abs(w), initial=0.0))):
+                merit.append(f + mu * vsum)
+                if float(np.max(viol, initial=0.0)) <= self.tol:
+                    normalised, raw = "optimal", f"converged ({it} QPs; {step.raw})"
+                else:
+                    normalised, raw = "infeasible", (f"stationary point of the constraint "
+                                                     f"violation ({vsum:.3g}) after {it} QPs")
                 break
             alpha = 1.0
             if self.globalisation == "merit" and max_iter > 1:
                 mu = max(mu, 1.1 * float(np.max(np.abs(y), initial=0.0)) + 1e-8)
-                phi0 = f + mu * float(np.sum(viol))
-                D = float(grad @ dw) - mu * float(np.sum(viol))
+                phi0 = f + mu * vsum
+                D = float(grad @ dw) - mu * (vsum - slack)
                 if not merit:
                     merit.append(phi0)
                 for _ in range(_MAX_LS):
                     phi = self._merit(w + alpha * dw, x0, bnd, mu)
-                    if phi <= phi0 + _ARMIJO * alpha * min(D, 0.0):
+                    # (with a rounding allowance: near a solution phi0 and phi agree to 1e-13)
+                    if phi <= phi0 + _ARMIJO * alpha * min(D, 0.0) + 1e-12 * (1 + abs(phi0)):
                         break
                     alpha *= _BACKTRACK
                 else:
@@ -403,7 +454,7 @@ class SQPBackend(Backend):
             if max_iter == 1:
                 normalised, raw = step.normalised, f"one QP (real-time iteration; {step.raw})"
         stats = {"merit": merit, "steps": alphas, "qp_time_s": qp_time, "qp_iterations": qp_iters,
-                 "sqp_iterations": it}
+                 "sqp_iterations": it, "elastic_qps": elastic}
         return w, y, normalised, raw, stats
 
     def _solve_from(self, w0: np.ndarray, x0: np.ndarray, t: float, max_iter: int,
