@@ -57,6 +57,12 @@ GLOBALISATIONS = ("merit", "none")
 _DAQP_INF = 1e30
 #: Sufficient-decrease constant of the Armijo test and the backtracking factor.
 _ARMIJO, _BACKTRACK, _MAX_LS = 1e-4, 0.5, 30
+#: Largest row violation of a converged SQP iterate (the QP's own tolerance leaves up to 2.3e-7
+#: on the vehicle; the restoration then takes it to 1e-11; the controller verifies at 1e-6)
+_VIOL_TOL = 1e-5
+#: OSQP's settings under SQP: polished answers at 1e-5 (the vehicle's QPs need 2025 iterations
+#: at 1e-5 and 34200 at 1e-7; polishing recovers the active set's exact solution)
+_OSQP_SQP = {"eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 20000}
 
 
 @dataclass
@@ -110,8 +116,8 @@ class SQPBackend(Backend):
     max_iter : int
         SQP iterations of a full SQP solve (>= 1).
     tol : float
-        Full SQP stops when ``max|dw| <= tol (1 + max|w|)`` and no row is violated by more than
-        ``tol`` (> 0).
+        Full SQP stops when ``max|dw| <= tol (1 + max|w|)``, with no row violated by more than
+        1e-5 before the restoration (> 0).
     restore : int
         Gauss-Newton projections onto the equality rows after the QP(s) (>= 0; 0: none).
     regularisation : float
@@ -161,7 +167,8 @@ class SQPBackend(Backend):
                                 allow_unsafe=allow_unsafe)
         super().__init__(transcription, allow_unsafe=allow_unsafe)
         self.solver_name = solver
-        defaults = (OSQPSolver if solver == "osqp" else DAQPSolver).settings_default
+        defaults = ({**OSQPSolver.settings_default, **_OSQP_SQP} if solver == "osqp" else
+                    DAQPSolver.settings_default)
         self.settings: dict[str, Any] = {**defaults, **checked}
         self._build(transcription)
         self._osqp: Any = None
@@ -426,7 +433,7 @@ class SQPBackend(Backend):
             if max_iter > 1 and float(np.max(np.abs(dw), initial=0.0)) <= self.tol * (
                     1.0 + float(np.max(np.abs(w), initial=0.0))):
                 merit.append(f + mu * vsum)
-                if float(np.max(viol, initial=0.0)) <= self.tol:
+                if float(np.max(viol, initial=0.0)) <= _VIOL_TOL:
                     normalised, raw = "optimal", f"converged ({it} QPs; {step.raw})"
                 else:
                     normalised, raw = "infeasible", (f"stationary point of the constraint "
