@@ -362,17 +362,16 @@ class SQPBackend(Backend):
         return v if np.isfinite(v) else np.inf
 
     def _restore_eq(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]
-                    ) -> tuple[np.ndarray, int, float]:
-        """Gauss-Newton projections onto the equality rows: ``(w, projections, residual)``.
+                    ) -> tuple[np.ndarray, int, float, float]:
+        """Gauss-Newton projections onto the equality rows: ``(w, projections, residual, f(w))``.
 
         Each correction is the minimal-norm ``d`` with ``J_S d = -res_S`` over the variables
         not at a bound, where ``S`` holds the equality rows and the inequality rows that are
         active or violated (held at their bound), so the correction does not move them."""
         lbw, ubw, lbr, ubr = bnd
         w = np.clip(w, lbw, ubw)
-        res_max = np.inf
         for k in range(self.restore + 1):
-            _f, _g, r, Anz = self._lin(w, x0)
+            f, r = self._merit_fn(w, x0)  # the rows only; the Jacobian when a correction follows
             r = np.asarray(r, float).reshape(-1)
             target = np.clip(r, lbr, ubr)
             target[self._eq_r] = lbr[self._eq_r]
@@ -382,7 +381,8 @@ class SQPBackend(Backend):
             res = r[S] - target[S]
             res_max = float(np.max(np.abs(res) / scale[S], initial=0.0))
             if res_max <= 1e-11 or k == self.restore or not np.isfinite(res_max):
-                return w, k, res_max
+                return w, k, res_max, float(f)
+            Anz = self._lin(w, x0)[3]
             J = self._jacobian(np.asarray(Anz, float).reshape(-1))[S]
             free = (w > lbw) & (w < ubw)
             Jf = J[:, free]
@@ -396,7 +396,7 @@ class SQPBackend(Backend):
             w = w.copy()
             w[free] += d
             w = np.clip(w, lbw, ubw)
-        return w, self.restore, res_max
+        raise AssertionError("unreachable: the loop returns at k == restore")
 
     # ------------------------------------------------------------------ the iterations
     def _sqp(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...], max_iter: int,
@@ -479,9 +479,9 @@ class SQPBackend(Backend):
             return SolveResult(w=w0, success=False, objective=float("nan"), status=f"sqp ({label}"
                                f"): error ({type(exc).__name__}: {exc})", solve_time_s=0.0,
                                iterations=0, normalised="error")
-        restored, projections, residual = (w, 0, 0.0)
+        restored, projections, residual, f = (w, 0, 0.0, float("nan"))
         if normalised in ("optimal", "optimal_inaccurate") and self.restore:
-            restored, projections, residual = self._restore_eq(w, x0, bnd)
+            restored, projections, residual, f = self._restore_eq(w, x0, bnd)
             if not residual <= 1e-9:
                 normalised = "error"
                 raw += f"; equality restoration left a residual of {residual:.3g}"
@@ -491,7 +491,7 @@ class SQPBackend(Backend):
         w = restored
         return SolveResult(w=w, status=f"sqp ({label}): {raw}",
                            success=normalised in ("optimal", "optimal_inaccurate"),
-                           objective=self.transcription.objective(w, x0),
+                           objective=f if np.isfinite(f) else self.transcription.objective(w, x0),
                            solve_time_s=float(stats["qp_time_s"]),
                            iterations=int(stats["sqp_iterations"]), lam_g=y, extra=stats,
                            normalised=normalised)
