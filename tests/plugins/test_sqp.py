@@ -218,3 +218,29 @@ def test_scenario_trees_are_refused() -> None:
     built = mgmpc.load(EXAMPLES / "robot_scenario.toml")
     with pytest.raises(UnsupportedProblemError, match="chains of stages"):
         built.controller("sqp")
+
+
+def _with_backend(tmp_path: Path, options: str) -> Path:
+    text = (EXAMPLES / "vehicle.toml").read_text()
+    assert '[backend]\nplugin = "casadi"' in text
+    out = tmp_path / "vehicle_sqp.toml"
+    out.write_text(text.replace('[backend]\nplugin = "casadi"',
+                                f'[backend]\nplugin = "sqp"\noptions = {options}', 1))
+    return out
+
+
+def test_a_problem_file_selects_the_back_end_and_its_options(tmp_path: Path) -> None:
+    built = mgmpc.load(_with_backend(tmp_path, '{ mode = "sqp", options = { primal_tol = 1e-9 } }'))
+    c = built.controller()
+    assert isinstance(c.backend, SQPBackend) and c.backend.mode == "sqp"
+    assert c.backend.settings["primal_tol"] == 1e-9
+    r = c.step(np.array(built.x0, float), 0.0)
+    assert r.outcome == "solved" and "sqp (sqp, cold): converged" in r.status
+
+
+def test_a_problem_files_bad_option_names_the_file_and_the_option(tmp_path: Path) -> None:
+    built = mgmpc.load(_with_backend(tmp_path, '{ mode = "fast" }'))
+    with pytest.raises(ConfigError, match=r"vehicle_sqp.toml: backend.options: back end 'sqp': "
+                                          r"option 'mode' = 'fast' is not allowed; expected one of "
+                                          r"\['rti', 'sqp'\]"):
+        built.controller()
