@@ -168,10 +168,11 @@ class SQPBackend(Backend):
         super().__init__(transcription, allow_unsafe=allow_unsafe)
         self.solver_name = solver
         defaults = ({**OSQPSolver.settings_default, **_OSQP_SQP} if solver == "osqp" else
-                    DAQPSolver.settings_default)
+                    {**DAQPSolver.settings_default, "eps_prox": 0.0})
         self.settings: dict[str, Any] = {**defaults, **checked}
         self._build(transcription)
         self._osqp: Any = None
+        self._H_daqp: np.ndarray | None = None
         self._last_w0: np.ndarray | None = None
         self._bound_cache: dict[bytes, tuple[np.ndarray, ...]] = {}
 
@@ -307,8 +308,15 @@ class SQPBackend(Backend):
         Jr = self._jacobian(Anz)
         lo = np.maximum(lo, -_DAQP_INF)
         hi = np.minimum(hi, _DAQP_INF)
-        x, _fval, flag, info = daqp.solve(np.ascontiguousarray(self._Hdense), f, Jr, hi, lo,
-                                          self._sense, **self.settings)
+        if self._H_daqp is None or not self._H_const:
+            # a singular cost Hessian (states without weight) would make DAQP run proximal-point
+            # outer iterations; 1e-10 (relative) on the diagonal instead: one factorisation, the
+            # step changed by ~1e-9 (measured on the vehicle: 0.55 against 0.95 ms per QP)
+            H = self._Hdense
+            reg = 1e-10 * max(1.0, float(np.max(np.abs(np.diag(H)), initial=1.0)))
+            self._H_daqp = np.ascontiguousarray(H + reg * np.eye(H.shape[0]))
+        x, _fval, flag, info = daqp.solve(self._H_daqp, f, Jr, hi, lo, self._sense,
+                                          **self.settings)
         flag = int(flag)
         return _QPStep(np.asarray(x, float), np.asarray(info["lam"], float),
                        DAQPSolver.status_map.get(flag, "error"),
