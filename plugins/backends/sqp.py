@@ -318,6 +318,12 @@ class SQPBackend(Backend):
         x, _fval, flag, info = daqp.solve(self._H_daqp, f, Jr, hi, lo, self._sense,
                                           **self.settings)
         flag = int(flag)
+        if flag == -1:  # "infeasible" on a degenerate QP: once more with DAQP's proximal iterations
+            spent = float(info["solve_time"] + info["setup_time"])
+            x, _fval, flag, info = daqp.solve(np.ascontiguousarray(self._Hdense), f, Jr, hi, lo,
+                                              self._sense, **{**self.settings, "eps_prox": -1e-6})
+            flag = int(flag)
+            info = {**info, "setup_time": float(info["setup_time"]) + spent}
         return _QPStep(np.asarray(x, float), np.asarray(info["lam"], float),
                        DAQPSolver.status_map.get(flag, "error"),
                        f"daqp: {_DAQP_FLAGS.get(flag, f'exit flag {flag}')}",
