@@ -173,6 +173,7 @@ class SQPBackend(Backend):
         self._build(transcription)
         self._osqp: Any = None
         self._H_daqp: np.ndarray | None = None
+        self._daqp_prox = False  # set for good once the regularised QP was called infeasible
         self._last_w0: np.ndarray | None = None
         self._bound_cache: dict[bytes, tuple[np.ndarray, ...]] = {}
 
@@ -308,26 +309,35 @@ class SQPBackend(Backend):
         Jr = self._jacobian(Anz)
         lo = np.maximum(lo, -_DAQP_INF)
         hi = np.minimum(hi, _DAQP_INF)
-        if self._H_daqp is None or not self._H_const:
-            # a singular cost Hessian (states without weight) would make DAQP run proximal-point
-            # outer iterations; 1e-10 (relative) on the diagonal instead: one factorisation, the
-            # step changed by ~1e-9 (measured on the vehicle: 0.55 against 0.95 ms per QP)
-            H = self._Hdense
-            reg = 1e-10 * max(1.0, float(np.max(np.abs(np.diag(H)), initial=1.0)))
-            self._H_daqp = np.ascontiguousarray(H + reg * np.eye(H.shape[0]))
-        x, _fval, flag, info = daqp.solve(self._H_daqp, f, Jr, hi, lo, self._sense,
-                                          **self.settings)
-        flag = int(flag)
-        if flag == -1:  # "infeasible" on a degenerate QP: once more with DAQP's proximal iterations
+        spent = 0.0
+        if not self._daqp_prox:
+            if self._H_daqp is None or not self._H_const:
+                # a singular cost Hessian (states without weight) makes DAQP run proximal-point
+                # outer iterations; 1e-10 (relative) on the diagonal instead: one factorisation,
+                # the step changed by ~1e-9 (measured on the vehicle: 0.55 against 0.95 ms per QP)
+                H = self._Hdense
+                reg = 1e-10 * max(1.0, float(np.max(np.abs(np.diag(H)), initial=1.0)))
+                self._H_daqp = np.ascontiguousarray(H + reg * np.eye(H.shape[0]))
+            x, _fval, flag, info = daqp.solve(self._H_daqp, f, Jr, hi, lo, self._sense,
+                                              **self.settings)
+            if int(flag) != -1:
+                return self._daqp_step(x, int(flag), info, 0.0)
+            # "infeasible" on a degenerate QP (the confirming QP of a linear problem): from now
+            # on DAQP's own proximal iterations on the unregularised Hessian
+            self._daqp_prox = True
             spent = float(info["solve_time"] + info["setup_time"])
-            x, _fval, flag, info = daqp.solve(np.ascontiguousarray(self._Hdense), f, Jr, hi, lo,
-                                              self._sense, **{**self.settings, "eps_prox": -1e-6})
-            flag = int(flag)
-            info = {**info, "setup_time": float(info["setup_time"]) + spent}
+        x, _fval, flag, info = daqp.solve(np.ascontiguousarray(self._Hdense), f, Jr, hi, lo,
+                                          self._sense, **{**self.settings, "eps_prox": -1e-6})
+        return self._daqp_step(x, int(flag), info, spent)
+
+    @staticmethod
+    def _daqp_step(x: Any, flag: int, info: dict[str, Any], spent: float) -> _QPStep:
+        """A DAQP answer as a step (``spent``: the time of an earlier attempt at the same QP)."""
         return _QPStep(np.asarray(x, float), np.asarray(info["lam"], float),
                        DAQPSolver.status_map.get(flag, "error"),
                        f"daqp: {_DAQP_FLAGS.get(flag, f'exit flag {flag}')}",
-                       float(info["solve_time"] + info["setup_time"]), int(info["iterations"]))
+                       float(info["solve_time"] + info["setup_time"]) + spent,
+                       int(info["iterations"]))
 
     def _elastic_qp(self, w: np.ndarray, grad: np.ndarray, r: np.ndarray,
                     bnd: tuple[np.ndarray, ...], rho: float) -> tuple[_QPStep, float]:
@@ -530,8 +540,10 @@ class SQPBackend(Backend):
         return self._solve_from(self._last_w0, x0, t, self.max_iter, None, "sqp, fallback")
 
     def reset(self) -> None:
-        """Forget the QP solver's workspace and the last warm start."""
+        """Forget the QP solver's workspace, the last warm start and DAQP's switch to proximal
+        iterations."""
         self._osqp = None
+        self._daqp_prox = False
         self._last_w0 = None
 
     def limit_hint(self, kind: str) -> str:

@@ -249,10 +249,15 @@ def test_a_problem_files_bad_option_names_the_file_and_the_option(tmp_path: Path
 def test_full_sqp_on_a_linear_problem_stops_after_the_confirming_qp() -> None:
     """The second QP sits at the first one's solution, a degenerate QP (many active rows) that
     DAQP on the regularised Hessian calls infeasible; the retry with its proximal iterations
-    solves it, so the linear full problem converges in two QPs, not in the elastic QP."""
+    (kept from then on, until reset) solves it, so the linear full problem converges in two QPs,
+    not in the elastic QP."""
     built = mgmpc.load(EXAMPLES / "robot_full.toml")
-    r = built.controller("sqp:daqp:sqp").backend.solve(np.array(built.x0, float), 0.0)
+    be = built.controller("sqp:daqp:sqp").backend
+    r = be.solve(np.array(built.x0, float), 0.0)
     assert r.success and r.normalised == "optimal"
     assert r.iterations == 2 and r.extra["elastic_qps"] == 0
+    assert be._daqp_prox
+    be.reset()
+    assert not be._daqp_prox
     ref = built.controller("qp:daqp").backend.solve(np.array(built.x0, float), 0.0)
     assert r.objective == pytest.approx(ref.objective, rel=1e-7)
