@@ -33,7 +33,6 @@ from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
-import scipy.linalg
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from mgmpc._arrays import casadi_name, check_names
@@ -304,6 +303,8 @@ class ODE(Sizes):
     def _exp_and_integral(self, Ac: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """``e^{A_c dt}`` and ``int_0^dt e^{A_c s} ds`` from one exponential of ``[[A_c, I], [0, 0]] dt``."""
         n = self.nx
+        import scipy.linalg  # local: only a zero-order hold needs it, not every start-up
+
         M = scipy.linalg.expm(np.block([[Ac, np.eye(n)], [np.zeros((n, 2 * n))]]) * dt)
         return M[:n, :n], M[:n, n:]
 

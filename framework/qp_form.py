@@ -16,12 +16,16 @@ solver's data are affine in ``x0`` for each activity pattern. Solver adapters
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
 import numpy as np
-import scipy.sparse as sp
 
 from mgmpc.errors import UnsupportedProblemError
 from mgmpc.transcription import Transcription
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = ["QPData"]
 
@@ -108,6 +112,7 @@ class QPData:
 
     def _reduce(self, tr: Transcription, J: sp.csr_matrix, g0: np.ndarray, Ap: np.ndarray) -> None:
         """Merge rows with the same (normalised) coefficients; drop rows never finite."""
+        import scipy.sparse as sp  # local: not at plugin load (mgmpc start-up)
         ng = tr.ng
         ub_any = tr.ubg.copy()
         ub_any[tr.tv.rows] = tr.tv.h  # upper bounds with every window active
@@ -194,5 +199,7 @@ class QPData:
 
 
 def _csc(M: ca.DM) -> sp.csc_matrix:
+    import scipy.sparse as sp  # local: not at plugin load (mgmpc start-up)
+
     r, c = M.sparsity().get_triplet()
     return sp.csc_matrix((np.asarray(M.nonzeros(), float), (r, c)), shape=M.shape)

@@ -34,10 +34,10 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from hypothesis import HealthCheck, Phase, given, reject, settings, target
+from hypothesis import HealthCheck, Phase, given, settings, target
 from hypothesis import seed as hypothesis_seed
 from hypothesis import strategies as st
-from hypothesis.errors import Unsatisfiable
+from hypothesis.errors import Flaky, Unsatisfiable
 from hypothesis.strategies import SearchStrategy
 
 from mgmpc.errors import MgmpcError
@@ -378,7 +378,11 @@ def search(ctx: CheckContext, name: str, strategy: SearchStrategy[tuple[float | 
             res = cache[k]
         else:
             if state["deadline"] is not None and time.perf_counter() > state["deadline"]:
-                reject()  # shrinking budget spent: keep the smallest failure found so far
+                # shrinking budget spent: stop with the smallest failure found so far (stopping,
+                # not rejecting: a time-dependent rejection makes hypothesis's replays differ,
+                # which it reports as a flaky strategy)
+                assert rep.found is not None  # the deadline is set when a failure is found
+                raise _Falsified(rep.found.info)
             res = evaluate(t, parts)
             cache[k] = res
             if res is not None and rep.found is None:
@@ -425,6 +429,11 @@ def search(ctx: CheckContext, name: str, strategy: SearchStrategy[tuple[float | 
         prop()
     except _Falsified:  # the failure is in rep.found; anything else is an error verdict
         pass
+    except Flaky:
+        # hypothesis saw its replays differ (a solver's answer can depend on its warm start);
+        # a failure already evaluated stands (it is in rep.found), otherwise this is an error
+        if rep.found is None:
+            raise
     except Unsatisfiable:
         rep.note = " (hypothesis found too few usable samples)"
     if rep.found is None and cfg.targeted:

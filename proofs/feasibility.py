@@ -611,13 +611,19 @@ def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, seco
                       f"{w['excess']:.6g} on {w['row']} ({w['side']} bound) from x0={w.get('x0')} "
                       f"at t={w['t']:g} s.")
     sampled_note = ""
-    if fail is not None:
+    if fail is not None and fail.candidate_ok:
+        sampled_note = (f" Second opinion: at x0={round_list(fail.x0)}, t={fail.t:g} s the solver "
+                        f"did not re-solve the next OCP (status '{fail.resolve_status}'), although "
+                        f"the proof's candidate satisfies it (largest violation "
+                        f"{fail.candidate_violation:.3g}): a solver failure on a feasible OCP, which "
+                        "the controller covers by applying the shifted candidate.")
+    elif fail is not None:
         sampled_note = (f" Second opinion: the sampled check found the proof's LP-built candidate "
                         f"from a solver's solution infeasible at x0={round_list(fail.x0)}, "
                         f"t={fail.t:g} s (violation {fail.candidate_violation:.3g}"
                         + ("" if fail.resolved else ", and the next OCP was NOT re-solved") + ").")
     if ex.certified is not None:
-        if fail is not None and not fail.resolved:
+        if fail is not None and not fail.resolved and not fail.candidate_ok:
             ce_f = fail.counterexample()
             ce_f["exact_family"] = ex.certified
             return run.violated(method, "the exact check certifies candidate family "

@@ -33,8 +33,6 @@ from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
-import scipy.linalg as sla
-import scipy.sparse as sp
 
 from mgmpc.backend import Backend, SolveResult
 from mgmpc.backend_options import Opt, check_options, check_solver_name
@@ -180,6 +178,7 @@ class SQPBackend(Backend):
     # ------------------------------------------------------------------ built once
     def _build(self, tr: Transcription) -> None:
         """The CasADi Functions, the fixed sparsity of ``A`` and of the Hessian."""
+        import scipy.sparse as sp  # local: not at plugin load (mgmpc start-up)
         vb = tr.variable_bounds()
         w, p, nw = tr.w, tr.p, tr.nw
         r = tr.g[vb.rest_rows.tolist()]
@@ -346,6 +345,7 @@ class SQPBackend(Backend):
         ``(step, sum of the slacks)``. Solved by OSQP, set up anew, whatever the main solver
         (a rare path: measured 0.2 s on the quadrotor; DAQP took 0.5-13 s on the same QP)."""
         import osqp
+        import scipy.sparse as sp  # local: not at plugin load (mgmpc start-up)
 
         lbw, ubw, lbr, ubr = bnd
         nw, nr = w.size, self.nr
@@ -392,6 +392,7 @@ class SQPBackend(Backend):
         Each correction is the minimal-norm ``d`` with ``J_S d = -res_S`` over the variables
         not at a bound, where ``S`` holds the equality rows and the inequality rows that are
         active or violated (held at their bound), so the correction does not move them."""
+        import scipy.linalg as sla  # local: not at plugin load (mgmpc start-up)
         lbw, ubw, lbr, ubr = bnd
         w = np.clip(w, lbw, ubw)
         for k in range(self.restore + 1):

@@ -262,3 +262,15 @@ def test_patterns_without_feasible_state_are_named(tmp_path: Path) -> None:
     assert v.status == "holds" and v.kind == "exact", v.message
     assert "the OCP has no feasible state at all" in v.message
     assert "first t=0 s" in v.message and "no OCP is ever feasible" not in v.message
+
+
+def test_a_solver_failure_on_a_feasible_next_ocp_is_no_violation() -> None:
+    """building.toml: the exact check certifies recursive feasibility; at one sampled vertex state
+    the QP solver fails to re-solve the next OCP although the proof's candidate satisfies it. That
+    is a solver failure on a feasible OCP (the controller applies the candidate), not a violation:
+    "violated" is reserved for a state whose next OCP is infeasible."""
+    v = check_problem(load(ROOT / "examples" / "building.toml"), only=["recursive-feasibility"])[0]
+    assert v.status == "holds" and v.kind == "exact", v.message
+    if "Second opinion" in v.message:
+        assert "a solver failure on a feasible OCP" in v.message
+        assert "infeasible at x0" not in v.message

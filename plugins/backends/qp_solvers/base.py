@@ -11,7 +11,6 @@ from __future__ import annotations
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
-import scipy.linalg as sla
 
 from mgmpc.qp_form import QPData
 
@@ -149,6 +148,7 @@ class CondensedQPSolver(QPSolver):
 
     def __init__(self, qp: QPData, settings: dict[str, Any]) -> None:
         super().__init__(qp, settings)
+        import scipy.linalg as sla  # local: not at plugin load (mgmpc start-up)
         eq = qp.eq
         Aeq = qp.A[eq].toarray()
         Ain = qp.A[~eq].toarray()

@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
-import scipy.sparse as sp
 
 from mgmpc.plugins.backends.qp_solvers.base import Answer, QPSolver
 from mgmpc.qp_form import QPData
@@ -29,6 +28,7 @@ class OSQPSolver(QPSolver):
 
     def __init__(self, qp: QPData, settings: dict[str, Any]) -> None:
         import osqp
+        import scipy.sparse as sp  # local: not at plugin load (mgmpc start-up)
 
         super().__init__(qp, settings)
         self._osqp = osqp
