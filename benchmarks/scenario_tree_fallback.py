@@ -27,7 +27,7 @@ def main() -> None:
     built = load(EXAMPLES / "robot_scenario.toml")
     ctrl = built.controller()
     tr, model = ctrl.transcription, ctrl.graph.root.model
-    D = np.asarray(ctrl.graph.root.meta["realisations"], float)
+    D = np.asarray(ctrl.graph.root.tree.realisations, float)
     cases = {"d_0": D[0], "d_1": D[1], "d_2": D[2], "d_1 / 2": 0.5 * D[1],
              "0.3 d_1 + 0.7 d_2": 0.3 * D[1] + 0.7 * D[2], "1.2 d_1": 1.2 * D[1]}
     repair, sizes = shift.repair, []

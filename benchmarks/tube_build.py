@@ -70,22 +70,23 @@ def _row(label: str, stage: Stage, repeats: int) -> str:
 
     t_exp, seg = _best(expand, repeats)
     t_first, first = _best(lambda: expand(FIRST), repeats)
-    first_txt = f"{t_first:7.3f} s ({first.meta['tube'].n_constraints:4d})"
-    meta = seg.meta
+    first_txt = f"{t_first:7.3f} s ({first.tube.tube.n_constraints:4d})"
+    cert = seg.tube
+    assert cert is not None
     try:
-        t_rows, rows = _best(lambda: ImplicitTube(meta["tube"].AK, meta["D"], meta["alpha"],
-                                                  meta["s"]).explicit().n_constraints, repeats)
+        t_rows, rows = _best(lambda: ImplicitTube(cert.tube.AK, cert.D, cert.alpha,
+                                                  cert.s).explicit().n_constraints, repeats)
         rows_txt = f"{t_rows:7.3f} s ({rows:4d})"
     except SetError:
         rows_txt = "too large (refused)"
-    AK = stage.model.A + stage.model.B @ meta["K"]  # type: ignore[attr-defined]
+    AK = stage.model.A + stage.model.B @ cert.K  # type: ignore[attr-defined]
     try:
-        t_mpi, (_, k) = _best(lambda: mpi_set(AK, seg.state_set.base, seg.input_set, meta["K"]),
+        t_mpi, (_, k) = _best(lambda: mpi_set(AK, seg.state_set.base, seg.input_set, cert.K),
                               repeats)
         mpi_txt = f"{t_mpi:7.3f} s (k*={k:2d})"
     except SetError:
         mpi_txt = "n/a (0 not in X)"
-    return (f"{label:28s} {meta['s']:4d} {meta['alpha']:7.4f} {t_exp:11.3f} s "
+    return (f"{label:28s} {cert.s:4d} {cert.alpha:7.4f} {t_exp:11.3f} s "
             f"{rows_txt:>18s} {first_txt:>18s} {mpi_txt:>18s}")
 
 
