@@ -37,6 +37,7 @@ import numpy as np
 from mgmpc.backend import Backend, SolveResult
 from mgmpc.backend_options import Opt, check_options, check_solver_name
 from mgmpc.errors import ConfigError
+from mgmpc.features import refuse_features
 from mgmpc.plugins.backends.qp import _QP_OPTIONS
 from mgmpc.plugins.backends.qp_solvers.daqp import _FLAGS as _DAQP_FLAGS
 from mgmpc.plugins.backends.qp_solvers.daqp import DAQPSolver
@@ -164,6 +165,13 @@ class SQPBackend(Backend):
                                 who=f"back end 'sqp', solver '{solver}'",
                                 allow_unsafe=allow_unsafe)
         super().__init__(transcription, allow_unsafe=allow_unsafe)
+        # what the SQP iteration is not built and tested for is refused, never solved wrongly
+        refuse_features(transcription, "sqp", ())
+        if transcription.has_references:
+            raise ConfigError(
+                "back end 'sqp' cannot take references by time (cost.x_ref_table or x_ref_t); "
+                "back ends that can: 'qp', 'cvxpy', 'casadi'; choose one of them (backend.plugin, "
+                "or --backend) or give a constant reference.")
         self.solver_name = solver
         defaults = ({**OSQPSolver.settings_default, **_OSQP_SQP} if solver == "osqp" else
                     {**DAQPSolver.settings_default, "eps_prox": 0.0})

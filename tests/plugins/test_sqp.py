@@ -261,3 +261,18 @@ def test_full_sqp_on_a_linear_problem_stops_after_the_confirming_qp() -> None:
     assert not be._daqp_prox
     ref = built.controller("qp:daqp").backend.solve(np.array(built.x0, float), 0.0)
     assert r.objective == pytest.approx(ref.objective, rel=1e-7)
+
+
+@pytest.mark.parametrize("example, what", [
+    ("robot_tracking.toml", "references by time"),
+    ("robot_soft.toml", "soft constraints"),
+    ("robot_norm.toml", "Euclidean norm bounds"),
+])
+def test_features_the_sqp_iteration_does_not_take_are_refused(example: str, what: str) -> None:
+    """Never solved without them: a reference ignored would track the wrong target silently."""
+    from mgmpc.build import load
+    from mgmpc.errors import ConfigError
+
+    built = load(Path(__file__).resolve().parents[2] / "examples" / example)
+    with pytest.raises(ConfigError, match=rf"back end 'sqp' cannot take {what}"):
+        built.controller("sqp")
