@@ -16,7 +16,7 @@ from pathlib import Path
 
 __all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
            "ROBOT_MULTIRATE", "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO", "ROBOT_SOFT",
-           "ROBOT_NORM", "ROBOT_TRACKING", "BUILDING", "BUILDING_FULL", "BUILDING_TUBE",
+           "ROBOT_NORM", "ROBOT_NORM_TERMINAL", "ROBOT_TRACKING", "BUILDING", "BUILDING_FULL", "BUILDING_TUBE",
            "BUILDING_SCENARIO", "BUILDING_TUBE_FULL", "BUILDING_SCENARIO_FULL", "VEHICLE",
            "VEHICLE_FULL", "QUADROTOR", "QUADROTOR_FULL"]
 
@@ -54,6 +54,8 @@ ROBOT_TUBE_FIRST = Example("robot_tube_first.toml", "Section V: robust (tube) fi
 ROBOT_SCENARIO = Example("robot_scenario.toml", "scenario tree on the first stage")
 ROBOT_SOFT = Example("robot_soft.toml", "start outside the state set, soft state constraints")
 ROBOT_NORM = Example("robot_norm.toml", "Euclidean speed bound ||v||_2 <= 1.5 (second-order cone)")
+ROBOT_NORM_TERMINAL = Example("robot_norm_terminal.toml",
+                              "Euclidean speed bound and a Euclidean ball terminal set")
 ROBOT_TRACKING = Example("robot_tracking.toml", "tracking a moving target (reference by time)")
 BUILDING = Example("building.toml", "thermal zone: 3R3C detailed, lumped coarse, comfort windows")
 BUILDING_FULL = Example("building_full.toml", "thermal zone baseline: 3R3C model only")

@@ -213,6 +213,32 @@ def _params(plugin: Any, ref: PluginRef, where: str, source: str) -> BaseModel:
         ) from None
 
 
+def _norm_names(spec: NormSpec | NormCostSpec, m: Model, at: str, source: str
+                ) -> tuple[str, tuple[int, ...], tuple[str, ...]]:
+    """``(on, index, names)`` of the states or inputs a norm is taken over."""
+    on, given = ("states", spec.states) if spec.states is not None else ("inputs", spec.inputs)
+    pool = m.states if on == "states" else m.inputs
+    return on, tuple(_index(pool, k, f"{at}.{on}", source) for k in given or []), tuple(given or [])
+
+
+def _norm_values(vals: dict[str, float] | None, chosen: tuple[str, ...], at: str, source: str
+                 ) -> tuple[float, ...]:
+    """A centre or reference by name over the norm's names (missing names: 0)."""
+    if not vals:
+        return ()
+    for k in vals:
+        if k not in chosen:
+            raise ConfigError(f"{source}: {at}: '{k}' is not one of the names {list(chosen)} "
+                              f"the norm is taken over; give values for those names.")
+    return tuple(float(vals.get(k, 0.0)) for k in chosen)
+
+
+def _norm_bound(nb: NormSpec, m: Model, at: str, source: str) -> NormBound:
+    """The :class:`NormBound` of one ``norms`` entry (constraints or terminal set)."""
+    on, idx, nm = _norm_names(nb, m, at, source)
+    return NormBound(on, idx, float(nb.max), nm, _norm_values(nb.center, nm, f"{at}.center", source))
+
+
 def _cost(c: CostSpec, m: Model, where: str, source: str,
           cons: ConstraintsSpec | None = None, soft_windows: tuple[SoftPenalty | None, ...] = ()
           ) -> QuadraticCost:
@@ -227,31 +253,14 @@ def _cost(c: CostSpec, m: Model, where: str, source: str,
         raise ConfigError(str(exc)) from None
     cwhere = where.removesuffix(".cost") + ".constraints"
 
-    def names(spec: NormSpec | NormCostSpec, at: str) -> tuple[str, tuple[int, ...], tuple[str, ...]]:
-        on, given = ("states", spec.states) if spec.states is not None else ("inputs", spec.inputs)
-        pool = m.states if on == "states" else m.inputs
-        return on, tuple(_index(pool, k, f"{at}.{on}", source) for k in given or []), tuple(given or [])
-
-    def sub(vals: dict[str, float] | None, chosen: tuple[str, ...], at: str) -> tuple[float, ...]:
-        if not vals:
-            return ()
-        for k in vals:
-            if k not in chosen:
-                raise ConfigError(f"{source}: {at}: '{k}' is not one of the names {list(chosen)} "
-                                  f"the norm is taken over; give values for those names.")
-        return tuple(float(vals.get(k, 0.0)) for k in chosen)
-
-    bounds = []
-    for j, nb in enumerate(cons.norms if cons is not None else []):
-        at = f"{cwhere}.norms[{j}]"
-        on, idx, nm = names(nb, at)
-        bounds.append(NormBound(on, idx, float(nb.max), nm, sub(nb.center, nm, f"{at}.center")))
+    bounds = [_norm_bound(nb, m, f"{cwhere}.norms[{j}]", source)
+              for j, nb in enumerate(cons.norms if cons is not None else [])]
     norm_costs = []
     for j, nc in enumerate(c.norms):
         at = f"{where}.norms[{j}]"
-        on, idx, nm = names(nc, at)
+        on, idx, nm = _norm_names(nc, m, at, source)
         norm_costs.append(NormCost(on, idx, np.inf if nc.p == "inf" else 1.0, float(nc.weight),
-                                   sub(nc.ref, nm, f"{at}.ref")))
+                                   _norm_values(nc.ref, nm, f"{at}.ref", source)))
     table = None
     if c.x_ref_table is not None:
         at = f"{where}.x_ref_table.states"
@@ -520,9 +529,12 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
         transitions.append(Transition(proj, tr.exact_shift, tr.aligned))
     last = stages[-1].model
     terminal = None
+    terminal_norms: tuple[NormBound, ...] = ()
     if spec.terminal is not None:
         terminal = _set(spec.terminal.states, spec.terminal.state_rows, last.states,
                         "terminal.states", source)
+        terminal_norms = tuple(_norm_bound(nb, last, f"terminal.norms[{j}]", source)
+                               for j, nb in enumerate(spec.terminal.norms))
         if spec.terminal.compute is not None:
             # from the last stage as the optimiser sees it: its sets after its scheme and the
             # chain's tightening (a first-stage tube reaches it), not as declared
@@ -530,7 +542,7 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
             last_seen = dataclasses.replace(stages[-1], state_set=seen.state_set,
                                             input_set=seen.input_set)
             terminal = computed_terminal_set(spec.terminal, last_seen, terminal, source)
-    problem = Problem(stages, transitions, terminal, name=spec.name)
+    problem = Problem(stages, transitions, terminal, name=spec.name, terminal_norms=terminal_norms)
     try:
         phase_plan(problem)  # refuse a bad aligned multi-rate chain now, not in the controller
     except ConfigError as exc:

@@ -269,7 +269,8 @@ class WindowSpec(Strict):
 
 
 class TerminalSpec(Strict):
-    """The terminal set Z_f of the last stage: typed (bounds by name, optional rows) or computed.
+    """The terminal set Z_f of the last stage: typed (bounds by name, optional rows, Euclidean
+    balls ``norms`` on named states) or computed.
 
     With ``compute`` the framework computes Z_f for the last stage's (linear) model inside its
     state set, intersected with the bounds and rows given here:
@@ -279,10 +280,15 @@ class TerminalSpec(Strict):
       (``gain``: ``"lqr"`` from the stage's cost, ``"zero"``, or a matrix), about the
       equilibrium ``about`` (default: the stage cost's reference);
     - ``"equilibrium"``: the single point ``about``.
+
+    ``norms`` (the :class:`NormSpec` table of ``constraints.norms``, on states only) make Z_f an
+    intersection with Euclidean balls ``||z[names] - center||_2 <= max`` (second-order cones on
+    the last node).
     """
 
     states: dict[str, Interval] = Field(default_factory=dict)
     state_rows: list[RowSpec] = Field(default_factory=list)
+    norms: list[NormSpec] = Field(default_factory=list)
     compute: typing.Literal["control-invariant", "mpi", "equilibrium"] | None = None
     gain: typing.Literal["lqr", "zero"] | list[list[Finite]] = "lqr"
     about: dict[str, Finite] | None = None
@@ -293,6 +299,11 @@ class TerminalSpec(Strict):
         if self.compute is None and (self.about is not None or self.gain != "lqr"):
             raise ValueError("terminal.about and terminal.gain need terminal.compute = "
                              "'mpi' | 'equilibrium' | 'control-invariant'")
+        for j, nb in enumerate(self.norms):
+            if nb.inputs is not None:
+                raise ValueError(f"terminal.norms[{j}] is over inputs {nb.inputs}; a terminal set "
+                                 "bounds the final state: give 'states' (the names of the last "
+                                 "stage's states the ball is taken over)")
         return self
 
 

@@ -18,7 +18,7 @@ __all__ = ["FEATURES", "refuse_features", "inner_input_set"]
 
 #: feature -> (what it is, in words; the built-in back ends that take it)
 FEATURES: dict[str, tuple[str, tuple[str, ...]]] = {
-    "norm-bound": ("Euclidean norm bounds (second-order cones, constraints.norms)",
+    "norm-bound": ("Euclidean norm bounds (second-order cones, constraints.norms, terminal.norms)",
                    ("cvxpy", "casadi")),
     "norm-cost": ("1- and inf-norm cost terms (cost.norms)", ("cvxpy",)),
     "soft": ("soft constraints (slack variables with exact penalties)", ("cvxpy", "qp", "casadi")),

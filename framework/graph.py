@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from mgmpc.cost import QuadraticCost
+from mgmpc.cost import NormBound, QuadraticCost
 from mgmpc.model import Model
 from mgmpc.projection import Projection
 from mgmpc.sets import Polytope, TimeVaryingSet
@@ -155,6 +155,7 @@ class Segment:
     weight: float = 1.0
     disturbance: np.ndarray | None = None
     terminal_set: Polytope | None = None
+    terminal_norms: tuple[NormBound, ...] = ()
     initial_tube: InitialTube | None = None
     label: str = ""
     scheme: str = "nominal"

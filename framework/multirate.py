@@ -188,6 +188,7 @@ def phase_problem(problem: Problem, plan: PhasePlan, p: int) -> Problem:
     """
     stages = [replace(s, steps=n) for s, n in zip(problem.stages, plan.steps[p], strict=True)]
     return Problem(stages, problem.transitions, problem.terminal_set,
+                   terminal_norms=problem.terminal_norms,
                    name=f"{problem.name}" if plan.period == 1 else f"{problem.name} (phase {p})")
 
 

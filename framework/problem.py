@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from mgmpc.chain import clip_to_projection, clip_to_set
-from mgmpc.cost import QuadraticCost
+from mgmpc.cost import NormBound, QuadraticCost
 from mgmpc.errors import DimensionError, EmptySetError, InitialStateError, ModelError
 from mgmpc.graph import PredictionGraph, Segment, Tightening
 from mgmpc.model import Model
@@ -114,12 +114,16 @@ class Problem:
         ``Z_f`` for the last stage's final state (4f).
     name : str
         For reports.
+    terminal_norms : sequence of NormBound, optional
+        Euclidean balls on the last stage's states that ``Z_f`` is also inside (second-order
+        cones on the last node of every leaf).
     """
 
     stages: Sequence[Stage]
     transitions: Sequence[Transition] = ()
     terminal_set: Polytope | None = None
     name: str = "problem"
+    terminal_norms: Sequence[NormBound] = ()
     _graph: PredictionGraph | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -152,6 +156,12 @@ class Problem:
                 f"problem '{self.name}': terminal set has dimension {self.terminal_set.dim}, "
                 f"expected {last.nx} (the states of '{last.name}')."
             )
+        self.terminal_norms = tuple(self.terminal_norms)
+        for nb in self.terminal_norms:
+            if nb.on != "states" or not all(0 <= k < last.nx for k in nb.index):
+                raise DimensionError(
+                    f"problem '{self.name}': the terminal norm bound {nb.describe()} must be on "
+                    f"states 0..{last.nx - 1} of '{last.name}', found {nb.on} {list(nb.index)}.")
 
     @property
     def n_stages(self) -> int:
@@ -222,6 +232,8 @@ class Problem:
             t_offset += stage.steps * stage.model.dt
         clipped: dict[int, Polytope] = {}
         for j in frontier:
+            if j is not None:
+                segments[j].terminal_norms = tuple(self.terminal_norms)
             if j is not None and self.terminal_set is not None:
                 S = segments[j].state_set.base
                 if id(S) not in clipped:

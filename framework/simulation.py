@@ -112,6 +112,9 @@ class Result:
                 vx = _row_violations(seg.state_set, X, t + seg.node_times())
                 vu = np.maximum(U.T @ seg.input_set.H.T - seg.input_set.h, 0.0) if U.size else 0.0
                 vt = seg.terminal_set.violation(X[:, -1]) if seg.terminal_set is not None else 0.0
+                for nb in seg.terminal_norms:  # terminal balls (second-order cones)
+                    arg = X[list(nb.index), -1] - nb.centre
+                    vt = max(vt, float(np.linalg.norm(arg)) - nb.radius)
                 m = float(max(np.max(vx, initial=0.0), np.max(vu, initial=0.0), vt))
                 worst[seg.stage] = max(worst.get(seg.stage, 0.0), m)
         return worst

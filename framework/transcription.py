@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from mgmpc.cost import SoftPenalty
+from mgmpc.cost import NormBound, SoftPenalty
 from mgmpc.graph import PredictionGraph, Segment
 from mgmpc.sets import TimeVaryingSet
 
@@ -305,6 +305,11 @@ class Transcription:
                 Hf, hf = Tf.finite_rows()
                 self._ineq(ca.mtimes(ca.DM(Hf), X[:, -1]), hf, "terminal", i,
                            np.full(hf.size, N), Hf, names_x)
+            # terminal balls (second-order cones on the last node)
+            if not graph.children(i):
+                for nb in s.terminal_norms:
+                    cols = self.layouts[i].X[np.asarray(nb.index, int), -1:]
+                    self._cone_rows(i, nb, cols, np.array([N]), f"terminal {nb.describe()}")
             # cost
             c = s.cost
             seg_cost = ca.SX(0)
@@ -458,16 +463,7 @@ class Transcription:
             idx = np.asarray(nb.index, int)
             cols_all = (L.X[:, first:] if nb.on == "states" else L.U)[idx]
             nodes = np.arange(first, s.steps + 1) if nb.on == "states" else np.arange(L.U.shape[1])
-            m = -nb.centre
-            exprs = [ca.sumsqr(self.w[[int(q) for q in cols_all[:, j]]] + ca.DM(m))
-                     for j in range(cols_all.shape[1])]
-            if not exprs:
-                continue
-            start = self._push(ca.vertcat(*exprs), np.full(len(exprs), -np.inf),
-                               np.full(len(exprs), nb.radius ** 2), "norm-bound", i, nodes, None,
-                               (nb.describe(),))
-            self.cones.extend(ConeRow(start + j, cols_all[:, j].copy(), m, nb.radius, i)
-                              for j in range(len(exprs)))
+            self._cone_rows(i, nb, cols_all, nodes, nb.describe())
         for nc in c.norm_costs:
             idx = np.asarray(nc.index, int)
             ref = np.asarray(nc.ref, float) if nc.ref else np.zeros(idx.size)
@@ -475,6 +471,21 @@ class Transcription:
             for j in range(s.steps):
                 self.norm_terms.append(NormTerm(M[idx, j].copy(), -ref, float(nc.p),
                                                 self.weights[i] * nc.weight, i))
+
+    def _cone_rows(self, i: int, nb: NormBound, cols_all: np.ndarray, nodes: np.ndarray,
+                   label: str) -> None:
+        """One row ``||w[cols_all[:, j]] - centre||^2 <= radius^2`` per column (node), recorded
+        as a :class:`ConeRow`."""
+        m = -nb.centre
+        exprs = [ca.sumsqr(self.w[[int(q) for q in cols_all[:, j]]] + ca.DM(m))
+                 for j in range(cols_all.shape[1])]
+        if not exprs:
+            return
+        start = self._push(ca.vertcat(*exprs), np.full(len(exprs), -np.inf),
+                           np.full(len(exprs), nb.radius ** 2), "norm-bound", i, nodes, None,
+                           (label,))
+        self.cones.extend(ConeRow(start + j, cols_all[:, j].copy(), m, nb.radius, i)
+                          for j in range(len(exprs)))
 
     def slack(self, wv: np.ndarray) -> np.ndarray:
         """The slacks of the soft rows in ``wv`` (empty without soft constraints).
