@@ -535,6 +535,9 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
                         "terminal.states", source)
         terminal_norms = tuple(_norm_bound(nb, last, f"terminal.norms[{j}]", source)
                                for j, nb in enumerate(spec.terminal.norms))
+        if terminal_norms and spec.terminal.compute is None:
+            # the balls' polytopic part: inside the last stage's state set (Z_f ⊆ Z_n)
+            terminal = terminal.intersect(stages[-1].state_set.base)
         if spec.terminal.compute is not None:
             # from the last stage as the optimiser sees it: its sets after its scheme and the
             # chain's tightening (a first-stage tube reaches it), not as declared

@@ -99,6 +99,35 @@ def find_input(model: Model, x: np.ndarray, input_set: Polytope, target: Polytop
     return z[:nu], float(max(z[-1], 0.0))
 
 
+def _ball_excess(seg: Segment, z: np.ndarray) -> float:
+    """Largest ``||z[index] - centre||_2 - radius`` over the segment's terminal balls."""
+    return max((float(np.linalg.norm(z[list(nb.index)] - nb.centre)) - nb.radius
+                for nb in seg.terminal_norms), default=0.0)
+
+
+def _close_in_balls(seg: Segment, x: np.ndarray, v: np.ndarray, res: float, target: Polytope,
+                    d: np.ndarray, tol: float) -> tuple[np.ndarray, float]:
+    """The closing input of the shift when the last segment has terminal balls: ``v`` (the
+    polytopic target's input) if its successor stays in the balls, else the first of the cost's
+    input reference and the input holding ``x`` (least squares, linear models) whose successor is
+    in the balls, the input set and ``target``; returns the input and its residual."""
+    tries = [np.asarray(v, float), np.asarray(seg.cost.u_ref, float)]
+    m = seg.model
+    if m.is_linear:
+        A, B, c = m.A, m.B, m.c  # type: ignore[attr-defined]
+        tries.append(np.linalg.lstsq(B, x - A @ x - c - d, rcond=None)[0])
+    U = inner_input_set(seg)
+    best = (np.asarray(v, float), max(res, _ball_excess(seg, m.f(x, v) + d)))
+    for u in tries:
+        xn = np.asarray(m.f(x, u), float).reshape(-1) + d
+        r = max(_ball_excess(seg, xn), target.violation(xn), U.violation(u))
+        if r <= tol:
+            return u, max(r, 0.0)
+        if r < best[1]:
+            best = (u, r)
+    return best
+
+
 def lift_input(projection: Projection, x: np.ndarray, z: np.ndarray, v: np.ndarray,
                input_set: Polytope) -> tuple[np.ndarray, float]:
     """An input ``u`` in ``input_set`` with ``Proj(x, u) = (z, v)``, and the residual (inf-norm)."""
@@ -333,6 +362,8 @@ def _shift_path(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], p
             # inside the stage's input norm bounds too (their inscribed boxes: a polytope)
             v_new, res = find_input(s.model, X[:, N], inner_input_set(s), target, s.cost.u_ref,
                                     offset=d)
+            if s.terminal_norms:  # terminal balls: an input keeping the successor inside them
+                v_new, res = _close_in_balls(s, X[:, N], v_new, res, target, d, tol)
             if res > tol:
                 failures.append(
                     f"step 3 (terminal set, (4f)) of stage {s.stage + 1} ('{s.label}'): no input in "
