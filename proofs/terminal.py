@@ -364,7 +364,8 @@ def _ellipsoidal(run: ObligationRun, ctx: CheckContext, seg: Segment, where: str
         ce: dict[str, Any] = {"stage": seg.stage + 1, "step": res.part, "K": round_list(res.K),
                               "v_e": round_list(res.v_e), "contraction": res.contraction,
                               **res.numbers}
-        nums = ", ".join(f"{k}={v}" for k, v in res.numbers.items())
+        nums = ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
+                         for k, v in res.numbers.items())
         v = run.unchecked(
             f"not certified: {res.part}",
             f"{where}: the ellipsoidal terminal set {nb.describe()} is not certified by the "
