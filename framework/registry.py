@@ -1,9 +1,10 @@
 """The plugin registry: entry-point group ``mgmpc.plugins``, names ``kind.name``.
 
 Entry-point names are ``kind.name`` (``model.robot-detailed``; ``kind:name`` is accepted too).
-Built-ins are registered from mgmpc's own pyproject.toml exactly like a third party's. Each
-plugin is validated against its kind's protocol when it loads; a broken third-party plugin is a
-``RuntimeWarning`` naming its distribution and what is wrong, and the rest still load. An unknown
+Built-ins are registered from mgmpc's own pyproject.toml exactly like a third party's. Entry
+points are discovered from metadata at start-up, and a plugin's module is imported (and validated
+against its kind's protocol) when it is first asked for, or listed; a broken third-party plugin is
+a ``RuntimeWarning`` naming its distribution and what is wrong, and the rest still load. An unknown
 name lists the closest matches. ``MGMPC_DISABLE_PLUGIN_AUTOLOAD=1`` loads only mgmpc's own plugins.
 
 Protocols
@@ -153,10 +154,18 @@ class Registry:
     def __init__(self) -> None:
         self._plugins: dict[tuple[str, str], PluginInfo] = {}
         self._failed: dict[tuple[str, str], tuple[str, str]] = {}  # (kind, name) -> (dist, why)
+        # discovered but not imported yet: (kind, name) -> (entry point, dist, version, where)
+        self._pending: dict[tuple[str, str], tuple[Any, str, str, str]] = {}
         self._loaded = False
 
     def load(self, *, force: bool = False) -> None:
-        """Discover entry points (once)."""
+        """Discover entry points (once); a plugin's module is imported when it is first asked for.
+
+        Discovery reads only the installed distributions' metadata, so starting ``mgmpc`` does
+        not import every plugin (and what they import); :meth:`get` / :meth:`info` import and
+        validate the plugin asked for, :meth:`names`, :meth:`all` and :meth:`failures` every one
+        of the kinds they list.
+        """
         if self._loaded and not force:
             return
         self._loaded = True
@@ -167,31 +176,53 @@ class Registry:
             if only_builtin and dist != "mgmpc":
                 continue
             where = f"entry point '{ep.name} = {ep.value}' of distribution '{dist}'"
-            try:
-                kind, name = split_entry_point_name(ep.name)
-                if not name:
-                    raise PluginError(f"{where}: the name must be 'kind.name' (or 'kind:name'), "
-                                      f"found '{ep.name}'.")
-                obj = ep.load()
-                validate_plugin(kind, name, obj, where)
-            except Exception as exc:  # a broken third-party plugin must not break the rest
-                warnings.warn(f"mgmpc: skipping plugin from '{dist}': {exc}", RuntimeWarning,
-                              stacklevel=2)
-                k, n = split_entry_point_name(ep.name)
-                if k in KINDS and n:
-                    self._failed[(k, n)] = (dist, f"{type(exc).__name__}: {exc}")
+            kind, name = split_entry_point_name(ep.name)
+            if not name:
+                self._skip(ep.name, dist, PluginError(
+                    f"{where}: the name must be 'kind.name' (or 'kind:name'), found '{ep.name}'."))
                 continue
-            self._plugins[(kind, name)] = PluginInfo(kind, name, obj, dist, version, ep.value)
+            self._pending[(kind, name)] = (ep, dist, version, where)
+
+    def _skip(self, ep_name: str, dist: str, exc: Exception) -> None:
+        """A broken third-party plugin must not break the rest: warn and remember why."""
+        warnings.warn(f"mgmpc: skipping plugin from '{dist}': {exc}", RuntimeWarning,
+                      stacklevel=3)
+        k, n = split_entry_point_name(ep_name)
+        if k in KINDS and n:
+            self._failed[(k, n)] = (dist, f"{type(exc).__name__}: {exc}")
+
+    def _resolve(self, key: tuple[str, str]) -> None:
+        """Import and validate the pending plugin ``key`` (a no-op when it is not pending)."""
+        pending = self._pending.pop(key, None)
+        if pending is None:
+            return
+        ep, dist, version, where = pending
+        kind, name = key
+        try:
+            obj = ep.load()
+            validate_plugin(kind, name, obj, where)
+        except Exception as exc:  # a broken third-party plugin must not break the rest
+            self._skip(ep.name, dist, exc)
+            return
+        self._plugins.setdefault(key, PluginInfo(kind, name, obj, dist, version, ep.value))
+
+    def _resolve_all(self, kind: str | None = None) -> None:
+        """Import and validate every pending plugin (of one kind)."""
+        self.load()
+        for key in sorted(k for k in self._pending if kind is None or k[0] == kind):
+            self._resolve(key)
 
     def register(self, kind: str, name: str, obj: Any, *, distribution: str = "local") -> None:
         """Register a plugin programmatically (validated like an entry point)."""
         self.load()
+        self._pending.pop((kind, name), None)  # the programmatic one replaces an entry point
         validate_plugin(kind, name, obj, f"plugin '{kind}:{name}' registered by {distribution}")
         self._plugins[(kind, name)] = PluginInfo(kind, name, obj, distribution, "-", repr(obj))
 
     def unregister(self, kind: str, name: str) -> None:
         """Remove a plugin (tests use this)."""
         self._plugins.pop((kind, name), None)
+        self._pending.pop((kind, name), None)
 
     def get(self, kind: str, name: str) -> Any:
         """The plugin object; :class:`UnknownPluginError` with the closest names otherwise."""
@@ -213,6 +244,7 @@ class Registry:
             The plugin and where it came from.
         """
         self.load()
+        self._resolve((kind, name))
         info = self._plugins.get((kind, name))
         if info is None and (kind, name) in self._failed:
             dist, why = self._failed[(kind, name)]
@@ -268,17 +300,17 @@ class Registry:
 
     def failures(self) -> list[tuple[str, str, str, str]]:
         """Plugins that failed to load: ``(kind, name, distribution, why)``, sorted."""
-        self.load()
+        self._resolve_all()
         return sorted((k, n, d, why) for (k, n), (d, why) in self._failed.items())
 
     def names(self, kind: str) -> list[str]:
         """Sorted names of one kind."""
-        self.load()
+        self._resolve_all(kind)
         return sorted(n for (k, n) in self._plugins if k == kind)
 
     def all(self) -> list[PluginInfo]:
         """Every plugin, sorted by kind then name."""
-        self.load()
+        self._resolve_all()
         return sorted(self._plugins.values(), key=lambda p: (KINDS.index(p.kind), p.name))
 
 

@@ -263,3 +263,21 @@ def test_specs_are_protocols_the_registry_validates_against() -> None:
             assert isinstance(registry.get(kind, name), proto), (kind, name)
     assert not isinstance(object(), ModelPlugin)
     assert {ModelPlugin, ProjectionPlugin, SchemePlugin} == set(SPECS.values())
+
+
+def test_a_plugin_module_is_imported_only_when_asked_for(monkeypatch) -> None:
+    """Start-up reads metadata only: asking for one plugin imports that one, not its neighbours."""
+    loaded: list[str] = []
+
+    class _Counting(_EP):
+        def load(self):  # noqa: ANN201
+            loaded.append(self.name)
+            return super().load()
+
+    reg = _with_fake_entry_points(monkeypatch, [
+        _Counting("model:good", GoodModel), _Counting("model:other", GoodModel)])
+    reg.load()
+    assert loaded == []
+    assert reg.get("model", "good") is GoodModel
+    assert loaded == ["model:good"]
+    assert "other" in reg.names("model") and loaded == ["model:good", "model:other"]
