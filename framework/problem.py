@@ -8,17 +8,17 @@ N = 1 is plain MPC, the paper has N = 2.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from mgmpc.chain import clip_to_projection, clip_to_set
 from mgmpc.cost import NormBound, QuadraticCost
-from mgmpc.errors import DimensionError, EmptySetError, InitialStateError, ModelError
-from mgmpc.graph import PredictionGraph, Segment, Tightening
+from mgmpc.errors import DimensionError, InitialStateError, ModelError
+from mgmpc.graph import PredictionGraph
+from mgmpc.graph_build import build_graph
 from mgmpc.model import Model
-from mgmpc.projection import LinearProjection, Projection
-from mgmpc.scheme import Scheme, SchemeContext
+from mgmpc.projection import Projection
+from mgmpc.scheme import Scheme
 from mgmpc.sets import Polytope, TimeVaryingSet
 from mgmpc.tolerances import TOLERANCES
 
@@ -179,75 +179,16 @@ class Problem:
         return self.first_model.dt
 
     def graph(self) -> PredictionGraph:
-        """Apply each stage's scheme and chain the results (cached).
+        """The prediction graph, built once by :func:`mgmpc.graph_build.build_graph` (cached).
 
-        Robustness is carried along the chain (docs/schemes.md, "Robustness along the chain"):
-
-        * a later stage's scheme sees the previous stage *as expanded*: ``ctx.previous`` is the
-          previous stage with the sets of its root segment (tightened by its scheme), and
-          ``ctx.previous_declared`` the stage as declared;
-        * after the scheme, a later segment's sets are clipped to the projection of the previous
-          stage's expanded sets when the projection is linear (Assumption 2.3 with ``X_n``,
-          ``U_n``; :func:`mgmpc.chain.clip_to_projection`, windows included), in the directions
-          where the previous stage's expansion made that projection smaller than the projection
-          of its declared sets; the declared sets are kept in ``segment.tightening``;
-        * the terminal set is clipped to the last segments' state set where that is tighter than
-          the last stage's declared one (:func:`mgmpc.chain.clip_to_set`).
+        Returns
+        -------
+        PredictionGraph
+            Each stage's scheme applied and the results chained, robustness carried along the
+            chain (docs/schemes.md, "Robustness along the chain").
         """
-        if self._graph is not None:
-            return self._graph
-        segments: list[Segment] = []
-        frontier: list[int | None] = [None]
-        t_offset = 0.0
-        previous: Stage | None = None
-        prev_root: Segment | None = None
-        for i, stage in enumerate(self.stages):
-            transition = self.transitions[i - 1] if i else None
-            ctx = SchemeContext(
-                index=i, n_stages=self.n_stages, previous=previous, transition=transition,
-                t_offset=t_offset, previous_declared=self.stages[i - 1] if i else None,
-                previous_segment=prev_root,
-            )
-            new_frontier: list[int | None] = []
-            start = len(segments)
-            cache: dict[tuple[int, int], tuple[TimeVaryingSet, Polytope]] = {}
-            for parent in frontier:
-                base = len(segments)
-                local = stage.scheme.expand(stage, ctx)
-                if previous is not None and transition is not None:
-                    _carry(local, stage, previous, self.stages[i - 1], transition, cache,
-                           f"stage {i + 1} ('{stage.name}')")
-                for k, seg in enumerate(local):
-                    if k == 0:
-                        seg.parent = parent
-                    elif seg.parent is not None:
-                        seg.parent = base + seg.parent
-                    segments.append(seg)
-                kids = {s.parent for s in segments[base:]}
-                new_frontier.extend(j for j in range(base, len(segments)) if j not in kids)
-            root = segments[start]
-            prev_root = root
-            previous = replace(stage, state_set=root.state_set, input_set=root.input_set)
-            frontier = new_frontier
-            t_offset += stage.steps * stage.model.dt
-        clipped: dict[int, Polytope] = {}
-        for j in frontier:
-            if j is not None:
-                segments[j].terminal_norms = tuple(self.terminal_norms)
-            if j is not None and self.terminal_set is not None:
-                S = segments[j].state_set.base
-                if id(S) not in clipped:
-                    clipped[id(S)] = clip_to_set(self.terminal_set, S,
-                                                 reference=self.stages[-1].state_set.base)
-                    if clipped[id(S)].is_empty():
-                        raise EmptySetError(
-                            f"problem '{self.name}': the terminal set does not meet the state set "
-                            f"of the last stage ('{self.stages[-1].name}') as the optimiser sees it "
-                            f"(after its scheme and the projection of the previous stage's "
-                            f"tightened sets), so no final state can satisfy both; enlarge the "
-                            f"terminal set or move it inside the stage's state bounds.")
-                segments[j].terminal_set = clipped[id(S)]
-        self._graph = PredictionGraph(segments)
+        if self._graph is None:
+            self._graph = build_graph(self)
         return self._graph
 
     def check_initial_state(self, x0: np.ndarray, t: float = 0.0,
@@ -278,32 +219,3 @@ class Problem:
                 f"state bounds."
             )
 
-
-def _carry(local: list[Segment], stage: Stage, previous: Stage, declared: Stage,
-           transition: Transition, cache: dict[tuple[int, int], tuple[TimeVaryingSet, Polytope]],
-           where: str) -> None:
-    """Clip the segments of a later stage to the projection of the previous stage's sets.
-
-    Only what the previous stage's expansion removed from the projection of its ``declared``
-    sets is carried; a later stage that does not fit the declared projection is the checker's
-    to explain. Only for a linear projection (a nonlinear one is the checker's business, by
-    sampling).
-    A segment whose sets change keeps the declared ones in ``segment.tightening``; ``cache``
-    (per stage) holds the clipped sets by the identity of the segment's sets.
-    """
-    P = transition.projection
-    if not isinstance(P, LinearProjection):
-        return
-    done = cache
-    for seg in local:
-        key = (id(seg.state_set), id(seg.input_set))
-        if key not in done:
-            done[key] = clip_to_projection(P, previous.state_set, previous.input_set,
-                                           seg.state_set, seg.input_set, where,
-                                           declared=(declared.state_set, declared.input_set))
-        Z, V = done[key]
-        if Z is seg.state_set and V is seg.input_set:
-            continue
-        seg.state_set, seg.input_set = Z, V
-        if seg.tightening is None:
-            seg.tightening = Tightening(stage.state_set, stage.input_set)
