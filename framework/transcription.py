@@ -199,15 +199,32 @@ class Transcription:
     def __init__(self, graph: PredictionGraph) -> None:
         self.graph = graph
         segs = graph.segments
-        root = segs[0]
-        self.nx0 = root.model.nx
+        self.nx0 = segs[0].model.nx
         self.p = ca.SX.sym("x0", self.nx0)
-        # ---------------------------------------------------------- variables
+        self._layout()
+        self._start_rows()
+        self.weights = self._effective_weights(segs)
+        cost = ca.SX(0)
+        for i, s in enumerate(segs):
+            self._add_link_rows(i, s)
+            self._add_dynamics(i, s)
+            first = self._first_constrained_node(s)
+            self._add_state_rows(i, s, first)
+            self._add_input_rows(i, s)
+            self._conic(i, s, first)
+            self._add_terminal(i, s)
+            cost += self.weights[i] * self._segment_cost(i, s)
+        self._finish(cost)
+
+    # ------------------------------------------------------------------ the decision vector
+    def _layout(self) -> None:
+        """Place every segment's states, inputs and exact-shift auxiliary input in ``w``."""
+        segs = self.graph.segments
         self.layouts: list[SegmentLayout] = []
         n = 0
         for i, s in enumerate(segs):
             nxs, nus = s.model.nx, s.model.nu
-            nU = s.steps + (1 if graph.has_switch_input(i) else 0)
+            nU = s.steps + (1 if self.graph.has_switch_input(i) else 0)
             X = np.arange(n, n + nxs * (s.steps + 1)).reshape(s.steps + 1, nxs).T
             n += X.size
             U = np.arange(n, n + nus * nU).reshape(nU, nus).T
@@ -220,107 +237,140 @@ class Transcription:
             self.layouts.append(SegmentLayout(X, U, W))
         self.nw = n
         self.w = ca.SX.sym("w", n)
-        w = self.w
-        Xs = [self._mat(L.X) for L in self.layouts]
-        Us = [self._mat(L.U) for L in self.layouts]
-        # ---------------------------------------------------------- constraints
+        self._X = [self._mat(L.X) for L in self.layouts]
+        self._U = [self._mat(L.U) for L in self.layouts]
+
+    def _start_rows(self) -> None:
+        """Empty row groups: constraints, soft rows (slacks appended to ``w`` at the end), cones
+        and norm terms."""
         self.blocks: list[ConstraintBlock] = []
         self._g: list[ca.SX] = []
         self._lb: list[np.ndarray] = []
         self._ub: list[np.ndarray] = []
         self._tv: list[tuple[np.ndarray, TimeVaryingSet, np.ndarray, np.ndarray]] = []
         self._nrows = 0
-        # soft constraints (slacks appended to w at the end), cones and norm terms
         self._slacks: list[ca.SX] = []
         self._soft_cost = ca.SX(0)
         self.soft_rows: list[int] = []
         self.cones: list[ConeRow] = []
         self.norm_terms: list[NormTerm] = []
-        cost = ca.SX(0)
-        self.weights = self._effective_weights(segs)
-        for i, s in enumerate(segs):
-            X, U, m = Xs[i], Us[i], s.model
-            N = s.steps
-            names_x, names_u = m.states, m.inputs
-            # link / initial condition
-            if s.link == "initial":
-                if s.initial_tube is None:
-                    self._eq(X[:, 0] - self.p, "initial", i, 0, names_x)
-                else:
-                    T = s.initial_tube.set
-                    self._ineq(ca.mtimes(ca.DM(T.H), self.p - X[:, 0]), T.h, "initial", i,
-                               np.zeros(T.n_constraints, int), T.H, names_x)
-            else:
-                p_seg = segs[s.parent]  # type: ignore[index]
-                Xp, Up = Xs[s.parent], Us[s.parent]  # type: ignore[index]
-                if s.link == "project":
-                    z, v = s.projection(Xp[:, -1], Up[:, -1])  # type: ignore[misc]
-                    self._eq(ca.vertcat(X[:, 0] - z, U[:, 0] - v), "link", i, 0,
-                             names_x + names_u)
-                    if s.exact_shift:
-                        Wv = w[self.layouts[i].W]  # type: ignore[index]
-                        # the finer model's successor of the switch state: along a scenario-tree
-                        # leaf the realisation is held, so it carries the leaf's disturbance like
-                        # every other step of the leaf (zero for an undisturbed parent)
-                        xs = p_seg.model.f(Xp[:, -1], Up[:, -1]) + self._dist(p_seg, p_seg.steps)
-                        z1, v1 = s.projection(xs, Wv)  # type: ignore[misc]
-                        self._eq(ca.vertcat(X[:, 1] - z1, U[:, 1] - v1), "exact-shift", i, 1,
-                                 names_x + names_u)
-                        # rows on the finer model's successor: they belong to the parent's node N+1
-                        # (labels and diagnostics must give that stage, step and time)
-                        self._state_rows(xs, p_seg.state_set, s.parent, np.array([p_seg.steps + 1]),
-                                         p_seg, p_seg.model.states, kind="exact-shift")
-                        Up_set = p_seg.input_set
-                        self._ineq(ca.mtimes(ca.DM(Up_set.H), Wv), Up_set.h, "exact-shift", s.parent,
-                                   np.full(Up_set.n_constraints, p_seg.steps + 1), Up_set.H,
-                                   p_seg.model.inputs)
-                else:  # continue (scenario tree branch)
-                    d = self._dist(s, 0)
-                    self._eq(X[:, 0] - p_seg.model.f(Xp[:, -1], Up[:, -1]) - d, "link", i, 0, names_x)
-            # dynamics
-            if N > 0:
-                F = m.casadi_function().map(N)
-                D = ca.DM(np.zeros((m.nx, N)) if s.disturbance is None else
-                          np.broadcast_to(np.asarray(s.disturbance, float).reshape(m.nx, -1),
-                                          (m.nx, N)))
-                self._eq(ca.vec(X[:, 1:] - F(X[:, :N], U[:, :N]) - D), "dynamics", i,
-                         np.repeat(np.arange(1, N + 1), m.nx), names_x * N)
-            # state constraints on every node (node 0 of the root is the measurement: skipped)
-            first = 1 if (s.link == "initial" and s.initial_tube is None) else 0
-            nodes = np.arange(first, N + 1)
-            if nodes.size:
-                self._state_rows(X[:, first:], s.state_set, i, nodes, s, names_x, kind="state")
-            # input constraints
-            Uset = s.input_set
-            if Uset.n_constraints and U.shape[1]:
-                Hu, hu = Uset.finite_rows()
-                self._ineq(ca.vec(ca.mtimes(ca.DM(Hu), U)), np.tile(hu, U.shape[1]),
-                           "input", i, np.repeat(np.arange(U.shape[1]), Hu.shape[0]),
-                           np.tile(Hu, (U.shape[1], 1)), names_u)
-            # Euclidean norm bounds (second-order cones) and norm costs of the stage
-            self._conic(i, s, first)
-            # terminal set
-            if s.terminal_set is not None and not graph.children(i):
-                Tf = s.terminal_set
-                Hf, hf = Tf.finite_rows()
-                self._ineq(ca.mtimes(ca.DM(Hf), X[:, -1]), hf, "terminal", i,
-                           np.full(hf.size, N), Hf, names_x)
-            # terminal balls (second-order cones on the last node)
-            if not graph.children(i):
-                for nb in s.terminal_norms:
-                    cols = self.layouts[i].X[np.asarray(nb.index, int), -1:]
-                    self._cone_rows(i, nb, cols, np.array([N]), f"terminal {nb.describe()}")
-            # cost
-            c = s.cost
-            seg_cost = ca.SX(0)
-            for j in range(N):
-                seg_cost += c.stage(X[:, j], U[:, j])
-            kids = graph.children(i)
-            if kids and all(segs[k].link == "continue" for k in kids):
-                seg_cost += c.stage(X[:, N], U[:, N])
-            else:
-                seg_cost += c.terminal(X[:, N])
-            cost += self.weights[i] * seg_cost
+
+    # ------------------------------------------------------------------ rows per constraint kind
+    def _add_link_rows(self, i: int, s: Segment) -> None:
+        """The initial condition of the root, or the link to the parent (project (4d) with its
+        exact-shift rows, or continue along a scenario-tree branch)."""
+        X, names_x, names_u = self._X[i], s.model.states, s.model.inputs
+        if s.link == "initial":
+            self._add_initial(i, s)
+            return
+        p_seg = self.graph.segments[s.parent]  # type: ignore[index]
+        Xp, Up = self._X[s.parent], self._U[s.parent]  # type: ignore[index]
+        if s.link == "project":
+            z, v = s.projection(Xp[:, -1], Up[:, -1])  # type: ignore[misc]
+            self._eq(ca.vertcat(X[:, 0] - z, self._U[i][:, 0] - v), "link", i, 0,
+                     names_x + names_u)
+            if s.exact_shift:
+                self._add_exact_shift(i, s)
+        else:  # continue (scenario tree branch)
+            d = self._dist(s, 0)
+            self._eq(X[:, 0] - p_seg.model.f(Xp[:, -1], Up[:, -1]) - d, "link", i, 0, names_x)
+
+    def _add_initial(self, i: int, s: Segment) -> None:
+        """``x(0) = x0``, or ``x0 - x(0)`` in the initial tube."""
+        X = self._X[i]
+        if s.initial_tube is None:
+            self._eq(X[:, 0] - self.p, "initial", i, 0, s.model.states)
+        else:
+            T = s.initial_tube.set
+            self._ineq(ca.mtimes(ca.DM(T.H), self.p - X[:, 0]), T.h, "initial", i,
+                       np.zeros(T.n_constraints, int), T.H, s.model.states)
+
+    def _add_exact_shift(self, i: int, s: Segment) -> None:
+        """The exact-shift rows of a project link: the finer model's successor of the switch
+        state under the auxiliary input projects onto node 1, inside the parent's sets."""
+        parent = s.parent
+        p_seg = self.graph.segments[parent]  # type: ignore[index]
+        Xp, Up = self._X[parent], self._U[parent]  # type: ignore[index]
+        Wv = self.w[self.layouts[i].W]  # type: ignore[index]
+        # the finer model's successor of the switch state: along a scenario-tree
+        # leaf the realisation is held, so it carries the leaf's disturbance like
+        # every other step of the leaf (zero for an undisturbed parent)
+        xs = p_seg.model.f(Xp[:, -1], Up[:, -1]) + self._dist(p_seg, p_seg.steps)
+        z1, v1 = s.projection(xs, Wv)  # type: ignore[misc]
+        self._eq(ca.vertcat(self._X[i][:, 1] - z1, self._U[i][:, 1] - v1), "exact-shift", i, 1,
+                 s.model.states + s.model.inputs)
+        # rows on the finer model's successor: they belong to the parent's node N+1
+        # (labels and diagnostics must give that stage, step and time)
+        self._state_rows(xs, p_seg.state_set, parent, np.array([p_seg.steps + 1]),
+                         p_seg, p_seg.model.states, kind="exact-shift")
+        Up_set = p_seg.input_set
+        self._ineq(ca.mtimes(ca.DM(Up_set.H), Wv), Up_set.h, "exact-shift", parent,
+                   np.full(Up_set.n_constraints, p_seg.steps + 1), Up_set.H,
+                   p_seg.model.inputs)
+
+    def _add_dynamics(self, i: int, s: Segment) -> None:
+        """``x(j+1) = f(x(j), u(j)) + d`` for every step, through ``casadi_function().map(N)``."""
+        X, U, m, N = self._X[i], self._U[i], s.model, s.steps
+        if N == 0:
+            return
+        F = m.casadi_function().map(N)
+        D = ca.DM(np.zeros((m.nx, N)) if s.disturbance is None else
+                  np.broadcast_to(np.asarray(s.disturbance, float).reshape(m.nx, -1),
+                                  (m.nx, N)))
+        self._eq(ca.vec(X[:, 1:] - F(X[:, :N], U[:, :N]) - D), "dynamics", i,
+                 np.repeat(np.arange(1, N + 1), m.nx), m.states * N)
+
+    @staticmethod
+    def _first_constrained_node(s: Segment) -> int:
+        """Node 0 of the root is the measurement (not constrained) unless there is a tube."""
+        return 1 if (s.link == "initial" and s.initial_tube is None) else 0
+
+    def _add_state_rows(self, i: int, s: Segment, first: int) -> None:
+        """The (time-varying) state set on every node from ``first`` on."""
+        nodes = np.arange(first, s.steps + 1)
+        if nodes.size:
+            self._state_rows(self._X[i][:, first:], s.state_set, i, nodes, s, s.model.states,
+                             kind="state")
+
+    def _add_input_rows(self, i: int, s: Segment) -> None:
+        """The input set on every input of the segment (the switch input included)."""
+        U, Uset = self._U[i], s.input_set
+        if Uset.n_constraints and U.shape[1]:
+            Hu, hu = Uset.finite_rows()
+            self._ineq(ca.vec(ca.mtimes(ca.DM(Hu), U)), np.tile(hu, U.shape[1]),
+                       "input", i, np.repeat(np.arange(U.shape[1]), Hu.shape[0]),
+                       np.tile(Hu, (U.shape[1], 1)), s.model.inputs)
+
+    def _add_terminal(self, i: int, s: Segment) -> None:
+        """On a leaf: the terminal set on the last node, then the terminal balls (cones)."""
+        if self.graph.children(i):
+            return
+        N = s.steps
+        if s.terminal_set is not None:
+            Hf, hf = s.terminal_set.finite_rows()
+            self._ineq(ca.mtimes(ca.DM(Hf), self._X[i][:, -1]), hf, "terminal", i,
+                       np.full(hf.size, N), Hf, s.model.states)
+        for nb in s.terminal_norms:
+            cols = self.layouts[i].X[np.asarray(nb.index, int), -1:]
+            self._cone_rows(i, nb, cols, np.array([N]), f"terminal {nb.describe()}")
+
+    def _segment_cost(self, i: int, s: Segment) -> ca.SX:
+        """Stage costs of the segment plus, at its last node, the stage cost when it continues
+        into scenario-tree branches, otherwise the terminal cost (before the tree weight)."""
+        X, U, c, N = self._X[i], self._U[i], s.cost, s.steps
+        seg_cost = ca.SX(0)
+        for j in range(N):
+            seg_cost += c.stage(X[:, j], U[:, j])
+        kids = self.graph.children(i)
+        if kids and all(self.graph.segments[k].link == "continue" for k in kids):
+            seg_cost += c.stage(X[:, N], U[:, N])
+        else:
+            seg_cost += c.terminal(X[:, N])
+        return seg_cost
+
+    def _finish(self, cost: ca.SX) -> None:
+        """Append the slacks to ``w``, assemble ``f``, ``g`` and the bounds, flatten the
+        time-varying rows, and build the window-activity pattern and the evaluators."""
         if self._slacks:
             self.slack_index = np.arange(self.nw, self.nw + sum(v.shape[0] for v in self._slacks))
             self.w = ca.vertcat(self.w, *self._slacks)
