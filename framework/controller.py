@@ -33,10 +33,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from mgmpc.backend import Backend, SolveResult
+from mgmpc.diagnose import diagnose, elastic_problem
 from mgmpc.errors import (
     DimensionError,
     InfeasibleError,
@@ -45,7 +45,6 @@ from mgmpc.errors import (
     SolverError,
 )
 from mgmpc.graph import PredictionGraph
-from mgmpc.interrupts import interrupt_guard
 from mgmpc.multirate import phase_plan, phase_problem, warm_start_index
 from mgmpc.problem import Problem
 from mgmpc.shift import shifted_candidate
@@ -142,7 +141,6 @@ class Controller:
         self._w: np.ndarray | None = None
         self._lam: np.ndarray | None = None
         self._t_prev: float | None = None
-        self._elastic: dict[int, tuple[ca.Function, np.ndarray, np.ndarray]] = {}
         root = self.graphs[0].root
         self._u_idxs = [tr.layouts[0].U[:, 0] for tr in self.transcriptions]
         self._x_idxs = [tr.layouts[0].X[:, 0] for tr in self.transcriptions]
@@ -215,56 +213,25 @@ class Controller:
         for be in self.backends:
             be.reset()
 
-    def _elastic_solver(self, p: int) -> tuple[ca.Function, np.ndarray, np.ndarray]:
-        """Phase-1 problem of the OCP of phase ``p``, built on first use: equalities hard,
-        inequalities with slacks."""
-        if p not in self._elastic:
-            tr = self.transcriptions[p]
-            eq = np.flatnonzero(tr.lbg == tr.ubg)
-            ineq = np.flatnonzero(tr.lbg != tr.ubg)
-            s = ca.SX.sym("s", ineq.size)
-            g = ca.vertcat(tr.g[eq.tolist()], tr.g[ineq.tolist()] - s)
-            nlp = {"x": ca.vertcat(tr.w, s), "p": tr.p, "f": ca.sum1(s), "g": g}
-            solver = ca.nlpsol("mgmpc_elastic", "ipopt", nlp,
-                               {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False})
-            self._elastic[p] = (solver, eq, ineq)
-        return self._elastic[p]
-
     def diagnose(self, x: np.ndarray, t: float, top: int = 8) -> str:
         """The constraints that conflict at state ``x`` and time ``t``, worst first.
 
-        Solves the elastic (phase-1) problem: dynamics, links and the initial condition are kept
+        Solves the elastic (phase-1) problem of the OCP of ``t``'s phase
+        (:func:`mgmpc.diagnose.diagnose`): dynamics, links and the initial condition are kept
         exact, every inequality gets a slack, the sum of slacks is minimised. The rows with
         positive slack are the ones that cannot all hold; each is named by stage, step, time and
         constraint.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            The measured state.
+        t : float
+            Absolute time.
+        top : int
+            At most this many rows are named.
         """
-        lines, _ = self._phase1(x, t, top)
-        return "\n".join(lines) if lines else "  (no inequality needs relaxing: the solver failed " \
-            "numerically rather than on infeasibility)"
-
-    def _phase1(self, x: np.ndarray, t: float, top: int = 8) -> tuple[list[str], bool]:
-        """The elastic solve: ``(lines naming the rows that need relaxing, decided)``.
-
-        ``decided`` is False when the phase-1 solve itself did not converge, so that neither
-        feasibility nor infeasibility is confirmed."""
-        tr = self.transcription_at(t)
-        solver, eq, ineq = self._elastic_solver(self.phase_at(t))
-        lbg, ubg = tr.bounds(t)
-        w0 = tr.initial_guess(x)
-        with interrupt_guard():
-            sol = solver(x0=np.concatenate([w0, np.zeros(ineq.size)]), p=x,
-                         lbx=np.concatenate([np.full(tr.nw, -np.inf), np.zeros(ineq.size)]),
-                         lbg=np.concatenate([lbg[eq], np.full(ineq.size, -np.inf)]),
-                         ubg=np.concatenate([ubg[eq], ubg[ineq]]))
-        decided = bool(solver.stats().get("success", False))
-        slack = np.asarray(sol["x"], float).reshape(-1)[tr.nw:]
-        if not np.all(np.isfinite(slack)):
-            return [], False
-        order = np.argsort(-slack)[:top]
-        scale = np.maximum(1.0, np.abs(np.where(np.isfinite(ubg[ineq]), ubg[ineq], 0.0)))
-        lines = [f"  {tr.label(int(ineq[k]), t, ubg)}  (needs relaxing by {slack[k]:.3g})"
-                 for k in order if slack[k] > self.feas_tol * scale[k]]
-        return lines, decided
+        return diagnose(self.transcription_at(t), x, t, self.feas_tol, top)
 
     def _measurement(self, x: Any, t: Any) -> tuple[np.ndarray, float]:
         """``(x, t)`` as a finite vector of the first model's length and a finite float."""
@@ -441,7 +408,7 @@ class Controller:
         where = f"{'the first ' if first else 'the '}OCP at t={t:g} s from x={np.round(x, 6).tolist()}"
         tried = "; ".join(rejected) if rejected else "no solver answered"
         try:
-            lines, decided = self._phase1(x, t)
+            lines, decided = elastic_problem(self.transcription_at(t)).solve(x, t, self.feas_tol)
         except RuntimeError as exc:  # CasADi failed to evaluate: non-finite data
             lines, decided = [], False
             tried += f"; the elastic phase-1 solve failed ({exc})"
