@@ -16,6 +16,7 @@ must realise the next stage's *new* first node. Where a step of the argument doe
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -47,6 +48,33 @@ class ShiftedCandidate:
     def constructed(self) -> bool:
         """Every step of the proof's construction went through."""
         return not self.failures
+
+
+_IPOPT_QUIET = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
+#: the small NLPs of the shift, built once per (kind, model, projection, set shapes) and kept
+#: with the objects they were built for (an ``id`` is only reused once its object is gone)
+_NLPS: dict[tuple[object, ...], tuple[tuple[object, ...], tuple[ca.Function, ...]]] = {}
+_NLP_CACHE_SIZE = 64
+
+
+def _cached_nlp(key: tuple[object, ...], owners: tuple[object, ...],
+                build: Callable[[], tuple[ca.Function, ...]]) -> tuple[ca.Function, ...]:
+    """The functions ``build()`` returns, built once per ``key`` and ``owners`` (the model and
+    projection whose ``id`` the key holds; the numbers of a call are the NLP's parameters)."""
+    full = (*key, *(id(o) for o in owners))
+    hit = _NLPS.get(full)
+    if hit is not None and all(a is b for a, b in zip(hit[0], owners, strict=True)):
+        return hit[1]
+    if len(_NLPS) >= _NLP_CACHE_SIZE:
+        _NLPS.clear()
+    funs = build()
+    _NLPS[full] = (owners, funs)
+    return funs
+
+
+def _rows_param(name: str, rows: int, cols: int) -> ca.SX:
+    """A dense ``(rows, cols)`` symbolic parameter (a polytope's ``H`` or ``h``)."""
+    return ca.SX.sym(name, rows, cols)
 
 
 def find_input(model: Model, x: np.ndarray, input_set: Polytope, target: Polytope,
@@ -87,13 +115,24 @@ def find_input(model: Model, x: np.ndarray, input_set: Polytope, target: Polytop
         if not res.success:
             return (np.zeros(nu) if u_ref is None else u_ref), float("inf")
         return np.asarray(res.x[:nu]), float(max(res.x[-1], 0.0))
-    u = ca.SX.sym("u", nu)
-    s = ca.SX.sym("s")
-    xn = model.f(ca.DM(x), u)
-    g = ca.vertcat(ca.mtimes(ca.DM(Ht), xn) - ht - s, ca.mtimes(ca.DM(Hu), u) - hu)
-    solver = ca.nlpsol("find_input", "ipopt", {"x": ca.vertcat(u, s), "f": s, "g": g},
-                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
-    sol = solver(x0=np.zeros(nu + 1), lbg=-np.inf, ubg=0, lbx=np.r_[np.full(nu, -np.inf), 0.0])
+
+    def build() -> tuple[ca.Function, ...]:
+        u = ca.SX.sym("u", nu)
+        s = ca.SX.sym("s")
+        xp = ca.SX.sym("x", model.nx)
+        Htp, htp = _rows_param("Ht", *Ht.shape), _rows_param("ht", Ht.shape[0], 1)
+        Hup, hup = _rows_param("Hu", *Hu.shape), _rows_param("hu", Hu.shape[0], 1)
+        xn = model.f(xp, u)
+        g = ca.vertcat(ca.mtimes(Htp, xn) - htp - s, ca.mtimes(Hup, u) - hup)
+        p = ca.vertcat(xp, ca.vec(Htp), htp, ca.vec(Hup), hup)
+        return (ca.nlpsol("find_input", "ipopt", {"x": ca.vertcat(u, s), "p": p, "f": s, "g": g},
+                          _IPOPT_QUIET),)
+
+    (solver,) = _cached_nlp(("find_input", Ht.shape, Hu.shape), (model,), build)
+    par = np.concatenate([np.asarray(x, float).reshape(-1), Ht.ravel(order="F"), ht,
+                          Hu.ravel(order="F"), hu])
+    sol = solver(x0=np.zeros(nu + 1), p=par, lbg=-np.inf, ubg=0,
+                 lbx=np.r_[np.full(nu, -np.inf), 0.0])
     z = np.asarray(sol["x"], float).reshape(-1)
     return z[:nu], float(max(z[-1], 0.0))
 
@@ -146,13 +185,23 @@ def lift_input(projection: Projection, x: np.ndarray, z: np.ndarray, v: np.ndarr
         if not res.success:
             return np.zeros(nu), float("inf")
         return np.asarray(res.x[:nu]), float(max(res.x[-1], 0.0))
-    u = ca.SX.sym("u", nu)
-    zz, vv = projection(ca.DM(x), u)
-    r = ca.vertcat(zz - z, vv - v)
     Hu, hu = input_set.finite_rows()
-    solver = ca.nlpsol("lift", "ipopt", {"x": u, "f": ca.sumsqr(r), "g": ca.mtimes(ca.DM(Hu), u)},
-                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
-    sol = solver(x0=np.zeros(nu), lbg=-np.inf, ubg=hu)
+    zt, vt = np.asarray(z, float).reshape(-1), np.asarray(v, float).reshape(-1)
+
+    def build() -> tuple[ca.Function, ...]:
+        u = ca.SX.sym("u", nu)
+        xp = ca.SX.sym("x", projection.source.nx)
+        zp, vp = ca.SX.sym("z", zt.size), ca.SX.sym("v", vt.size)
+        Hup = _rows_param("Hu", *Hu.shape)
+        zz, vv = projection(xp, u)
+        r = ca.vertcat(zz - zp, vv - vp)
+        nlp = {"x": u, "p": ca.vertcat(xp, zp, vp, ca.vec(Hup)), "f": ca.sumsqr(r),
+               "g": ca.mtimes(Hup, u)}
+        return (ca.nlpsol("lift", "ipopt", nlp, _IPOPT_QUIET),)
+
+    (solver,) = _cached_nlp(("lift", Hu.shape, zt.size, vt.size), (projection,), build)
+    par = np.concatenate([np.asarray(x, float).reshape(-1), zt, vt, Hu.ravel(order="F")])
+    sol = solver(x0=np.zeros(nu), p=par, lbg=-np.inf, ubg=hu)
     uu = np.asarray(sol["x"], float).reshape(-1)
     zr, vr = projection(x, uu)
     return uu, float(np.max(np.abs(np.concatenate([zr - z, vr - v])), initial=0.0))
@@ -207,18 +256,32 @@ def _lift_exact_nlp(model: Model, P: Projection, x: np.ndarray, z0: np.ndarray, 
     """Nonlinear counterpart of :func:`_lift_exact` (least squares, IPOPT); the residual is the
     largest component of ``(Proj(x, u) - (z0, v0), Proj(f(x, u) + d, w) - (z1, v1))``."""
     nu = model.nu
-    u = ca.SX.sym("u", nu)
-    w = ca.SX.sym("w", nu)
-    za, va = P(ca.DM(x), u)
-    zb, vb = P(model.f(ca.DM(x), u) + ca.DM(d), w)
-    r = ca.vertcat(za - z0, va - v0, zb - z1, vb - v1)
     Hu, hu = input_set.finite_rows()
-    g = ca.vertcat(ca.mtimes(ca.DM(Hu), u), ca.mtimes(ca.DM(Hu), w))
-    solver = ca.nlpsol("lift_exact", "ipopt", {"x": ca.vertcat(u, w), "f": ca.sumsqr(r), "g": g},
-                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
-    sol = solver(x0=np.zeros(2 * nu), lbg=-np.inf, ubg=np.concatenate([hu, hu]))
+    tg = [np.asarray(a, float).reshape(-1) for a in (z0, v0, z1, v1)]
+
+    def build() -> tuple[ca.Function, ...]:
+        u = ca.SX.sym("u", nu)
+        w = ca.SX.sym("w", nu)
+        xp, dp = ca.SX.sym("x", model.nx), ca.SX.sym("d", model.nx)
+        z0p, v0p, z1p, v1p = (ca.SX.sym(n, a.size) for n, a in zip(("z0", "v0", "z1", "v1"), tg,
+                                                                     strict=True))
+        Hup = _rows_param("Hu", *Hu.shape)
+        za, va = P(xp, u)
+        zb, vb = P(model.f(xp, u) + dp, w)
+        r = ca.vertcat(za - z0p, va - v0p, zb - z1p, vb - v1p)
+        g = ca.vertcat(ca.mtimes(Hup, u), ca.mtimes(Hup, w))
+        p = ca.vertcat(xp, dp, z0p, v0p, z1p, v1p, ca.vec(Hup))
+        solver = ca.nlpsol("lift_exact", "ipopt",
+                           {"x": ca.vertcat(u, w), "p": p, "f": ca.sumsqr(r), "g": g},
+                           _IPOPT_QUIET)
+        return solver, ca.Function("r", [u, w, p], [r])
+
+    solver, resid = _cached_nlp(("lift_exact", Hu.shape, *(a.size for a in tg)), (model, P), build)
+    par = np.concatenate([np.asarray(x, float).reshape(-1), np.asarray(d, float).reshape(-1),
+                          *tg, Hu.ravel(order="F")])
+    sol = solver(x0=np.zeros(2 * nu), p=par, lbg=-np.inf, ubg=np.concatenate([hu, hu]))
     y = np.asarray(sol["x"], float).reshape(-1)
-    res = np.asarray(ca.Function("r", [u, w], [r])(y[:nu], y[nu:]), float).reshape(-1)
+    res = np.asarray(resid(y[:nu], y[nu:], par), float).reshape(-1)
     return y[:nu], y[nu:], float(np.max(np.abs(res), initial=0.0))
 
 
@@ -297,22 +360,40 @@ def _refine(model: Model, P: Projection, x: np.ndarray, zv: np.ndarray,
         if res2.success:
             q = np.asarray(res2.x[:nq], float)
         return q[:r * nu].reshape(r, nu).T, q[r * nu:], s_min
-    q = ca.SX.sym("q", nu * (r + 1))
-    xs = ca.DM(x)
-    g = []
-    for j in range(r):
-        xs = model.f(xs, q[j * nu:(j + 1) * nu]) + ca.DM(d)
-        Hx, hx = state_sets[j].finite_rows()
-        g.append(ca.mtimes(ca.DM(Hx), xs) - hx)
-    zz, vv = P(xs, q[r * nu:])
-    resid = ca.vertcat(zz, vv) - ca.DM(zv)
-    g += [ca.mtimes(ca.DM(Hu), q[j * nu:(j + 1) * nu]) - hu for j in range(r + 1)]
-    solver = ca.nlpsol("refine", "ipopt", {"x": q, "f": ca.sumsqr(resid), "g": ca.vertcat(*g)},
-                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
-    sol = solver(x0=np.tile(u_ref, r + 1), lbg=-np.inf, ubg=0)
+    rows = [S.finite_rows() for S in state_sets]
+    zvt = np.asarray(zv, float).reshape(-1)
+
+    def build() -> tuple[ca.Function, ...]:
+        q = ca.SX.sym("q", nu * (r + 1))
+        xp, dp, zvp = ca.SX.sym("x", model.nx), ca.SX.sym("d", model.nx), ca.SX.sym("zv", zvt.size)
+        Hup, hup = _rows_param("Hu", *Hu.shape), _rows_param("hu", Hu.shape[0], 1)
+        pars = [xp, dp, zvp, ca.vec(Hup), hup]
+        xs = xp
+        g = []
+        for j in range(r):
+            xs = model.f(xs, q[j * nu:(j + 1) * nu]) + dp
+            Hxp = _rows_param(f"Hx{j}", *rows[j][0].shape)
+            hxp = _rows_param(f"hx{j}", rows[j][0].shape[0], 1)
+            pars += [ca.vec(Hxp), hxp]
+            g.append(ca.mtimes(Hxp, xs) - hxp)
+        zz, vv = P(xs, q[r * nu:])
+        resid = ca.vertcat(zz, vv) - zvp
+        g += [ca.mtimes(Hup, q[j * nu:(j + 1) * nu]) - hup for j in range(r + 1)]
+        p = ca.vertcat(*pars)
+        solver = ca.nlpsol("refine", "ipopt",
+                           {"x": q, "p": p, "f": ca.sumsqr(resid), "g": ca.vertcat(*g)},
+                           _IPOPT_QUIET)
+        return solver, ca.Function("r", [q, p], [resid]), ca.Function("g", [q, p], [ca.vertcat(*g)])
+
+    key = ("refine", r, Hu.shape, zvt.size, *(H.shape for H, _ in rows))
+    solver, resid_f, g_f = _cached_nlp(key, (model, P), build)
+    par = np.concatenate([np.asarray(x, float).reshape(-1), np.asarray(d, float).reshape(-1), zvt,
+                          Hu.ravel(order="F"), hu]
+                         + [a for H, h in rows for a in (H.ravel(order="F"), h)])
+    sol = solver(x0=np.tile(u_ref, r + 1), p=par, lbg=-np.inf, ubg=0)
     qv = np.asarray(sol["x"], float).reshape(-1)
-    rv = np.asarray(ca.Function("r", [q], [resid])(qv), float).reshape(-1)
-    gv = np.asarray(ca.Function("g", [q], [ca.vertcat(*g)])(qv), float).reshape(-1)
+    rv = np.asarray(resid_f(qv, par), float).reshape(-1)
+    gv = np.asarray(g_f(qv, par), float).reshape(-1)
     res_v = max(float(np.max(np.abs(rv), initial=0.0)), float(np.max(gv, initial=0.0)))
     return qv[:r * nu].reshape(r, nu).T, qv[r * nu:], res_v
 
