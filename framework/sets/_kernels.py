@@ -1,0 +1,275 @@
+"""Numerical kernels of :mod:`mgmpc.sets`: LPs, convex hulls, vertex enumeration, small helpers.
+
+Linear programs are solved with HiGHS (:func:`mgmpc.lp.solve_lp`).  Facet enumeration (convex
+hulls) and vertex enumeration reduce the problem to its affine hull, condition it, and use Qhull
+(:mod:`scipy.spatial`) with cddlib (``pycddlib-standalone``, module :mod:`cdd`) as the
+fallback: cddlib's floating-point arithmetic was measured to drop facets silently on
+degenerate inputs such as Minkowski sums of thin boxes, and its exact (GMP) variant is not
+part of ``pycddlib-standalone`` (docs/design-notes.md, note 9).
+
+These are private helpers of the set classes; :mod:`mgmpc.sets` re-exports them under their
+old names.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cdd
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mgmpc.errors import DimensionError, SetError
+from mgmpc.lp import solve_lp
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+_ZERO_ROW = 1e-12  # rows with a smaller norm are treated as 0 x <= h_i
+
+
+# --------------------------------------------------------------------------------------------
+# small helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _readonly(a: FloatArray) -> FloatArray:
+    a.setflags(write=False)
+    return a
+
+
+def _shape_str(shape: tuple[int, ...]) -> str:
+    return "(" + ", ".join(str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def _vector(value: ArrayLike, n: int, what: str, fix: str) -> FloatArray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n,):
+        raise DimensionError(
+            f"{what}: expected shape {_shape_str((n,))}, found {_shape_str(arr.shape)}; {fix}"
+        )
+    return arr
+
+
+def _matrix(
+    value: ArrayLike, shape: tuple[int | None, int | None], what: str, fix: str
+) -> FloatArray:
+    arr = np.asarray(value, dtype=float)
+    ok = arr.ndim == 2 and all(s is None or s == f for s, f in zip(shape, arr.shape, strict=True))
+    if not ok:
+        exp = "(" + ", ".join("k" if s is None else str(s) for s in shape) + ")"
+        raise DimensionError(f"{what}: expected shape {exp}, found {_shape_str(arr.shape)}; {fix}")
+    return arr
+
+
+class _LPResult:
+    """Outcome of one LP: status 'optimal', 'infeasible' or 'unbounded'."""
+
+    __slots__ = ("status", "x", "fun")
+
+    def __init__(self, status: str, x: FloatArray | None, fun: float) -> None:
+        self.status = status
+        self.x = x
+        self.fun = fun
+
+
+def _solve_lp(
+    c: FloatArray,
+    A: FloatArray | None,
+    b: FloatArray | None,
+    bounds: Any,
+    what: str,
+) -> _LPResult:
+    """Minimise ``c^T x`` s.t. ``A x <= b`` (:func:`mgmpc.lp.solve_lp`, HiGHS)."""
+    res = solve_lp(c, A, b, bounds=bounds)
+    if res.status == "optimal":
+        assert res.x is not None
+        return _LPResult("optimal", res.x, res.fun)
+    if res.status in ("infeasible", "unbounded"):
+        return _LPResult(res.status, None, res.fun)
+    raise SetError(
+        f"{what}: the linear program solved by HiGHS ended with status '{res.raw_status}'; "
+        "expected an optimal, infeasible or unbounded outcome. The set is probably badly "
+        "scaled: rescale its rows (Polytope.minimal() may help)."
+    )
+
+
+def _null_space(M: FloatArray, rcond: float | None = None) -> FloatArray:
+    """An orthonormal basis of the null space of ``M`` (as :func:`scipy.linalg.null_space`).
+
+    Parameters
+    ----------
+    M : numpy.ndarray, shape (m, n)
+    rcond : float, optional
+        Singular values below ``rcond * max(singular values)`` count as zero (default
+        ``eps * max(m, n)``).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, n - rank)
+    """
+    u, sv, vh = np.linalg.svd(M, full_matrices=True)
+    if rcond is None:
+        rcond = float(np.finfo(float).eps * max(M.shape))
+    rank = int(np.sum(sv > rcond * sv[0])) if sv.size else 0
+    return vh[rank:, :].T.conj()
+
+
+def _free(n: int) -> list[tuple[None, None]]:
+    return [(None, None)] * n
+
+
+# --------------------------------------------------------------------------------------------
+# convex hulls (V -> H) and vertex enumeration (H -> V)
+# --------------------------------------------------------------------------------------------
+
+
+def _hull(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Facets ``A x <= b`` (unit rows) and extreme points of the convex hull of ``points``.
+
+    The points are first reduced to their affine hull (SVD) and whitened there, so the hull
+    code always sees a full-dimensional, isotropic point cloud; the equalities of a
+    lower-dimensional hull come from the SVD (as two inequalities each).  The facets of a
+    ``d >= 2`` dimensional cloud come from Qhull (:class:`scipy.spatial.ConvexHull`), with
+    cddlib as the fallback; ``d = 1`` (a segment) and ``d = 0`` (a point) are analytic.
+
+    Parameters
+    ----------
+    points : numpy.ndarray, shape (k, n), k >= 1
+        Finite points.
+
+    Returns
+    -------
+    A : numpy.ndarray, shape (m, n)
+    b : numpy.ndarray, shape (m,)
+    ext : numpy.ndarray, shape (v, n)
+        The extreme points (vertices) among ``points``.
+    """
+    k, n = points.shape
+    center = points.mean(axis=0)
+    X = points - center
+    size = 1.0 + float(np.max(np.abs(points)))
+    spread = float(np.max(np.abs(X)))
+    if spread <= 1e-12 * size:  # a single point
+        eye = np.eye(n)
+        return np.vstack([eye, -eye]), np.concatenate([center, -center]), center[None, :]
+    _, sv, Vt = np.linalg.svd(X / spread, full_matrices=False)  # Vt: (min(k, n), n)
+    d = int(np.sum(sv > 1e-9 * sv[0]))
+    U = Vt[:d].T  # directions of the affine hull
+    N = _null_space(U.T) if d < n else np.zeros((n, 0))  # its normals
+    sigma = sv[:d] * spread / np.sqrt(k)
+    T = U / sigma  # (n, d):  whitened coordinates y = T^T (x - center)
+    Y = X @ T
+    if d == 1:
+        Ay, by = np.array([[1.0], [-1.0]]), np.array([Y.max(), -Y.min()])
+        ext = points[[int(np.argmax(Y[:, 0])), int(np.argmin(Y[:, 0]))]]
+    else:
+        Ay, by, idx = _facets_of_cloud(Y)
+        ext = points[idx]
+    A = np.vstack([Ay @ T.T, N.T, -N.T])
+    b = np.concatenate([by + Ay @ (T.T @ center), N.T @ center, -(N.T @ center)])
+    norms = np.linalg.norm(A, axis=1)
+    A, b = A / norms[:, None], b / norms
+    viol = float(np.max(A @ points.T - b[:, None], initial=0.0))
+    if viol > 1e-7 * size:
+        raise SetError(
+            f"Convex hull of {k} points in R^{n}: the facets found cut off input points by "
+            f"{viol:.3g}; expected all points inside. The points are probably nearly "
+            "degenerate: round them or remove near-duplicates."
+        )
+    return A, b, ext
+
+
+def _facets_of_cloud(Y: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
+    """Facets ``A y <= b`` and extreme-point indices of a full-dimensional cloud (d >= 2)."""
+    from scipy.spatial import ConvexHull, QhullError  # local: Qhull only where hulls are built
+
+    try:
+        hull = ConvexHull(Y)
+    except QhullError:
+        A, b = _cdd_facets(Y)
+        slack = b[:, None] - A @ Y.T
+        on = slack <= 1e-9 * (1.0 + np.abs(b))[:, None]
+        # an extreme point lies on at least d facets (a cheap, sufficient filter here)
+        idx = np.flatnonzero(on.sum(axis=0) >= Y.shape[1])
+        return A, b, idx
+    eq = hull.equations  # a y + off <= 0, one row per simplicial facet
+    _, first = np.unique(np.round(eq, 10), axis=0, return_index=True)
+    eq = eq[np.sort(first)]
+    return eq[:, :-1], -eq[:, -1], np.asarray(hull.vertices, dtype=np.intp)
+
+
+def _cdd_facets(Y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Facets ``A y <= b`` of a point cloud with cddlib (floating point)."""
+    k, d = Y.shape
+    mat = cdd.matrix_from_array(
+        np.hstack([np.ones((k, 1)), Y]).tolist(), rep_type=cdd.RepType.GENERATOR
+    )
+    try:
+        ineq = cdd.copy_inequalities(cdd.polyhedron_from_matrix(mat))
+    except RuntimeError as err:  # "numerical inconsistency"
+        raise SetError(
+            f"Convex hull of {k} points in R^{d}: Qhull and cddlib both failed ({err}); "
+            "expected a usable point cloud. Round the points or remove near-duplicates."
+        ) from err
+    arr = np.array(ineq.array, dtype=float).reshape(-1, d + 1)
+    lin = np.zeros(arr.shape[0], dtype=bool)
+    lin[list(ineq.lin_set)] = True
+    b, A = arr[:, 0], -arr[:, 1:]  # cdd: b + A' y >= 0  <=>  -A' y <= b
+    A, b = np.vstack([A, -A[lin]]), np.concatenate([b, -b[lin]])
+    keep = np.linalg.norm(A, axis=1) > 1e-9
+    return A[keep], b[keep]
+
+
+def _vertices_full_dim(A: FloatArray, b: FloatArray, x0: FloatArray, size: float) -> FloatArray:
+    """Vertices of the bounded full-dimensional set ``{A x <= b}`` with interior point ``x0``.
+
+    Polar duality: with ``s = b - A x0 > 0`` the vertices ``y`` of ``{A y <= s}`` are the
+    facets ``y^T p <= 1`` of the hull of the points ``A_i / s_i``, found by Qhull (cddlib as the
+    fallback).  One dimension is analytic.
+    """
+    s = b - A @ x0
+    if float(np.min(s)) <= 1e-12 * size:
+        raise SetError(
+            "Vertex enumeration: expected a full-dimensional set with an interior point, found "
+            f"a row at distance {float(np.min(s)):.3g} from the centre; the set is nearly flat. "
+            "Remove the near-duplicate rows (Polytope.minimal()) or describe it exactly."
+        )
+    n = A.shape[1]
+    if n == 1:
+        a = A[:, 0]
+        hi = float(np.min(s[a > 0] / a[a > 0]))
+        lo = float(np.max(s[a < 0] / a[a < 0]))
+        return x0 + np.array([[lo], [hi]])
+    from scipy.spatial import ConvexHull, QhullError  # local: Qhull only where hulls are built
+
+    try:
+        eq = ConvexHull(A / s[:, None]).equations  # f^T p + off <= 0, off < 0
+        Y = eq[:, :-1] / -eq[:, -1:]
+    except QhullError:
+        mat = cdd.matrix_from_array(
+            np.hstack([s[:, None], -A]).tolist(), rep_type=cdd.RepType.INEQUALITY
+        )
+        try:
+            gen = cdd.copy_generators(cdd.polyhedron_from_matrix(mat))
+        except RuntimeError as err:
+            raise SetError(
+                f"Vertex enumeration in R^{n}: Qhull and cddlib both failed ({err}); expected "
+                "a well-conditioned set. Call minimal() or rescale the set."
+            ) from err
+        arr = np.array(gen.array, dtype=float).reshape(-1, n + 1)
+        Y = arr[arr[:, 0] > 0.5, 1:]
+    out: FloatArray = x0 + Y
+    return out
+
+
+def _empty_rows(n: int) -> tuple[FloatArray, FloatArray]:
+    return np.zeros((1, n)), np.array([-1.0])
+
+
+def _dedupe(points: FloatArray) -> FloatArray:
+    if points.shape[0] <= 1:
+        return points
+    scale = 1.0 + float(np.max(np.abs(points)))
+    _, idx = np.unique(np.round(points / scale, 10), axis=0, return_index=True)
+    return points[np.sort(idx)]
