@@ -31,6 +31,7 @@ from mgmpc.config import (
 from mgmpc.controller import Controller
 from mgmpc.cost import NormBound, NormCost, QuadraticCost, ReferenceTable, SoftPenalty
 from mgmpc.errors import ConfigError, MgmpcError, PluginError, SchemeError
+from mgmpc.graph_build import attach_terminal
 from mgmpc.model import Model
 from mgmpc.multirate import phase_plan
 from mgmpc.problem import Problem, Stage, Transition
@@ -538,14 +539,18 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
         if terminal_norms and spec.terminal.compute is None:
             # the balls' polytopic part: inside the last stage's state set (Z_f ⊆ Z_n)
             terminal = terminal.intersect(stages[-1].state_set.base)
-        if spec.terminal.compute is not None:
-            # from the last stage as the optimiser sees it: its sets after its scheme and the
-            # chain's tightening (a first-stage tube reaches it), not as declared
-            seen = Problem(stages, transitions, None, name=spec.name).graph().segments[-1]
-            last_seen = dataclasses.replace(stages[-1], state_set=seen.state_set,
-                                            input_set=seen.input_set)
-            terminal = computed_terminal_set(spec.terminal, last_seen, terminal, source)
-    problem = Problem(stages, transitions, terminal, name=spec.name, terminal_norms=terminal_norms)
+    problem = Problem(stages, transitions, None if spec.terminal is not None
+                      and spec.terminal.compute is not None else terminal,
+                      name=spec.name, terminal_norms=terminal_norms)
+    if spec.terminal is not None and spec.terminal.compute is not None:
+        # from the last stage as the optimiser sees it: its sets after its scheme and the chain's
+        # tightening (a first-stage tube reaches it), not as declared; the graph built for that
+        # then receives the computed set (built once, not again with it)
+        seen = problem.graph().segments[-1]
+        last_seen = dataclasses.replace(stages[-1], state_set=seen.state_set,
+                                        input_set=seen.input_set)
+        problem.terminal_set = computed_terminal_set(spec.terminal, last_seen, terminal, source)
+        attach_terminal(problem, problem.graph())
     try:
         phase_plan(problem)  # refuse a bad aligned multi-rate chain now, not in the controller
     except ConfigError as exc:

@@ -23,7 +23,7 @@ from mgmpc.sets import Polytope, TimeVaryingSet
 if TYPE_CHECKING:
     from mgmpc.problem import Problem, Stage, Transition
 
-__all__ = ["build_graph"]
+__all__ = ["build_graph", "attach_terminal"]
 
 #: clipped (state set, input set) of a stage's segments, by the identity of their sets
 _ClipCache = dict[tuple[int, int], tuple[TimeVaryingSet, Polytope]]
@@ -118,6 +118,28 @@ def _place(local: list[Segment], parent: int | None, segments: list[Segment]) ->
         elif seg.parent is not None:
             seg.parent = base + seg.parent
         segments.append(seg)
+
+
+def attach_terminal(problem: Problem, graph: PredictionGraph) -> PredictionGraph:
+    """Give an already-built graph's leaves the problem's (new) terminal set and norm bounds.
+
+    For a terminal set computed from the graph itself (``[terminal] compute``): the graph is
+    built once, without it, and then receives it, instead of being built again.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its ``terminal_set`` and ``terminal_norms`` are attached.
+    graph : PredictionGraph
+        The problem's graph; its leaves are modified in place.
+
+    Returns
+    -------
+    PredictionGraph
+        ``graph``.
+    """
+    _attach_terminal(problem, graph.segments, list(graph.leaves()))
+    return graph
 
 
 def _attach_terminal(problem: Problem, segments: list[Segment], leaves: list[int | None]) -> None:
