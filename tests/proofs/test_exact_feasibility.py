@@ -264,13 +264,25 @@ def test_patterns_without_feasible_state_are_named(tmp_path: Path) -> None:
     assert "first t=0 s" in v.message and "no OCP is ever feasible" not in v.message
 
 
-def test_a_solver_failure_on_a_feasible_next_ocp_is_no_violation() -> None:
-    """building.toml: the exact check certifies recursive feasibility; at one sampled vertex state
-    the QP solver fails to re-solve the next OCP although the proof's candidate satisfies it. That
-    is a solver failure on a feasible OCP (the controller applies the candidate), not a violation:
-    "violated" is reserved for a state whose next OCP is infeasible."""
-    v = check_problem(load(ROOT / "examples" / "building.toml"), only=["recursive-feasibility"])[0]
+def test_a_solver_failure_on_a_feasible_next_ocp_is_no_violation(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """building.toml: the exact check certifies recursive feasibility. When the sampled second
+    opinion meets a next OCP the QP solver does not re-solve although the proof's candidate
+    satisfies it (as OSQP did at a vertex state), that is a solver failure on a feasible OCP (the
+    controller applies the candidate), not a violation: "violated" is reserved for a state whose
+    next OCP is infeasible. The second opinion's failure is injected so the test does not depend
+    on which draw meets the solver's weak spot."""
+    from mgmpc.proofs import feasibility as feas
+
+    built = load(ROOT / "examples" / "building.toml")
+    v = check_problem(built, only=["recursive-feasibility"])[0]
     assert v.status == "holds" and v.kind == "exact", v.message
-    if "Second opinion" in v.message:
-        assert "a solver failure on a feasible OCP" in v.message
-        assert "infeasible at x0" not in v.message
+    x0 = np.array([20.0, 5.0, 20.0])
+    stuck = feas.ShiftOutcome(x0, 55800.0, True, x0, candidate_violation=1.92e-7, resolved=False,
+                              resolve_status="osqp: maximum iterations reached")
+    assert stuck.candidate_ok and not stuck.ok
+    monkeypatch.setattr(feas, "_sampled", lambda ctx, ctrl, run=None: (5, stuck, ""))
+    v = check_problem(built, only=["recursive-feasibility"])[0]
+    assert v.status == "holds" and v.kind == "exact", v.message
+    assert "a solver failure on a feasible OCP" in v.message
+    assert "osqp: maximum iterations reached" in v.message and "infeasible at x0" not in v.message
