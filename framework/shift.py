@@ -30,6 +30,7 @@ from mgmpc.lp import solve_lp
 from mgmpc.model import Model
 from mgmpc.projection import LinearProjection, Projection
 from mgmpc.sets import Polytope
+from mgmpc.tolerances import TOLERANCES
 from mgmpc.transcription import Transcription
 
 __all__ = ["ShiftedCandidate", "shifted_candidate", "find_input", "lift_input", "held_disturbance",
@@ -847,7 +848,7 @@ def _tree_candidate(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]
     return tr.unpack(wc), [wc[L.W] if L.W is not None else None for L in tr.layouts]
 
 
-def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = 1e-7, *,
+def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = TOLERANCES.lp, *,
                       x_meas: np.ndarray | None = None,
                       tr_next: Transcription | None = None) -> ShiftedCandidate:
     """Build the candidate for the OCP at ``t + dt`` from the solution ``w`` at ``t``.

@@ -25,6 +25,7 @@ from mgmpc.proofs._common import CheckContext, ObligationRun, located, round_lis
 from mgmpc.proofs.strategies import feasible_initial_states, times
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.shift import shifted_candidate
+from mgmpc.tolerances import TOLERANCES
 
 __all__ = ["check_initial_feasibility", "check_recursive_feasibility", "ShiftOutcome",
            "shift_outcome"]
@@ -220,7 +221,7 @@ class ShiftOutcome:
     candidate_rows: list[str] = field(default_factory=list)
     resolved: bool = True
     resolve_status: str = ""
-    tol: float = 1e-6  # the feasibility tolerance the outcome was judged with
+    tol: float = TOLERANCES.feasibility  # the feasibility tolerance the outcome was judged with
 
     @property
     def candidate_ok(self) -> bool:
@@ -246,7 +247,8 @@ class ShiftOutcome:
 
 
 def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray | None = None,
-                  x_next: np.ndarray | None = None, tol: float = 1e-6) -> ShiftOutcome:
+                  x_next: np.ndarray | None = None,
+                  tol: float = TOLERANCES.feasibility) -> ShiftOutcome:
     """Solve at ``(x0, t)`` (unless ``w`` is given), shift as the proof does, check and re-solve.
 
     Parameters

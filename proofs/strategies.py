@@ -22,6 +22,7 @@ from hypothesis.errors import InvalidArgument
 from hypothesis.strategies import SearchStrategy
 
 from mgmpc.sets import Polytope, TimeVaryingSet
+from mgmpc.tolerances import TOLERANCES
 
 __all__ = ["points_in", "feasible_initial_states", "disturbance_sequences", "times",
            "InitialState"]
@@ -223,7 +224,8 @@ def _controller(prob: Any, be: Any, opts: dict[str, Any], tol: float) -> Any:
 
 
 def first_ocp_feasible(problem: Any, x0: np.ndarray, t: float, *, backend: Any = None,
-                       backend_options: dict[str, Any] | None = None, tol: float = 1e-6) -> bool:
+                       backend_options: dict[str, Any] | None = None,
+                       tol: float = TOLERANCES.feasibility) -> bool:
     """Whether the first OCP of ``problem`` is feasible at ``(x0, t)`` (cold-started solve).
 
     Parameters

@@ -43,6 +43,7 @@ from mgmpc.proofs.tightening import inclusion_counterexample
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.sets import Ellipsoid, Polytope
 from mgmpc.shift import find_input
+from mgmpc.tolerances import TOLERANCES
 
 __all__ = ["check_terminal_invariance", "ellipsoid_certificate", "EllipsoidCertificate",
            "max_over_ellipsoid"]
@@ -243,7 +244,7 @@ def ellipsoid_certificate(A: np.ndarray, B: np.ndarray, c0: np.ndarray, E: Ellip
                           P: Polytope | None, K: np.ndarray, V: Polytope,
                           state_sets: list[tuple[str, Polytope]],
                           input_norms: tuple[NormBound, ...] = (),
-                          state_norms: tuple[NormBound, ...] = (), tol: float = 1e-7
+                          state_norms: tuple[NormBound, ...] = (), tol: float = TOLERANCES.lp
                           ) -> EllipsoidCertificate:
     """Certify that ``Z_f = P ∩ E`` is invariant under ``z+ = A z + B v + c0`` with
     ``v = v_e + K (z - c)`` about the centre ``c`` of ``E`` (the module docstring's parts 1-4).

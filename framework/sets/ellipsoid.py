@@ -8,6 +8,7 @@ from numpy.typing import ArrayLike
 from mgmpc.errors import SetError
 from mgmpc.sets._kernels import FloatArray
 from mgmpc.sets.polytope import Box, Polytope
+from mgmpc.tolerances import TOLERANCES
 
 
 class Ellipsoid:
@@ -101,7 +102,7 @@ class Ellipsoid:
         A = np.atleast_2d(np.asarray(A, float))
         return np.asarray(A @ self.center + np.linalg.norm(A @ self.L, axis=1), float)
 
-    def contains(self, x: ArrayLike, tol: float = 1e-9) -> bool:
+    def contains(self, x: ArrayLike, tol: float = TOLERANCES.equality) -> bool:
         """Whether ``x`` lies in the ellipsoid (within ``tol`` in the norm of ``u``).
 
         Parameters
@@ -121,7 +122,7 @@ class Ellipsoid:
             return False  # outside the range of a flat L
         return bool(np.linalg.norm(u) <= 1.0 + tol)
 
-    def inside(self, P: Polytope, tol: float = 1e-9) -> bool:
+    def inside(self, P: Polytope, tol: float = TOLERANCES.equality) -> bool:
         """Whether the ellipsoid lies in the polytope ``P`` (support functions, exact).
 
         Parameters
@@ -138,7 +139,7 @@ class Ellipsoid:
         H, h = P.finite_rows()
         return bool(np.all(self.support_many(H) <= h + tol)) if H.size else True
 
-    def contains_polytope(self, P: Polytope, tol: float = 1e-9) -> bool:
+    def contains_polytope(self, P: Polytope, tol: float = TOLERANCES.equality) -> bool:
         """Whether the bounded polytope ``P`` lies in the ellipsoid (its vertices, exact).
 
         Parameters
