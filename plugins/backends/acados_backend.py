@@ -127,21 +127,21 @@ def _check_casadi() -> None:
 
 @contextlib.contextmanager
 def _quiet(log: Path) -> Iterator[None]:
-    """Send what acados and ``make`` print (file descriptors 1 and 2) to ``log``."""
+    """Send what acados and ``make`` print (Python's streams and file descriptors 1 and 2) to
+    ``log``: a ``--json -`` on standard output stays JSON."""
     import sys
 
     sys.stdout.flush()
     sys.stderr.flush()
     saved = [os.dup(1), os.dup(2)]
-    with open(log, "ab") as fh:
+    with open(log, "a", encoding="utf-8", errors="replace") as fh:
         try:
             os.dup2(fh.fileno(), 1)
             os.dup2(fh.fileno(), 2)
-            with contextlib.redirect_stdout(sys.stderr):
+            with contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
                 yield
         finally:
-            sys.stdout.flush()
-            sys.stderr.flush()
+            fh.flush()
             os.dup2(saved[0], 1)
             os.dup2(saved[1], 2)
             for fd in saved:
@@ -184,9 +184,14 @@ class AcadosBackend(Backend):
         Settings of the generated solver (``qp_solver_iter_max``, ``qp_solver_warm_start``,
         ``qp_tol``, ``levenberg_marquardt``).
     max_iter : int
-        SQP-RTI iterations of a cold solve, and of every solve in mode ``"sqp"`` (>= 1).
+        Most SQP-RTI iterations of one solve (>= 1).
     tol : float
-        Iterating stops when ``max|dw| <= tol (1 + max|w|)`` (> 0).
+        A cold solve, and every solve in mode ``"sqp"``, stops when
+        ``max|dw| <= tol (1 + max|w|)`` (> 0).
+    defect_tol : float
+        A warm solve in mode ``"rti"`` takes one iteration, and another while the largest
+        dynamics defect ``|x(j+1) - f(x(j), u(j))|`` exceeds it (> 0): one iteration from a
+        nonlinear model's warm start leaves a defect the controller's verification rejects.
     allow_unsafe : bool
         Accepted for the common signature; the settings are always checked.
 
@@ -207,17 +212,19 @@ class AcadosBackend(Backend):
 
     def __init__(self, transcription: Transcription, solver: str = "hpipm", mode: str = "rti",
                  hessian: str = "gauss-newton", options: dict[str, Any] | None = None,
-                 max_iter: int = 50, tol: float = 1e-8, *, allow_unsafe: bool = False,
+                 max_iter: int = 50, tol: float = 1e-8, defect_tol: float = 1e-8, *,
+                 allow_unsafe: bool = False,
                  **unknown: object) -> None:
         if unknown:
             raise ConfigError(
                 f"back end 'acados': unknown option(s) {sorted(unknown)}; accepted: solver, mode, "
-                f"hessian, options, max_iter, tol.")
+                f"hessian, options, max_iter, tol, defect_tol.")
         solver = check_solver_name(solver, self.solvers, who="back end 'acados'")
         self.mode = _choice(mode, MODES, "mode")
         self.hessian = _choice(hessian, HESSIANS, "hessian")
         self.max_iter = int(_positive(max_iter, "max_iter", integer=True))
         self.tol = float(_positive(tol, "tol"))
+        self.defect_tol = float(_positive(defect_tol, "defect_tol"))
         self.settings = check_options(options, _OPTIONS, {}, who=f"back end 'acados', solver "
                                       f"'{solver}'")
         self.solver_name = solver
@@ -227,7 +234,8 @@ class AcadosBackend(Backend):
         self._build(transcription, template)
         self._key: bytes | None = None
         self._reset_next = True
-        self._bound_cache: dict[bytes, tuple[np.ndarray, ...]] = {}
+        self._last_w0: np.ndarray | None = None
+        self._bound_cache: dict[bytes, np.ndarray] = {}
 
     # ------------------------------------------------------------------ what it accepts
     @classmethod
@@ -283,6 +291,8 @@ class AcadosBackend(Backend):
         m, N = s.model, s.steps
         L = tr.layouts[0]
         self._X, self._U, self.N = L.X, L.U, N
+        self._f = m.casadi_function()
+        self._F: ca.Function | None = self._f.map(N) if N else None
         nx, nu = m.nx, m.nu
         x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
         weight = float(tr.weights[0])
@@ -400,8 +410,9 @@ class AcadosBackend(Backend):
         return np.where(np.isfinite(lb0), lb0, lbw), np.where(np.isfinite(ub0), ub0, ubw)
 
     def _bind(self, nx: int, nu: int) -> None:
-        """Direct ctypes calls for the per-node getters and setters (the wrapper's ``set`` and
-        ``get`` look up and re-declare each function on every call)."""
+        """Direct ctypes calls on node buffers for the per-node getters and setters (the
+        wrapper's ``set`` and ``get`` look up and re-declare each function on every call), and
+        CasADi function buffers for the model and the objective (no DM conversions)."""
         sv = self._solver
         lib = sv.shared_lib
         sig = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p,
@@ -411,75 +422,117 @@ class AcadosBackend(Backend):
         self._out_set, self._out_get = lib.ocp_nlp_out_set, lib.ocp_nlp_out_get
         self._con_set = lib.ocp_nlp_constraints_model_set
         self._ptr = (sv.nlp_config, sv.nlp_dims, sv.nlp_out, sv.nlp_in)
-        self._xbuf, self._ubuf = np.zeros(nx), np.zeros(nu)
+        # acados multiplies each stage cost by its time step: the transcription's cost is a sum
+        cost_set = lib.ocp_nlp_cost_model_set
+        cost_set.argtypes = sig
+        one = np.ones(1)
+        for j in range(self.N):
+            cost_set(sv.nlp_config, sv.nlp_dims, sv.nlp_in, j, b"scaling", one.ctypes.data)
         solve = getattr(lib, f"{sv.model_name}_acados_solve")
         solve.argtypes, solve.restype = [ctypes.c_void_p], ctypes.c_int
         self._solve_c = solve
         self._capsule = sv.capsule
+        X, U, N = self._X, self._U, self.N
+        # the iterate node by node (acados' order): w[_xi] is x(0), x(1), ... one after another
+        self._xi, self._ui = X.T.copy(), U[:, :N].T.copy()
+        self._xa, self._ua = np.zeros((N + 1, nx)), np.zeros((N, nu))
+        self._px = [self._xa[j].ctypes.data for j in range(N + 1)]
+        self._pu = [self._ua[j].ctypes.data for j in range(N)]
+        # per node: the bounded columns of w and buffers for their bounds
+        # (field names, first node, columns of w per node) of the input, state, terminal bounds
+        self._bnodes = [((b"lbu", b"ubu"), 0, U[self._iu, :N].T.copy()),
+                        ((b"lbx", b"ubx"), 1, X[self._ix, 1:N].T.copy()),
+                        ((b"lbx", b"ubx"), N, X[self._ixe, N:N + 1].T.copy())]
+        self._bset: np.ndarray | None = None  # the (lo, hi) of w last handed to acados
+        # model and objective through function buffers (X column-major: node after node)
+        self._xf = np.zeros(nx * N)
+        self._dyn_in = (np.zeros(nx * N), np.zeros(nu * N))
+        self._dyn_buf = self._buffer(self._F, self._dyn_in, self._xf) if self._F is not None else None
+        self._wv, self._x0v, self._fv = np.zeros(self.transcription.nw), np.zeros(nx), np.zeros(1)
+        self._f_io = (np.zeros(nx), np.zeros(nu), np.zeros(nx))
+        self._f_buf = self._buffer(self._f, self._f_io[:2], self._f_io[2])
+        get = lib.ocp_nlp_get
+        get.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p]
+        self._time = np.zeros(1)
+        self._get_time = lambda: get(sv.nlp_config, sv.nlp_solver, b"time_tot",
+                                     self._time.ctypes.data)
+        tr = self.transcription
+        self._obj_buf = self._buffer(ca.Function("mgmpc_acados_f", [tr.w, tr.p], [tr.f]),
+                                     (self._wv, self._x0v), self._fv)
+
+    @staticmethod
+    def _buffer(fn: ca.Function, args: tuple[np.ndarray, ...], out: np.ndarray) -> Any:
+        """``fn`` bound to ``args`` and ``out`` (call the result to evaluate in place)."""
+        buf, trigger = fn.buffer()
+        for k, a in enumerate(args):
+            buf.set_arg(k, memoryview(a))  # type: ignore[arg-type]
+        buf.set_res(0, memoryview(out))  # type: ignore[arg-type]
+        return (buf, trigger)
 
     # ------------------------------------------------------------------ per step
-    def _set_out(self, stage: int, field: bytes, v: np.ndarray) -> None:
-        c, d, o, _ = self._ptr
-        self._out_set(c, d, o, stage, field, np.ascontiguousarray(v, float).ctypes.data)
-
     def _set_con(self, stage: int, field: bytes, v: np.ndarray) -> None:
         c, d, _, i = self._ptr
         self._con_set(c, d, i, stage, field, np.ascontiguousarray(v, float).ctypes.data)
 
     def _write(self, w: np.ndarray) -> None:
         """The iterate ``w`` (transcription layout) into the solver."""
-        X, U = self._X, self._U
-        for j in range(self.N + 1):
-            self._set_out(j, b"x", w[X[:, j]])
-        for j in range(self.N):
-            self._set_out(j, b"u", w[U[:, j]])
+        c, d, o, _ = self._ptr
+        self._xa[:] = w[self._xi]
+        self._ua[:] = w[self._ui]
+        for j, p in enumerate(self._px):
+            self._out_set(c, d, o, j, b"x", p)
+        for j, p in enumerate(self._pu):
+            self._out_set(c, d, o, j, b"u", p)
 
     def _read(self) -> np.ndarray:
         """The solver's iterate in the transcription's layout."""
         c, d, o, _ = self._ptr
+        for j, p in enumerate(self._px):
+            self._out_get(c, d, o, j, b"x", p)
+        for j, p in enumerate(self._pu):
+            self._out_get(c, d, o, j, b"u", p)
         w = np.empty(self.transcription.nw)
-        xb, ub = self._xbuf, self._ubuf
-        px, pu = xb.ctypes.data, ub.ctypes.data
-        for j in range(self.N + 1):
-            self._out_get(c, d, o, j, b"x", px)
-            w[self._X[:, j]] = xb
-        for j in range(self.N):
-            self._out_get(c, d, o, j, b"u", pu)
-            w[self._U[:, j]] = ub
+        w[self._xi] = self._xa
+        w[self._ui] = self._ua
         return w
 
     def _set_bounds(self, t: float) -> bool:
-        """Per-node bounds at ``t`` (only when the windows' pattern changed); False when two
-        bounds contradict each other (an infeasible OCP)."""
+        """Per-node bounds at ``t``: only the nodes whose bounds changed since the last solve;
+        False when two bounds contradict each other (an infeasible OCP)."""
         tr = self.transcription
         key = tr.pattern(t)
         if key == self._key:
             return True
         got = self._bound_cache.get(key)
         if got is None:
+            if len(self._bound_cache) >= 4096:
+                self._bound_cache.clear()
             lbw, ubw, _, _ = tr.box_bounds(*tr.bounds(t))
             if np.any(lbw > ubw):
                 return False
-            lo = np.where(np.isfinite(lbw), lbw, -_BIG)
-            hi = np.where(np.isfinite(ubw), ubw, _BIG)
-            got = self._bound_cache[key] = (lo, hi)
-        lo, hi = got
-        X, U = self._X, self._U
-        for j in range(self.N):
-            if self._iu.size:
-                cols = U[self._iu, j]
-                self._set_con(j, b"lbu", lo[cols])
-                self._set_con(j, b"ubu", hi[cols])
-            if j and self._ix.size:
-                cols = X[self._ix, j]
-                self._set_con(j, b"lbx", lo[cols])
-                self._set_con(j, b"ubx", hi[cols])
-        if self._ixe.size:
-            cols = X[self._ixe, self.N]
-            self._set_con(self.N, b"lbx", lo[cols])
-            self._set_con(self.N, b"ubx", hi[cols])
-        self._key = key
+            got = self._bound_cache[key] = np.stack([np.where(np.isfinite(lbw), lbw, -_BIG),
+                                                     np.where(np.isfinite(ubw), ubw, _BIG)])
+        prev = self._bset
+        changed = None if prev is None else np.any(got != prev, axis=0)
+        for (lo_f, hi_f), first, cols in self._bnodes:
+            if not cols.size:
+                continue
+            nodes = range(cols.shape[0]) if changed is None else np.flatnonzero(
+                changed[cols].any(axis=1))
+            for j in nodes:
+                self._set_con(first + int(j), lo_f, got[0, cols[j]])
+                self._set_con(first + int(j), hi_f, got[1, cols[j]])
+        self._bset, self._key = got, key
         return True
+
+    def _simulate_last(self, w: np.ndarray) -> None:
+        """``x(N) = f(x(N-1), u(N-1))`` in ``w`` (the shifted warm start's new last state)."""
+        if self.N:
+            xin, uin, out = self._f_io
+            xin[:] = w[self._xi[-2]]
+            uin[:] = w[self._ui[-1]]
+            self._f_buf[1]()
+            w[self._xi[-1]] = out
 
     def solve(self, x0: np.ndarray, t: float, w0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None) -> SolveResult:
@@ -499,15 +552,39 @@ class AcadosBackend(Backend):
         if cold:
             self._solver.reset()
             self._reset_next = False
-        w = tr.initial_guess(x0) if w0 is None else np.asarray(w0, float)
-        w = w.copy()
-        w[self._X[:, 0]] = x0
+        if w0 is None:
+            w = tr.initial_guess(x0)
+        else:  # the shifted solution, its last state simulated from the one before
+            w = np.array(w0, float)
+            w[self._X[:, 0]] = x0
+            self._simulate_last(w)
+            self._last_w0 = w
         self._write(w)
-        n = self.max_iter if (w0 is None or self.mode == "sqp") else 1
-        spent, it, status, converged = 0.0, 0, 0, n == 1
-        for _ in range(n):
+        return self._iterate(x0, w, rti=w0 is not None and self.mode == "rti")
+
+    def fallback_solve(self, x0: np.ndarray, t: float) -> SolveResult | None:
+        """SQP-RTI iterated to ``tol`` from this step's warm start (None without one): the
+        second opinion when the single iteration and the cold retry from the roll-out fail."""
+        if self._last_w0 is None:
+            return None
+        x0 = np.asarray(x0, float)
+        if not self._set_bounds(t):
+            return None
+        self._set_con(0, b"lbx", x0)
+        self._set_con(0, b"ubx", x0)
+        self._solver.reset()
+        self._write(self._last_w0)
+        return self._iterate(x0, self._last_w0, rti=False)
+
+    def _iterate(self, x0: np.ndarray, w: np.ndarray, rti: bool) -> SolveResult:
+        """SQP-RTI iterations from the iterate ``w`` already in the solver: with ``rti``, one,
+        and more only while the dynamics defect exceeds ``defect_tol``; otherwise until the step
+        is below ``tol``; at most ``max_iter``."""
+        spent, it, status, converged = 0.0, 0, 0, False
+        for _ in range(self.max_iter):
             status = int(self._solve_c(self._capsule))
-            spent += float(self._solver.get_stats("time_tot")[0])
+            self._get_time()
+            spent += float(self._time[0])
             it += 1
             w_new = self._read()
             if status != 0:
@@ -515,19 +592,42 @@ class AcadosBackend(Backend):
                 break
             step = float(np.max(np.abs(w_new - w), initial=0.0))
             w = w_new
-            if step <= self.tol * (1.0 + float(np.max(np.abs(w), initial=0.0))):
+            if rti:
+                if self._defect(w) <= self.defect_tol:
+                    converged = True
+                    break
+            elif step <= self.tol * (1.0 + float(np.max(np.abs(w), initial=0.0))):
                 converged = True
                 break
         raw, normalised = _STATUS.get(status, (f"status {status}", "error"))
         if status == 0 and not converged:
-            raw, normalised, status = f"not converged in {n} iterations", "max_iter", 2
+            raw, normalised, status = (f"not converged in {self.max_iter} iterations", "max_iter",
+                                       2)
         return SolveResult(w=w, status=f"acados: {raw}", success=status == 0,
-                           objective=tr.objective(w, x0), solve_time_s=spent, iterations=it,
+                           objective=self._objective(w, x0), solve_time_s=spent, iterations=it,
                            normalised=normalised)
+
+    def _defect(self, w: np.ndarray) -> float:
+        """Largest ``|x(j+1) - f(x(j), u(j))|`` over the horizon."""
+        if self._dyn_buf is None:
+            return 0.0
+        xin, uin = self._dyn_in
+        xin[:] = w[self._xi[:-1]].ravel()
+        uin[:] = w[self._ui].ravel()
+        self._dyn_buf[1]()
+        return float(np.max(np.abs(w[self._xi[1:]].ravel() - self._xf)))
+
+    def _objective(self, w: np.ndarray, x0: np.ndarray) -> float:
+        """``f(w, x0)`` of the transcription."""
+        self._wv[:] = w
+        self._x0v[:] = x0
+        self._obj_buf[1]()
+        return float(self._fv[0])
 
     def reset(self) -> None:
         """Forget the iterate and multipliers: the next solve starts from the roll-out."""
         self._reset_next = True
+        self._last_w0 = None
 
     def limit_hint(self, kind: str) -> str:
         """Which option to raise for an iteration limit."""
