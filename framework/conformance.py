@@ -110,7 +110,8 @@ def check_projection_plugin(plugin: Any, source: Model, target: Model,
 
 def check_backend(backend: type[Backend], options: dict[str, Any] | None = None, *,
                   rtol: float = 1e-4) -> None:
-    """Solve a small two-stage robot OCP and compare with IPOPT (objective and first input)."""
+    """Solve a small two-stage robot OCP and compare with IPOPT (objective and first input); a
+    back end with ``single_stage = True`` (full problems only) gets its first stage alone."""
     from mgmpc.cost import QuadraticCost
     from mgmpc.plugins.backends.casadi_nlp import CasadiBackend
     from mgmpc.plugins.linear import select_projection
@@ -121,12 +122,15 @@ def check_backend(backend: type[Backend], options: dict[str, Any] | None = None,
 
     d = detailed_model().with_sets(Box([0, -3, -1, -3], [30, 3, 1, 3]), Box([-3, -3], [3, 3]))
     c = coarse_model().with_sets(Box([0, -1], [30, 1]), Box([-1.5, -1.5], [1.5, 1.5]))
-    prob = Problem(
-        [Stage(d, 4, QuadraticCost.build(4, 2, [1, 0, 10, 0], [0.1, 0.1], x_ref=[30, 0, 0, 0])),
-         Stage(c, 6, QuadraticCost.build(2, 2, [1, 1], [1, 1], x_ref=[30, 0]))],
-        [Transition(select_projection("p", d, c, ["px", "py"], ["vx", "vy"]))],
-        terminal_set=Box([0, -1], [30, 1]),
-    )
+    first = Stage(d, 4, QuadraticCost.build(4, 2, [1, 0, 10, 0], [0.1, 0.1], x_ref=[30, 0, 0, 0]))
+    if getattr(backend, "single_stage", False):  # a back end for full problems: the first stage
+        prob = Problem([Stage(d, 10, first.cost)], terminal_set=d.state_set)
+    else:
+        prob = Problem(
+            [first, Stage(c, 6, QuadraticCost.build(2, 2, [1, 1], [1, 1], x_ref=[30, 0]))],
+            [Transition(select_projection("p", d, c, ["px", "py"], ["vx", "vy"]))],
+            terminal_set=Box([0, -1], [30, 1]),
+        )
     tr = Transcription(prob.graph())
     x0 = np.array([1.0, 0.5, 0.3, -0.2])
     ref = CasadiBackend(tr).solve(x0, 0.0)

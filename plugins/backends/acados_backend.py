@@ -207,6 +207,11 @@ class AcadosBackend(Backend):
 
     name: ClassVar[str] = "acados"
     supports_trees: ClassVar[bool] = False
+    #: Full problems only: the conformance check (:func:`mgmpc.conformance.check_backend`)
+    #: gives it a one-stage OCP.
+    single_stage: ClassVar[bool] = True
+    #: What the optional extra brings: tests of conformance skip without it.
+    optional_modules: ClassVar[tuple[str, ...]] = ("acados.acados_template",)
     solvers: ClassVar[tuple[str, ...]] = tuple(_QP)
     allowed_options: ClassVar[dict[str, dict[str, Opt]]] = dict.fromkeys(_QP, _OPTIONS)
 

@@ -39,7 +39,10 @@ def test_projection_plugins_conform(name: str) -> None:
 
 @pytest.mark.parametrize("name", registry.names("backend"))
 def test_backend_plugins_conform(name: str) -> None:
-    check_backend(registry.get("backend", name))
+    cls = registry.get("backend", name)
+    for module in getattr(cls, "optional_modules", ()):  # an optional extra not installed
+        pytest.importorskip(module)
+    check_backend(cls)
 
 
 def test_a_lying_linear_model_fails() -> None:
