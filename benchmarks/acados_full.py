@@ -33,6 +33,7 @@ BACKENDS: dict[str, tuple[str, dict[str, Any]]] = {
     "sqp:daqp:rti": ("sqp", {"solver": "daqp", "mode": "rti"}),
     "acados:hpipm": ("acados", {}),
     "acados:hpipm qp_tol=1e-10": ("acados", {"options": {"qp_tol": 1e-10}}),
+    "acados:hpipm SPEED_ABS": ("acados", {"options": {"hpipm_mode": "SPEED_ABS"}}),
     "acados:qpoases": ("acados", {"solver": "qpoases"}),
 }
 

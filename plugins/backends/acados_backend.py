@@ -65,6 +65,7 @@ _OPTIONS: dict[str, Opt] = {
     "qp_solver_warm_start": Opt("int", lo=0, hi=2),
     "qp_tol": Opt("number", lo=0.0),
     "levenberg_marquardt": Opt("number", lo=0.0),
+    "hpipm_mode": Opt("choice", choices=("BALANCE", "SPEED_ABS", "SPEED", "ROBUST")),
 }
 
 
@@ -182,7 +183,7 @@ class AcadosBackend(Backend):
         ``"gauss-newton"`` (default) or ``"exact"`` (:data:`HESSIANS`).
     options : dict, optional
         Settings of the generated solver (``qp_solver_iter_max``, ``qp_solver_warm_start``,
-        ``qp_tol``, ``levenberg_marquardt``).
+        ``qp_tol``, ``levenberg_marquardt``, ``hpipm_mode``).
     max_iter : int
         Most SQP-RTI iterations of one solve (>= 1).
     tol : float
