@@ -113,6 +113,7 @@ def test_references_by_time_are_refused(tmp_path: Path) -> None:
     ({"solver": "osqp"}, ["osqp", "hpipm", "qpoases"]),
     ({"options": {"qp_solver_iter_max": 0}}, ["qp_solver_iter_max"]),
     ({"options": {"nlp_solver_type": "SQP"}}, ["nlp_solver_type"]),
+    ({"options": {"hpipm_mode": "FAST"}}, ["hpipm_mode", "SPEED_ABS"]),
     ({"step": 1}, ["unknown option", "step", "accepted"]),
 ])
 def test_bad_options_are_refused_naming_the_option(options: dict[str, object],
