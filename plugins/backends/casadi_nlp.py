@@ -192,6 +192,9 @@ class CasadiBackend(Backend):
         self._bound_cache: dict[bytes, tuple[np.ndarray, ...]] = {}
         self._solver = self._build("mgmpc_ocp", cold)
         self._warm = self._solver if cold is opts else None
+        #: the solver's ``stats()`` after the last solve (``t_wall_total``, ``t_proc_total``,
+        #: ``iter_count``, ...): empty before the first
+        self.last_stats: dict[str, Any] = {}
 
     def _build(self, name: str, opts: dict[str, Any]) -> ca.Function:
         """``nlpsol`` on the OCP (rows that bound one variable as variable bounds)."""
@@ -251,7 +254,7 @@ class CasadiBackend(Backend):
         with interrupt_guard():  # IPOPT swallows Ctrl-C: raised again here, never a failed solve
             sol = solver(**args)
         wall = time.perf_counter() - t0
-        stats = solver.stats()
+        stats = self.last_stats = solver.stats()
         status = str(stats.get("return_status", "unknown"))
         if status == "Invalid_Option":
             raise ConfigError(
