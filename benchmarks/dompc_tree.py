@@ -29,6 +29,7 @@ root::
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -147,7 +148,9 @@ class DompcTree:
             return tvp
 
         mpc.set_tvp_fun(tvp_fun)
-        mpc.setup()
+        with warnings.catch_warnings():  # do-mpc's checks call numpy on CasADi values
+            warnings.filterwarnings("ignore", category=FutureWarning, module="casadi")
+            mpc.setup()
         self.mpc = mpc
 
     def reset(self, x0: np.ndarray) -> None:
@@ -383,6 +386,36 @@ def report(out: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def write_reference(path: Path, steps: int = 40) -> None:
+    """do-mpc's closed loop from rest as JSON (``u`` per step, the states), the reference that
+    tests/test_dompc_tree.py holds mgmpc's closed loop to without do-mpc installed.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        Where to write.
+    steps : int
+        Steps of the closed loop.
+    """
+    do_mpc = _do_mpc()
+    c = DompcTree()
+    x = np.zeros(4)
+    c.reset(x)
+    us, xs = [], [x.tolist()]
+    for _ in range(steps):
+        r = c.step(x)
+        if not r.success:
+            sys.exit(f"do-mpc's step {len(us)} did not solve; no reference written")
+        x = plant(x, r.u)
+        us.append(r.u.tolist())
+        xs.append(x.tolist())
+    path.write_text(json.dumps({
+        "what": "do-mpc's closed loop of examples/robot_scenario_full.toml from rest, nominal plant",
+        "made_by": f".venv/bin/python benchmarks/dompc_tree.py --write-reference {path}",
+        "do_mpc": do_mpc.__version__, "ipopt": TOLERANCES, "dt": DT, "u": us, "x": xs},
+        indent=1) + "\n")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -393,8 +426,13 @@ def main() -> None:
                     help="give do-mpc mgmpc's warm-start IPOPT options as well")
     ap.add_argument("--dompc-expand", action="store_true",
                     help="expand do-mpc's MX NLP to SX (CasADi's 'expand' option)")
+    ap.add_argument("--write-reference", type=Path, default=None, metavar="JSON",
+                    help="write do-mpc's closed loop (inputs, states) to JSON and stop")
     a = ap.parse_args()
     _do_mpc()
+    if a.write_reference is not None:
+        write_reference(a.write_reference, a.steps)
+        return
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} "
           f"(1, 5, 15 min)")
     print(report(run(a.repeats, a.steps, a.dompc_warm, a.dompc_expand, a.before)))
