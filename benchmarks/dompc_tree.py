@@ -19,7 +19,7 @@ Both closed loops run on the nominal plant (``d = 0``) from rest, one step of ea
 Printed: the NLP each hands IPOPT (variables, equality and inequality rows, variables with a
 finite bound), per-step medians (warm steps; the cold first step apart) of the wall time of a
 step, IPOPT's own wall and process time (``t_wall_total``, ``t_proc_total`` of
-``solver.stats()``), iterations, time per iteration, and the largest input difference between
+``solver.stats()``), iterations, process time per iteration, and the largest input difference between
 the two closed loops. Needs do-mpc (``pip install -e ".[compare]"``). Run from the repository
 root::
 
@@ -76,6 +76,11 @@ class Step:
     solver_proc_s: float
     iterations: int
     success: bool
+
+    @property
+    def solve_time_s(self) -> float:
+        """The solver's own wall time (the name ``mgmpc bench --reference`` reads)."""
+        return self.solver_wall_s
 
 
 def window_bounds(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -153,19 +158,23 @@ class DompcTree:
             mpc.setup()
         self.mpc = mpc
 
-    def reset(self, x0: np.ndarray) -> None:
-        """Start a closed loop at ``x0`` and time 0 (initial guess ``x0``, no multipliers)."""
+    def reset(self, x0: np.ndarray | None = None) -> None:
+        """Start a closed loop at ``x0`` (default rest) and time 0 (initial guess ``x0``, no
+        multipliers)."""
         mpc = self.mpc
         mpc.reset_history()
         mpc.t0 = 0.0
-        mpc.x0 = np.asarray(x0, float)
+        mpc.x0 = np.zeros(4) if x0 is None else np.asarray(x0, float)
         mpc.u0 = np.zeros(2)
         mpc.opt_x_num.master[:] = 0.0
         mpc.set_initial_guess()
         mpc.flags["initial_run"] = False
 
-    def step(self, x: np.ndarray) -> Step:
-        """``make_step`` at state ``x`` (do-mpc keeps the time itself)."""
+    def step(self, x: np.ndarray, t: float | None = None) -> Step:
+        """``make_step`` at state ``x`` and time ``t`` (default do-mpc's own clock, which advances
+        by one step per call)."""
+        if t is not None:
+            self.mpc.t0 = float(t)
         t0 = time.perf_counter()
         u = self.mpc.make_step(np.asarray(x, float).reshape(-1, 1))
         wall = time.perf_counter() - t0
@@ -181,7 +190,8 @@ class DompcTree:
         lbx = np.asarray(mpc._lb_opt_x.cat, float).reshape(-1)
         ubx = np.asarray(mpc._ub_opt_x.cat, float).reshape(-1)
         neq = int(np.sum(lbg == ubg))
-        return {"variables": lbx.size, "equalities": neq, "inequalities": lbg.size - neq,
+        return {"variables": lbx.size, "constraints": lbg.size, "equalities": neq,
+                "inequalities": lbg.size - neq,
                 "bounded variables": int(np.sum(np.isfinite(lbx) | np.isfinite(ubx)))}
 
 
@@ -222,12 +232,35 @@ class MgmpcTree:
         if not hasattr(be, "_bounds"):  # an older back end: every row a constraint, no bounds
             lbg, ubg = tr.bounds(0.0)
             neq = int(np.sum(lbg == ubg))
-            return {"variables": tr.nw, "equalities": neq, "inequalities": tr.ng - neq,
-                    "bounded variables": 0}
+            return {"variables": tr.nw, "constraints": tr.ng, "equalities": neq,
+                    "inequalities": tr.ng - neq, "bounded variables": 0}
         lbx, ubx, lbr, ubr = tr.box_bounds(*tr.bounds(0.0))
         neq = int(np.sum(lbr == ubr))
-        return {"variables": tr.nw, "equalities": neq, "inequalities": lbr.size - neq,
+        return {"variables": tr.nw, "constraints": lbr.size, "equalities": neq,
+                "inequalities": lbr.size - neq,
                 "bounded variables": int(np.sum(np.isfinite(lbx) | np.isfinite(ubx)))}
+
+
+def reference(built: Any) -> DompcTree:
+    """do-mpc's controller of the problem file (``mgmpc bench --reference``)::
+
+        mgmpc bench examples/robot_scenario_full.toml --baseline \\
+            examples/robot_scenario_full.toml --backend casadi --reference benchmarks/dompc_tree.py
+
+    Parameters
+    ----------
+    built : mgmpc.build.BuiltProblem
+        The loaded problem: ``robot-scenario-full`` only.
+
+    Returns
+    -------
+    DompcTree
+    """
+    if built.spec.name != "robot-scenario-full":
+        raise ValueError(f"benchmarks/dompc_tree.py: no do-mpc controller for problem "
+                         f"{built.spec.name!r}; expected 'robot-scenario-full' "
+                         f"(examples/robot_scenario_full.toml).")
+    return DompcTree()
 
 
 def plant(x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -300,7 +333,7 @@ def run(repeats: int = 3, steps: int = 40, warm: bool = False, expand: bool = Fa
             rec[name].append([])
         for k in range(steps):
             for name, c in ctrls.items():
-                r = c.step(xs[name]) if name == "do-mpc" else c.step(xs[name], k * DT)
+                r = c.step(xs[name], k * DT)
                 rec[name][-1].append(r)
                 xs[name] = plant(xs[name], r.u)
     return {"sizes": {k: c.sizes() for k, c in ctrls.items()}, "steps": rec}
@@ -333,7 +366,8 @@ def summary(loops: list[list[Step]]) -> dict[str, float]:
     Returns
     -------
     dict of str to float
-        ``wall``, ``ipopt_wall``, ``ipopt_proc`` (s), ``iter``, ``per_iter`` (s), ``iter_loop``
+        ``wall``, ``ipopt_wall``, ``ipopt_proc`` (s), ``iter``, ``per_iter`` (IPOPT's process time
+        per iteration, s), ``iter_loop``
         (iterations per closed loop), ``first_wall``, ``first_ipopt`` (s), ``first_iter``.
     """
     warm = [r for lp in loops for r in lp[1:]]
@@ -344,7 +378,7 @@ def summary(loops: list[list[Step]]) -> dict[str, float]:
 
     return {"wall": med(warm, "wall_time_s"), "ipopt_wall": med(warm, "solver_wall_s"),
             "ipopt_proc": med(warm, "solver_proc_s"), "iter": med(warm, "iterations"),
-            "per_iter": float(np.median([r.solver_wall_s / max(r.iterations, 1) for r in warm])),
+            "per_iter": float(np.median([r.solver_proc_s / max(r.iterations, 1) for r in warm])),
             "iter_loop": sum(r.iterations for lp in loops for r in lp) / len(loops),
             "first_wall": med(first, "wall_time_s"), "first_ipopt": med(first, "solver_wall_s"),
             "first_iter": med(first, "iterations")}
@@ -373,14 +407,14 @@ def report(out: dict[str, Any]) -> str:
                                                 for k, v in rec.items()))
     lines.append("warm steps (medians, ms) | first (cold) step | ratio to do-mpc")
     lines.append(f"  {'':14s} {'wall':>7s} {'ipopt wall':>10s} {'ipopt proc':>10s} {'iter':>4s} "
-                 f"{'ms/iter':>7s} {'iter/loop':>9s} | {'wall':>6s} {'ipopt':>6s} {'iter':>4s} | "
+                 f"{'proc/iter':>9s} {'iter/loop':>9s} | {'wall':>6s} {'ipopt':>6s} {'iter':>4s} | "
                  f"{'wall':>5s} {'ipopt':>5s}")
     sums = {k: summary(v) for k, v in rec.items()}
     d = sums["do-mpc"]
     for name, m in sums.items():
         lines.append(
             f"  {name:14s} {m['wall'] * 1e3:7.2f} {m['ipopt_wall'] * 1e3:10.2f} "
-            f"{m['ipopt_proc'] * 1e3:10.2f} {m['iter']:4g} {m['per_iter'] * 1e3:7.3f} "
+            f"{m['ipopt_proc'] * 1e3:10.2f} {m['iter']:4g} {m['per_iter'] * 1e3:9.3f} "
             f"{m['iter_loop']:9g} | {m['first_wall'] * 1e3:6.1f} {m['first_ipopt'] * 1e3:6.1f} "
             f"{m['first_iter']:4g} | {m['wall'] / d['wall']:5.2f} {m['ipopt_wall'] / d['ipopt_wall']:5.2f}")
     return "\n".join(lines)

@@ -122,7 +122,7 @@ def test_report_table(bench: Any) -> None:
     m = bench.summary(out["steps"]["mgmpc"])
     assert m["wall"] == 0.01 and m["first_wall"] == pytest.approx(0.03)
     assert m["iter"] == 5 and m["first_iter"] == 10 and m["iter_loop"] == 20
-    assert m["per_iter"] == pytest.approx(0.001)
+    assert m["per_iter"] == pytest.approx(0.0005)  # process time per iteration
     assert bench.max_du(out["steps"]["mgmpc"], out["steps"]["do-mpc"]) == 1e-3
     text = bench.report(out)
     assert "max |u - u_do-mpc|: mgmpc 1.0e-03" in text
@@ -135,9 +135,28 @@ def test_dompc_states_the_same_ocp(bench: Any) -> None:
     rows) and the same closed loop as mgmpc's, interleaved."""
     pytest.importorskip("do_mpc")
     out = bench.run(repeats=1, steps=8)
-    assert out["sizes"]["do-mpc"] == {"variables": 1116, "equalities": 700, "inequalities": 348,
-                                      "bounded variables": 1080}
-    assert out["sizes"]["mgmpc"] == {"variables": 1032, "equalities": 700, "inequalities": 0,
-                                     "bounded variables": 1028}
+    assert out["sizes"]["do-mpc"] == {"variables": 1116, "constraints": 1048, "equalities": 700,
+                                      "inequalities": 348, "bounded variables": 1080}
+    assert out["sizes"]["mgmpc"] == {"variables": 1032, "constraints": 700, "equalities": 700,
+                                     "inequalities": 0, "bounded variables": 1028}
     assert all(r.success for lp in out["steps"]["do-mpc"] for r in lp)
     assert bench.max_du(out["steps"]["mgmpc"], out["steps"]["do-mpc"]) <= 1e-6
+
+
+def test_reference_refuses_another_problem(bench: Any, examples_dir: Path) -> None:
+    with pytest.raises(ValueError, match="no do-mpc controller for problem 'robot'"):
+        bench.reference(load(examples_dir / "robot.toml"))
+
+
+def test_bench_with_the_dompc_reference(examples_dir: Path) -> None:
+    """``mgmpc bench --reference benchmarks/dompc_tree.py`` on the tree (do-mpc installed only)."""
+    pytest.importorskip("do_mpc")
+    from mgmpc.bench import bench as run_bench
+
+    f = examples_dir / "robot_scenario_full.toml"
+    out = run_bench(f, f, backends=("casadi",), repeats=1, steps=3, reference=SCRIPT)
+    r = out["results"][0]
+    assert r["reference"]["baseline"]["success_fraction"] == 1.0
+    assert r["reference"]["baseline"]["variables"] == 1116
+    assert r["reference"]["baseline"]["inequalities"] == 348
+    assert r["reference_ratios"]["baseline"]["iterations_median"] > 0
