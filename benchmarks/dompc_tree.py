@@ -19,11 +19,14 @@ Both closed loops run on the nominal plant (``d = 0``) from rest, one step of ea
 Printed: the NLP each hands IPOPT (variables, equality and inequality rows, variables with a
 finite bound), per-step medians (warm steps; the cold first step apart) of the wall time of a
 step, IPOPT's own wall and process time (``t_wall_total``, ``t_proc_total`` of
-``solver.stats()``), iterations, process time per iteration, and the largest input difference between
-the two closed loops. Needs do-mpc (``pip install -e ".[compare]"``). Run from the repository
-root::
+``solver.stats()``), iterations, process time per iteration, and the largest input difference
+between the closed loops. ``--before REV`` adds mgmpc with the CasADi back end of a git revision
+(5690cb2: before the variable bounds); ``--write-reference JSON`` records do-mpc's closed loop
+(tests/fixtures/dompc_tree_reference.json); :func:`reference` makes the file an
+``mgmpc bench --reference``. Needs do-mpc (``pip install -e ".[compare]"``). Run from the
+repository root::
 
-    .venv/bin/python benchmarks/dompc_tree.py --repeats 3
+    .venv/bin/python benchmarks/dompc_tree.py --repeats 3 --before 5690cb2
 """
 
 from __future__ import annotations
