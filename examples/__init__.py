@@ -15,7 +15,7 @@ from importlib import resources
 from pathlib import Path
 
 __all__ = ["Example", "ROBOT", "ROBOT_FULL", "ROBOT_PAPER", "ROBOT_THREE_LEVEL", "ROBOT_THREE_STAGE",
-           "ROBOT_MULTIRATE", "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO", "ROBOT_SOFT",
+           "ROBOT_MULTIRATE", "ROBOT_DRAG", "ROBOT_TUBE_FIRST", "ROBOT_SCENARIO", "ROBOT_SCENARIO_FULL", "ROBOT_SOFT",
            "ROBOT_NORM", "ROBOT_NORM_TERMINAL", "ROBOT_TRACKING", "BUILDING", "BUILDING_FULL", "BUILDING_TUBE",
            "BUILDING_SCENARIO", "BUILDING_TUBE_FULL", "BUILDING_SCENARIO_FULL", "VEHICLE",
            "VEHICLE_FULL", "QUADROTOR", "QUADROTOR_FULL"]
@@ -52,6 +52,7 @@ ROBOT_MULTIRATE = Example("robot_multirate.toml",
 ROBOT_DRAG = Example("robot_drag.toml", "nonlinear detailed model (quadratic drag)")
 ROBOT_TUBE_FIRST = Example("robot_tube_first.toml", "Section V: robust (tube) first stage")
 ROBOT_SCENARIO = Example("robot_scenario.toml", "scenario tree on the first stage")
+ROBOT_SCENARIO_FULL = Example("robot_scenario_full.toml", "full-horizon scenario tree, the do-mpc comparison")
 ROBOT_SOFT = Example("robot_soft.toml", "start outside the state set, soft state constraints")
 ROBOT_NORM = Example("robot_norm.toml", "Euclidean speed bound ||v||_2 <= 1.5 (second-order cone)")
 ROBOT_NORM_TERMINAL = Example("robot_norm_terminal.toml",
