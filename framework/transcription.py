@@ -20,6 +20,7 @@ import numpy as np
 from mgmpc.cost import NormBound, SoftPenalty
 from mgmpc.graph import PredictionGraph, Segment
 from mgmpc.sets import TimeVaryingSet
+from mgmpc.sets.timevarying import within
 
 __all__ = ["Transcription", "ConstraintBlock", "ConeRow", "NormTerm", "SegmentLayout",
            "TimeVaryingRows", "VariableBounds",
@@ -671,17 +672,17 @@ class Transcription:
                                              if b.kind == "slack"))
         return out
 
-    def _flatten_tv(self, tol: float = 1e-9) -> TimeVaryingRows:
-        """Concatenate the time-varying blocks into flat arrays (same rule as ``S.rhs``)."""
+    def _flatten_tv(self) -> TimeVaryingRows:
+        """Concatenate the time-varying blocks into flat arrays; each row's interval of activity
+        is the set's own (:meth:`~mgmpc.sets.TimeVaryingSet.row_intervals`, the rule of
+        ``S.rhs``)."""
         parts: list[tuple[np.ndarray, ...]] = []
         for rows, S, offsets, keep in self._tv:
-            _, h_all, owner = S.stacked()
-            h_all, owner = h_all[keep], owner[keep]
-            starts = np.array([-np.inf] + [w.t_start - tol for w in S.windows])
-            ends = np.array([np.inf] + [w.t_end + tol for w in S.windows])
+            _, h_all, _ = S.stacked()
+            lo, hi = S.row_intervals()
+            h_all, lo, hi = h_all[keep], lo[keep], hi[keep]
             T = offsets.size
-            own = np.tile(owner + 1, T)
-            parts.append((rows, np.tile(h_all, T), starts[own], ends[own],
+            parts.append((rows, np.tile(h_all, T), np.tile(lo, T), np.tile(hi, T),
                           np.repeat(offsets, h_all.size)))
         if not parts:
             e = np.zeros(0)
@@ -700,7 +701,7 @@ class Transcription:
         tv = self.tv
         ubg = self.ubg.copy()
         tt = t + tv.offset
-        ubg[tv.rows] = np.where((tt >= tv.t_lo) & (tt <= tv.t_hi), tv.h, np.inf)
+        ubg[tv.rows] = np.where(within(tt, tv.t_lo, tv.t_hi), tv.h, np.inf)
         return self.lbg, ubg
 
     def variable_bounds(self) -> VariableBounds:

@@ -1,8 +1,11 @@
 """Time-varying sets: :class:`TimeWindow` and :class:`TimeVaryingSet`.
 
 A :class:`TimeVaryingSet` is a base polytope plus windows of *absolute* time during which extra
-constraints hold (the obstacles of the paper); :meth:`TimeWindow.active` is the one rule that
-decides whether a window holds at a time.
+constraints hold (the obstacles of the paper). The one rule that decides whether a window holds
+at a time lives here: a window holds on its closed interval widened by a tolerance
+(:meth:`TimeWindow.interval`), tested by :func:`within`; :meth:`TimeWindow.active`,
+:meth:`TimeVaryingSet.rhs` and the transcription's time-varying rows
+(:meth:`TimeVaryingSet.row_intervals`) all read it.
 """
 
 from __future__ import annotations
@@ -21,6 +24,25 @@ from mgmpc.tolerances import TOLERANCES
 # --------------------------------------------------------------------------------------------
 # time-varying sets
 # --------------------------------------------------------------------------------------------
+
+
+def within(t: ArrayLike, lo: ArrayLike, hi: ArrayLike) -> BoolArray:
+    """Return ``lo <= t <= hi`` elementwise (broadcast): the window-activity rule.
+
+    Parameters
+    ----------
+    t : array_like
+        Absolute time(s).
+    lo, hi : array_like
+        The widened interval ends (:meth:`TimeWindow.interval`); infinite for rows that always
+        hold.
+
+    Returns
+    -------
+    numpy.ndarray of bool
+    """
+    tv = np.asarray(t, dtype=float)
+    return np.asarray((tv >= lo) & (tv <= hi), dtype=bool)
 
 
 @dataclass(frozen=True)
@@ -59,8 +81,22 @@ class TimeWindow:
         object.__setattr__(self, "t_start", t0)
         object.__setattr__(self, "t_end", t1)
 
+    def interval(self, tol: float = TOLERANCES.equality) -> tuple[float, float]:
+        """Return ``(t_start - tol, t_end + tol)``: the times at which the window holds.
+
+        Parameters
+        ----------
+        tol : float
+            Tolerance on both ends.
+
+        Returns
+        -------
+        tuple of float
+        """
+        return self.t_start - tol, self.t_end + tol
+
     def active(self, t: ArrayLike, tol: float = TOLERANCES.equality) -> BoolArray:
-        """Return ``t_start - tol <= t <= t_end + tol`` elementwise.
+        """Return ``t_start - tol <= t <= t_end + tol`` elementwise (:func:`within`).
 
         Parameters
         ----------
@@ -73,8 +109,7 @@ class TimeWindow:
         -------
         numpy.ndarray of bool, same shape as ``t``
         """
-        tv = np.asarray(t, dtype=float)
-        return np.asarray((tv >= self.t_start - tol) & (tv <= self.t_end + tol), dtype=bool)
+        return within(t, *self.interval(tol))
 
 
 class TimeVaryingSet:
@@ -205,13 +240,29 @@ class TimeVaryingSet:
                 f"{self._label()}.rhs(times): expected shape (T,), found "
                 f"{_shape_str(tv.shape)}; pass a 1-D array of absolute times."
             )
-        _, h, owner = self.stacked()
-        starts = np.array([w.t_start for w in self.windows], dtype=float)
-        ends = np.array([w.t_end for w in self.windows], dtype=float)
-        act = (tv[:, None] >= starts[None, :] - tol) & (tv[:, None] <= ends[None, :] + tol)
-        act = np.hstack([np.ones((tv.shape[0], 1), dtype=bool), act])  # column 0: base
-        mask = act[:, owner + 1]
-        return np.where(mask, h[None, :], np.inf)
+        _, h, _ = self.stacked()
+        lo, hi = self.row_intervals(tol)
+        return np.where(within(tv[:, None], lo[None, :], hi[None, :]), h[None, :], np.inf)
+
+    def row_intervals(self, tol: float = TOLERANCES.equality) -> tuple[FloatArray, FloatArray]:
+        """Return, per row of :meth:`stacked`, the interval of absolute time in which it holds.
+
+        Parameters
+        ----------
+        tol : float
+            Tolerance of the window ends (:meth:`TimeWindow.interval`).
+
+        Returns
+        -------
+        lo, hi : numpy.ndarray, shape (M,)
+            ``-inf`` and ``+inf`` for base rows; the owning window's widened interval otherwise.
+            A row holds at ``t`` iff ``within(t, lo, hi)``.
+        """
+        _, _, owner = self.stacked()
+        ends = [(-np.inf, np.inf)] + [w.interval(tol) for w in self.windows]
+        lo = np.array([a for a, _ in ends], dtype=float)
+        hi = np.array([b for _, b in ends], dtype=float)
+        return lo[owner + 1], hi[owner + 1]
 
     def contains(self, x: ArrayLike, t: float, tol: float = TOLERANCES.equality) -> bool:
         """Return whether ``x`` lies in the set at time ``t`` (rows within ``tol``).

@@ -34,6 +34,7 @@ import scipy.sparse as sp
 from mgmpc.backend import Backend, SolveResult
 from mgmpc.backend_options import Opt, check_options, check_solver_name
 from mgmpc.errors import BackendError, ConfigError, UnsupportedProblemError
+from mgmpc.sets.timevarying import within
 from mgmpc.transcription import Transcription
 
 __all__ = ["CvxpyBackend", "SOLVERS", "DEFAULT_SOLVER", "STATUSES"]
@@ -277,8 +278,7 @@ class CvxpyBackend(Backend):
     # ------------------------------------------------------------------ run time
     def _activity(self, t: float) -> np.ndarray:
         lo, hi, off = self._win
-        tt = t + off
-        return ((tt >= lo) & (tt <= hi)).astype(float)
+        return within(t + off, lo, hi).astype(float)
 
     def rows(self, w: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """``g(w, x0)``: the transcription's own rows, every one of them (cone rows included).
