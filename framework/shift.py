@@ -399,18 +399,235 @@ def _refine(model: Model, P: Projection, x: np.ndarray, zv: np.ndarray,
     return qv[:r * nu].reshape(r, nu).T, qv[r * nu:], res_v
 
 
+def _reuse_whole(X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Case (a) of the multi-rate table (docs/proof.md, "Multi-rate chains"): the segment's start
+    stays, so every node and input is reused as it is.
+
+    Parameters
+    ----------
+    X, U : numpy.ndarray
+        The segment's states ``(nx, N + 1)`` and inputs ``(nu, N + 1)`` at ``t``.
+    """
+    return X.copy(), U.copy()
+
+
+def _drop_first_node(X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Case (b) of the multi-rate table: the start moves while the coarser, aligned stage after it
+    stays, so node 0 is dropped and the switch input kept.
+
+    Parameters
+    ----------
+    X, U : numpy.ndarray
+        The segment's states and inputs at ``t``.
+    """
+    return X[:, 1:].copy(), U[:, 1:].copy()
+
+
+def _terminal_step(s: Segment, X: np.ndarray, U: np.ndarray, t_end: float, tol: float,
+                   failures: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """The terminal step of the proof (docs/proof.md step 4, the failure text's "step 3";
+    multi-rate case (e)): the last segment reuses ``v(1 .. N)`` and closes with an input that
+    keeps the new last state in the terminal set ((4f)).
+
+    Parameters
+    ----------
+    s : Segment
+        The last segment of the chain.
+    X, U : numpy.ndarray
+        Its states and inputs at ``t``.
+    t_end : float
+        Absolute time of its new last node in the next OCP.
+    tol : float
+        Residual below which the step counts as exact.
+    failures : list of str
+        Where a step that does not go through is recorded.
+    """
+    N = s.steps
+    d = held_disturbance(s)
+    target = s.state_set.at(t_end)
+    if s.terminal_set is not None:
+        target = target.intersect(s.terminal_set)
+    # inside the stage's input norm bounds too (their inscribed boxes: a polytope)
+    v_new, res = find_input(s.model, X[:, N], inner_input_set(s), target, s.cost.u_ref, offset=d)
+    if s.terminal_norms:  # terminal balls: an input keeping the successor inside them
+        v_new, res = _close_in_balls(s, X[:, N], v_new, res, target, d, tol)
+    if res > tol:
+        failures.append(
+            f"step 3 (terminal set, (4f)) of stage {s.stage + 1} ('{s.label}'): no input in "
+            f"the input set keeps z(N)={np.round(X[:, N], 6).tolist()} in the terminal set "
+            f"at the next time; smallest violation {res:.3g}"
+        )
+    Xn = np.column_stack([X[:, 1:], s.model.f(X[:, N], v_new) + d])
+    Un = np.column_stack([U[:, 1:], v_new]) if N > 0 else v_new.reshape(-1, 1)
+    return Xn, Un
+
+
+def _refined_switch_step(s: Segment, child: Segment, X: np.ndarray, U: np.ndarray,
+                         zc: np.ndarray, vc: np.ndarray, r: int, t_sw: float, tol: float,
+                         failures: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Case (d) of the multi-rate table (aligned multi-rate): nodes ``1 .. N`` are reused and the
+    coarser child's first step is refined into ``r`` fine steps from the switch state ``x(N)``
+    (:func:`_refine`, the r-step consistency condition).
+
+    Parameters
+    ----------
+    s, child : Segment
+        The finer segment and the coarser one after it.
+    X, U : numpy.ndarray
+        The finer segment's states and inputs at ``t``.
+    zc, vc : numpy.ndarray
+        The child's new first node (its reused node 1).
+    r : int
+        Ratio of the sampling times.
+    t_sw : float
+        Absolute time of the switch state in the next OCP.
+    tol : float
+        Residual below which the step counts as exact.
+    failures : list of str
+        Where a step that does not go through is recorded.
+    """
+    N = s.steps
+    d = held_disturbance(s)
+    sets = [s.state_set.at(t_sw + s.dt * j) for j in range(1, r + 1)]
+    Uf, u_sw, res = _refine(s.model, child.projection, X[:, N],  # type: ignore[arg-type]
+                            np.concatenate([zc, vc]), s.input_set, sets, U[:, N], d)
+    if res > tol:
+        failures.append(
+            f"step 2 (the first coarse step refined into r = {r} fine steps, aligned "
+            f"multi-rate) between stage {s.stage + 1} ('{s.label}') and stage "
+            f"{child.stage + 1} ('{child.label}'): from the switch state x(N)="
+            f"{np.round(X[:, N], 6).tolist()} no admissible inputs reach, through "
+            f"{r} steps inside the state sets, a state that projects onto the reused "
+            f"coarse node (z(1), v(1)) = ({np.round(zc, 6).tolist()}, "
+            f"{np.round(vc, 6).tolist()}); residual {res:.3g} (the r-step consistency "
+            f"condition)"
+        )
+    Xf = np.zeros((s.model.nx, r))
+    xj = X[:, N]
+    for j in range(r):
+        xj = s.model.f(xj, Uf[:, j]) + d
+        Xf[:, j] = np.asarray(xj, float).reshape(-1)
+    return np.column_stack([X[:, 1:], Xf]), np.column_stack([U[:, 1:N], Uf, u_sw])
+
+
+def _exact_switch_input(s: Segment, child: Segment, xN1: np.ndarray, zc: np.ndarray,
+                        vc: np.ndarray, Xc: np.ndarray, Uc: np.ndarray, t_after: float,
+                        tol: float, failures: list[str]
+                        ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Step 2b with ``exact_shift``: the new switch input projects onto the child's new first node
+    and, through the finer model, its auxiliary input onto the child's new node 1 (the next OCP's
+    exact-shift rows; one joint LP, or least squares for nonlinear pairs).
+
+    Returns ``(u_sw, aux, residual)``; a residual above ``tol`` is recorded here and returned as
+    0, so the plain lift's failure is not reported as well.
+
+    Parameters
+    ----------
+    s, child : Segment
+        The finer segment and the one after it (with ``exact_shift``).
+    xN1 : numpy.ndarray
+        The fixed switch state ``x(N + 1)`` (step 2a).
+    zc, vc : numpy.ndarray
+        The child's new first node.
+    Xc, Uc : numpy.ndarray
+        The child's new states and inputs (their node 1 is the target of the auxiliary input).
+    t_after : float
+        Absolute time of the state after the switch in the next OCP (its state set bounds
+        ``f(x(N + 1), u_sw)``).
+    tol : float
+        Residual below which the step counts as exact.
+    failures : list of str
+        Where a step that does not go through is recorded.
+    """
+    d = held_disturbance(s)
+    if _linear_pair(s.model, child.projection):
+        u_sw, aux, res = _lift_exact(s.model, child.projection,  # type: ignore[arg-type]
+                                     xN1, zc, vc, Xc[:, 1], Uc[:, 1], s.input_set,
+                                     s.state_set.at(t_after), d)
+    else:
+        u_sw, aux, res = _lift_exact_nlp(s.model, child.projection,  # type: ignore[arg-type]
+                                         xN1, zc, vc, Xc[:, 1], Uc[:, 1], s.input_set, d)
+    if res > tol:
+        failures.append(
+            f"step 2 (new detailed piece at the switch, exact shift) between stage "
+            f"{s.stage + 1} ('{s.label}') and stage {child.stage + 1} "
+            f"('{child.label}'): no admissible switch input u at x(N+1)="
+            f"{np.round(xN1, 6).tolist()} projects onto (z(1), v(1)) = ({np.round(zc, 6).tolist()}, "
+            f"{np.round(vc, 6).tolist()}) while f(x(N+1), u) projects onto the next "
+            f"coarse node ({np.round(Xc[:, 1], 6).tolist()}, "
+            f"{np.round(Uc[:, 1], 6).tolist()}); residual {res:.3g} (Assumption 2.5)"
+        )
+        res = 0.0  # reported; do not report the plain lift below as well
+    return u_sw, aux, res
+
+
+def _switch_step(s: Segment, child: Segment, X: np.ndarray, U: np.ndarray, zc: np.ndarray,
+                 vc: np.ndarray, new_child: tuple[np.ndarray, np.ndarray], t_after: float,
+                 tol: float, failures: list[str]
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Steps 1 and 2 of the proof at a switch (multi-rate case (c)): shift the detailed part by
+    reusing ``u(1 .. N)`` (step 1, which fixes the switch state ``x(N + 1)``, step 2a), then
+    project/lift at the switch: a new switch input with ``Proj(x(N + 1), u) = (z(1), v(1))`` of
+    the child (step 2b; :func:`lift_input`, or :func:`_exact_switch_input` with ``exact_shift``).
+
+    Returns the new ``(X, U)`` and the child's auxiliary input (None without ``exact_shift``).
+
+    Parameters
+    ----------
+    s, child : Segment
+        The segment and the one after it.
+    X, U : numpy.ndarray
+        The segment's states and inputs at ``t``.
+    zc, vc : numpy.ndarray
+        The child's new first node.
+    new_child : tuple of numpy.ndarray
+        The child's new states and inputs.
+    t_after : float
+        Absolute time of the state after the switch in the next OCP.
+    tol : float
+        Residual below which the step counts as exact.
+    failures : list of str
+        Where a step that does not go through is recorded.
+    """
+    N = s.steps
+    xN1 = s.model.f(X[:, N], U[:, N]) + held_disturbance(s)  # step 1: reuse u(1..N)
+    aux = None
+    if child.projection is None:  # 'continue' link: a tree inside a later stage
+        u_sw, res = U[:, N].copy(), 0.0
+        failures.append(f"segment '{child.label}' branches inside a later stage: its "
+                        f"switch input is reused without a check")
+    elif child.exact_shift and child.steps >= 2:
+        u_sw, aux, res = _exact_switch_input(s, child, xN1, zc, vc, *new_child, t_after, tol,
+                                             failures)
+    else:
+        u_sw, res = lift_input(child.projection, xN1, zc, vc, s.input_set)
+    if res > tol:
+        zp, vp = child.projection(xN1, u_sw)  # type: ignore[misc]
+        failures.append(
+            f"step 2 (new detailed piece at the switch) between stage {s.stage + 1} "
+            f"('{s.label}') and stage {child.stage + 1} ('{child.label}'): reusing "
+            f"u(N)={np.round(U[:, N], 6).tolist()} gives x(N+1)="
+            f"{np.round(xN1, 6).tolist()}, and no admissible input makes Proj(x(N+1), u) "
+            f"equal (z(1), v(1)) = ({np.round(zc, 6).tolist()}, {np.round(vc, 6).tolist()}); "
+            f"closest Proj = ({np.round(zp, 6).tolist()}, {np.round(vp, 6).tolist()}), "
+            f"residual {res:.3g}. The transition option exact_shift = true makes this step exact."
+        )
+    return np.column_stack([X[:, 1:], xN1]), np.column_stack([U[:, 1:], u_sw]), aux
+
+
 def _shift_path(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], path: list[int],
                 t1: float, tol: float, failures: list[str], *,
                 tr_next: Transcription | None = None, moves: list[int] | None = None,
                 aux_old: list[np.ndarray | None] | None = None
                 ) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]], dict[int, np.ndarray]]:
-    """Steps 1-3 of the proof along a chain of segments ``path`` (each linked to the previous).
+    """Steps 1-3 of the proof along a chain of segments ``path`` (each linked to the previous),
+    from the last segment back to the first: each segment is one case of the multi-rate table
+    (docs/proof.md), built by :func:`_reuse_whole` (a), :func:`_drop_first_node` (b),
+    :func:`_switch_step` (c), :func:`_refined_switch_step` (d) or :func:`_terminal_step` (e).
 
     ``moves[i]`` (:func:`mgmpc.multirate.stage_moves`; default 1 everywhere) says whether segment
     ``i``'s start moves by one of its steps (1) or stays (0) from the OCP at ``t`` (``tr``) to the
-    one at ``t1`` (``tr_next``, default ``tr``): a segment that stays is reused whole; one that moves
-    while its child stays drops its first node; one that moves with a child of ``r > 1`` times its
-    sampling time refines the child's first step into ``r`` steps (:func:`_refine`).
+    one at ``t1`` (``tr_next``, default ``tr``).
 
     Returns the new ``(X, U)`` per segment of the path and the exact-shift auxiliary inputs;
     appends to ``failures`` every step that does not go through.
@@ -419,119 +636,40 @@ def _shift_path(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], p
     segs1 = (tr if tr_next is None else tr_next).graph.segments
     new: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     aux: dict[int, np.ndarray] = {}
+
+    def keep_aux(j: int) -> None:  # a stage that stays keeps its auxiliary input
+        if aux_old is not None and aux_old[j] is not None:
+            aux[j] = aux_old[j]  # type: ignore[assignment]
+
     for pos in range(len(path) - 1, -1, -1):
         i = path[pos]
         s: Segment = segs[i]
         X, U = trajs[i]
-        N = s.steps
-        d = held_disturbance(s)
         n1 = segs1[i]
-        mv = 1 if moves is None else moves[i]
-        if mv == 0:  # the segment's start stays: every node is reused as it is
-            new[i] = (X.copy(), U.copy())
-            if pos + 1 < len(path) and aux_old is not None and aux_old[path[pos + 1]] is not None:
-                aux[path[pos + 1]] = aux_old[path[pos + 1]]  # type: ignore[assignment]
+        if moves is not None and moves[i] == 0:
+            new[i] = _reuse_whole(X, U)
+            if pos + 1 < len(path):
+                keep_aux(path[pos + 1])
             continue
         if pos == len(path) - 1:
-            # step 3: reuse v(1..N-1), close with an input keeping the final state in Z_f
-            target = s.state_set.at(t1 + n1.t_offset + s.dt * n1.steps)
-            if s.terminal_set is not None:
-                target = target.intersect(s.terminal_set)
-            # inside the stage's input norm bounds too (their inscribed boxes: a polytope)
-            v_new, res = find_input(s.model, X[:, N], inner_input_set(s), target, s.cost.u_ref,
-                                    offset=d)
-            if s.terminal_norms:  # terminal balls: an input keeping the successor inside them
-                v_new, res = _close_in_balls(s, X[:, N], v_new, res, target, d, tol)
-            if res > tol:
-                failures.append(
-                    f"step 3 (terminal set, (4f)) of stage {s.stage + 1} ('{s.label}'): no input in "
-                    f"the input set keeps z(N)={np.round(X[:, N], 6).tolist()} in the terminal set "
-                    f"at the next time; smallest violation {res:.3g}"
-                )
-            Xn = np.column_stack([X[:, 1:], s.model.f(X[:, N], v_new) + d])
-            Un = np.column_stack([U[:, 1:], v_new]) if N > 0 else v_new.reshape(-1, 1)
-        else:
-            child_i = path[pos + 1]
-            child = segs[child_i]
-            if moves is not None and moves[child_i] == 0:
-                # the child (a coarser, aligned stage) stays: drop the first node, keep the switch
-                Xn, Un = X[:, 1:].copy(), U[:, 1:].copy()
-                if aux_old is not None and aux_old[child_i] is not None:
-                    aux[child_i] = aux_old[child_i]  # type: ignore[assignment]
-                new[i] = (Xn, Un)
-                continue
-            r = int(round(child.dt / s.dt))
-            zc, vc = new[child_i][0][:, 0], new[child_i][1][:, 0]
-            if moves is not None and r > 1 and child.projection is not None:
-                # aligned multi-rate: the child's first coarse step, refined into r fine steps
-                # from the switch state x(N) (the r-step consistency condition)
-                t_sw = t1 + n1.t_offset + s.dt * (n1.steps - r)
-                sets = [s.state_set.at(t_sw + s.dt * j) for j in range(1, r + 1)]
-                Uf, u_sw, res = _refine(s.model, child.projection, X[:, N],
-                                        np.concatenate([zc, vc]), s.input_set, sets, U[:, N], d)
-                if res > tol:
-                    failures.append(
-                        f"step 2 (the first coarse step refined into r = {r} fine steps, aligned "
-                        f"multi-rate) between stage {s.stage + 1} ('{s.label}') and stage "
-                        f"{child.stage + 1} ('{child.label}'): from the switch state x(N)="
-                        f"{np.round(X[:, N], 6).tolist()} no admissible inputs reach, through "
-                        f"{r} steps inside the state sets, a state that projects onto the reused "
-                        f"coarse node (z(1), v(1)) = ({np.round(zc, 6).tolist()}, "
-                        f"{np.round(vc, 6).tolist()}); residual {res:.3g} (the r-step consistency "
-                        f"condition)"
-                    )
-                Xf = np.zeros((s.model.nx, r))
-                xj = X[:, N]
-                for j in range(r):
-                    xj = s.model.f(xj, Uf[:, j]) + d
-                    Xf[:, j] = np.asarray(xj, float).reshape(-1)
-                new[i] = (np.column_stack([X[:, 1:], Xf]),
-                          np.column_stack([U[:, 1:N], Uf, u_sw]))
-                continue
-            xN1 = s.model.f(X[:, N], U[:, N]) + d  # step 1: reuse u(1..N)
-            exact = child.exact_shift and child.steps >= 2
-            if child.projection is None:  # 'continue' link: a tree inside a later stage
-                u_sw, res = U[:, N].copy(), 0.0
-                failures.append(f"segment '{child.label}' branches inside a later stage: its "
-                                f"switch input is reused without a check")
-            elif exact:
-                # with exact_shift the new switch input must also realise the child's new node 1
-                # through the finer model (the next OCP's exact-shift rows): one joint LP
-                Xc, Uc = new[child_i]
-                if _linear_pair(s.model, child.projection):
-                    X_after = s.state_set.at(t1 + n1.t_offset + s.dt * (n1.steps + 1))
-                    u_sw, aux[child_i], res = _lift_exact(
-                        s.model, child.projection, xN1, zc, vc,  # type: ignore[arg-type]
-                        Xc[:, 1], Uc[:, 1], s.input_set, X_after, d)
-                else:
-                    u_sw, aux[child_i], res = _lift_exact_nlp(s.model, child.projection, xN1, zc,
-                                                              vc, Xc[:, 1], Uc[:, 1], s.input_set, d)
-                if res > tol:
-                    failures.append(
-                        f"step 2 (new detailed piece at the switch, exact shift) between stage "
-                        f"{s.stage + 1} ('{s.label}') and stage {child.stage + 1} "
-                        f"('{child.label}'): no admissible switch input u at x(N+1)="
-                        f"{np.round(xN1, 6).tolist()} projects onto (z(1), v(1)) = ({np.round(zc, 6).tolist()}, "
-                        f"{np.round(vc, 6).tolist()}) while f(x(N+1), u) projects onto the next "
-                        f"coarse node ({np.round(Xc[:, 1], 6).tolist()}, "
-                        f"{np.round(Uc[:, 1], 6).tolist()}); residual {res:.3g} (Assumption 2.5)"
-                    )
-                    res = 0.0  # reported; do not report the plain lift below as well
-            else:
-                u_sw, res = lift_input(child.projection, xN1, zc, vc, s.input_set)  # type: ignore[arg-type]
-            if res > tol:
-                zp, vp = child.projection(xN1, u_sw)  # type: ignore[misc]
-                failures.append(
-                    f"step 2 (new detailed piece at the switch) between stage {s.stage + 1} "
-                    f"('{s.label}') and stage {child.stage + 1} ('{child.label}'): reusing "
-                    f"u(N)={np.round(U[:, N], 6).tolist()} gives x(N+1)="
-                    f"{np.round(xN1, 6).tolist()}, and no admissible input makes Proj(x(N+1), u) "
-                    f"equal (z(1), v(1)) = ({np.round(zc, 6).tolist()}, {np.round(vc, 6).tolist()}); "
-                    f"closest Proj = ({np.round(zp, 6).tolist()}, {np.round(vp, 6).tolist()}), "
-                    f"residual {res:.3g}. The transition option exact_shift = true makes this step exact."
-                )
-            Xn = np.column_stack([X[:, 1:], xN1])
-            Un = np.column_stack([U[:, 1:], u_sw])
+            new[i] = _terminal_step(s, X, U, t1 + n1.t_offset + s.dt * n1.steps, tol, failures)
+            continue
+        child_i = path[pos + 1]
+        child = segs[child_i]
+        if moves is not None and moves[child_i] == 0:
+            new[i] = _drop_first_node(X, U)
+            keep_aux(child_i)
+            continue
+        r = int(round(child.dt / s.dt))
+        zc, vc = new[child_i][0][:, 0], new[child_i][1][:, 0]
+        if moves is not None and r > 1 and child.projection is not None:
+            new[i] = _refined_switch_step(s, child, X, U, zc, vc, r,
+                                          t1 + n1.t_offset + s.dt * (n1.steps - r), tol, failures)
+            continue
+        Xn, Un, a = _switch_step(s, child, X, U, zc, vc, new[child_i],
+                                 t1 + n1.t_offset + s.dt * (n1.steps + 1), tol, failures)
+        if a is not None:
+            aux[child_i] = a
         new[i] = (Xn, Un)
     return new, aux
 
@@ -730,30 +868,28 @@ def _segment_columns(tr: Transcription, path: list[int]) -> np.ndarray:
     return np.concatenate(cols).astype(int)
 
 
-def _tree_candidate(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], t1: float,
-                    tol: float, x_meas: np.ndarray | None, failures: list[str]
-                    ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray | None]]:
-    """The candidate for a scenario tree on the first stage (see docs/proof.md, "Scenario trees").
+def _realised_weights(m: Model, Dm: np.ndarray, X0: np.ndarray, U0: np.ndarray,
+                      x_meas: np.ndarray | None, tol: float, failures: list[str]
+                      ) -> tuple[np.ndarray, list[int]]:
+    """Step 1 of the tree variant (docs/proof.md, "Scenario trees"): the realised disturbance
+    ``x_meas - f(x(0), u(0))`` as a convex combination ``lam`` of the realisations (linear
+    models; the nearest one otherwise). Returns ``lam`` and the realisations it uses.
 
-    1. the realised disturbance ``x_meas - f(x(0), u(0))`` as a convex combination ``lam`` of the
-       realisations (linear models; the nearest one otherwise);
-    2. levels ``0 .. R-1`` of the new tree: the ``lam``-combination of the old subtrees below the
-       level-1 nodes (exact for affine dynamics and convex sets);
-    3. each new leaf and the later stages below it: the combination of the old leaves' chains
-       shifted by steps 1-3 of the proof, exact where the new leaf holds the realisation its old
-       leaf held; a *re-branched* leaf (the new tree branches where the old one held its
-       realisation) is repaired by :func:`repair` on that leaf and the chain below it.
+    Parameters
+    ----------
+    m : Model
+        The tree stage's model.
+    Dm : numpy.ndarray, shape (r, nx)
+        The realisations.
+    X0, U0 : numpy.ndarray
+        The root's state and input at ``t``.
+    x_meas : numpy.ndarray or None
+        The measured state at ``t + dt`` (None: the nominal successor).
+    tol : float
+        Distance below which the realised disturbance counts as covered.
+    failures : list of str
+        Where a step that does not go through is recorded.
     """
-    g = tr.graph
-    segs = g.segments
-    root = segs[0]
-    assert root.tree is not None  # _tree_supported checked it
-    R = root.tree.robust_horizon
-    Dm = np.asarray(root.tree.realisations, float)
-    by_branch = {s.tree.branch: i for i, s in enumerate(segs)
-                 if s.stage == root.stage and s.tree is not None}
-    X0, U0 = trajs[0]
-    m = root.model
     x_nom = m.f(X0[:, 0], U0[:, 0])
     d_real = np.zeros(m.nx) if x_meas is None else np.asarray(x_meas, float) - x_nom
     lam, gap = realised_combination(m, Dm, d_real)
@@ -768,13 +904,72 @@ def _tree_candidate(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]
             f"{gap:.3g}); the candidate's root state is the closest one, not the measured state, "
             f"so no subtree of the solution covers it"
         )
+    return lam, active
+
+
+def _mixed_levels(by_branch: dict[tuple[int, ...], int], R: int, lam: np.ndarray,
+                  active: list[int], trajs: list[tuple[np.ndarray, np.ndarray]]
+                  ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Step 2 of the tree variant: levels ``0 .. R-1`` of the new tree are the ``lam``-combination
+    of the old subtrees below the level-1 nodes (exact for affine dynamics and convex sets).
+
+    Parameters
+    ----------
+    by_branch : dict
+        The tree stage's segment per branch.
+    R : int
+        The robust horizon.
+    lam : numpy.ndarray
+        The weights of the realisations (:func:`_realised_weights`).
+    active : list of int
+        The realisations with a positive weight.
+    trajs : list of tuple of numpy.ndarray
+        Every segment's states and inputs at ``t``.
+    """
     new: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    aux: list[np.ndarray | None] = [None] * len(segs)
     for b, i in by_branch.items():
         if len(b) < R:  # steps-0 node: one state, one input
             src = [(float(lam[j]), trajs[by_branch[(j, *b)]]) for j in active]
             new[i] = (_mix([(la, X[:, :1]) for la, (X, _) in src]),
                       _mix([(la, U[:, :1]) for la, (_, U) in src]))
+    return new
+
+
+def _mixed_leaves(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]],
+                  by_branch: dict[tuple[int, ...], int], R: int, lam: np.ndarray,
+                  active: list[int], t1: float, tol: float, new: dict[int, tuple[np.ndarray, np.ndarray]],
+                  aux: list[np.ndarray | None], failures: list[str]) -> dict[int, list[int]]:
+    """Step 3 of the tree variant: each new leaf and the later stages below it are the
+    ``lam``-combination of the old leaves' chains shifted by steps 1-3 of the proof
+    (:func:`_shift_path`); fills ``new`` and ``aux`` and returns the *re-branched* leaves (the
+    new tree branches where the old one held its realisation) per level-(R-1) node.
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP at ``t``.
+    trajs : list of tuple of numpy.ndarray
+        Every segment's states and inputs at ``t``.
+    by_branch : dict
+        The tree stage's segment per branch.
+    R : int
+        The robust horizon.
+    lam : numpy.ndarray
+        The weights of the realisations.
+    active : list of int
+        The realisations with a positive weight.
+    t1 : float
+        Absolute time of the next OCP.
+    tol : float
+        Residual below which a step counts as exact.
+    new : dict
+        The new ``(X, U)`` per segment (filled here).
+    aux : list
+        The new auxiliary inputs per segment (filled here).
+    failures : list of str
+        Where a step that does not go through is recorded (the exact leaves' own).
+    """
+    segs = tr.graph.segments
     shifted: dict[int, tuple[list[int], dict[int, tuple[np.ndarray, np.ndarray]],
                              dict[int, np.ndarray], list[str]]] = {}
     for b, i in by_branch.items():
@@ -804,13 +999,36 @@ def _tree_candidate(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]
                 failures.extend(shifted[o][3])
         else:
             rebranched.setdefault(by_branch[b[:-1]], []).append(i)
-    full = [new.get(i, trajs[i]) for i in range(len(segs))]
-    wc = tr.pack(full, aux)
-    x0 = full[0][0][:, 0] if x_meas is None else np.asarray(x_meas, float)
+    return rebranched
+
+
+def _repair_rebranched(tr: Transcription, wc: np.ndarray, x0: np.ndarray, t1: float, tol: float,
+                       rebranched: dict[int, list[int]], failures: list[str]) -> np.ndarray:
+    """The repair of the tree variant: each re-branched leaf and the stages below it re-rolled
+    with the reused inputs (:func:`_reroll`), then (affine constraints) repaired by
+    :func:`repair` on those leaves alone, keeping everything the proof's construction reused;
+    if that is not enough, also the node's input and all its subtrees.
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP (the tree's).
+    wc : numpy.ndarray
+        The candidate vector so far.
+    x0 : numpy.ndarray
+        The state the next OCP starts from.
+    t1 : float
+        Absolute time of the next OCP.
+    tol : float
+        Violation below which a repaired leaf counts as feasible.
+    rebranched : dict
+        The re-branched leaves per level-(R-1) node (:func:`_mixed_leaves`).
+    failures : list of str
+        Where a leaf that cannot be repaired is recorded.
+    """
+    g = tr.graph
+    segs = g.segments
     for node, leaves in rebranched.items():
-        # first re-roll each re-branched leaf and the stages below it with the reused inputs,
-        # then (affine constraints) repair those leaves alone, keeping everything the proof's
-        # construction reused; if that is not enough, also the node's input and all its subtrees
         wc = _reroll(tr, wc, [_chain_below(tr, leaf) for leaf in leaves])
         rows = _rows_of(tr, [k for leaf in leaves for k in _chain_below(tr, leaf)])
         viol = float(tr.violation(wc, x0, t1)[rows].max(initial=0.0))
@@ -845,13 +1063,132 @@ def _tree_candidate(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]
                 f"level where the old one held a single realisation, so the reused subtree is not "
                 f"robust there; {why}"
             )
+    return wc
+
+
+def _tree_candidate(tr: Transcription, trajs: list[tuple[np.ndarray, np.ndarray]], t1: float,
+                    tol: float, x_meas: np.ndarray | None, failures: list[str]
+                    ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray | None]]:
+    """The candidate for a scenario tree on the first stage (see docs/proof.md, "Scenario trees").
+
+    1. the realised disturbance as a convex combination of the realisations
+       (:func:`_realised_weights`);
+    2. levels ``0 .. R-1`` of the new tree: the combination of the old subtrees
+       (:func:`_mixed_levels`);
+    3. each new leaf and the later stages below it: the combination of the old leaves' chains
+       shifted by steps 1-3 of the proof (:func:`_mixed_leaves`), exact where the new leaf holds
+       the realisation its old leaf held; a *re-branched* leaf is repaired
+       (:func:`_repair_rebranched`).
+    """
+    segs = tr.graph.segments
+    root = segs[0]
+    assert root.tree is not None  # _tree_supported checked it
+    R = root.tree.robust_horizon
+    by_branch = {s.tree.branch: i for i, s in enumerate(segs)
+                 if s.stage == root.stage and s.tree is not None}
+    X0, U0 = trajs[0]
+    lam, active = _realised_weights(root.model, np.asarray(root.tree.realisations, float), X0, U0,
+                                    x_meas, tol, failures)
+    new = _mixed_levels(by_branch, R, lam, active, trajs)
+    aux: list[np.ndarray | None] = [None] * len(segs)
+    rebranched = _mixed_leaves(tr, trajs, by_branch, R, lam, active, t1, tol, new, aux, failures)
+    full = [new.get(i, trajs[i]) for i in range(len(segs))]
+    wc = tr.pack(full, aux)
+    x0 = full[0][0][:, 0] if x_meas is None else np.asarray(x_meas, float)
+    wc = _repair_rebranched(tr, wc, x0, t1, tol, rebranched, failures)
     return tr.unpack(wc), [wc[L.W] if L.W is not None else None for L in tr.layouts]
+
+
+def _measured_state(m0: Model, x_meas: np.ndarray | None) -> np.ndarray | None:
+    """The measured state at ``t + dt`` as a finite vector of the first model's length.
+
+    Parameters
+    ----------
+    m0 : Model
+        The first stage's model.
+    x_meas : numpy.ndarray or None
+        What the caller passed (None: a nominal plant).
+    """
+    if x_meas is None:
+        return None
+    x_meas = as_vector(x_meas, m0.nx, f"shifted_candidate: x_meas (the measured state "
+                                      f"{list(m0.states)} at t + dt)")
+    if not np.all(np.isfinite(x_meas)):
+        raise ConfigError(
+            f"shifted_candidate: x_meas must be finite, found {x_meas.tolist()}; pass the "
+            f"measured state {list(m0.states)} at t + dt, or None for a nominal plant."
+        )
+    return x_meas
+
+
+def _chain_candidate(tr: Transcription, nxt: Transcription, w: np.ndarray,
+                     trajs: list[tuple[np.ndarray, np.ndarray]], t1: float, tol: float,
+                     moves: list[int] | None, why_not: str | None, failures: list[str]
+                     ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray | None]]:
+    """The chain variant: steps 1-3 of the proof along the first path of the graph
+    (:func:`_shift_path`), with the multi-rate moves of an aligned chain; a branching graph the
+    tree variant does not cover keeps its other branches as they are (recorded as a failure).
+
+    Parameters
+    ----------
+    tr, nxt : Transcription
+        The OCPs at ``t`` and ``t + dt``.
+    w : numpy.ndarray
+        Solution at ``t``.
+    trajs : list of tuple of numpy.ndarray
+        Every segment's states and inputs at ``t``.
+    t1 : float
+        Absolute time of the next OCP.
+    tol : float
+        Residual below which a step counts as exact.
+    moves : list of int or None
+        Per segment, whether its start moves (aligned multi-rate phases), or None (every start
+        moves by one step).
+    why_not : str or None
+        Why the tree variant does not apply to a branching graph.
+    failures : list of str
+        Where a step that does not go through is recorded.
+    """
+    g = tr.graph
+    if why_not is not None:
+        failures.append(f"the prediction graph branches and the candidate for scenario trees "
+                        f"does not apply ({why_not}); the candidate reuses the first branch only")
+    elif not g.is_path:
+        failures.append("the prediction graph branches and the candidate for scenario trees "
+                        "does not cover aligned multi-rate phases; the candidate reuses the "
+                        "first branch only")
+    aux_old = [None if L.W is None else w[L.W] for L in tr.layouts]
+    new, aux_d = _shift_path(tr, trajs, g.path_to_leaf(), t1, tol, failures, tr_next=nxt,
+                             moves=moves, aux_old=aux_old)
+    n = len(g.segments)
+    return [new.get(i, trajs[i]) for i in range(n)], [aux_d.get(i) for i in range(n)]
+
+
+def _nominal_successor(seg0: Segment, trajs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The nominal plant successor: ``x(1)`` of the first segment, or ``f(x(0), u(0))`` when the
+    first segment is a scenario tree's root (no steps of its own).
+
+    Parameters
+    ----------
+    seg0 : Segment
+        The first segment.
+    trajs : list of tuple of numpy.ndarray
+        Every segment's states and inputs at ``t``.
+    """
+    X0, U0 = trajs[0]
+    x_next = X0[:, 1].copy() if X0.shape[1] > 1 else seg0.model.f(X0[:, 0], U0[:, 0])
+    return np.asarray(x_next, float)
 
 
 def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = TOLERANCES.lp, *,
                       x_meas: np.ndarray | None = None,
                       tr_next: Transcription | None = None) -> ShiftedCandidate:
     """Build the candidate for the OCP at ``t + dt`` from the solution ``w`` at ``t``.
+
+    The chain variant (:func:`_chain_candidate`: shift the detailed part, project/lift at each
+    switch, reuse the coarse part, the terminal step; with the multi-rate cases of an aligned
+    chain) or, for a scenario tree on the first stage, the tree variant
+    (:func:`_tree_candidate`).
 
     Parameters
     ----------
@@ -877,15 +1214,7 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = T
     g = tr.graph
     segs = g.segments
     nxt = tr if tr_next is None else tr_next
-    if x_meas is not None:
-        m0 = segs[0].model
-        x_meas = as_vector(x_meas, m0.nx, f"shifted_candidate: x_meas (the measured state "
-                                          f"{list(m0.states)} at t + dt)")
-        if not np.all(np.isfinite(x_meas)):
-            raise ConfigError(
-                f"shifted_candidate: x_meas must be finite, found {x_meas.tolist()}; pass the "
-                f"measured state {list(m0.states)} at t + dt, or None for a nominal plant."
-            )
+    x_meas = _measured_state(segs[0].model, x_meas)
     trajs = tr.unpack(w)
     failures: list[str] = []
     dt0 = segs[0].dt
@@ -897,26 +1226,13 @@ def shifted_candidate(tr: Transcription, w: np.ndarray, t: float, tol: float = T
                         "(aligned = true on the transitions pins the coarser nodes so that it is)")
     why_not = None if g.is_path else _tree_supported(tr)
     if g.is_path or why_not is not None or nxt is not tr:
-        if why_not is not None:
-            failures.append(f"the prediction graph branches and the candidate for scenario trees "
-                            f"does not apply ({why_not}); the candidate reuses the first branch only")
-        elif not g.is_path:
-            failures.append("the prediction graph branches and the candidate for scenario trees "
-                            "does not cover aligned multi-rate phases; the candidate reuses the "
-                            "first branch only")
-        aux_old = [None if L.W is None else w[L.W] for L in tr.layouts]
         aligned = tr_next is not None and all(mv >= 0 for mv in moves)
-        new, aux_d = _shift_path(tr, trajs, g.path_to_leaf(), t1, tol, failures, tr_next=nxt,
-                                 moves=moves if aligned else None, aux_old=aux_old)
-        full = [new.get(i, trajs[i]) for i in range(len(segs))]
-        aux: list[np.ndarray | None] = [aux_d.get(i) for i in range(len(segs))]
+        full, aux = _chain_candidate(tr, nxt, w, trajs, t1, tol, moves if aligned else None,
+                                     why_not, failures)
     else:
         full, aux = _tree_candidate(tr, trajs, t1, tol, x_meas, failures)
     wc = nxt.pack(full, aux)
-    X0, U0 = trajs[0]
-    # nominal plant successor: x(1) of the first segment, or f(x(0), u(0)) when the first segment
-    # is a scenario tree's root (no steps of its own)
-    x_next = X0[:, 1].copy() if X0.shape[1] > 1 else segs[0].model.f(X0[:, 0], U0[:, 0])
+    x_next = _nominal_successor(segs[0], trajs)
     if tr.soft_rows:  # soft rows are not hard: their slacks take whatever excess the shift leaves
         wc = tr.fill_slack(wc, x_next if x_meas is None else x_meas, t1)
-    return ShiftedCandidate(w=wc, x_next=np.asarray(x_next, float), failures=failures)
+    return ShiftedCandidate(w=wc, x_next=x_next, failures=failures)
