@@ -10,6 +10,10 @@ none lies inside, the smallest uniform slack on all of these (the residual). The
 once per transition. A pass is "no counterexample in N examples (seed S), smallest margin m"; a
 violation is a triple for which the local solver found no consistent detailed pair — with a
 nonconvex model that can also be a local minimum, which the message says.
+
+Sampled ``uniform-consistency`` runs the same search (:func:`~mgmpc.proofs.falsify.search`) over
+detailed switch states ``x`` with a switch input and a next coarse input; IPOPT solves for the
+inputs only, with ``x`` held fixed.
 """
 
 from __future__ import annotations
@@ -18,22 +22,16 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from hypothesis import HealthCheck, Phase, assume, given, settings
-from hypothesis import seed as hypothesis_seed
-from hypothesis import strategies as st
-from hypothesis.errors import Unsatisfiable
 
 from mgmpc.proofs._common import (
     CheckContext,
     Link,
     ObligationRun,
-    _Falsified,
     finite_rows,
     located,
     round_list,
 )
 from mgmpc.proofs.falsify import DepthNLP, Evaluation, SearchReport, draws, record, search
-from mgmpc.proofs.strategies import points_in
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.sets import Polytope
 
@@ -97,48 +95,75 @@ class ConsistencyNLP:
             Positive inside ``X(t)``, ``X(t + dt)`` and ``U``, zero on their boundary, negative
             outside; None when IPOPT found no detailed point meeting the equalities.
         """
+        z1, rhs, y0 = self._triple(t, z, v)
+        return self.depth_nlp.depth(y0, np.concatenate([z, v, z1, v_next]),
+                                    np.concatenate([rhs, self.hU, self.hU]))
+
+    def _triple(self, t: float, z: np.ndarray, v: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``g(z, v)``, the state rows' right-hand sides at ``t`` and ``t + dt``, and a start
+        ``(x, u, u')`` (the projection's lift when it has one, else zeros)."""
         lk = self.lk
-        z1 = lk.child.model.f(z, v)
+        z1 = np.asarray(lk.child.model.f(z, v), float).reshape(-1)
         rhs0 = lk.parent.state_set.rhs(np.array([t]))[0]
         rhs1 = lk.parent.state_set.rhs(np.array([t + lk.parent.dt]))[0]
         y0 = np.zeros(self.nx + 2 * self.nu)
         if lk.child.projection is not None and lk.child.projection.has_lift:
             xl, ul = lk.child.projection.lift(z, v)
             y0[:self.nx], y0[self.nx:self.nx + self.nu] = xl, ul
-        return self.depth_nlp.depth(y0, np.concatenate([z, v, z1, v_next]),
-                                    np.concatenate([rhs0, rhs1, self.hU, self.hU]))
+        return z1, np.concatenate([rhs0, rhs1]), y0
 
-    def residual(self, t: float, z: np.ndarray, v: np.ndarray, v_next: np.ndarray
-                 ) -> tuple[float, dict[str, Any]]:
-        """Smallest slack found for the triple at absolute time ``t``, and the witness."""
-        lk = self.lk
-        z1 = lk.child.model.f(z, v)
-        rhs0 = lk.parent.state_set.rhs(np.array([t]))[0]
-        rhs1 = lk.parent.state_set.rhs(np.array([t + lk.parent.dt]))[0]
-        ubg = np.concatenate([np.zeros(2 * self.n_eq), rhs0, rhs1, self.hU, self.hU])
-        x0 = np.zeros(self.nx + 2 * self.nu + 1)
-        if lk.child.projection is not None and lk.child.projection.has_lift:
-            xl, ul = lk.child.projection.lift(z, v)
-            x0[:self.nx], x0[self.nx:self.nx + self.nu] = xl, ul
-        x0[-1] = 1.0
-        lbx = np.r_[np.full(self.nx + 2 * self.nu, -np.inf), 0.0]
+    def residual(self, t: float, z: np.ndarray, v: np.ndarray, v_next: np.ndarray,
+                 x: np.ndarray | None = None) -> tuple[float, dict[str, Any]]:
+        """Smallest slack found for the triple at absolute time ``t``, and the witness.
+
+        Parameters
+        ----------
+        t : float
+            Absolute time.
+        z, v, v_next : numpy.ndarray
+            The coarse triple.
+        x : numpy.ndarray, optional
+            The detailed state, held fixed (bounds); by default IPOPT chooses it too (from the
+            projection's lift when it has one).
+
+        Returns
+        -------
+        tuple of (float, dict)
+            The slack (``inf`` when IPOPT failed) and the detailed point found.
+        """
+        nx, nu = self.nx, self.nu
+        z1, rhs, y0 = self._triple(t, z, v)
+        ubg = np.concatenate([np.zeros(2 * self.n_eq), rhs, self.hU, self.hU])
+        free = np.full(nx, np.inf)
+        if x is not None:  # the state is given: start from it, the inputs from zero
+            y0 = np.r_[x, np.zeros(2 * nu)]
+        x0 = np.r_[y0, 1.0]
+        lbx = np.r_[-free if x is None else x, np.full(2 * nu, -np.inf), 0.0]
+        ubx = np.r_[free if x is None else x, np.full(2 * nu + 1, np.inf)]
         sol = self.solver(x0=x0, p=np.concatenate([z, v, z1, v_next]), lbg=-np.inf, ubg=ubg,
-                          lbx=lbx)
+                          lbx=lbx, ubx=ubx)
         y = np.asarray(sol["x"], float).reshape(-1)
         ok = self.solver.stats().get("success", False)
         r = float(y[-1]) if ok else float("inf")
-        nx, nu = self.nx, self.nu
-        return r, {"x": round_list(y[:nx]), "u": round_list(y[nx:nx + nu]),
-                   "u_next": round_list(y[nx + nu:nx + 2 * nu]), "solver_ok": bool(ok)}
+        wit = {"x": round_list(y[:nx])} if x is None else {}
+        wit.update(u=round_list(y[nx:nx + nu]), u_next=round_list(y[nx + nu:nx + 2 * nu]),
+                   solver_ok=bool(ok))
+        return r, wit
+
+
+def _consistency_nlp(lk: Link) -> ConsistencyNLP:
+    """The transition's :class:`ConsistencyNLP`; an error while building it names the transition."""
+    with located(f"transition {lk.index}: building the consistency NLP (model "
+                 f"'{lk.parent.model.name}', projection, state set X and input set U of stage "
+                 f"{lk.parent.stage + 1})"):
+        return ConsistencyNLP(lk)
 
 
 def _check_link(ctx: CheckContext, lk: Link, ts: list[float]
                 ) -> tuple[int, dict[str, Any], SearchReport]:
     """Search one transition: (examples used, counterexample or empty, the search's report)."""
-    with located(f"transition {lk.index}: building the consistency NLP (model "
-                 f"'{lk.parent.model.name}', projection, state set X and input set U of stage "
-                 f"{lk.parent.stage + 1})"):
-        nlp = ConsistencyNLP(lk)
+    nlp = _consistency_nlp(lk)
     Zs, V, g = lk.child.state_set, lk.child.input_set, lk.child.model
 
     def sets_at(t: float | None) -> list[Polytope]:
@@ -220,78 +245,46 @@ def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
                      "; ".join(notes) + ".")
 
 
-def _uniform_link(ctx: CheckContext, lk: Link, ts: list[float]) -> tuple[int, dict[str, Any]]:
-    """Hypothesis on one transition for ``uniform-consistency``: the detailed switch state is
-    drawn (not chosen by the solver) and only the inputs ``(u, u')`` are solved for."""
-    with located(f"transition {lk.index}: building the consistency NLP (model "
-                 f"'{lk.parent.model.name}', projection, state set X and input set U of stage "
-                 f"{lk.parent.stage + 1})"):
-        nlp = ConsistencyNLP(lk)
+def _uniform_link(ctx: CheckContext, lk: Link, ts: list[float]) -> SearchReport:
+    """:func:`mgmpc.proofs.falsify.search` on one transition for ``uniform-consistency``: the
+    detailed switch state ``x`` is drawn with a switch input ``w`` and a next coarse input ``v'``
+    (not chosen by the solver), and only the inputs ``(u, u')`` are solved for.
+
+    Draws that are no switch the coarse OCP can produce are drawn again (``redraw_unused``: most
+    switch states are not). The margin of a sample is minus its residual (the smallest uniform
+    slack), clipped to 0 where the residual is within ``ctx.tol.lp``: a consistent pair has no
+    depth here, since ``x`` is fixed, so the search is blind among the passing samples.
+    """
+    nlp = _consistency_nlp(lk)
     fine, coarse = lk.parent, lk.child
     Xs, U, Zs, V, g, P = (fine.state_set, fine.input_set, coarse.state_set, coarse.input_set,
                           coarse.model, coarse.projection)
     tol = ctx.tol.equality
-    draw = st.sampled_from(ts).flatmap(lambda t: st.tuples(
-        st.just(t), points_in(Xs, t=t), points_in(U), points_in(V)))
-    found: dict[str, Any] = {}
-    count = {"n": 0}
 
-    @hypothesis_seed(ctx.seed)
-    @settings(max_examples=ctx.examples, database=None, deadline=None, derandomize=False,
-              phases=(Phase.generate, Phase.shrink), print_blob=False,
-              report_multiple_bugs=False, suppress_health_check=list(HealthCheck))
-    @given(draw)
-    def prop(d: tuple[float, np.ndarray, np.ndarray, np.ndarray]) -> None:
-        t, x, w, vn = d
+    def sets_at(t: float | None) -> list[Polytope]:
+        return [Xs.at(float(t or 0.0)), U, V]
+
+    def evaluate(t: float | None, parts: tuple[np.ndarray, ...]) -> Evaluation | None:
+        tt = float(t or 0.0)
+        x, w, vn = (np.asarray(a, float).reshape(-1) for a in parts)
         z, v = (np.asarray(a, float).reshape(-1) for a in P(x, w))  # type: ignore[misc]
         z1 = np.asarray(g.f(z, v), float).reshape(-1)
-        if not (Zs.contains(z, t, tol) and V.contains(v, tol) and Zs.contains(z1, t + coarse.dt, tol)
-                and Zs.contains(np.asarray(g.f(z1, vn), float).reshape(-1), t + 2 * coarse.dt, tol)):
-            assume(False)  # not a switch the coarse OCP can produce: draw again (not counted)
-        count["n"] += 1
-        ctx.tick("uniform-consistency", min(count["n"], ctx.examples), ctx.examples)
-        r, wit = _residual_at_state(nlp, t, x, z, v, vn)
-        if r > ctx.tol.lp:
-            found.clear()
-            found.update(transition=lk.index, t=t, x=round_list(x), w=round_list(w),
-                         z=round_list(z), v=round_list(v), v_next=round_list(vn), residual=r,
-                         closest=wit)
-            raise _Falsified(r)
+        if not (Zs.contains(z, tt, tol) and V.contains(v, tol)
+                and Zs.contains(z1, tt + coarse.dt, tol)
+                and Zs.contains(np.asarray(g.f(z1, vn), float).reshape(-1), tt + 2 * coarse.dt,
+                                tol)):
+            return None  # not a switch the coarse OCP can produce (not counted)
+        r, wit = nlp.residual(tt, z, v, vn, x)
+        info = {"transition": lk.index, "t": tt, "x": round_list(x), "w": round_list(w),
+                "z": round_list(z), "v": round_list(v), "v_next": round_list(vn), "residual": r,
+                "closest": wit}
+        return (-r, True, info) if r > ctx.tol.lp else (0.0, False, info)
 
-    try:
-        with located(f"transition {lk.index}: sampled switch states x of stage "
-                     f"{lk.parent.stage + 1}'s state set X with coarse inputs of stage "
-                     f"{lk.child.stage + 1}'s input set V_n"):
-            prop()
-    except _Falsified:  # the counterexample is in `found`; anything else is an error verdict
-        pass
-    except Unsatisfiable:
-        pass
-    return count["n"], found
-
-
-def _residual_at_state(nlp: ConsistencyNLP, t: float, x: np.ndarray, z: np.ndarray,
-                       v: np.ndarray, v_next: np.ndarray) -> tuple[float, dict[str, Any]]:
-    """:meth:`ConsistencyNLP.residual` with the detailed state fixed to ``x`` (bounds)."""
-    lk = nlp.lk
-    z1 = lk.child.model.f(z, v)
-    rhs0 = lk.parent.state_set.rhs(np.array([t]))[0]
-    rhs1 = lk.parent.state_set.rhs(np.array([t + lk.parent.dt]))[0]
-    ubg = np.concatenate([np.zeros(2 * nlp.n_eq), rhs0, rhs1, nlp.hU, nlp.hU])
-    n = nlp.nx + 2 * nlp.nu + 1
-    x0 = np.zeros(n)
-    x0[:nlp.nx] = x
-    x0[-1] = 1.0
-    lbx = np.r_[x, np.full(2 * nlp.nu, -np.inf), 0.0]
-    ubx = np.r_[x, np.full(2 * nlp.nu + 1, np.inf)]
-    sol = nlp.solver(x0=x0, p=np.concatenate([z, v, np.asarray(z1, float).reshape(-1), v_next]),
-                     lbg=-np.inf, ubg=ubg, lbx=lbx, ubx=ubx)
-    y = np.asarray(sol["x"], float).reshape(-1)
-    ok = nlp.solver.stats().get("success", False)
-    nx, nu = nlp.nx, nlp.nu
-    return (float(y[-1]) if ok else float("inf"),
-            {"u": round_list(y[nx:nx + nu]), "u_next": round_list(y[nx + nu:nx + 2 * nu]),
-             "solver_ok": bool(ok)})
+    with located(f"transition {lk.index}: sampled switch states x of stage "
+                 f"{lk.parent.stage + 1}'s state set X with coarse inputs of stage "
+                 f"{lk.child.stage + 1}'s input set V_n"):
+        return search(ctx, "uniform-consistency", draws(ts, sets_at), sets_at, evaluate,
+                      redraw_unused=True)
 
 
 def check_uniform_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
@@ -318,6 +311,7 @@ def check_uniform_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link]
     """
     total = 0
     notes = []
+    reports: list[SearchReport] = []
     for lk in lks:
         if abs(lk.parent.dt - lk.child.dt) > ctx.tol.equality:
             return run.unchecked(
@@ -327,7 +321,11 @@ def check_uniform_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link]
                 "transition is not checked. Fix: give both stages the same sampling time, or "
                 "linear models.")
         ts = [float(t) for t in times_of(lk)]
-        n, found = _uniform_link(ctx, lk, ts)
+        rep = _uniform_link(ctx, lk, ts)
+        reports.append(rep)
+        record(run, reports)
+        n = rep.examples
+        found = dict(rep.found.info) if rep.found is not None else {}
         method = f"sampled: {n} examples, seed {ctx.seed} (IPOPT per example)"
         if found:
             msg = (f"transition {found['transition']} at t={found['t']:g} s: from the detailed "
@@ -344,6 +342,6 @@ def check_uniform_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link]
                 "coarse OCP can use, so nothing was checked. Fix: raise --examples.")
         total += n
         notes.append(f"transition {lk.index}: no counterexample in {n} sampled switch states "
-                     f"at {len(ts)} window patterns")
+                     f"at {len(ts)} window patterns: {rep.summary()}")
     return run.holds(f"sampled: {total} examples, seed {ctx.seed} (IPOPT per example)",
                      "; ".join(notes) + ".")

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from hypothesis import HealthCheck, Phase, given, settings, target
+from hypothesis import HealthCheck, Phase, assume, given, settings, target
 from hypothesis import seed as hypothesis_seed
 from hypothesis import strategies as st
 from hypothesis.errors import Flaky, Unsatisfiable
@@ -322,7 +322,8 @@ def search(ctx: CheckContext, name: str, strategy: SearchStrategy[tuple[float | 
            sets_at: Callable[[float | None], Sequence[Polytope]],
            evaluate: Callable[[float | None, Parts], Evaluation | None], *,
            explicit: Sequence[tuple[float | None, Parts]] = (),
-           phases: Sequence[Phase] = (Phase.generate, Phase.shrink)) -> SearchReport:
+           phases: Sequence[Phase] = (Phase.generate, Phase.shrink),
+           redraw_unused: bool = False) -> SearchReport:
     """Search for a failure of one obligation (see the module docstring).
 
     Parameters
@@ -342,6 +343,10 @@ def search(ctx: CheckContext, name: str, strategy: SearchStrategy[tuple[float | 
         Samples evaluated first (vertices), counted as such.
     phases : sequence of hypothesis.Phase
         Hypothesis's phases besides ``Phase.target`` (added when targeted).
+    redraw_unused : bool
+        A drawn sample the obligation does not use is rejected (``hypothesis.assume``), so that
+        it does not spend the budget: the ``examples`` drawn are all used ones (for obligations
+        whose usable samples are a small part of the sets).
 
     Returns
     -------
@@ -416,6 +421,7 @@ def search(ctx: CheckContext, name: str, strategy: SearchStrategy[tuple[float | 
             t, parts = sample
             res = one(t, tuple(parts), "drawn")
             if res is None:
+                assume(not redraw_unused)  # not a usable sample: draw again, or let it pass
                 return
             margin, violated, _ = res
             # a margin that has not varied yet gives the target phase nothing to climb: hypothesis

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from mgmpc.graph import Segment
-from mgmpc.lp import FixedLP, solve_lp
+from mgmpc.lp import FixedLP, LPResult, solve_lp
 from mgmpc.multirate import stage_moves
 from mgmpc.projection import LinearProjection
 from mgmpc.shift import held_disturbance
@@ -404,16 +404,6 @@ def distinct_patterns(tr: Transcription, dt: float, candidates: Any,
 
 
 # --------------------------------------------------------------------------- LPs
-class _LP(FixedLP):
-    """``max c y`` over a fixed polytope ``{lo <= A y <= hi}`` with changing objectives
-    (:class:`mgmpc.lp.FixedLP`: HiGHS keeps the model and warm-starts from the last basis)."""
-
-    def maximise(self, c: np.ndarray) -> tuple[str, float, np.ndarray | None]:  # type: ignore[override]
-        """``("optimal" | "unbounded" | "infeasible" | "error", value, maximiser)``."""
-        r = super().maximise(c)
-        return r.status, r.fun, r.x
-
-
 class _SOCP:
     """``max c y`` over ``{lo <= A y <= hi}`` intersected with the OCP's norm-bound cones, one
     DPP-parametrised cvxpy problem (the objective a Parameter), solved with Clarabel."""
@@ -436,8 +426,9 @@ class _SOCP:
         self.prob = cp.Problem(cp.Maximize(self.c @ self.y), cons)
         self.solves = 0
 
-    def maximise(self, c: np.ndarray) -> tuple[str, float, np.ndarray | None]:
-        """``("optimal" | "unbounded" | "infeasible" | other, value, maximiser)``."""
+    def maximise(self, c: np.ndarray) -> LPResult:
+        """The maximum and maximiser, as the LPs' :class:`mgmpc.lp.LPResult` (cvxpy's status
+        in ``raw_status``)."""
         import cvxpy as cp
 
         self.solves += 1
@@ -446,15 +437,15 @@ class _SOCP:
             self.prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10,
                             tol_feas=1e-10)
         except cp.error.SolverError as exc:
-            return f"solver error ({exc})", float("nan"), None
+            return LPResult("error", None, float("nan"), f"solver error ({exc})")
         st = str(self.prob.status)
         if st in ("optimal", "optimal_inaccurate"):
-            return "optimal", float(self.prob.value), np.asarray(self.y.value, float)
+            return LPResult("optimal", np.asarray(self.y.value, float), float(self.prob.value), st)
         if st.startswith("unbounded"):
-            return "unbounded", float("inf"), None
+            return LPResult("unbounded", None, float("inf"), st)
         if st.startswith("infeasible"):
-            return "infeasible", float("-inf"), None
-        return st, float("nan"), None
+            return LPResult("infeasible", None, float("-inf"), st)
+        return LPResult("error", None, float("nan"), st)
 
 
 def _cone_excess(cone: Any, cand: AffineCandidate, cones: list[Any], soc: _SOCP, offset: int,
@@ -476,10 +467,10 @@ def _cone_excess(cone: Any, cand: AffineCandidate, cones: list[Any], soc: _SOCP,
     for j in range(cone.cols.size):
         hi = soc.maximise(Cz[j])
         lo = soc.maximise(-Cz[j])
-        if hi[0] != "optimal" or lo[0] != "optimal":
-            raise ArithmeticError(f"SOCP over P(t) ended '{hi[0]}'/'{lo[0]}' for norm-bound row "
-                                  f"{cone.row}")
-        bound[j] = max(abs(hi[1] + kz[j]), abs(-lo[1] + kz[j]))
+        if hi.status != "optimal" or lo.status != "optimal":
+            raise ArithmeticError(f"SOCP over P(t) ended '{hi.raw_status}'/'{lo.raw_status}' for "
+                                  f"norm-bound row {cone.row}")
+        bound[j] = max(abs(hi.fun + kz[j]), abs(-lo.fun + kz[j]))
     ex = float(np.linalg.norm(bound) - cone.radius)
     if ex > 0:
         raise ArithmeticError(
@@ -604,9 +595,8 @@ def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarr
         _, ub1 = tr1.bounds(t + dt)
         lo = np.concatenate([tr.lbg - g0, d_lo])
         hi = np.concatenate([ub0 - g0, d_hi])
-        lp = _LP(Ay, lo, hi)
-        st, _, _ = lp.maximise(np.zeros(ny))
-        if st == "infeasible":
+        lp = FixedLP(Ay, lo, hi)
+        if lp.maximise(np.zeros(ny)).status == "infeasible":
             out.empty.append(t)  # no feasible state at this pattern: nothing to carry over
             continue
         local: list[RowCheck] = []
@@ -633,20 +623,18 @@ def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarr
                 if implied:
                     out.rows_implied += 1
                     continue
-                st, val, y = lp.maximise(sgn * C[i])
+                r = lp.maximise(sgn * C[i])
                 out.lps += 1
-                if st == "optimal":
-                    ex = val + sgn * k[i] - sgn * bound
-                elif st == "unbounded":
-                    ex = float("inf")
-                else:
-                    raise ArithmeticError(f"LP over P(t={t:g}) ended '{st}' for row {i}")
+                if r.status not in ("optimal", "unbounded"):
+                    raise ArithmeticError(f"LP over P(t={t:g}) ended '{r.status}' for row {i}")
+                ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
                 if soc is not None and ex > tol:  # the LP relaxes the cones: decide exactly
-                    st, val, y = soc.maximise(sgn * C[i])
-                    if st not in ("optimal", "unbounded"):
-                        raise ArithmeticError(f"SOCP over P(t={t:g}) ended '{st}' for row {i}")
-                    ex = val + sgn * k[i] - sgn * bound if st == "optimal" else float("inf")
-                _record(out, RowCheck(i, side, t, float(ex), y), tol, local)
+                    r = soc.maximise(sgn * C[i])
+                    if r.status not in ("optimal", "unbounded"):
+                        raise ArithmeticError(f"SOCP over P(t={t:g}) ended '{r.raw_status}' for "
+                                              f"row {i}")
+                    ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
+                _record(out, RowCheck(i, side, t, float(ex), r.x), tol, local)
         if soc is not None:
             for cone in cones:
                 ex, y = _cone_excess(cone, cand, cones, soc, nx0, ny)

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mgmpc.errors import DimensionError, SetError
-from mgmpc.lp import solve_lp
+from mgmpc.lp import LPResult, solve_lp
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -62,15 +62,8 @@ def _matrix(
     return arr
 
 
-class _LPResult:
-    """Outcome of one LP: status 'optimal', 'infeasible' or 'unbounded'."""
-
-    __slots__ = ("status", "x", "fun")
-
-    def __init__(self, status: str, x: FloatArray | None, fun: float) -> None:
-        self.status = status
-        self.x = x
-        self.fun = fun
+#: the former name of the LPs' result here: the one :class:`mgmpc.lp.LPResult`
+_LPResult = LPResult
 
 
 def _solve_lp(
@@ -79,14 +72,12 @@ def _solve_lp(
     b: FloatArray | None,
     bounds: Any,
     what: str,
-) -> _LPResult:
-    """Minimise ``c^T x`` s.t. ``A x <= b`` (:func:`mgmpc.lp.solve_lp`, HiGHS)."""
+) -> LPResult:
+    """Minimise ``c^T x`` s.t. ``A x <= b`` (:func:`mgmpc.lp.solve_lp`, HiGHS); an outcome other
+    than optimal, infeasible or unbounded is a :class:`~mgmpc.errors.SetError`."""
     res = solve_lp(c, A, b, bounds=bounds)
-    if res.status == "optimal":
-        assert res.x is not None
-        return _LPResult("optimal", res.x, res.fun)
-    if res.status in ("infeasible", "unbounded"):
-        return _LPResult(res.status, None, res.fun)
+    if res.status in ("optimal", "infeasible", "unbounded"):
+        return res
     raise SetError(
         f"{what}: the linear program solved by HiGHS ended with status '{res.raw_status}'; "
         "expected an optimal, infeasible or unbounded outcome. The set is probably badly "

@@ -11,6 +11,7 @@ from proofs_helpers import BROKEN, ROOT
 
 from mgmpc.build import BuiltProblem, load
 from mgmpc.examples.linear_models import rc_air_chain_toml
+from mgmpc.lp import FixedLP
 from mgmpc.proofs import check_problem
 from mgmpc.proofs import feasibility_exact as fe
 from mgmpc.proofs._common import CheckContext
@@ -62,10 +63,11 @@ def test_the_certificate_agrees_with_the_candidate_at_points_of_p_t(robot_paper:
         for t in (0.0, 2.5, 6.5):
             lbg, ubg = tr.bounds(t)
             A = np.hstack([P, G])
-            lp = fe._LP(A, lbg - g0, ubg - g0)
+            lp = FixedLP(A, lbg - g0, ubg - g0)
             pts = []
             for _ in range(6):
-                st, _, y = lp.maximise(rng.standard_normal(A.shape[1]))
+                r = lp.maximise(rng.standard_normal(A.shape[1]))
+                st, y = r.status, r.x
                 assert st == "optimal"
                 pts.append(y)
             lam = rng.dirichlet(np.ones(len(pts)))
@@ -240,19 +242,20 @@ def test_the_lp_helper_agrees_with_scipy_and_reports_unbounded_and_infeasible() 
     A = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
     from scipy.optimize import linprog
 
-    lp = fe._LP(A, np.array([0.0, 0.0, -np.inf]), np.array([2.0, 3.0, 4.0]))
+    lp = FixedLP(A, np.array([0.0, 0.0, -np.inf]), np.array([2.0, 3.0, 4.0]))
     A_ub = np.vstack([A, -A[:2]])
     b_ub = np.r_[2.0, 3.0, 4.0, 0.0, 0.0]
     for c in ([1.0, 1.0], [1.0, -2.0], [-1.0, 0.5]):
-        st, val, y = lp.maximise(np.array(c))
+        r = lp.maximise(np.array(c))
+        st, val, y = r.status, r.fun, r.x
         ref = linprog(-np.array(c), A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * 2)
         assert st == "optimal" and ref.status == 0 and val == pytest.approx(-ref.fun, abs=1e-9)
         assert y is not None and np.all(A @ y <= lp.hi + 1e-9)
-    assert lp.maximise(np.array([1.0, 1.0]))[1] == pytest.approx(4.0)
-    half = fe._LP(A[:1], np.array([0.0]), np.array([2.0]))  # y2 free: unbounded along it
-    assert half.maximise(np.array([0.0, 1.0]))[0] == "unbounded"
-    empty = fe._LP(A[:1], np.array([3.0]), np.array([2.0]))
-    assert empty.maximise(np.array([1.0, 0.0]))[0] == "infeasible"
+    assert lp.maximise(np.array([1.0, 1.0])).fun == pytest.approx(4.0)
+    half = FixedLP(A[:1], np.array([0.0]), np.array([2.0]))  # y2 free: unbounded along it
+    assert half.maximise(np.array([0.0, 1.0])).status == "unbounded"
+    empty = FixedLP(A[:1], np.array([3.0]), np.array([2.0]))
+    assert empty.maximise(np.array([1.0, 0.0])).status == "infeasible"
 
 
 def test_patterns_without_feasible_state_are_named(tmp_path: Path) -> None:

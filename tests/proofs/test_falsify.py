@@ -146,3 +146,23 @@ def test_robot_drag_keeps_passing_and_carries_n_seed_and_margin(tmp_path: Path) 
     assert "smallest margin" in vs["model-consistency"]["message"]
     assert "smallest margin" in vs["recursive-feasibility"]["method"]
     assert vs["projection-surjective"]["search"] == {}  # exact: no search
+
+
+
+def test_unused_samples_spend_the_budget_unless_redrawn() -> None:
+    """``redraw_unused``: samples the obligation does not use (here the left half of the box) are
+    drawn again instead of spending the budget: twice as many used draws (14 and 28 measured)."""
+    ctx = _narrow()
+    sets = [Box([-1.0], [1.0])]
+
+    def evaluate(t, parts):  # noqa: ANN001, ANN202 - uses only the right half of the box
+        x = float(parts[0][0])
+        return None if x < 0.0 else (1.0 + x, False, {"x": [x]})
+
+    reps = [falsify.search(ctx, "half-used", falsify.draws([None], lambda t: sets),
+                           lambda t: sets, evaluate, redraw_unused=r) for r in (False, True)]
+    for rep in reps:
+        assert rep.found is None and rep.best is not None and rep.best.parts[0][0] >= 0.0
+    plain, redrawn = reps
+    assert plain.drawn <= 0.5 * ctx.examples
+    assert redrawn.drawn >= 1.5 * plain.drawn
