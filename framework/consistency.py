@@ -42,6 +42,7 @@ import scipy.sparse as sp
 from mgmpc.errors import ModelError, SetError
 from mgmpc.lp import solve_lp
 from mgmpc.sets import Polytope, TimeVaryingSet
+from mgmpc.sets.polytope import product
 
 __all__ = ["LinearTransition", "TransitionSets", "UniformResult", "ConsistencyResult",
            "switch_states", "hidden_components", "projection_hidden_states", "hidden_bounds",
@@ -324,17 +325,6 @@ def _rows(P: Polytope) -> tuple[np.ndarray, np.ndarray]:
     return P.finite_rows()
 
 
-def _product(*sets: Polytope) -> Polytope:
-    """The Cartesian product of polytopes (block-diagonal H-representation)."""
-    Hs = [_rows(P) for P in sets]
-    H = np.zeros((sum(h.shape[0] for _, h in Hs), sum(P.dim for P in sets)))
-    i = j = 0
-    for (Hi, _), P in zip(Hs, sets, strict=True):
-        H[i:i + Hi.shape[0], j:j + P.dim] = Hi
-        i += Hi.shape[0]
-        j += P.dim
-    return Polytope(H, np.concatenate([h for _, h in Hs]))
-
 
 def switch_states(tr: LinearTransition, X: Polytope, U: Polytope,
                   X_before: Polytope | None) -> Polytope:
@@ -358,7 +348,7 @@ def switch_states(tr: LinearTransition, X: Polytope, U: Polytope,
     """
     if X_before is None:
         return X
-    img = _product(X_before, U).linear_image(np.hstack([tr.A, tr.B]), tr.c)
+    img = product(X_before, U).linear_image(np.hstack([tr.A, tr.B]), tr.c)
     return X.intersect(img)
 
 
@@ -385,7 +375,7 @@ def representable_states(tr: LinearTransition, X: Polytope, U: Polytope, Z: Poly
     Polytope or None
     """
     nz = tr.nz
-    img = _product(X, U).linear_image(np.hstack([tr.Px[:nz], tr.Pu[:nz]]), tr.p0[:nz])
+    img = product(X, U).linear_image(np.hstack([tr.Px[:nz], tr.Pu[:nz]]), tr.p0[:nz])
     if img.contains_set(Z, tol):
         return None
     return Z.intersect(img)

@@ -21,6 +21,7 @@ from mgmpc.model import Model
 from mgmpc.problem import Problem
 from mgmpc.proofs.verdict import Status, Verdict
 from mgmpc.sets import Polytope, TimeVaryingSet
+from mgmpc.sets.polytope import product as product  # the one Cartesian product (re-exported)
 from mgmpc.tolerances import TOLERANCES, Tolerances
 
 __all__ = ["CheckContext", "ObligationRun", "Link", "links", "chain_links", "feasibility_lp",
@@ -371,18 +372,6 @@ def finite_rows(P: Polytope) -> tuple[np.ndarray, np.ndarray]:
     """The active rows (finite right-hand side) of ``P`` (:meth:`mgmpc.sets.Polytope.finite_rows`)."""
     return P.finite_rows()
 
-
-def product(*sets: Polytope) -> Polytope:
-    """The Cartesian product ``P1 x P2 x ...`` as one H-representation (block diagonal)."""
-    Hs = [finite_rows(P) for P in sets]
-    n = sum(P.dim for P in sets)
-    H = np.zeros((sum(h.shape[0] for _, h in Hs), n))
-    r = c = 0
-    for (A, _), P in zip(Hs, sets, strict=True):
-        H[r:r + A.shape[0], c:c + P.dim] = A
-        r += A.shape[0]
-        c += P.dim
-    return Polytope(H, np.concatenate([h for _, h in Hs]))
 
 
 def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray, soft: Sequence[tuple[np.ndarray,

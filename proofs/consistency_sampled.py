@@ -18,6 +18,7 @@ inputs only, with ``x`` held fixed.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
@@ -160,9 +161,8 @@ def _consistency_nlp(lk: Link) -> ConsistencyNLP:
         return ConsistencyNLP(lk)
 
 
-def _check_link(ctx: CheckContext, lk: Link, ts: list[float]
-                ) -> tuple[int, dict[str, Any], SearchReport]:
-    """Search one transition: (examples used, counterexample or empty, the search's report)."""
+def _check_link(ctx: CheckContext, lk: Link, ts: list[float]) -> SearchReport:
+    """:func:`mgmpc.proofs.falsify.search` on one transition for ``model-consistency``."""
     nlp = _consistency_nlp(lk)
     Zs, V, g = lk.child.state_set, lk.child.input_set, lk.child.model
 
@@ -186,9 +186,7 @@ def _check_link(ctx: CheckContext, lk: Link, ts: list[float]
 
     with located(f"transition {lk.index}: sampled coarse triples (z, v, v') of stage "
                  f"{lk.child.stage + 1}'s state set Z_n and input set V_n"):
-        rep = search(ctx, "model-consistency", draws(ts, sets_at), sets_at, evaluate)
-    found = dict(rep.found.info) if rep.found is not None else {}
-    return rep.examples, found, rep
+        return search(ctx, "model-consistency", draws(ts, sets_at), sets_at, evaluate)
 
 
 def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
@@ -208,6 +206,32 @@ def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
     -------
     Verdict
     """
+    def violated(found: dict[str, Any], rep: SearchReport) -> str:
+        return (f"transition {found['transition']} at t={found['t']:g} s: for the coarse pair "
+                f"z={found['z']}, v={found['v']} followed by v'={found['v_next']} IPOPT found "
+                f"no detailed (x, u) in X x U projecting onto it whose successor stays in X and "
+                f"hands over to (g(z, v), v') (smallest slack {found['residual']:.3g}; the model "
+                f"is nonlinear, so this may also be a local minimum; found by "
+                f"{rep.found.source if rep.found else 'the search'} after {rep.how()}, seed "
+                f"{ctx.seed}). Fix: tighten V_n.")
+
+    def nothing(lk: Link) -> tuple[str, str]:
+        return (f"transition {lk.index}: no triple drawn",
+                f"transition {lk.index}: hypothesis drew no coarse triple (z, v, v') whose coarse "
+                "successor g(z, v) stays in Z_n, so nothing was checked. Fix: raise --examples, "
+                "or check that Z_n and V_n admit a coarse step.")
+
+    return _check_links(ctx, run, lks, times_of, _check_link, "sampled check", "coarse triples",
+                        violated, nothing)
+
+
+def _check_links(ctx: CheckContext, run: ObligationRun, lks: list[Link], times_of: Any,
+                 search_link: Callable[[CheckContext, Link, list[float]], SearchReport],
+                 check: str, drawn: str, violated: Callable[[dict[str, Any], SearchReport], str],
+                 nothing: Callable[[Link], tuple[str, str]]) -> Verdict:
+    """The verdict of a sampled consistency obligation: ``search_link`` on every transition (of
+    one sampling time) in turn, the first failure violates it, a transition with no usable
+    sample leaves it unchecked; ``check``, ``drawn``, ``violated`` and ``nothing`` word it."""
     total = 0
     notes = []
     reports: list[SearchReport] = []
@@ -216,31 +240,22 @@ def check_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link],
             return run.unchecked(
                 "different sampling times",
                 f"transition {lk.index}: different sampling times and a nonlinear model: the "
-                "sampled check follows one coarse step with one detailed step, so this transition "
+                f"{check} follows one coarse step with one detailed step, so this transition "
                 "is not checked. Fix: give both stages the same sampling time, or linear models.")
         ts = [float(t) for t in times_of(lk)]
-        n, found, rep = _check_link(ctx, lk, ts)
+        rep = search_link(ctx, lk, ts)
         reports.append(rep)
         record(run, reports)
-        if found:
-            method = f"sampled: {n} examples, seed {ctx.seed} (IPOPT per example)"
-            msg = (f"transition {found['transition']} at t={found['t']:g} s: for the coarse pair "
-                   f"z={found['z']}, v={found['v']} followed by v'={found['v_next']} IPOPT found "
-                   f"no detailed (x, u) in X x U projecting onto it whose successor stays in X and "
-                   f"hands over to (g(z, v), v') (smallest slack {found['residual']:.3g}; the model "
-                   f"is nonlinear, so this may also be a local minimum; found by "
-                   f"{rep.found.source if rep.found else 'the search'} after {rep.how()}, seed "
-                   f"{ctx.seed}). Fix: tighten V_n.")
-            return run.violated(method, msg, found)
+        n = rep.examples
+        if rep.found is not None:
+            found = dict(rep.found.info)
+            return run.violated(f"sampled: {n} examples, seed {ctx.seed} (IPOPT per example)",
+                                violated(found, rep), found)
         if n == 0:
-            return run.unchecked(
-                f"transition {lk.index}: no triple drawn",
-                f"transition {lk.index}: hypothesis drew no coarse triple (z, v, v') whose coarse "
-                "successor g(z, v) stays in Z_n, so nothing was checked. Fix: raise --examples, "
-                "or check that Z_n and V_n admit a coarse step.")
+            return run.unchecked(*nothing(lk))
         total += n
-        notes.append(f"transition {lk.index}: no counterexample in {n} sampled coarse "
-                     f"triples at {len(ts)} window patterns: {rep.summary()}")
+        notes.append(f"transition {lk.index}: no counterexample in {n} sampled {drawn} "
+                     f"at {len(ts)} window patterns: {rep.summary()}")
     return run.holds(f"sampled: {total} examples, seed {ctx.seed} (IPOPT per example)",
                      "; ".join(notes) + ".")
 
@@ -309,39 +324,18 @@ def check_uniform_sampled(ctx: CheckContext, run: ObligationRun, lks: list[Link]
     -------
     Verdict
     """
-    total = 0
-    notes = []
-    reports: list[SearchReport] = []
-    for lk in lks:
-        if abs(lk.parent.dt - lk.child.dt) > ctx.tol.equality:
-            return run.unchecked(
-                "different sampling times",
-                f"transition {lk.index}: different sampling times and a nonlinear model: the "
-                "sampled uniform check follows one coarse step with one detailed step, so this "
-                "transition is not checked. Fix: give both stages the same sampling time, or "
-                "linear models.")
-        ts = [float(t) for t in times_of(lk)]
-        rep = _uniform_link(ctx, lk, ts)
-        reports.append(rep)
-        record(run, reports)
-        n = rep.examples
-        found = dict(rep.found.info) if rep.found is not None else {}
-        method = f"sampled: {n} examples, seed {ctx.seed} (IPOPT per example)"
-        if found:
-            msg = (f"transition {found['transition']} at t={found['t']:g} s: from the detailed "
-                   f"switch state x={found['x']} (coarse node z={found['z']}, v={found['v']}), "
-                   f"followed by v'={found['v_next']}, IPOPT found no detailed inputs (u, u') in U "
-                   f"that realise the coarse step inside X and hand over to v' (smallest slack "
-                   f"{found['residual']:.3g}; the model is nonlinear, so this may also be a local "
-                   "minimum). Fix: tighten V_n.")
-            return run.violated(method, msg, found)
-        if n == 0:
-            return run.unchecked(
-                f"transition {lk.index}: no switch drawn",
+    def violated(found: dict[str, Any], rep: SearchReport) -> str:
+        return (f"transition {found['transition']} at t={found['t']:g} s: from the detailed "
+                f"switch state x={found['x']} (coarse node z={found['z']}, v={found['v']}), "
+                f"followed by v'={found['v_next']}, IPOPT found no detailed inputs (u, u') in U "
+                f"that realise the coarse step inside X and hand over to v' (smallest slack "
+                f"{found['residual']:.3g}; the model is nonlinear, so this may also be a local "
+                "minimum). Fix: tighten V_n.")
+
+    def nothing(lk: Link) -> tuple[str, str]:
+        return (f"transition {lk.index}: no switch drawn",
                 f"transition {lk.index}: hypothesis drew no switch state whose coarse node the "
                 "coarse OCP can use, so nothing was checked. Fix: raise --examples.")
-        total += n
-        notes.append(f"transition {lk.index}: no counterexample in {n} sampled switch states "
-                     f"at {len(ts)} window patterns: {rep.summary()}")
-    return run.holds(f"sampled: {total} examples, seed {ctx.seed} (IPOPT per example)",
-                     "; ".join(notes) + ".")
+
+    return _check_links(ctx, run, lks, times_of, _uniform_link, "sampled uniform check",
+                        "switch states", violated, nothing)

@@ -855,6 +855,29 @@ class Polytope:
         return f"Polytope({label}, {self.n_constraints} constraints in R^{self.dim})"
 
 
+def product(*sets: Polytope) -> Polytope:
+    """Return the Cartesian product ``P1 x P2 x ...`` as one H-representation (block diagonal
+    of the sets' finite rows).
+
+    Parameters
+    ----------
+    *sets : Polytope
+        The factors, in order.
+
+    Returns
+    -------
+    Polytope
+    """
+    Hs = [P.finite_rows() for P in sets]
+    H = np.zeros((sum(h.shape[0] for _, h in Hs), sum(P.dim for P in sets)))
+    r = c = 0
+    for (A, _), P in zip(Hs, sets, strict=True):
+        H[r:r + A.shape[0], c:c + P.dim] = A
+        r += A.shape[0]
+        c += P.dim
+    return Polytope(H, np.concatenate([h for _, h in Hs]))
+
+
 def tightened_rhs(H: FloatArray, h: FloatArray, other: Polytope, M: ArrayLike | None,
                   what: str) -> FloatArray:
     """``h_i - h_Q(M^T H_i)`` on the finite rows (``+inf`` rows unchanged), one support call.
