@@ -21,13 +21,14 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["LPResult", "LPStatus", "solve_lp", "FixedLP", "quiet_highs"]
+__all__ = ["LPResult", "LPStatus", "solve_lp", "FixedLP", "quiet_highs", "feasibility_lp"]
 
 LPStatus = Literal["optimal", "infeasible", "unbounded", "error"]
 
@@ -282,3 +283,47 @@ class FixedLP:
             res = _result(h, hs, maximize=True)
         return res
 
+
+def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray,
+                   soft: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+                   hard: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+                   ) -> tuple[np.ndarray | None, float]:
+    """Find ``y`` in R^n with ``E y = e`` (and soft rows ``G y <= g``) up to the smallest residual.
+
+    One LP (HiGHS): minimise ``s`` subject to ``|E y - e| <= s``, ``G y - g <= s`` for the soft
+    rows and ``G y <= g`` for the hard rows (rows in that order). The residual-minimising LP of
+    the shifted candidate's steps and of the checker's exact obligations.
+
+    Parameters
+    ----------
+    n : int
+        Number of variables.
+    E, e : numpy.ndarray
+        Equalities.
+    soft, hard : sequence of (G, g)
+        Inequality rows measured by the residual, and rows that must hold.
+
+    Returns
+    -------
+    y : numpy.ndarray or None
+        The best point (None when the hard rows are infeasible).
+    residual : float
+        ``s`` at the optimum (``inf`` when infeasible).
+    """
+    blocks, rhs = [np.hstack([E, -np.ones((E.shape[0], 1))]),
+                   np.hstack([-E, -np.ones((E.shape[0], 1))])], [e, -e]
+    for G, g in soft:
+        blocks.append(np.hstack([G, -np.ones((G.shape[0], 1))]))
+        rhs.append(g)
+    for G, g in hard:
+        blocks.append(np.hstack([G, np.zeros((G.shape[0], 1))]))
+        rhs.append(g)
+    A_ub = np.vstack(blocks)
+    b_ub = np.concatenate(rhs)
+    c = np.zeros(n + 1)
+    c[-1] = 1.0
+    res = solve_lp(c, A_ub, b_ub, bounds=[(None, None)] * n + [(0, None)])
+    if res.x is None:
+        return None, float("inf")
+    y = np.asarray(res.x, float)
+    return y[:n], float(max(y[-1], 0.0))

@@ -26,7 +26,7 @@ from mgmpc._arrays import as_vector
 from mgmpc.errors import ConfigError
 from mgmpc.features import inner_input_set
 from mgmpc.graph import Segment
-from mgmpc.lp import solve_lp
+from mgmpc.lp import feasibility_lp, solve_lp
 from mgmpc.model import Model
 from mgmpc.projection import LinearProjection, Projection
 from mgmpc.sets import Polytope
@@ -108,14 +108,12 @@ def find_input(model: Model, x: np.ndarray, input_set: Polytope, target: Polytop
     nu = model.nu
     if model.is_linear:
         A, B, c = model.A, model.B, model.c  # type: ignore[attr-defined]
-        # variables (u, s): min s  s.t. Ht (A x + B u + c) - ht <= s, Hu u <= hu, s >= 0
-        obj = np.concatenate([np.zeros(nu), [1.0]])
-        A_ub = np.block([[Ht @ B, -np.ones((Ht.shape[0], 1))], [Hu, np.zeros((Hu.shape[0], 1))]])
-        b_ub = np.concatenate([ht - Ht @ (A @ x + c), hu])
-        res = solve_lp(obj, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * nu + [(0, None)])
-        if not res.success:
-            return (np.zeros(nu) if u_ref is None else u_ref), float("inf")
-        return np.asarray(res.x[:nu]), float(max(res.x[-1], 0.0))
+        # min s  s.t. Ht (A x + B u + c) - ht <= s, Hu u <= hu
+        u, s = feasibility_lp(nu, np.zeros((0, nu)), np.zeros(0),
+                              soft=[(Ht @ B, ht - Ht @ (A @ x + c))], hard=[(Hu, hu)])
+        if u is None:
+            return (np.zeros(nu) if u_ref is None else u_ref), s
+        return u, s
 
     def build() -> tuple[ca.Function, ...]:
         u = ca.SX.sym("u", nu)
@@ -175,17 +173,9 @@ def lift_input(projection: Projection, x: np.ndarray, z: np.ndarray, v: np.ndarr
         Aeq = np.vstack([projection.Pzu, projection.Pvu])
         beq = (np.concatenate([z, v]) - projection.offset
                - np.vstack([projection.Pzx, projection.Pvx]) @ x)
-        Hu, hu = input_set.finite_rows()
-        m = Aeq.shape[0]
         # min s  s.t. |Aeq u - beq| <= s (componentwise), Hu u <= hu
-        obj = np.concatenate([np.zeros(nu), [1.0]])
-        one = np.ones((m, 1))
-        A_ub = np.block([[Aeq, -one], [-Aeq, -one], [Hu, np.zeros((Hu.shape[0], 1))]])
-        b_ub = np.concatenate([beq, -beq, hu])
-        res = solve_lp(obj, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * nu + [(0, None)])
-        if not res.success:
-            return np.zeros(nu), float("inf")
-        return np.asarray(res.x[:nu]), float(max(res.x[-1], 0.0))
+        u, s = feasibility_lp(nu, Aeq, beq, hard=[input_set.finite_rows()])
+        return (np.zeros(nu), s) if u is None else (u, s)
     Hu, hu = input_set.finite_rows()
     zt, vt = np.asarray(z, float).reshape(-1), np.asarray(v, float).reshape(-1)
 
@@ -233,22 +223,14 @@ def _lift_exact(model: Model, P: LinearProjection, x: np.ndarray, z0: np.ndarray
                         np.concatenate([z1, v1]) - P.offset - Px @ xa_const])
     Hx, hx = state_set.finite_rows()
     Hu, hu = input_set.finite_rows()
-    m = E.shape[0]
-    one = np.ones((m, 1))
-    A_ub = np.block([
-        [E, -one], [-E, -one],
-        [Hx @ B, np.zeros((Hx.shape[0], nu)), -np.ones((Hx.shape[0], 1))],
-        [Hu, np.zeros((Hu.shape[0], nu)), np.zeros((Hu.shape[0], 1))],
-        [np.zeros((Hu.shape[0], nu)), Hu, np.zeros((Hu.shape[0], 1))],
-    ])
-    b_ub = np.concatenate([e, -e, hx - Hx @ xa_const, hu, hu])
-    obj = np.zeros(2 * nu + 1)
-    obj[-1] = 1.0
-    res = solve_lp(obj, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * (2 * nu) + [(0, None)])
-    if not res.success:
-        return np.zeros(nu), np.zeros(nu), float("inf")
-    z = np.asarray(res.x, float)
-    return z[:nu], z[nu:2 * nu], float(max(z[-1], 0.0))
+    Z = np.zeros((Hu.shape[0], nu))
+    # min s  s.t. |E (u, w) - e| <= s, Hx (xa_const + B u) - hx <= s, Hu u <= hu, Hu w <= hu
+    z, s = feasibility_lp(2 * nu, E, e, soft=[(np.hstack([Hx @ B, np.zeros((Hx.shape[0], nu))]),
+                                              hx - Hx @ xa_const)],
+                          hard=[(np.hstack([Hu, Z]), hu), (np.hstack([Z, Hu]), hu)])
+    if z is None:
+        return np.zeros(nu), np.zeros(nu), s
+    return z[:nu], z[nu:], s
 
 
 def _lift_exact_nlp(model: Model, P: Projection, x: np.ndarray, z0: np.ndarray, v0: np.ndarray,

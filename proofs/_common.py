@@ -16,6 +16,7 @@ from mgmpc.build import BuiltProblem
 from mgmpc.controller import Controller
 from mgmpc.errors import CheckError, SetError
 from mgmpc.graph import PredictionGraph, Segment
+from mgmpc.lp import feasibility_lp as feasibility_lp  # the one residual LP (re-exported)
 from mgmpc.lp import solve_lp
 from mgmpc.model import Model
 from mgmpc.problem import Problem
@@ -372,49 +373,6 @@ def finite_rows(P: Polytope) -> tuple[np.ndarray, np.ndarray]:
     """The active rows (finite right-hand side) of ``P`` (:meth:`mgmpc.sets.Polytope.finite_rows`)."""
     return P.finite_rows()
 
-
-
-def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray, soft: Sequence[tuple[np.ndarray,
-                   np.ndarray]] = (), hard: Sequence[tuple[np.ndarray, np.ndarray]] = (),
-                   ) -> tuple[np.ndarray | None, float]:
-    """Find ``y`` in R^n with ``E y = e`` (and soft rows ``G y <= g``) up to the smallest residual.
-
-    One LP (HiGHS): minimise ``s`` subject to ``|E y - e| <= s``, ``G y - g <= s`` for the soft
-    rows and ``G y <= g`` for the hard rows.
-
-    Parameters
-    ----------
-    n : int
-        Number of variables.
-    E, e : numpy.ndarray
-        Equalities.
-    soft, hard : sequence of (G, g)
-        Inequality rows measured by the residual, and rows that must hold.
-
-    Returns
-    -------
-    y : numpy.ndarray or None
-        The best point (None when the hard rows are infeasible).
-    residual : float
-        ``s`` at the optimum (``inf`` when infeasible).
-    """
-    blocks, rhs = [np.hstack([E, -np.ones((E.shape[0], 1))]),
-                   np.hstack([-E, -np.ones((E.shape[0], 1))])], [e, -e]
-    for G, g in soft:
-        blocks.append(np.hstack([G, -np.ones((G.shape[0], 1))]))
-        rhs.append(g)
-    for G, g in hard:
-        blocks.append(np.hstack([G, np.zeros((G.shape[0], 1))]))
-        rhs.append(g)
-    A_ub = np.vstack(blocks)
-    b_ub = np.concatenate(rhs)
-    c = np.zeros(n + 1)
-    c[-1] = 1.0
-    res = solve_lp(c, A_ub, b_ub, bounds=[(None, None)] * n + [(0, None)])
-    if res.x is None:
-        return None, float("inf")
-    y = np.asarray(res.x, float)
-    return y[:n], float(max(y[-1], 0.0))
 
 
 def argmax(P: Polytope, a: np.ndarray) -> tuple[float, np.ndarray]:

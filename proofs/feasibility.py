@@ -20,7 +20,7 @@ from hypothesis import Phase
 
 from mgmpc.controller import Controller
 from mgmpc.errors import ControlStepError, InfeasibleError, InitialStateError, SolverError
-from mgmpc.lp import solve_lp
+from mgmpc.lp import feasibility_lp
 from mgmpc.proofs._common import CheckContext, ObligationRun, located, round_list
 from mgmpc.proofs.strategies import feasible_initial_states, times
 from mgmpc.proofs.verdict import Verdict
@@ -99,15 +99,10 @@ def lp_phase1(tr: Any, x0: np.ndarray, t: float) -> tuple[float, np.ndarray] | N
     lbg, ubg = tr.bounds(t)
     c0 = P @ x0 + g0
     hi, lo = np.isfinite(ubg), np.isfinite(lbg)
-    ones = np.ones((G.shape[0], 1))
-    A = np.vstack([np.hstack([G[hi], -ones[hi]]), np.hstack([-G[lo], -ones[lo]])])
-    b = np.concatenate([ubg[hi] - c0[hi], c0[lo] - lbg[lo]])
-    cost = np.zeros(tr.nw + 1)
-    cost[-1] = 1.0
-    res = solve_lp(cost, A_ub=A, b_ub=b, bounds=[(None, None)] * tr.nw + [(0, None)])
-    if not res.success:
-        return None
-    return float(res.x[-1]), np.asarray(res.x[:-1], float)
+    # min s  s.t. every row within its bounds up to s (one residual LP)
+    w, s = feasibility_lp(tr.nw, np.zeros((0, tr.nw)), np.zeros(0),
+                          soft=[(G[hi], ubg[hi] - c0[hi]), (-G[lo], c0[lo] - lbg[lo])])
+    return None if w is None else (s, np.asarray(w, float))
 
 
 def check_initial_feasibility(ctx: CheckContext) -> Verdict:
