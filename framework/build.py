@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import difflib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -30,7 +29,7 @@ from mgmpc.config import (
 )
 from mgmpc.controller import Controller
 from mgmpc.cost import NormBound, NormCost, QuadraticCost, ReferenceTable, SoftPenalty
-from mgmpc.errors import ConfigError, MgmpcError, PluginError, SchemeError
+from mgmpc.errors import ConfigError, MgmpcError, PluginError, SchemeError, did_you_mean
 from mgmpc.graph_build import attach_terminal
 from mgmpc.model import Model
 from mgmpc.multirate import phase_plan
@@ -133,15 +132,10 @@ class BuiltProblem:
                         disturbance=self.disturbance(), **kw)
 
 
-def _closest(name: str, options: tuple[str, ...]) -> str:
-    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.4)
-    return f"did you mean '{close[0]}'? " if close else ""
-
-
 def _index(names: tuple[str, ...], key: str, where: str, source: str) -> int:
     if key not in names:
         raise ConfigError(
-            f"{source}: {where}: unknown name '{key}'; {_closest(key, names)}"
+            f"{source}: {where}: unknown name '{key}'; {did_you_mean(key, names)}"
             f"expected one of {list(names)}."
         )
     return names.index(key)
@@ -515,7 +509,7 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
             raise ConfigError(
                 f"{source}: {wkey}[{j}].states: "
                 + (f"{unknown} {'is not a state' if len(unknown) == 1 else 'are not states'} of any "
-                   f"stage; {_closest(unknown[0], all_states)}" if unknown else
+                   f"stage; {did_you_mean(unknown[0], all_states)}" if unknown else
                    f"no single stage has all of {list(ob.states)}; ")
                 + f"the states are {list(all_states)}."
             )

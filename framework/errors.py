@@ -10,6 +10,8 @@ found*, and *how to fix it*.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 __all__ = [
     "MgmpcError",
     "ConfigError",
@@ -117,3 +119,21 @@ class CheckError(MgmpcError, AssertionError):
     def __init__(self, message: str, counterexample: dict | None = None) -> None:
         super().__init__(message)
         self.counterexample = counterexample or {}
+
+
+def did_you_mean(name: str, options: Iterable[str]) -> str:
+    """``"did you mean 'X'? "`` for the closest of ``options`` to ``name`` (difflib, cutoff
+    0.4), or ``""``: the one suggestion of the messages that name a single closest match.
+    (Not in ``__all__``, which lists the exceptions.)
+
+    Parameters
+    ----------
+    name : str
+        What the user wrote.
+    options : iterable of str
+        The valid names.
+    """
+    import difflib
+
+    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.4)
+    return f"did you mean '{close[0]}'? " if close else ""

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from mgmpc.build import BuiltProblem, load
-from mgmpc.errors import CheckError, ConfigError, MgmpcError
+from mgmpc.errors import CheckError, ConfigError, MgmpcError, did_you_mean
 from mgmpc.proofs._common import DEFAULT_EXAMPLES, DEFAULT_SEED, CheckContext
 from mgmpc.proofs.consistency import check_model_consistency, check_uniform_consistency
 from mgmpc.proofs.feasibility import check_initial_feasibility, check_recursive_feasibility
@@ -106,16 +106,13 @@ def error_verdict(ob: Obligation, exc: BaseException, time_s: float = 0.0) -> Ve
 def _select(only: Sequence[str] | None) -> list[Obligation]:
     if not only:
         return list(OBLIGATIONS.values())
-    import difflib
 
     out = []
     for nm in only:
         if nm not in OBLIGATIONS:
-            close = difflib.get_close_matches(nm, list(OBLIGATIONS), n=1, cutoff=0.4)
             raise ConfigError(
-                f"--only {nm}: unknown obligation; "
-                + (f"did you mean '{close[0]}'? " if close else "")
-                + f"expected one of {', '.join(OBLIGATIONS)}."
+                f"--only {nm}: unknown obligation; {did_you_mean(nm, OBLIGATIONS)}"
+                f"expected one of {', '.join(OBLIGATIONS)}."
             )
         out.append(OBLIGATIONS[nm])
     return out

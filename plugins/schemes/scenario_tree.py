@@ -26,13 +26,12 @@ the tree from it, never from the scheme's name.
 
 from __future__ import annotations
 
-import difflib
 from typing import ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from mgmpc.errors import SchemeError
+from mgmpc.errors import SchemeError, did_you_mean
 from mgmpc.graph import Segment, TreeNode
 from mgmpc.model import Model
 from mgmpc.problem import Stage
@@ -68,11 +67,9 @@ def realisation_vectors(realisations: list[dict[str, float]], model: Model,
     for j, real in enumerate(realisations):
         for k, v in real.items():
             if k not in names:
-                close = difflib.get_close_matches(k, list(names), n=1, cutoff=0.4)
-                hint = f"did you mean '{close[0]}'? " if close else ""
                 raise SchemeError(
                     f"{where}: realisations[{j}] names '{k}', which is not a state of "
-                    f"'{model.name}'; {hint}expected names from {list(names)}."
+                    f"'{model.name}'; {did_you_mean(k, names)}expected names from {list(names)}."
                 )
             if not np.isfinite(v):
                 raise SchemeError(

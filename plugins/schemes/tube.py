@@ -58,14 +58,13 @@ block of coordinates when ``A_K`` and ``D`` decouple.
 
 from __future__ import annotations
 
-import difflib
 from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from mgmpc._arrays import as_float_array
-from mgmpc.errors import DimensionError, EmptySetError, SchemeError
+from mgmpc.errors import DimensionError, EmptySetError, SchemeError, did_you_mean
 from mgmpc.gains import closed_loop, deadbeat_gain, lqr_gain
 from mgmpc.graph import InitialTube, Segment, TubeCertificate
 from mgmpc.invariant import ImplicitTube, mrpi_alpha_s, mrpi_outer
@@ -122,11 +121,6 @@ def _weight(value: list[float] | list[list[float]] | None, n: int, what: str) ->
     return arr
 
 
-def _closest(name: str, options: tuple[str, ...]) -> str:
-    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.4)
-    return f"did you mean '{close[0]}'? " if close else ""
-
-
 def disturbance_set(spec: dict[str, float] | list[RowParam], model: Model,
                     where: str = "scheme 'tube'") -> Polytope:
     """The disturbance set ``D`` of ``model`` from half-widths by state name or general rows.
@@ -157,7 +151,7 @@ def disturbance_set(spec: dict[str, float] | list[RowParam], model: Model,
         if k not in names:
             raise SchemeError(
                 f"{where}: disturbance names '{k}', which is not a state of '{model.name}'; "
-                f"{_closest(k, names)}expected one of {list(names)}."
+                f"{did_you_mean(k, names)}expected one of {list(names)}."
             )
         return names.index(k)
 
