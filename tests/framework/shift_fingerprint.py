@@ -1,6 +1,7 @@
 """Recorded shifted candidates of every example's closed loop (before/after checks of mgmpc.shift).
 
-``python tests/framework/shift_fingerprint.py OUT.json`` runs every example's closed loop for
+``python tests/framework/shift_fingerprint.py OUT.json [NAME.toml ...]`` runs every example's
+(or only the named examples', updating their entries of an existing OUT.json) closed loop for
 ``STEPS`` steps with every back end that takes it, and records, per solved step, the inputs of
 :func:`mgmpc.shift.shifted_candidate` exactly as the controller passes them (the transcriptions'
 phases, the solution ``w``, the time, the measured next state) and a digest of the raw bytes of
@@ -70,10 +71,12 @@ def replay(trs: list[Transcription], case: dict[str, Any], nominal: bool) -> Shi
                              tr_next=None if nxt is tr else nxt)
 
 
-def record() -> dict[str, Any]:
-    """Per example: the recorded cases of every back end that takes it."""
+def record(names: list[str] | None = None) -> dict[str, Any]:
+    """Per example (every one, or those in ``names``): the recorded cases of every back end that takes it."""
     out: dict[str, Any] = {}
     for path in EXAMPLES:
+        if names and path.name not in names:
+            continue
         built = load(path)
         cases: list[dict[str, Any]] = []
         for name in BACKENDS:
@@ -106,4 +109,7 @@ def record() -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    Path(sys.argv[1]).write_text(json.dumps(record(), sort_keys=True, indent=0) + "\n")
+    target, names = Path(sys.argv[1]), sys.argv[2:]
+    recorded = json.loads(target.read_text()) if names and target.exists() else {}
+    recorded.update(record(names))
+    target.write_text(json.dumps(recorded, sort_keys=True, indent=0) + "\n")
