@@ -18,13 +18,12 @@ import json
 import math
 import os
 import re
+import sys
 import tempfile
 import unicodedata
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from mgmpc.errors import ConfigError
 
@@ -194,9 +193,10 @@ def strict_json(obj: Any) -> Any:
     Any
         Serialisable by ``json.dumps(..., allow_nan=False)``.
     """
-    if isinstance(obj, np.ndarray):
+    np = sys.modules.get("numpy")  # a numpy value exists only once numpy is imported: no import
+    if np is not None and isinstance(obj, np.ndarray):
         return strict_json(obj.tolist())
-    if isinstance(obj, np.generic):
+    if np is not None and isinstance(obj, np.generic):
         return strict_json(obj.item())
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None

@@ -8,8 +8,13 @@ Each command lives in its own module and registers itself on :data:`app`. Exit s
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
 import typer
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress
 
 app = typer.Typer(
     name="mgmpc", no_args_is_help=True, add_completion=False, rich_markup_mode="markdown",
@@ -36,6 +41,27 @@ def epilog(examples: list[str], exits: dict[int, str]) -> str:
     ex = "\n\n".join(f"`{e}`" for e in examples)
     codes = "\n\n".join(f"**{k}** {v}" for k, v in exits.items())
     return f"**Examples**\n\n{ex}\n\n**Exit status**\n\n{codes}"
+
+
+def progress_bar(console: Console) -> Progress:
+    """The commands' transient progress bar: bold description, bar, done/total, elapsed time.
+
+    rich's progress module is imported here, when a command runs, not when ``mgmpc`` starts.
+
+    Parameters
+    ----------
+    console : rich.console.Console
+        Where to draw.
+
+    Returns
+    -------
+    rich.progress.Progress
+        To be used as a context manager.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TimeElapsedColumn(), console=console, transient=True)
 
 
 def _version(value: bool) -> None:

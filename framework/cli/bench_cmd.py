@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
-from mgmpc.cli import app, epilog
+from mgmpc.cli import app, epilog, progress_bar
 from mgmpc.errors import ConfigError
+
+if TYPE_CHECKING:
+    from rich.table import Table
 
 
 def _ms(x: float) -> str:
@@ -20,6 +20,8 @@ def _ms(x: float) -> str:
 
 def bench_table(results: list[dict[str, Any]], title: str) -> Table:
     """One row per back end and controller, plus the ratio row."""
+    from rich.table import Table
+
     t = Table(title=title, show_header=True, caption="times in ms; ovh = (wall - solver) / wall")
     for col, just in [("back end", "left"), ("controller", "left"), ("vars", "right"),
                       ("rows", "right"), ("wall med", "right"), ("wall p95", "right"),
@@ -85,6 +87,8 @@ def bench_command(
              "the same OCP), run interleaved; ratios framework / reference."),
 ) -> None:
     """Benchmark FILE against --baseline in one process, interleaved step by step."""
+    from rich.console import Console
+
     from mgmpc.bench import bench
     from mgmpc.build import load
     from mgmpc.outputs import check_output_file, write_json
@@ -95,8 +99,7 @@ def bench_command(
         check_output_file(json_path, "--json")
     n = steps or load(file).spec.simulation.steps
     total = n * repeats * len(backend) * (1 + len(kfs or []))
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=console, transient=True) as prog:
+    with progress_bar(console) as prog:
         task = prog.add_task("bench: MPC step pairs", total=total)
         out = bench(file, baseline, backends=backend, repeats=repeats, steps=steps, sweep=kfs,
                     on_step=lambda k: prog.advance(task, k), reference=reference)

@@ -3,19 +3,21 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.console import Console
-from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
-from mgmpc.cli import EXIT_INTERRUPTED, app, epilog
+from mgmpc.cli import EXIT_INTERRUPTED, app, epilog, progress_bar
+
+if TYPE_CHECKING:
+    from rich.table import Table
 
 
 def campaign_table(s: dict[str, Any], title: str) -> Table:
     """The campaign summary (:func:`mgmpc.campaign.summarise`) as a rich table."""
+    from rich.markup import escape
+    from rich.table import Table
+
     t = Table(title=escape(title), show_header=True)
     t.add_column("figure")
     t.add_column("value", justify="right")
@@ -78,6 +80,9 @@ def campaign(
     Each run's row is written to OUT/<file>/run-NNNNNN.parquet as soon as it finishes; see
     docs/campaigns.md for the columns.
     """
+    from rich.console import Console
+    from rich.markup import escape
+
     from mgmpc.build import load
     from mgmpc.campaign import (
         CampaignSpec,
@@ -100,8 +105,7 @@ def campaign(
     spec = CampaignSpec(str(file), disturbance, backend, steps, allow_unsafe_options, seed, runs,
                         sweeps)
     d = campaign_dir(out, str(file))
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=console, transient=True) as prog:
+    with progress_bar(console) as prog:
         task = prog.add_task(f"{escape(built.spec.name)}: runs", total=None)
         interrupted = False
         try:

@@ -13,23 +13,15 @@ from __future__ import annotations
 import json
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.console import Console
-from rich.markup import escape
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TaskID,
-    TextColumn,
-    TimeElapsedColumn,
-)
-from rich.table import Table
 
-from mgmpc.cli import EXIT_INTERRUPTED, app, epilog
-from mgmpc.outputs import check_output_file, write_json
+from mgmpc.cli import EXIT_INTERRUPTED, app, epilog, progress_bar
+
+if TYPE_CHECKING:
+    from rich.progress import TaskID
+    from rich.table import Table
 
 _STYLE = {"holds": "[green]holds[/green]", "violated": "[bold red]VIOLATED[/bold red]",
           "not-applicable": "[dim]not applicable[/dim]", "unchecked": "[yellow]UNCHECKED[/yellow]",
@@ -40,6 +32,8 @@ _WORDS = {"holds": "hold", "violated": "violated", "not-applicable": "not applic
 
 def _result(v: Any) -> str:
     """The result cell: the status, with the reason of a not-applicable or unchecked verdict."""
+    from rich.markup import escape
+
     cell = _STYLE[v.status]
     if v.status in ("not-applicable", "unchecked") and v.reason:
         cell += f" [dim]({escape(v.reason)})[/dim]"
@@ -50,6 +44,9 @@ def _result(v: Any) -> str:
 
 def verdict_table(verdicts: list, title: str) -> Table:
     """The verdicts as a rich table (obligation, paper, method, result, time)."""
+    from rich.markup import escape
+    from rich.table import Table
+
     t = Table(title=title, show_header=True)
     t.add_column("obligation", no_wrap=True)
     t.add_column("paper", no_wrap=True)
@@ -116,6 +113,8 @@ def exit_code(verdicts: list, allow_unchecked: bool = False) -> int:
 def _write_json(path: Path, file: Path, examples: int, seed: int, verdicts: list, *,
                 interrupted: bool) -> None:
     """The verdicts as strict JSON, written atomically (see docs/cli.md)."""
+    from mgmpc.outputs import write_json
+
     write_json(path, {"file": str(file), "examples": examples, "seed": seed,
                       "interrupted": interrupted, "verdicts": [v.to_dict() for v in verdicts]},
                indent=2)
@@ -159,8 +158,12 @@ def check(
     Ctrl-C stops the check: the verdicts known so far are written to --json (marked
     "interrupted": true) and the exit status is 130.
     """
+    from rich.console import Console
+    from rich.markup import escape
+
     from mgmpc.build import load
     from mgmpc.errors import MgmpcError
+    from mgmpc.outputs import check_output_file
     from mgmpc.proofs.runner import check_problem
     from mgmpc.simulation import deferred_interrupt
 
@@ -174,9 +177,7 @@ def check(
         built = built.with_backend(backend)
     finished: list = []
     try:
-        with deferred_interrupt() as requested, Progress(
-                TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                TimeElapsedColumn(), console=console, transient=True) as prog:
+        with deferred_interrupt() as requested, progress_bar(console) as prog:
             tasks: dict[str, TaskID] = {}
 
             def progress(name: str, done: int, total: int) -> None:

@@ -4,14 +4,14 @@ prints one plugin's parameters."""
 from __future__ import annotations
 
 import inspect
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
 
 from mgmpc.cli import app, epilog
+
+if TYPE_CHECKING:
+    from rich.table import Table
 
 
 def _type_name(annotation: Any) -> str:
@@ -42,6 +42,8 @@ def params_table(kind: str, name: str, obj: Any) -> Table:
         One row per parameter.
     """
     from pydantic_core import PydanticUndefined
+    from rich.markup import escape
+    from rich.table import Table
 
     t = Table(title=f"{kind} plugin '{escape(name)}': parameters")
     for col in ("parameter", "type", "default", "description"):
@@ -79,6 +81,10 @@ def plugins(
         "defaults."),
 ) -> None:
     """List every registered plugin (kind, name, distribution, version, object)."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
     from mgmpc.errors import UnknownPluginError
     from mgmpc.registry import KINDS, registry, split_entry_point_name
 

@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
-from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
-from mgmpc.cli import EXIT_INTERRUPTED, app, epilog
+from mgmpc.cli import EXIT_INTERRUPTED, app, epilog, progress_bar
+
+if TYPE_CHECKING:
+    from rich.table import Table
 
 
 def summary_table(summary: dict, title: str) -> Table:
     """The run summary as a rich table (names from the file are shown literally, not as markup)."""
+    from rich.markup import escape
+    from rich.table import Table
+
     t = Table(title=escape(title), show_header=True)
     t.add_column("figure")
     t.add_column("value", justify="right")
@@ -59,6 +62,9 @@ def run(
     Ctrl-C stops the loop: the summary and the JSON of the steps done so far are written (marked
     "interrupted": true) and the exit status is 130.
     """
+    from rich.console import Console
+    from rich.markup import escape
+
     from mgmpc.build import load
     from mgmpc.errors import ControlStepError, InitialStateError
     from mgmpc.outputs import check_output_dir, check_output_file, write_json
@@ -73,8 +79,7 @@ def run(
     built = load(file, allow_unsafe=allow_unsafe_options)
     ctrl = built.controller(backend)
     n = steps if steps is not None else built.spec.simulation.steps
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=console, transient=True) as prog:
+    with progress_bar(console) as prog:
         task = prog.add_task(f"{escape(built.spec.name)}: MPC steps", total=n)
         try:
             result = simulate(ctrl, built.x0, n, t0=built.spec.simulation.t0,
