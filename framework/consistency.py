@@ -37,7 +37,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 
 from mgmpc.errors import ModelError, SetError
 from mgmpc.lp import solve_lp
@@ -573,6 +572,8 @@ def _residuals(inner: tuple[np.ndarray, ...], Y: np.ndarray, chunk: int = 256,
     The LPs of ``chunk`` points are solved as one block-diagonal LP (HiGHS) minimising the sum of
     their residuals; the blocks share no variable, so each block's part is its own optimum.
     """
+    import scipy.sparse as sp  # local: importing the consistency scheme does not load scipy
+
     G, Gy, g0, E, Ey, e0, n_hard = inner
     nq = G.shape[1]
     slack = np.zeros((G.shape[0], 1)) if soft_inputs else np.ones((G.shape[0], 1))
@@ -683,6 +684,8 @@ def affine_residual(tr: LinearTransition, S: TransitionSets) -> float:
         The smallest excess (``<= 0`` up to the tolerance: certified; ``inf``: no affine
         selection meets the equalities).
     """
+    import scipy.sparse as sp  # local, as in _residuals
+
     Q = outer_set(tr, S)
     HQ, hQ = _rows(Q)
     G, Gy, g0, E, Ey, e0, _ = _inner(tr, S)

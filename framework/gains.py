@@ -17,7 +17,6 @@ convention of the tube scheme's ancillary law ``u_d = u + K (x_d - x)``.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from mgmpc.errors import DimensionError, SchemeError
 
@@ -84,6 +83,8 @@ def lqr(A: FloatArray, B: FloatArray, Q: FloatArray, R: FloatArray,
             f"{where}: Q must be ({nx}, {nx}) and R ({nu}, {nu}), found {Q.shape} and "
             f"{R.shape}; give one weight per state and per input."
         )
+    import scipy.linalg  # local: importing the schemes that use gains does not load scipy
+
     try:
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     except (ValueError, np.linalg.LinAlgError) as exc:

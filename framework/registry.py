@@ -40,9 +40,6 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel
-
-from mgmpc.backend import Backend
 from mgmpc.errors import PluginError, UnknownPluginError
 from mgmpc.specs import SPECS, create_parameters
 
@@ -70,6 +67,12 @@ class PluginInfo:
 
 def validate_plugin(kind: str, name: str, obj: Any, where: str) -> None:
     """Raise :class:`PluginError` when ``obj`` does not implement the ``kind`` protocol."""
+    # local: importing the registry (the CLI, mgmpc's pytest plugin) loads neither pydantic nor
+    # the numerical stack; a plugin being validated has imported them already
+    from pydantic import BaseModel
+
+    from mgmpc.backend import Backend
+
     if kind not in KINDS:
         raise PluginError(f"{where}: unknown plugin kind '{kind}'; expected one of {list(KINDS)} "
                           f"(entry point names are 'kind.name').")

@@ -16,9 +16,9 @@ from __future__ import annotations
 import inspect
 from typing import TYPE_CHECKING, ClassVar, Protocol, runtime_checkable
 
-from pydantic import BaseModel
-
 if TYPE_CHECKING:
+    from pydantic import BaseModel
+
     from mgmpc.model import Model
     from mgmpc.projection import Projection
     from mgmpc.scheme import Scheme

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import cdd
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -201,6 +200,8 @@ def _facets_of_cloud(Y: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.
 
 def _cdd_facets(Y: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Facets ``A y <= b`` of a point cloud with cddlib (floating point)."""
+    import cdd  # local: cddlib only where a hull is built
+
     k, d = Y.shape
     mat = cdd.matrix_from_array(
         np.hstack([np.ones((k, 1)), Y]).tolist(), rep_type=cdd.RepType.GENERATOR
@@ -247,6 +248,8 @@ def _vertices_full_dim(A: FloatArray, b: FloatArray, x0: FloatArray, size: float
         eq = ConvexHull(A / s[:, None]).equations  # f^T p + off <= 0, off < 0
         Y = eq[:, :-1] / -eq[:, -1:]
     except QhullError:
+        import cdd  # local: cddlib only where Qhull fails
+
         mat = cdd.matrix_from_array(
             np.hstack([s[:, None], -A]).tolist(), rep_type=cdd.RepType.INEQUALITY
         )

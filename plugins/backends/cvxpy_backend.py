@@ -29,7 +29,6 @@ from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sp
 
 from mgmpc.backend import Backend, SolveResult
 from mgmpc.backend_options import Opt, check_options, check_solver_name
@@ -164,6 +163,7 @@ class CvxpyBackend(Backend):
     # ------------------------------------------------------------------ build
     def _build(self, tr: Transcription) -> None:
         import cvxpy as cp
+        import scipy.sparse as sp  # local: listing the plugins does not load scipy
 
         w, p = tr.w, tr.p
         wp = ca.vertcat(w, p)
