@@ -12,6 +12,7 @@ import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from mgmpc.backend import Backend, parse_backend
+from mgmpc.backend_options import check_solver_name
 from mgmpc.config import (
     LIMITS_DOC,
     MAX_DISTURBANCE,
@@ -111,10 +112,23 @@ class BuiltProblem:
         -------
         BuiltProblem
             A copy whose ``backend``, ``backend_name`` and ``backend_options`` are replaced.
+
+        Raises
+        ------
+        ConfigError
+            For a solver the back end does not have, here rather than in the first controller
+            built from the copy (``mgmpc check --backend qp:nosuch`` is exit 2 before any work,
+            like ``mgmpc run``).
         """
         name, solver = parse_backend(backend)
-        return replace(self, backend=registry_.get("backend", name), backend_name=name,
-                       backend_options={**solver, **options})
+        cls = registry_.get("backend", name)
+        if "solver" in solver and cls.solvers:
+            try:
+                check_solver_name(solver["solver"], cls.solvers, who=f"back end '{name}'",
+                                  allow_unsafe=self.allow_unsafe)
+            except ConfigError as exc:
+                raise ConfigError(f"{self.source}: options of back end '{backend}': {exc}") from None
+        return replace(self, backend=cls, backend_name=name, backend_options={**solver, **options})
 
     def disturbance(self) -> Any:
         """The file's plant disturbance as ``d(k, x)``, or None."""

@@ -186,16 +186,21 @@ class Registry:
                 continue
             self._pending[(kind, name)] = (ep, dist, version, where)
 
-    def _skip(self, ep_name: str, dist: str, exc: Exception) -> None:
+    def _skip(self, ep_name: str, dist: str, exc: Exception, warn: bool = True) -> None:
         """A broken third-party plugin must not break the rest: warn and remember why."""
-        warnings.warn(f"mgmpc: skipping plugin from '{dist}': {exc}", RuntimeWarning,
-                      stacklevel=3)
+        if warn:
+            warnings.warn(f"mgmpc: skipping plugin from '{dist}': {exc}", RuntimeWarning,
+                          stacklevel=3)
         k, n = split_entry_point_name(ep_name)
         if k in KINDS and n:
             self._failed[(k, n)] = (dist, f"{type(exc).__name__}: {exc}")
 
-    def _resolve(self, key: tuple[str, str]) -> None:
-        """Import and validate the pending plugin ``key`` (a no-op when it is not pending)."""
+    def _resolve(self, key: tuple[str, str], warn: bool = True) -> None:
+        """Import and validate the pending plugin ``key`` (a no-op when it is not pending).
+
+        ``warn=False`` when the caller raises the failure itself (a plugin asked for by name):
+        the error says it once, without a warning repeating it.
+        """
         pending = self._pending.pop(key, None)
         if pending is None:
             return
@@ -205,7 +210,7 @@ class Registry:
             obj = ep.load()
             validate_plugin(kind, name, obj, where)
         except Exception as exc:  # a broken third-party plugin must not break the rest
-            self._skip(ep.name, dist, exc)
+            self._skip(ep.name, dist, exc, warn)
             return
         self._plugins.setdefault(key, PluginInfo(kind, name, obj, dist, version, ep.value))
 
@@ -247,7 +252,7 @@ class Registry:
             The plugin and where it came from.
         """
         self.load()
-        self._resolve((kind, name))
+        self._resolve((kind, name), warn=False)  # a failure is the error below
         info = self._plugins.get((kind, name))
         if info is None and (kind, name) in self._failed:
             dist, why = self._failed[(kind, name)]

@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from mgmpc.cli import app
-from mgmpc.errors import UnknownPluginError
+from mgmpc.errors import ConfigError, UnknownPluginError
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 runner = CliRunner()
@@ -23,7 +23,7 @@ def test_version() -> None:
 
 @pytest.mark.parametrize(("command", "codes"), [
     ("run", ["0", "1", "2", "130"]), ("check", ["0", "1", "2", "3", "4", "130"]),
-    ("bench", ["0", "2"]), ("plugins", ["0", "2"])])
+    ("bench", ["0", "2"]), ("plugins", ["0", "2"]), ("campaign", ["0", "1", "2", "130"])])
 def test_help_shows_examples_and_exit_statuses(command: str, codes: list[str]) -> None:
     r = runner.invoke(app, [command, "--help"], env={"COLUMNS": "140"})
     assert r.exit_code == 0
@@ -54,6 +54,31 @@ def test_check_takes_backend_with_solver(tmp_path) -> None:
     assert r.exit_code == 0, r.stdout
     (v,) = json.loads(out.read_text())["verdicts"]
     assert v["status"] == "holds" and "daqp: optimal" in v["message"] + v["method"]
+
+
+_BACKEND_ARGS = {
+    "run": ["run", str(EXAMPLES / "robot.toml"), "--steps", "1"],
+    "check": ["check", str(EXAMPLES / "robot.toml"), "--only", "initial-feasibility"],
+    "bench": ["bench", str(EXAMPLES / "robot.toml"), "--baseline", str(EXAMPLES / "robot_full.toml"),
+              "--repeats", "1", "--steps", "1"],
+}
+
+
+@pytest.mark.parametrize("command", sorted(_BACKEND_ARGS))
+@pytest.mark.parametrize(("value", "error", "message"), [
+    ("qp:nosuch", ConfigError, "options of back end 'qp"),
+    (":daqp", ConfigError, "back end ':daqp' has no name; write NAME or NAME:SOLVER"),
+    ("nosuch", UnknownPluginError, "no backend plugin named 'nosuch'"),
+])
+def test_bad_backend_is_unusable_input_before_any_work(command: str, value: str,
+                                                       error: type, message: str) -> None:
+    r = runner.invoke(app, [*_BACKEND_ARGS[command], "--backend", value])
+    assert isinstance(r.exception, error), (r.exception, r.stdout)  # main() prints it, exit 2
+    assert message in str(r.exception)
+    if value == "qp:nosuch":
+        assert "solver 'nosuch' is not a known solver; expected one of ['daqp', 'osqp', 'piqp']" \
+            in str(r.exception)
+    assert "obligation" not in r.stdout and "MPC steps" not in r.stdout  # no verdict, no run
 
 
 def test_plugins_params_lists_types_and_defaults() -> None:
