@@ -1,23 +1,34 @@
 """Start-up figures of the ``mgmpc`` command line (issue 12, deliverable 7).
 
-For each command: wall and CPU (user + system) time of the whole process (medians of
-``--repeat`` runs, interleaved; CPU time is less disturbed by a loaded machine), and the time
-spent importing (the sum of the top-level cumulative times of ``python -X importtime``,
-which itself adds a little). ``run`` is timed with ``--steps 1``, so it is mostly start-up.
+For each command, medians of ``--repeat`` interleaved runs (every command on every tree in each
+round) of:
+
+* ``wall``, ``cpu``: wall and CPU (user + system) time of the whole process (CPU time is less
+  disturbed than wall time by a loaded machine);
+* ``imp cpu``: CPU time of a fresh interpreter that only imports, in the same order, every module
+  the command had loaded when it ended: its imports without its work;
+* ``importtime``: the sum of the top-level cumulative times of ``python -X importtime`` (wall
+  time, and the flag itself adds a little).
+
+``run`` is timed with ``--steps 1``, so the rest of its time is loading the file (sets, the
+consistency computation) and one solve.
 
 Usage::
 
     .venv/bin/python benchmarks/startup.py --repeat 5
+    .venv/bin/python benchmarks/startup.py --repeat 5 --tree /tmp/main-export --tree .
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -31,10 +42,9 @@ COMMANDS = {
 }
 _LINE = re.compile(r"import time:\s+(\d+) \|\s+(\d+) \| (\s*)(\S+)")
 
-
 # Another source tree (e.g. an export of main, for before/after in one process) is imported in
 # place of this one by pointing the editable install's finder at it before mgmpc is imported.
-_RUN = """import sys
+_TREE = """import sys
 tree = sys.argv.pop(1)
 if tree:
     import glob, importlib, os
@@ -42,25 +52,47 @@ if tree:
                                     '__editable___mgmpc_*_finder.py'))[0]
     f = importlib.import_module(os.path.basename(finder)[:-3])
     f.MAPPING.update({k: os.path.join(tree, os.path.basename(v)) for k, v in f.MAPPING.items()})
+"""
+_RUN = _TREE + """
+import json, os
 from mgmpc.cli import main
 sys.argv[0] = 'mgmpc'
-sys.exit(main())
+try:
+    main()
+finally:
+    if os.environ.get('STARTUP_MODULES'):
+        with open(os.environ['STARTUP_MODULES'], 'w') as fh:
+            json.dump(list(sys.modules), fh)
+"""
+_IMPORT = _TREE + """
+import importlib, json
+for name in json.load(open(sys.argv[1])):
+    try:
+        importlib.import_module(name)
+    except Exception:
+        pass
 """
 
 
-def _cmd(args: list[str], importtime: bool, tree: str) -> list[str]:
-    flags = ["-X", "importtime"] if importtime else []
-    return [sys.executable, *flags, "-c", _RUN, tree, *args]
+def _python(code: str, tree: str, args: list[str], importtime: bool = False) -> list[str]:
+    return [sys.executable, *(["-X", "importtime"] if importtime else []), "-c", code, tree, *args]
+
+
+def _timed(cmd: list[str], **env: str) -> tuple[float, float, subprocess.CompletedProcess[str]]:
+    """Wall and CPU seconds of one child process."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False,
+                       env={**os.environ, **env})
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime, p
 
 
 def import_seconds(stderr: str) -> float:
     """Sum of the cumulative times of the top-level imports in ``-X importtime`` output."""
-    total = 0
-    for line in stderr.splitlines():
-        m = _LINE.match(line)
-        if m and m.group(3) == "":
-            total += int(m.group(2))
-    return total / 1e6
+    return sum(int(m.group(2)) for m in map(_LINE.match, stderr.splitlines())
+               if m and m.group(3) == "") / 1e6
 
 
 def main() -> None:
@@ -70,31 +102,32 @@ def main() -> None:
                     help="Source tree to time (repeat for before/after, interleaved); default: "
                          "the editable install's.")
     args = ap.parse_args()
-    trees = args.tree or [""]
+    trees = [str(Path(t).resolve()) for t in args.tree] or [""]
     keys = [(t, c) for c in COMMANDS for t in trees]
-    wall: dict[tuple[str, str], list[float]] = {k: [] for k in keys}
-    cpu: dict[tuple[str, str], list[float]] = {k: [] for k in keys}
-    imp: dict[tuple[str, str], list[float]] = {k: [] for k in keys}
-    for _ in range(args.repeat):  # interleaved: each round runs every command on every tree
-        for key in keys:
-            tree, name = key
-            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-            t0 = time.perf_counter()
-            subprocess.run(_cmd(COMMANDS[name], False, tree), cwd=ROOT, capture_output=True,
-                           check=False)
-            wall[key].append(time.perf_counter() - t0)
-            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cpu[key].append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
-            p = subprocess.run(_cmd(COMMANDS[name], True, tree), cwd=ROOT, capture_output=True,
-                               text=True, check=False)
-            imp[key].append(import_seconds(p.stderr))
-    print(f"{'command':42s} {'tree':16s} {'wall':>6s} {'cpu':>6s} {'imports':>7s}  "
-          f"(s, medians of {args.repeat})")
+    figs: dict[tuple[str, str], dict[str, list[float]]] = {
+        k: {"wall": [], "cpu": [], "imp cpu": [], "importtime": []} for k in keys}
+    with tempfile.TemporaryDirectory() as tmp:
+        mods = {}
+        for k, (tree, name) in enumerate(keys):  # what each command loads
+            mods[(tree, name)] = f"{tmp}/modules-{k}.json"
+            _timed(_python(_RUN, tree, COMMANDS[name]), STARTUP_MODULES=mods[(tree, name)])
+        for _ in range(args.repeat):
+            for key in keys:
+                tree, name = key
+                f = figs[key]
+                wall, cpu, _ = _timed(_python(_RUN, tree, COMMANDS[name]))
+                f["wall"].append(wall)
+                f["cpu"].append(cpu)
+                f["imp cpu"].append(_timed(_python(_IMPORT, tree, [mods[key]]))[1])
+                p = _timed(_python(_RUN, tree, COMMANDS[name], importtime=True))[2]
+                f["importtime"].append(import_seconds(p.stderr))
+    cols = list(figs[keys[0]])
+    print(f"{'command':42s} {'tree':12s} " + " ".join(f"{c:>10s}" for c in cols)
+          + f"   (s, medians of {args.repeat})")
     for key in keys:
         tree, name = key
-        print(f"{name:42s} {Path(tree).name or 'installed':16s} "
-              f"{statistics.median(wall[key]):6.3f} {statistics.median(cpu[key]):6.3f} "
-              f"{statistics.median(imp[key]):7.3f}")
+        print(f"{name:42s} {Path(tree).name or 'installed':12s} "
+              + " ".join(f"{statistics.median(figs[key][c]):10.3f}" for c in cols))
 
 
 if __name__ == "__main__":
