@@ -67,3 +67,14 @@ def test_quadrotor_climbs_over_the_wall_and_hovers_at_the_goal() -> None:
         np.testing.assert_allclose(r.states[:, -1], [5.0, 1.0, 0, 0, 0, 0], atol=1e-3)
         assert np.all(r.inputs >= -1e-6) and np.all(r.inputs <= 5.0 + 1e-6)
     assert abs(res.closed_loop_cost() / full.closed_loop_cost() - 1.0) < 1e-3
+
+
+def test_the_baseline_is_the_quadrotor_over_the_same_12_s() -> None:
+    """1 s of quadrotor (0.1 s steps) + 11 s of point mass (1 s steps) against 120 quadrotor steps."""
+    mg, full = mgmpc.load(EXAMPLES / "quadrotor.toml"), mgmpc.load(EXAMPLES / "quadrotor_full.toml")
+    assert [(s.model.dt, s.steps) for s in mg.problem.stages] == [(0.1, 10), (1.0, 11)]
+    assert [(s.model.dt, s.steps) for s in full.problem.stages] == [(0.1, 120)]
+    horizon = [sum(s.model.dt * s.steps for s in b.problem.stages) for b in (mg, full)]
+    np.testing.assert_allclose(horizon, [12.0, 12.0], atol=1e-12)
+    sizes = [b.controller("casadi").transcription.sizes()["variables"] for b in (mg, full)]
+    assert sizes == [158, 966]

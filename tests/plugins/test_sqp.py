@@ -16,6 +16,8 @@ from mgmpc.plugins.backends.sqp import SQPBackend
 from mgmpc.registry import registry
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+#: The 3 s quadrotor the restoration and line-search tests were measured on (its header says why).
+QUADROTOR_3S = Path(__file__).resolve().parents[1] / "fixtures" / "quadrotor_3s.toml"
 
 
 def _loop(built: mgmpc.build.BuiltProblem, backend: str, steps: int | None = None,
@@ -117,7 +119,7 @@ def test_full_sqp_follows_ipopts_closed_loop_and_rti_reaches_the_goal(name: str)
 def test_restoration_makes_the_rti_answer_feasible() -> None:
     """Without the restoration an RTI answer leaves O(|dw|^2) in the nonlinear dynamics, which the
     controller's verification rejects; with it the rows hold to 1e-9."""
-    built = mgmpc.load(EXAMPLES / "quadrotor.toml")
+    built = mgmpc.load(QUADROTOR_3S)
     _, out_raw, _, res_raw = _loop(built, "sqp:daqp:rti", steps=12, restore=0)
     rejected = [s for r in res_raw for s in r.rejected]  # type: ignore[attr-defined]
     assert rejected and all("violated" in s for s in rejected)
@@ -143,7 +145,7 @@ FAR = np.array([0.0, 3.5, -0.4, -2.0, 2.0, -2.0])
 
 
 def test_line_search_decreases_the_merit_and_converges_where_full_steps_do_not() -> None:
-    built = mgmpc.load(EXAMPLES / "quadrotor.toml")
+    built = mgmpc.load(QUADROTOR_3S)
     damped = built.controller("sqp:daqp:sqp", max_iter=60).backend
     undamped = built.controller("sqp:daqp:sqp", max_iter=60, globalisation="none").backend
     r = damped.solve(FAR, 0.0)

@@ -106,8 +106,21 @@ def test_vehicle_reaches_the_goal_around_the_lane_closures(runs: tuple[mgmpc.Res
 
 
 def test_vehicle_cost_against_full_mpc(runs: tuple[mgmpc.Result, mgmpc.Result]) -> None:
-    """Same goal step; the MG closed loop costs 0.2 % more than full bicycle MPC."""
+    """Same goal step; the MG closed loop costs 0.09 % more than full bicycle MPC (147.433 against
+    147.294; 0.22 % with the earlier 7 s problem)."""
     res, full = runs
     assert full.failure is None and full.steps_to_target() == 50
     ratio = res.closed_loop_cost() / full.closed_loop_cost()
     assert 1.0 <= ratio < 1.005, ratio
+
+
+def test_the_baseline_is_the_bicycle_over_the_same_24_s() -> None:
+    """The MG problem and its baseline predict over the same time: 2.4 s bicycle + 0.6 s point mass
+    + 21 s single integrator (1 s steps) against 120 bicycle steps; MG has 0.24x the variables."""
+    mg, full = mgmpc.load(EXAMPLES / "vehicle.toml"), mgmpc.load(EXAMPLES / "vehicle_full.toml")
+    assert [(s.model.dt, s.steps) for s in mg.problem.stages] == [(0.2, 12), (0.2, 3), (1.0, 21)]
+    assert [(s.model.dt, s.steps) for s in full.problem.stages] == [(0.2, 120)]
+    horizon = [sum(s.model.dt * s.steps for s in b.problem.stages) for b in (mg, full)]
+    np.testing.assert_allclose(horizon, [24.0, 24.0], atol=1e-12)
+    sizes = [b.controller("casadi").transcription.sizes()["variables"] for b in (mg, full)]
+    assert sizes == [201, 845]
