@@ -42,14 +42,16 @@ def pairs(names: list[str]) -> list[tuple[str, Path, Path]]:
     return [(n, EXAMPLES / f"{n}.toml", EXAMPLES / f"{n}_full.toml") for n in chosen]
 
 
-def bench_one(mg: Path, full: Path, backend: str, repeats: int) -> dict[str, Any]:
-    """One `mgmpc bench` process; its JSON report, or the refusal (stderr's last line)."""
+def bench_one(mg: Path, full: Path, backend: str, repeats: int,
+              steps: int | None = None) -> dict[str, Any]:
+    """One `mgmpc bench` process; its JSON report, or the refusal (stderr's ``error:`` line)."""
     exe = str(Path(sys.executable).with_name("mgmpc"))  # the console script beside python
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "b.json"
         t0 = time.perf_counter()
         proc = subprocess.run([exe, "bench", str(mg), "--baseline", str(full), "--backend", backend,
-                               "--repeats", str(repeats), "--json", str(out)],
+                               "--repeats", str(repeats), "--json", str(out)]
+                              + ([] if steps is None else ["--steps", str(steps)]),
                               capture_output=True, text=True, check=False)
         wall = time.perf_counter() - t0
         report = json.loads(out.read_text()) if out.exists() and proc.returncode == 0 else None
@@ -82,6 +84,7 @@ def main() -> int:
     ap.add_argument("names", nargs="*", help="pairs by MG name (default: every NAME with NAME_full)")
     ap.add_argument("--backends", nargs="*", default=list(BACKENDS))
     ap.add_argument("--repeats", type=int, default=3, help="closed loops per controller")
+    ap.add_argument("--steps", type=int, help="closed-loop length (default: each MG file's)")
     ap.add_argument("--json", type=Path, help="write every report here")
     ap.add_argument("--markdown", type=Path, help="write the table here too")
     args = ap.parse_args()
@@ -90,7 +93,7 @@ def main() -> int:
     print(HEADER, flush=True)
     for name, mg, full in pairs(args.names):
         for backend in args.backends:
-            r = bench_one(mg, full, backend, args.repeats)
+            r = bench_one(mg, full, backend, args.repeats, args.steps)
             rows.append({"example": name, **r})
             lines.append(_row(name, r))
             print(lines[-1], flush=True)
