@@ -21,7 +21,8 @@ def bt():  # type: ignore[no-untyped-def]
 
 def test_pairs_are_the_examples_with_a_full_baseline(bt) -> None:  # type: ignore[no-untyped-def]
     names = [n for n, _, _ in bt.pairs([])]
-    assert names == ["building", "building_scenario", "building_tube", "quadrotor", "robot", "vehicle"]
+    assert names == ["building", "building_scenario", "building_tube", "quadrotor", "robot",
+                     "robot_scenario", "vehicle"]
     (name, mg, full), = bt.pairs(["vehicle"])
     assert (mg.name, full.name) == ("vehicle.toml", "vehicle_full.toml")
 
