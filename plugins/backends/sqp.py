@@ -38,10 +38,12 @@ from mgmpc.backend import Backend, SolveResult
 from mgmpc.backend_options import Opt, check_options, check_solver_name
 from mgmpc.errors import ConfigError
 from mgmpc.features import refuse_features
+from mgmpc.plugins.backends.buffered import BufferedFunction
 from mgmpc.plugins.backends.qp import _QP_OPTIONS
 from mgmpc.plugins.backends.qp_solvers.daqp import _FLAGS as _DAQP_FLAGS
 from mgmpc.plugins.backends.qp_solvers.daqp import DAQPSolver
 from mgmpc.plugins.backends.qp_solvers.osqp import OSQPSolver
+from mgmpc.plugins.backends.sqp_condensing import Elimination
 from mgmpc.transcription import Transcription
 
 __all__ = ["SQPBackend", "MODES", "HESSIANS", "GLOBALISATIONS"]
@@ -203,8 +205,11 @@ class SQPBackend(Backend):
         Hf = ca.hessian(tr.f, w)[0]
         self._H_const = self.hessian == "gauss-newton" and not ca.depends_on(Hf, ca.vertcat(w, p))
         outs = [tr.f, grad, r, ca.vertcat(*A.nonzeros()) if A.nnz() else ca.SX(0, 1)]
-        self._lin = ca.Function("sqp_lin", [w, p], outs)
-        self._merit_fn = ca.Function("sqp_merit", [w, p], [tr.f, r])
+        # evaluated into preallocated buffers (plugins/backends/buffered.py): flat arrays out
+        self._lin = BufferedFunction(ca.Function("sqp_lin", [w, p], [ca.densify(o) for o in outs]))
+        self._merit_fn = BufferedFunction(ca.Function("sqp_merit", [w, p],
+                                                      [ca.densify(tr.f), ca.densify(r)]))
+        self._jac_fn = BufferedFunction(ca.Function("sqp_jac", [w, p], [ca.densify(outs[3])]))
         Hexpr = ca.hessian(tr.f + ca.dot(lam, r), w)[0] if self.hessian == "exact" else Hf
         self._hess = ca.Function("sqp_hess", [w, p, lam], [ca.densify(Hexpr)])
         self._Hdense = np.zeros((nw, nw))
@@ -227,6 +232,20 @@ class SQPBackend(Backend):
         self._jr = rows_a[self._jk] - nw
         self._jc = np.repeat(np.arange(nw), np.diff(np.asarray(colind)))[self._jk]
         self._J = np.zeros((self.nr, nw))
+        self._elim: Elimination | None = None
+        #: condensed QPs DAQP called nonconvex (each then solved uncondensed)
+        self.condensing_refused = 0
+        if self.solver_name == "daqp":
+            # which nonzeros of dr/dw are constant, and their values: the pivots of the
+            # equality rows (sqp_condensing)
+            nz = outs[3]
+            dep = ca.jacobian(nz, ca.vertcat(w, p)).sparsity().get_triplet()[0] if nz.numel() \
+                else []
+            constant = np.ones(len(row), bool)
+            constant[np.asarray(dep, int)] = False
+            values = self._jac_fn(np.zeros(nw), np.zeros(tr.nx0))[0]
+            self._elim = Elimination.find(nw, self.nr, self._jr, self._jc, self._jk,
+                                          constant[self._jk], values[self._jk], self._eq_r)
 
     def _jacobian(self, Anz: np.ndarray) -> np.ndarray:
         """``dr/dw`` (dense) from the nonzeros of ``A``."""
@@ -258,9 +277,8 @@ class SQPBackend(Backend):
     def _qp(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...],
             y0: np.ndarray | None) -> tuple[_QPStep, float, np.ndarray, np.ndarray]:
         """Linearise at ``w`` and solve the QP: ``(step, f(w), grad f(w), r(w))``."""
-        f, grad, r, Anz = self._lin(w, x0)
-        f, grad = float(f), np.asarray(grad, float).reshape(-1)
-        r, Anz = np.asarray(r, float).reshape(-1), np.asarray(Anz, float).reshape(-1)
+        fv, grad, r, Anz = self._lin(w, x0)
+        f = float(fv[0])
         self._last_Anz = Anz
         lbw, ubw, lbr, ubr = bnd
         nw = w.size
@@ -310,12 +328,8 @@ class SQPBackend(Backend):
 
     def _daqp_solve(self, Anz: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray
                     ) -> _QPStep:
-        """DAQP on the dense QP: variable bounds as simple bounds, equality rows as such."""
-        import daqp
-
-        Jr = self._jacobian(Anz)
-        lo = np.maximum(lo, -_DAQP_INF)
-        hi = np.minimum(hi, _DAQP_INF)
+        """DAQP on the dense QP: variable bounds as simple bounds, equality rows as such; or,
+        when the equality rows have pivots, on the condensed QP (:mod:`.sqp_condensing`)."""
         spent = 0.0
         if not self._daqp_prox:
             if self._H_daqp is None or not self._H_const:
@@ -325,23 +339,48 @@ class SQPBackend(Backend):
                 H = self._Hdense
                 reg = 1e-10 * max(1.0, float(np.max(np.abs(np.diag(H)), initial=1.0)))
                 self._H_daqp = np.ascontiguousarray(H + reg * np.eye(H.shape[0]))
-            x, _fval, flag, info = daqp.solve(self._H_daqp, f, Jr, hi, lo, self._sense,
-                                              **self.settings)
-            if int(flag) != -1:
-                return self._daqp_step(x, int(flag), info, 0.0)
+                if self._elim is not None and self._H_const:
+                    self._elim.use_diagonal_hessian(self._H_daqp)
+            dw, y, flag, info = self._daqp_run(self._H_daqp, f, Anz, lo, hi, self.settings)
+            if flag != -1:
+                return self._daqp_step(dw, y, flag, info, 0.0)
             # "infeasible" on a degenerate QP (the confirming QP of a linear problem): from now
             # on DAQP's own proximal iterations on the unregularised Hessian
             self._daqp_prox = True
             spent = float(info["solve_time"] + info["setup_time"])
-        x, _fval, flag, info = daqp.solve(np.ascontiguousarray(self._Hdense), f, Jr, hi, lo,
-                                          self._sense, **{**self.settings, "eps_prox": -1e-6})
-        return self._daqp_step(x, int(flag), info, spent)
+        dw, y, flag, info = self._daqp_run(np.ascontiguousarray(self._Hdense), f, Anz, lo, hi,
+                                           {**self.settings, "eps_prox": -1e-6})
+        return self._daqp_step(dw, y, flag, info, spent)
+
+    def _daqp_run(self, H: np.ndarray, f: np.ndarray, Anz: np.ndarray, lo: np.ndarray,
+                  hi: np.ndarray, settings: dict[str, Any]
+                  ) -> tuple[np.ndarray, np.ndarray, int, dict[str, Any]]:
+        """One DAQP call, condensed when the elimination exists: ``(dw, y, flag, info)``."""
+        import daqp
+
+        el = self._elim
+        if el is None:
+            x, _fval, flag, info = daqp.solve(H, f, self._jacobian(Anz), np.minimum(hi, _DAQP_INF),
+                                              np.maximum(lo, -_DAQP_INF), self._sense, **settings)
+            return np.asarray(x, float), np.asarray(info["lam"], float), int(flag), info
+        qp = el.condense(Anz, H, f, lo, hi, _DAQP_INF)
+        x, _fval, flag, info = daqp.solve(qp.H, qp.f, qp.A, qp.upper, qp.lower,
+                                          np.zeros(qp.lower.size, dtype=np.int32), **settings)
+        if int(flag) == -5:  # "nonconvex": the condensed Hessian too ill-conditioned for DAQP
+            self.condensing_refused += 1
+            self._elim = None
+            try:
+                return self._daqp_run(H, f, Anz, lo, hi, settings)
+            finally:
+                self._elim = el
+        dw, y = el.expand(qp, np.asarray(x, float), np.asarray(info["lam"], float), H, f)
+        return dw, y, int(flag), info
 
     @staticmethod
-    def _daqp_step(x: Any, flag: int, info: dict[str, Any], spent: float) -> _QPStep:
+    def _daqp_step(dw: np.ndarray, y: np.ndarray, flag: int, info: dict[str, Any], spent: float
+                   ) -> _QPStep:
         """A DAQP answer as a step (``spent``: the time of an earlier attempt at the same QP)."""
-        return _QPStep(np.asarray(x, float), np.asarray(info["lam"], float),
-                       DAQPSolver.status_map.get(flag, "error"),
+        return _QPStep(dw, y, DAQPSolver.status_map.get(flag, "error"),
                        f"daqp: {_DAQP_FLAGS.get(flag, f'exit flag {flag}')}",
                        float(info["solve_time"] + info["setup_time"]) + spent,
                        int(info["iterations"]))
@@ -389,8 +428,7 @@ class SQPBackend(Backend):
                mu: float) -> float:
         """The l1 merit ``f(w) + mu * sum of violations`` (inf for a non-finite point)."""
         f, r = self._merit_fn(w, x0)
-        v = float(f) + mu * float(np.sum(self._violation(w, np.asarray(r, float).reshape(-1),
-                                                          bnd)))
+        v = float(f[0]) + mu * float(np.sum(self._violation(w, r, bnd)))
         return v if np.isfinite(v) else np.inf
 
     def _restore_eq(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]
@@ -399,13 +437,17 @@ class SQPBackend(Backend):
 
         Each correction is the minimal-norm ``d`` with ``J_S d = -res_S`` over the variables
         not at a bound, where ``S`` holds the equality rows and the inequality rows that are
-        active or violated (held at their bound), so the correction does not move them."""
+        active or violated (held at their bound), so the correction does not move them. A
+        correction after one that cut the residual by 100 or more, with the same ``S`` and the
+        same free variables, reuses its Jacobian and factorisation (a chord step: the residual
+        is then ~1e-9, and one step takes it below 1e-11)."""
         import scipy.linalg as sla  # local: not at plugin load (mgmpc start-up)
         lbw, ubw, lbr, ubr = bnd
         w = np.clip(w, lbw, ubw)
+        last: tuple[np.ndarray, np.ndarray, np.ndarray, Any] | None = None
+        prev = np.inf
         for k in range(self.restore + 1):
-            f, r = self._merit_fn(w, x0)  # the rows only; the Jacobian when a correction follows
-            r = np.asarray(r, float).reshape(-1)
+            fv, r = self._merit_fn(w, x0)  # the rows only; the Jacobian when a correction follows
             target = np.clip(r, lbr, ubr)
             target[self._eq_r] = lbr[self._eq_r]
             scale = 1.0 + np.abs(np.where(np.isfinite(target), target, 0.0))
@@ -414,18 +456,26 @@ class SQPBackend(Backend):
             res = r[S] - target[S]
             res_max = float(np.max(np.abs(res) / scale[S], initial=0.0))
             if res_max <= 1e-11 or k == self.restore or not np.isfinite(res_max):
-                return w, k, res_max, float(f)
-            Anz = self._lin(w, x0)[3]
-            J = self._jacobian(np.asarray(Anz, float).reshape(-1))[S]
+                return w, k, res_max, float(fv[0])
             free = (w > lbw) & (w < ubw)
-            Jf = J[:, free]
-            M = Jf @ Jf.T
+            if not (last is not None and res_max <= 1e-2 * prev and np.array_equal(S, last[0])
+                    and np.array_equal(free, last[1])):
+                Jf = self._jacobian(self._jac_fn(w, x0)[0])[S][:, free]
+                M = Jf @ Jf.T
+                try:
+                    fac: Any = sla.cho_factor(M + 1e-14 * np.eye(M.shape[0]) * max(
+                        1.0, float(np.max(np.diag(M), initial=1.0))))
+                except (np.linalg.LinAlgError, ValueError):
+                    fac = None
+                last = (S, free, Jf, fac)
+            Jf, fac = last[2], last[3]
             try:
-                z = sla.cho_solve(sla.cho_factor(M + 1e-14 * np.eye(M.shape[0]) * max(
-                    1.0, float(np.max(np.diag(M), initial=1.0)))), res)
-                d = -Jf.T @ z
+                if fac is None:
+                    raise ValueError("no factorisation")
+                d = -Jf.T @ sla.cho_solve(fac, res)
             except (np.linalg.LinAlgError, ValueError):
                 d = -np.linalg.lstsq(Jf, res, rcond=None)[0]
+            prev = res_max
             w = w.copy()
             w[free] += d
             w = np.clip(w, lbw, ubw)

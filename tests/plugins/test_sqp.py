@@ -246,17 +246,22 @@ def test_a_problem_files_bad_option_names_the_file_and_the_option(tmp_path: Path
         built.controller()
 
 
-def test_full_sqp_on_a_linear_problem_stops_after_the_confirming_qp() -> None:
+@pytest.mark.parametrize("condensed", [False, True])
+def test_full_sqp_on_a_linear_problem_stops_after_the_confirming_qp(condensed: bool) -> None:
     """The second QP sits at the first one's solution, a degenerate QP (many active rows) that
-    DAQP on the regularised Hessian calls infeasible; the retry with its proximal iterations
-    (kept from then on, until reset) solves it, so the linear full problem converges in two QPs,
-    not in the elastic QP."""
+    DAQP on the regularised uncondensed QP calls infeasible; the retry with its proximal
+    iterations (kept from then on, until reset) solves it, so the linear full problem converges
+    in two QPs, not in the elastic QP. The condensed QP (the equalities eliminated) is solved
+    at once, without the proximal iterations."""
     built = mgmpc.load(EXAMPLES / "robot_full.toml")
     be = built.controller("sqp:daqp:sqp").backend
+    assert be._elim is not None
+    if not condensed:
+        be._elim = None
     r = be.solve(np.array(built.x0, float), 0.0)
     assert r.success and r.normalised == "optimal"
     assert r.iterations == 2 and r.extra["elastic_qps"] == 0
-    assert be._daqp_prox
+    assert be._daqp_prox is not condensed
     be.reset()
     assert not be._daqp_prox
     ref = built.controller("qp:daqp").backend.solve(np.array(built.x0, float), 0.0)

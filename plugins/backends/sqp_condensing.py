@@ -1,0 +1,288 @@
+"""Condensing of the SQP back end's QP: the equality rows eliminated by a triangular solve.
+
+Every equality row of a chain transcription (initial state, dynamics, links) has one variable with
+a constant nonzero coefficient that comes after every other variable of the row in ``w`` (the
+node's state it defines, or the linked input). Taken as that row's *pivot*, the rows' Jacobian
+restricted to the pivot columns ``D`` is lower triangular with a constant diagonal, hence
+invertible at every linearisation point, and the QP's equalities ``J_D dD + J_I dI = b`` give
+
+    dD = t + T dI,    t = J_D^{-1} b,    T = -J_D^{-1} J_I,
+
+so the QP becomes a dense QP in the other variables ``dI`` only (the inputs, for these
+transcriptions), with ``H_c = Z' H Z`` (``Z = [T; I]``), the pivot variables' bounds as rows
+``t + T dI`` and the inequality rows ``K (z0 + Z dI)``. :meth:`Elimination.find` detects the
+structure from the sparsity and the constant coefficients once (``None``: not this structure;
+the back end then solves the QP uncondensed). The answer is mapped back to ``dw`` and to the
+multipliers of the uncondensed QP (those of the equality rows from the stationarity of the
+pivot columns), so the callers see the same QP answer either way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Elimination", "CondensedQP"]
+
+
+def _triangular_order(n: int, rows: np.ndarray, cols: np.ndarray, piv: np.ndarray
+                      ) -> np.ndarray | None:
+    """An order of the ``n`` (row, pivot) pairs in which ``J_D`` is lower triangular: pair ``i``
+    after every pair ``j`` whose pivot has a nonzero in row ``i`` (None if that is cyclic)."""
+    owner = np.full(int(max(piv.max(), cols.max(initial=0))) + 1, -1)
+    owner[piv] = np.arange(n)
+    dep = owner[cols]
+    keep = (dep >= 0) & (dep != rows)
+    succ: list[list[int]] = [[] for _ in range(n)]
+    indeg = np.zeros(n, int)
+    for i, j in set(zip(rows[keep].tolist(), dep[keep].tolist(), strict=True)):
+        succ[j].append(i)
+        indeg[i] += 1
+    ready = [i for i in range(n) if indeg[i] == 0]
+    order: list[int] = []
+    while ready:
+        j = ready.pop()
+        order.append(j)
+        for i in succ[j]:
+            indeg[i] -= 1
+            if indeg[i] == 0:
+                ready.append(i)
+    return np.asarray(order, int) if len(order) == n else None
+
+
+@dataclass
+class CondensedQP:
+    """One condensed QP (DAQP's form: simple bounds on ``dI`` first, then the rows) and what
+    :meth:`Elimination.expand` needs to map its answer back.
+
+    Attributes
+    ----------
+    H, f : numpy.ndarray
+        Hessian and linear term in ``dI``.
+    A : numpy.ndarray
+        The rows: the bounded pivot variables' ``T``, then the inequality rows ``K Z``.
+    lower, upper : numpy.ndarray
+        Bounds of ``[dI; rows]`` (DAQP's order).
+    t, T : numpy.ndarray
+        ``dD = t + T dI``.
+    bounded : numpy.ndarray
+        Positions in ``D`` of the pivot variables with a finite bound (their rows in ``A``).
+    """
+
+    H: np.ndarray
+    f: np.ndarray
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    t: np.ndarray
+    T: np.ndarray
+    bounded: np.ndarray
+
+
+class Elimination:
+    """The equality rows of the QP solved for their pivot variables (module docstring).
+
+    Parameters
+    ----------
+    nw, nr : int
+        Variables and rows of the QP (``A = [I; dr/dw]``).
+    jr, jc, jk : numpy.ndarray
+        Row, column and position in the nonzeros of ``A`` of each nonzero of ``dr/dw``.
+    eq_rows : numpy.ndarray
+        The equality rows ordered by their pivot.
+    pivots : numpy.ndarray
+        Their pivot variables, pair by pair in an order that makes ``J_D`` lower triangular.
+    """
+
+    def __init__(self, nw: int, nr: int, jr: np.ndarray, jc: np.ndarray, jk: np.ndarray,
+                 eq_rows: np.ndarray, pivots: np.ndarray) -> None:
+        self.nw, self.nr = nw, nr
+        self.rows, self.D = eq_rows, pivots  # in an order that makes J_D lower triangular
+        is_d = np.zeros(nw, bool)
+        is_d[pivots] = True
+        self.I = np.flatnonzero(~is_d)
+        is_eq = np.zeros(nr, bool)
+        is_eq[eq_rows] = True
+        self.in_rows = np.flatnonzero(~is_eq)
+        ne, ni, nI = eq_rows.size, self.in_rows.size, self.I.size
+        # where each nonzero of dr/dw goes: J_D and [b, -J_I] (one buffer, the triangular
+        # solve's right-hand side) for the equality rows, K_D and K_I for the others
+        pos_row = np.full(nr, -1)
+        pos_row[eq_rows] = np.arange(ne)
+        pos_row[self.in_rows] = np.arange(ni)
+        pos_col = np.full(nw, -1)
+        pos_col[pivots] = np.arange(ne)
+        pos_col[self.I] = np.arange(nI)
+        e, d = is_eq[jr], is_d[jc]
+        r, c = pos_row[jr], pos_col[jc]
+        self._nz = [(jk[m], (r[m] * width + c[m] + off)) for m, width, off in (
+            (e & d, ne, 0), (e & ~d, nI + 1, 1), (~e & d, ne, 0), (~e & ~d, nI, 0))]
+        self.JD = np.zeros((ne, ne))
+        self.rhs = np.zeros((ne, nI + 1))
+        self.KD = np.zeros((ni, ne))
+        self.KI = np.zeros((ni, nI))
+        self._diag_src: np.ndarray | None = None
+        self._diag_H: tuple[np.ndarray, np.ndarray] | None = None
+
+    @classmethod
+    def find(cls, nw: int, nr: int, jr: np.ndarray, jc: np.ndarray, jk: np.ndarray,
+             constant: np.ndarray, values: np.ndarray, is_eq: np.ndarray) -> Elimination | None:
+        """The elimination, when the equality rows have distinct pivots (module docstring).
+
+        The pivots are a matching of the equality rows to variables with a constant nonzero
+        coefficient in them, of least total weight ``1 / |coefficient|`` (a node's own state, of
+        coefficient 1, rather than an input scaled by the step), ties to later variables.
+
+        Parameters
+        ----------
+        nw, nr : int
+            Variables and rows of the QP.
+        jr, jc, jk : numpy.ndarray
+            Row, column and position in the nonzeros of ``A`` of each nonzero of ``dr/dw``.
+        constant : numpy.ndarray
+            Per nonzero of ``dr/dw``: its value depends on neither ``w`` nor ``x0``.
+        values : numpy.ndarray
+            Per nonzero of ``dr/dw``: its value (at any point; read where ``constant``).
+        is_eq : numpy.ndarray
+            Per row: an equality at every time.
+
+        Returns
+        -------
+        Elimination or None
+            None without equality rows, or when no matching gives every one a pivot.
+        """
+        import scipy.sparse as sp  # local: not at plugin load (mgmpc start-up)
+        from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
+        eq_rows = np.flatnonzero(is_eq)
+        if eq_rows.size == 0 or eq_rows.size >= nw:
+            return None
+        cand = constant & (np.abs(values) > 1e-12) & is_eq[jr]
+        pos = np.full(nr, -1)
+        pos[eq_rows] = np.arange(eq_rows.size)
+        weight = 1.0 / np.abs(values[cand]) + 1e-6 * (nw - jc[cand]) / nw
+        B = sp.csr_matrix((weight, (pos[jr[cand]], jc[cand])), shape=(eq_rows.size, nw))
+        try:
+            match = min_weight_full_bipartite_matching(B)[1]
+        except ValueError:  # some row has no pivot
+            return None
+        piv = np.asarray(match, int)
+        if np.any(piv < 0) or np.unique(piv).size != piv.size:
+            return None
+        order = _triangular_order(eq_rows.size, pos[jr[is_eq[jr]]], jc[is_eq[jr]], piv)
+        if order is None:
+            return None
+        return cls(nw, nr, jr, jc, jk, eq_rows[order], piv[order])
+
+    def use_diagonal_hessian(self, H: np.ndarray) -> None:
+        """Use the diagonal of ``H`` in the products of :meth:`condense` when ``H`` is diagonal
+        (and :meth:`condense` is passed this very array; any other takes the general path).
+
+        Parameters
+        ----------
+        H : numpy.ndarray
+            The QP's Hessian, ``nw x nw``, constant from now on.
+        """
+        self._diag_src, self._diag_H = None, None
+        if not np.count_nonzero(H - np.diag(np.diag(H))):
+            h = np.diag(H)
+            self._diag_src, self._diag_H = H, (h[self.D].copy(), h[self.I].copy())
+
+    def condense(self, Anz: np.ndarray, H: np.ndarray, g: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray, big: float) -> CondensedQP:
+        """The condensed QP of ``min dw'H dw / 2 + g'dw, lo <= [dw; J dw] <= hi``.
+
+        Parameters
+        ----------
+        Anz : numpy.ndarray
+            The nonzeros of ``A = [I; dr/dw]`` at the linearisation point.
+        H : numpy.ndarray
+            The Hessian (``nw x nw``, regularised as the solver needs it).
+        g : numpy.ndarray
+            The linear term.
+        lo, hi : numpy.ndarray
+            Bounds of ``[dw; J dw]`` (equal on the equality rows).
+        big : float
+            Bounds beyond it are clipped to it (the solver's infinity).
+
+        Returns
+        -------
+        CondensedQP
+        """
+        import scipy.linalg as sla  # local: not at plugin load (mgmpc start-up)
+
+        (kdd, fdd), (kdi, fdi), (kkd, fkd), (kki, fki) = self._nz
+        self.JD.flat[fdd] = Anz[kdd]
+        rhs = self.rhs
+        rhs.flat[fdi] = -Anz[kdi]
+        nw, D, I = self.nw, self.D, self.I
+        rhs[:, 0] = lo[nw + self.rows]
+        X = sla.solve_triangular(self.JD, rhs, lower=True, check_finite=False)
+        t, T = X[:, 0], X[:, 1:]
+        if self._diag_H is not None and H is self._diag_src:
+            hD, hI = self._diag_H
+            HT = hD[:, None] * T
+            Hc = T.T @ HT
+            Hc[np.diag_indices_from(Hc)] += hI
+            v_d, v_i = g[D] + hD * t, g[I]
+        else:
+            HZ = H[:, D] @ T + H[:, I]
+            Hc = T.T @ HZ[D] + HZ[I]
+            v = g + H[:, D] @ t
+            v_d, v_i = v[D], v[I]
+        Hc = 0.5 * (Hc + Hc.T)
+        # the regularised Hessian's 1e-10 (relative) comes out as that much in the directions
+        # without cost (an input at a switch node no link reads), a curvature at which DAQP's
+        # factorisation of the dense condensed Hessian reports "nonconvex": 1e-10 relative to
+        # the condensed Hessian's diagonal instead (measured: the step moves by < 1e-6)
+        Hc[np.diag_indices_from(Hc)] += 1e-10 * max(1.0, float(np.max(np.diag(Hc), initial=1.0)))
+        f = v_i + T.T @ v_d
+        self.KD.flat[fkd] = Anz[kkd]
+        self.KI.flat[fki] = Anz[kki]
+        KZ = self.KD @ T + self.KI
+        Kt = self.KD @ t
+        lo_d, hi_d = lo[D] - t, hi[D] - t
+        bounded = np.flatnonzero(np.isfinite(lo_d) | np.isfinite(hi_d))
+        rows_in = nw + self.in_rows
+        lower = np.concatenate([lo[I], lo_d[bounded], lo[rows_in] - Kt])
+        upper = np.concatenate([hi[I], hi_d[bounded], hi[rows_in] - Kt])
+        np.maximum(lower, -big, out=lower)
+        np.minimum(upper, big, out=upper)
+        A = np.concatenate([T[bounded], KZ]) if self.in_rows.size else T[bounded]
+        return CondensedQP(Hc, f, np.ascontiguousarray(A), lower, upper, t, T, bounded)
+
+    def expand(self, qp: CondensedQP, x: np.ndarray, lam: np.ndarray, H: np.ndarray,
+               g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(dw, y)``: the step and the multipliers ``[bounds; rows]`` of the uncondensed QP.
+
+        Parameters
+        ----------
+        qp : CondensedQP
+            The condensed QP solved.
+        x, lam : numpy.ndarray
+            Its solution and multipliers (DAQP's order: ``dI``, then the rows).
+        H, g : numpy.ndarray
+            The uncondensed QP's Hessian and linear term (the equality rows' multipliers make
+            ``H dw + g + [I; J]' y`` vanish on the pivot columns).
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+        """
+        import scipy.linalg as sla  # local: not at plugin load (mgmpc start-up)
+
+        nw, D, I = self.nw, self.D, self.I
+        nI, nb = I.size, qp.bounded.size
+        dw = np.empty(nw)
+        dw[I] = x
+        dw[D] = qp.t + qp.T @ x
+        y = np.zeros(nw + self.nr)
+        y[I] = lam[:nI]
+        y[D[qp.bounded]] = lam[nI:nI + nb]
+        y_in = lam[nI + nb:]
+        y[nw + self.in_rows] = y_in
+        res = -(H[D] @ dw + g[D]) - y[D] - self.KD.T @ y_in
+        y[nw + self.rows] = sla.solve_triangular(self.JD, res, lower=True, trans="T",
+                                                 check_finite=False)
+        return dw, y

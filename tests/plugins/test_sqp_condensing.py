@@ -1,0 +1,127 @@
+"""The SQP back end's condensed QP (plugins/backends/sqp_condensing.py) and its buffered CasADi
+evaluations (plugins/backends/buffered.py): the condensed QP gives the uncondensed QP's step and
+multipliers; the pivots make J_D lower triangular with a constant diagonal at every point; no
+elimination where the structure is absent; buffered outputs equal the Function's."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import mgmpc
+from mgmpc.plugins.backends.buffered import BufferedFunction
+from mgmpc.plugins.backends.sqp_condensing import Elimination
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def _warm_point(name: str, steps: int) -> tuple[object, np.ndarray, np.ndarray, tuple]:
+    """The back end and a warm start of its closed loop after ``steps`` steps."""
+    built = mgmpc.load(EXAMPLES / name)
+    c = built.controller("sqp:daqp:rti")
+    m = built.problem.first_model
+    x = np.array(built.x0, float)
+    for k in range(steps):
+        x = m.f(x, c.step(x, k * m.dt).u)
+    be = c.backends[0]
+    w0 = be._last_w0 if be._last_w0 is not None else be.transcription.initial_guess(x)
+    return be, w0, x, be._bounds(steps * m.dt)
+
+
+@pytest.mark.parametrize("name, steps", [("vehicle.toml", 12), ("quadrotor.toml", 8)])
+def test_the_condensed_qp_gives_the_uncondensed_step_and_multipliers(name: str, steps: int
+                                                                    ) -> None:
+    be, w0, x, bnd = _warm_point(name, steps)
+    el = be._elim
+    assert el is not None and el.D.size == int(be._eq_r.sum())
+    got = be._qp(w0, x, bnd, None)[0]
+    be._elim = None
+    ref = be._qp(w0, x, bnd, None)[0]
+    be._elim = el
+    assert got.normalised == ref.normalised == "optimal"
+    scale = 1.0 + float(np.max(np.abs(ref.dw)))
+    np.testing.assert_allclose(got.dw, ref.dw, atol=1e-6 * scale)
+    # the multipliers of rows that say the same thing (a bound and a link) need not be
+    # unique: both sets make the QP's Lagrangian stationary, and vanish on inactive bounds
+    _, grad, _, Anz = be._lin(w0, x)
+    J = be._jacobian(Anz)
+    lo = np.concatenate([bnd[0] - w0, bnd[2] - be._lin(w0, x)[2]])
+    hi = np.concatenate([bnd[1] - w0, bnd[3] - be._lin(w0, x)[2]])
+    Adw = np.concatenate([got.dw, J @ got.dw])
+    for step in (got, ref):
+        stat = be._H_daqp @ step.dw + grad + step.y[:be.transcription.nw] + J.T @ step.y[
+            be.transcription.nw:]
+        assert np.max(np.abs(stat)) <= 1e-6 * (1.0 + np.max(np.abs(step.y)))
+    inactive = (Adw > lo + 1e-6) & (Adw < hi - 1e-6)
+    assert np.max(np.abs(got.y[inactive]), initial=0.0) <= 1e-7 * (1 + np.max(np.abs(got.y)))
+
+
+def test_no_elimination_when_exact_shift_rows_define_a_node_twice() -> None:
+    # robot_drag's exact-shift rows fix the coarse stage's node 1, which its dynamics also
+    # defines: no matching gives every equality row its own constant pivot, so its QPs are
+    # solved uncondensed (test_sqp.py runs its closed loops)
+    built = mgmpc.load(EXAMPLES / "robot_drag.toml")
+    assert built.controller("sqp:daqp:rti").backend._elim is None
+
+
+@pytest.mark.parametrize("name", ["vehicle.toml", "quadrotor.toml"])
+def test_the_pivots_make_the_equality_jacobian_triangular_at_any_point(name: str) -> None:
+    built = mgmpc.load(EXAMPLES / name)
+    be = built.controller("sqp:daqp:rti").backend
+    el = be._elim
+    assert el is not None
+    rng = np.random.default_rng(3)
+    nw = be.transcription.nw
+    for _ in range(3):
+        w = rng.normal(0.0, 1.0, nw)
+        Anz = be._jac_fn(w, rng.normal(0.0, 1.0, be.transcription.nx0))[0]
+        J = be._jacobian(Anz).copy()
+        JD = J[np.ix_(el.rows, el.D)]
+        assert np.all(np.triu(JD, 1) == 0.0)
+        assert np.all(np.abs(np.diag(JD)) > 1e-12)
+        qp = el.condense(Anz, np.eye(nw), np.zeros(nw), np.full(nw + be.nr, -1.0),
+                         np.full(nw + be.nr, 1.0), 1e30)
+        Z = np.zeros((nw, el.I.size))
+        Z[el.D], Z[el.I] = qp.T, np.eye(el.I.size)
+        # the condensed directions keep every equality row: J_eq Z = 0
+        assert np.max(np.abs(J[el.rows] @ Z)) <= 1e-9 * (1.0 + np.max(np.abs(J)))
+
+
+def _find(jr: list[int], jc: list[int], constant: list[bool], values: list[float],
+          is_eq: list[bool], nw: int) -> Elimination | None:
+    k = np.arange(len(jr))
+    return Elimination.find(nw, len(is_eq), np.array(jr), np.array(jc), k, np.array(constant),
+                            np.array(values, float), np.array(is_eq))
+
+
+def test_no_elimination_where_the_structure_is_absent() -> None:
+    # a chain x1 = x0 + u0, x2 = x1 + u1 (variables x0 x1 x2 u0 u1): found, x's the pivots
+    el = _find([0, 0, 0, 1, 1, 1], [1, 0, 3, 2, 1, 4], [True] * 6, [1, -1, -0.5, 1, -1, -0.5],
+               [True, True], 5)
+    assert el is not None and sorted(el.D.tolist()) == [1, 2] and sorted(el.I.tolist()) == [0, 3, 4]
+    # no equality rows
+    assert _find([0, 0], [0, 1], [True, True], [1.0, 1.0], [False], 2) is None
+    # an equality row whose coefficients all depend on the point (no constant pivot)
+    assert _find([0, 0], [0, 1], [False, False], [1.0, 2.0], [True], 3) is None
+    # two equality rows with one candidate pivot between them
+    assert _find([0, 1, 1], [0, 0, 1], [True, True, False], [1.0, 1.0, 1.0],
+                 [True, True], 3) is None
+    # as many equality rows as variables: nothing left to condense into
+    assert _find([0, 1], [0, 1], [True, True], [1.0, 1.0], [True, True], 2) is None
+
+
+def test_buffered_outputs_equal_the_functions_and_are_not_overwritten() -> None:
+    x = ca.SX.sym("x", 3)
+    p = ca.SX.sym("p", 1)
+    fn = ca.Function("f", [x, p], [ca.densify(ca.vertcat(x[0] * p, ca.sin(x[1]), 0)),
+                                   ca.densify(ca.sum1(x)), ca.SX(0, 1)])
+    bf = BufferedFunction(fn)
+    a = bf(np.array([1.0, 2.0, 3.0]), np.array([2.0]))
+    np.testing.assert_allclose(a[0], [2.0, np.sin(2.0), 0.0])
+    assert a[1].tolist() == [6.0] and a[2].size == 0
+    b = bf(np.array([0.0, 0.0, 1.0]), np.array([5.0]))
+    assert b[1].tolist() == [1.0]
+    assert a[1].tolist() == [6.0]  # the first answer is a copy, not the buffer
