@@ -36,9 +36,9 @@ import numpy as np
 
 from mgmpc.backend import Backend, SolveResult
 from mgmpc.backend_options import Opt, check_options, check_solver_name
+from mgmpc.casadi_buffer import BufferedFunction
 from mgmpc.errors import ConfigError
 from mgmpc.features import refuse_features
-from mgmpc.plugins.backends.buffered import BufferedFunction
 from mgmpc.plugins.backends.qp import _QP_OPTIONS
 from mgmpc.plugins.backends.qp_solvers.daqp import _FLAGS as _DAQP_FLAGS
 from mgmpc.plugins.backends.qp_solvers.daqp import DAQPSolver
@@ -184,6 +184,7 @@ class SQPBackend(Backend):
         self._daqp_prox = False  # set for good once the regularised QP was called infeasible
         self._last_w0: np.ndarray | None = None
         self._bound_cache: dict[bytes, tuple[np.ndarray, ...]] = {}
+        self._chord = True  # restoration: chord steps (False: a fresh Jacobian every time)
 
     # ------------------------------------------------------------------ built once
     def _build(self, tr: Transcription) -> None:
@@ -205,7 +206,7 @@ class SQPBackend(Backend):
         Hf = ca.hessian(tr.f, w)[0]
         self._H_const = self.hessian == "gauss-newton" and not ca.depends_on(Hf, ca.vertcat(w, p))
         outs = [tr.f, grad, r, ca.vertcat(*A.nonzeros()) if A.nnz() else ca.SX(0, 1)]
-        # evaluated into preallocated buffers (plugins/backends/buffered.py): flat arrays out
+        # evaluated into preallocated buffers (mgmpc.casadi_buffer): flat arrays out
         self._lin = BufferedFunction(ca.Function("sqp_lin", [w, p], [ca.densify(o) for o in outs]))
         self._merit_fn = BufferedFunction(ca.Function("sqp_merit", [w, p],
                                                       [ca.densify(tr.f), ca.densify(r)]))
@@ -441,7 +442,7 @@ class SQPBackend(Backend):
         correction after one that cut the residual by 100 or more, with the same ``S`` and the
         same free variables, reuses its Jacobian and factorisation (a chord step: the residual
         is then ~1e-9, and one step takes it below 1e-11)."""
-        import scipy.linalg as sla  # local: not at plugin load (mgmpc start-up)
+        from scipy.linalg import lapack  # local: not at plugin load (mgmpc start-up)
         lbw, ubw, lbr, ubr = bnd
         w = np.clip(w, lbw, ubw)
         last: tuple[np.ndarray, np.ndarray, np.ndarray, Any] | None = None
@@ -458,23 +459,21 @@ class SQPBackend(Backend):
             if res_max <= 1e-11 or k == self.restore or not np.isfinite(res_max):
                 return w, k, res_max, float(fv[0])
             free = (w > lbw) & (w < ubw)
-            if not (last is not None and res_max <= 1e-2 * prev and np.array_equal(S, last[0])
+            if not (self._chord and last is not None and res_max <= 1e-2 * prev
+                    and np.array_equal(S, last[0])
                     and np.array_equal(free, last[1])):
                 Jf = self._jacobian(self._jac_fn(w, x0)[0])[S][:, free]
                 M = Jf @ Jf.T
-                try:
-                    fac: Any = sla.cho_factor(M + 1e-14 * np.eye(M.shape[0]) * max(
-                        1.0, float(np.max(np.diag(M), initial=1.0))))
-                except (np.linalg.LinAlgError, ValueError):
-                    fac = None
-                last = (S, free, Jf, fac)
+                M[np.diag_indices_from(M)] += 1e-14 * max(1.0, float(np.max(np.diag(M),
+                                                                            initial=1.0)))
+                fac, info = lapack.dpotrf(M, lower=False, clean=False)
+                last = (S, free, Jf, fac if info == 0 else None)
             Jf, fac = last[2], last[3]
-            try:
-                if fac is None:
-                    raise ValueError("no factorisation")
-                d = -Jf.T @ sla.cho_solve(fac, res)
-            except (np.linalg.LinAlgError, ValueError):
-                d = -np.linalg.lstsq(Jf, res, rcond=None)[0]
+            z, info = (lapack.dpotrs(fac, res, lower=False) if fac is not None and res.size
+                       else (res, -1))
+            # not positive definite (dependent rows): least squares
+            d = (-Jf.T @ z if info == 0 and np.all(np.isfinite(z)) else
+                 -np.linalg.lstsq(Jf, res, rcond=None)[0])
             prev = res_max
             w = w.copy()
             w[free] += d

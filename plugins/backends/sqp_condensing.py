@@ -210,7 +210,7 @@ class Elimination:
         -------
         CondensedQP
         """
-        import scipy.linalg as sla  # local: not at plugin load (mgmpc start-up)
+        from scipy.linalg import blas  # local: not at plugin load (mgmpc start-up)
 
         (kdd, fdd), (kdi, fdi), (kkd, fkd), (kki, fki) = self._nz
         self.JD.flat[fdd] = Anz[kdd]
@@ -218,13 +218,14 @@ class Elimination:
         rhs.flat[fdi] = -Anz[kdi]
         nw, D, I = self.nw, self.D, self.I
         rhs[:, 0] = lo[nw + self.rows]
-        X = sla.solve_triangular(self.JD, rhs, lower=True, check_finite=False)
+        # J_D X = rhs by BLAS directly (J_D' is J_D's memory in Fortran order; X' Y = rhs')
+        X = blas.dtrsm(1.0, self.JD.T, rhs.T, side=1, lower=0).T
         t, T = X[:, 0], X[:, 1:]
         if self._diag_H is not None and H is self._diag_src:
             hD, hI = self._diag_H
             HT = hD[:, None] * T
             Hc = T.T @ HT
-            Hc[np.diag_indices_from(Hc)] += hI
+            Hc.flat[::Hc.shape[0] + 1] += hI
             v_d, v_i = g[D] + hD * t, g[I]
         else:
             HZ = H[:, D] @ T + H[:, I]
@@ -236,7 +237,8 @@ class Elimination:
         # without cost (an input at a switch node no link reads), a curvature at which DAQP's
         # factorisation of the dense condensed Hessian reports "nonconvex": 1e-10 relative to
         # the condensed Hessian's diagonal instead (measured: the step moves by < 1e-6)
-        Hc[np.diag_indices_from(Hc)] += 1e-10 * max(1.0, float(np.max(np.diag(Hc), initial=1.0)))
+        diag = Hc.flat[::Hc.shape[0] + 1]
+        Hc.flat[::Hc.shape[0] + 1] = diag + 1e-10 * max(1.0, float(np.max(diag, initial=1.0)))
         f = v_i + T.T @ v_d
         self.KD.flat[fkd] = Anz[kkd]
         self.KI.flat[fki] = Anz[kki]
@@ -270,7 +272,7 @@ class Elimination:
         -------
         tuple of numpy.ndarray
         """
-        import scipy.linalg as sla  # local: not at plugin load (mgmpc start-up)
+        from scipy.linalg import blas  # local: not at plugin load (mgmpc start-up)
 
         nw, D, I = self.nw, self.D, self.I
         nI, nb = I.size, qp.bounded.size
@@ -283,6 +285,5 @@ class Elimination:
         y_in = lam[nI + nb:]
         y[nw + self.in_rows] = y_in
         res = -(H[D] @ dw + g[D]) - y[D] - self.KD.T @ y_in
-        y[nw + self.rows] = sla.solve_triangular(self.JD, res, lower=True, trans="T",
-                                                 check_finite=False)
+        y[nw + self.rows] = blas.dtrsv(self.JD.T, res, lower=0, trans=0)  # J_D' y = res
         return dw, y

@@ -1,5 +1,5 @@
 """The SQP back end's condensed QP (plugins/backends/sqp_condensing.py) and its buffered CasADi
-evaluations (plugins/backends/buffered.py): the condensed QP gives the uncondensed QP's step and
+evaluations (framework/casadi_buffer.py): the condensed QP gives the uncondensed QP's step and
 multipliers; the pivots make J_D lower triangular with a constant diagonal at every point; no
 elimination where the structure is absent; buffered outputs equal the Function's."""
 
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import mgmpc
-from mgmpc.plugins.backends.buffered import BufferedFunction
+from mgmpc.casadi_buffer import BufferedFunction
 from mgmpc.plugins.backends.sqp_condensing import Elimination
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -125,3 +125,15 @@ def test_buffered_outputs_equal_the_functions_and_are_not_overwritten() -> None:
     b = bf(np.array([0.0, 0.0, 1.0]), np.array([5.0]))
     assert b[1].tolist() == [1.0]
     assert a[1].tolist() == [6.0]  # the first answer is a copy, not the buffer
+
+
+def test_buffered_arguments_of_another_size_go_to_the_function_and_it_pickles() -> None:
+    import pickle
+
+    x = ca.SX.sym("x", 2)
+    bf = BufferedFunction(ca.Function("f", [x], [ca.densify(2 * x)]))
+    assert bf(np.array([1.0, 2.0]))[0].tolist() == [2.0, 4.0]
+    with pytest.raises(RuntimeError):  # CasADi's own error for a wrong length
+        bf(np.array([1.0, 2.0, 3.0]))
+    again = pickle.loads(pickle.dumps(bf))
+    assert again(np.array([3.0, 1.0]))[0].tolist() == [6.0, 2.0]

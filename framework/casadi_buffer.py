@@ -19,6 +19,9 @@ __all__ = ["BufferedFunction"]
 class BufferedFunction:
     """``fn(*args)`` for dense numeric arguments and outputs, through a CasADi buffer.
 
+    Arguments of another size than the Function's inputs are handed to the Function as they
+    are (its own conversion and its own errors). Pickled without the buffers.
+
     Parameters
     ----------
     fn : casadi.Function
@@ -58,7 +61,16 @@ class BufferedFunction:
         """
         if self._buf is None:
             self._bind()
+        if len(args) != len(self._args) or any(np.size(a) != d.size
+                                                for a, d in zip(args, self._args, strict=False)):
+            got = self.fn(*args)
+            return [np.asarray(o, float).reshape(-1)
+                    for o in (got if isinstance(got, (list, tuple)) else [got])]
         for dst, src in zip(self._args, args, strict=True):
             dst[:] = np.ravel(src)
         self._trigger()
         return [o.copy() for o in self._outs]
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The Function only (buffers and memory views do not pickle)."""
+        return {"fn": self.fn, "_buf": None}
