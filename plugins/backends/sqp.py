@@ -464,8 +464,9 @@ class SQPBackend(Backend):
                     and np.array_equal(free, last[1])):
                 Jf = self._jacobian(self._jac_fn(w, x0)[0])[S][:, free]
                 M = Jf @ Jf.T
-                M[np.diag_indices_from(M)] += 1e-14 * max(1.0, float(np.max(np.diag(M),
-                                                                            initial=1.0)))
+                diag = M.flat[::M.shape[0] + 1]
+                M.flat[::M.shape[0] + 1] = diag + 1e-14 * max(1.0, float(np.max(diag,
+                                                                             initial=1.0)))
                 fac, info = lapack.dpotrf(M, lower=False, clean=False)
                 last = (S, free, Jf, fac if info == 0 else None)
             Jf, fac = last[2], last[3]
