@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import difflib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -12,6 +11,7 @@ import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from mgmpc.backend import Backend, parse_backend
+from mgmpc.backend_options import check_solver_name
 from mgmpc.config import (
     LIMITS_DOC,
     MAX_DISTURBANCE,
@@ -30,7 +30,7 @@ from mgmpc.config import (
 )
 from mgmpc.controller import Controller
 from mgmpc.cost import NormBound, NormCost, QuadraticCost, ReferenceTable, SoftPenalty
-from mgmpc.errors import ConfigError, MgmpcError, PluginError, SchemeError
+from mgmpc.errors import ConfigError, MgmpcError, PluginError, SchemeError, did_you_mean
 from mgmpc.graph_build import attach_terminal
 from mgmpc.model import Model
 from mgmpc.multirate import phase_plan
@@ -111,10 +111,23 @@ class BuiltProblem:
         -------
         BuiltProblem
             A copy whose ``backend``, ``backend_name`` and ``backend_options`` are replaced.
+
+        Raises
+        ------
+        ConfigError
+            For a solver the back end does not have, here rather than in the first controller
+            built from the copy (``mgmpc check --backend qp:nosuch`` is exit 2 before any work,
+            like ``mgmpc run``).
         """
         name, solver = parse_backend(backend)
-        return replace(self, backend=registry_.get("backend", name), backend_name=name,
-                       backend_options={**solver, **options})
+        cls = registry_.get("backend", name)
+        if "solver" in solver and cls.solvers:
+            try:
+                check_solver_name(solver["solver"], cls.solvers, who=f"back end '{name}'",
+                                  allow_unsafe=self.allow_unsafe)
+            except ConfigError as exc:
+                raise ConfigError(f"{self.source}: options of back end '{backend}': {exc}") from None
+        return replace(self, backend=cls, backend_name=name, backend_options={**solver, **options})
 
     def disturbance(self) -> Any:
         """The file's plant disturbance as ``d(k, x)``, or None."""
@@ -133,15 +146,10 @@ class BuiltProblem:
                         disturbance=self.disturbance(), **kw)
 
 
-def _closest(name: str, options: tuple[str, ...]) -> str:
-    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.4)
-    return f"did you mean '{close[0]}'? " if close else ""
-
-
 def _index(names: tuple[str, ...], key: str, where: str, source: str) -> int:
     if key not in names:
         raise ConfigError(
-            f"{source}: {where}: unknown name '{key}'; {_closest(key, names)}"
+            f"{source}: {where}: unknown name '{key}'; {did_you_mean(key, names)}"
             f"expected one of {list(names)}."
         )
     return names.index(key)
@@ -515,7 +523,7 @@ def build_problem(spec: ProblemSpec, *, source: str = "<problem>",
             raise ConfigError(
                 f"{source}: {wkey}[{j}].states: "
                 + (f"{unknown} {'is not a state' if len(unknown) == 1 else 'are not states'} of any "
-                   f"stage; {_closest(unknown[0], all_states)}" if unknown else
+                   f"stage; {did_you_mean(unknown[0], all_states)}" if unknown else
                    f"no single stage has all of {list(ob.states)}; ")
                 + f"the states are {list(all_states)}."
             )

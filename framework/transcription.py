@@ -17,9 +17,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from mgmpc.casadi_buffer import BufferedFunction
 from mgmpc.cost import NormBound, SoftPenalty
 from mgmpc.graph import PredictionGraph, Segment
 from mgmpc.sets import TimeVaryingSet
+from mgmpc.sets.timevarying import within
 
 __all__ = ["Transcription", "ConstraintBlock", "ConeRow", "NormTerm", "SegmentLayout",
            "TimeVaryingRows", "VariableBounds",
@@ -395,6 +397,9 @@ class Transcription:
         self._pat_off = np.r_[trip[:, 0], -trip[:, 0]]
         self._pat_bnd = np.r_[trip[:, 1], -trip[:, 2]]
         self._eval_g = ca.Function("g", [self.w, self.p], [self.g])
+        # constraints(): into preallocated buffers (0.065 -> 0.01 ms for the vehicle's 517 rows)
+        self._g_buf = BufferedFunction(ca.Function("g_dense", [self.w, self.p],
+                                                   [ca.densify(self.g)]))
         self._eval_f = ca.Function("f", [self.w, self.p], [self.f])
         self._vb: VariableBounds | None = None
 
@@ -671,17 +676,17 @@ class Transcription:
                                              if b.kind == "slack"))
         return out
 
-    def _flatten_tv(self, tol: float = 1e-9) -> TimeVaryingRows:
-        """Concatenate the time-varying blocks into flat arrays (same rule as ``S.rhs``)."""
+    def _flatten_tv(self) -> TimeVaryingRows:
+        """Concatenate the time-varying blocks into flat arrays; each row's interval of activity
+        is the set's own (:meth:`~mgmpc.sets.TimeVaryingSet.row_intervals`, the rule of
+        ``S.rhs``)."""
         parts: list[tuple[np.ndarray, ...]] = []
         for rows, S, offsets, keep in self._tv:
-            _, h_all, owner = S.stacked()
-            h_all, owner = h_all[keep], owner[keep]
-            starts = np.array([-np.inf] + [w.t_start - tol for w in S.windows])
-            ends = np.array([np.inf] + [w.t_end + tol for w in S.windows])
+            _, h_all, _ = S.stacked()
+            lo, hi = S.row_intervals()
+            h_all, lo, hi = h_all[keep], lo[keep], hi[keep]
             T = offsets.size
-            own = np.tile(owner + 1, T)
-            parts.append((rows, np.tile(h_all, T), starts[own], ends[own],
+            parts.append((rows, np.tile(h_all, T), np.tile(lo, T), np.tile(hi, T),
                           np.repeat(offsets, h_all.size)))
         if not parts:
             e = np.zeros(0)
@@ -700,7 +705,7 @@ class Transcription:
         tv = self.tv
         ubg = self.ubg.copy()
         tt = t + tv.offset
-        ubg[tv.rows] = np.where((tt >= tv.t_lo) & (tt <= tv.t_hi), tv.h, np.inf)
+        ubg[tv.rows] = np.where(within(tt, tv.t_lo, tv.t_hi), tv.h, np.inf)
         return self.lbg, ubg
 
     def variable_bounds(self) -> VariableBounds:
@@ -781,7 +786,7 @@ class Transcription:
 
     def constraints(self, wv: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """``g(w, x0)`` as numbers."""
-        return np.asarray(self._eval_g(wv, x0), float).reshape(-1)
+        return self._g_buf(wv, x0)[0]
 
     def objective(self, wv: np.ndarray, x0: np.ndarray) -> float:
         """``f(w, x0)`` as a number."""

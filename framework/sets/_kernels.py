@@ -15,12 +15,11 @@ from __future__ import annotations
 
 from typing import Any
 
-import cdd
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mgmpc.errors import DimensionError, SetError
-from mgmpc.lp import solve_lp
+from mgmpc.lp import LPResult, solve_lp
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -62,15 +61,8 @@ def _matrix(
     return arr
 
 
-class _LPResult:
-    """Outcome of one LP: status 'optimal', 'infeasible' or 'unbounded'."""
-
-    __slots__ = ("status", "x", "fun")
-
-    def __init__(self, status: str, x: FloatArray | None, fun: float) -> None:
-        self.status = status
-        self.x = x
-        self.fun = fun
+#: the former name of the LPs' result here: the one :class:`mgmpc.lp.LPResult`
+_LPResult = LPResult
 
 
 def _solve_lp(
@@ -79,14 +71,12 @@ def _solve_lp(
     b: FloatArray | None,
     bounds: Any,
     what: str,
-) -> _LPResult:
-    """Minimise ``c^T x`` s.t. ``A x <= b`` (:func:`mgmpc.lp.solve_lp`, HiGHS)."""
+) -> LPResult:
+    """Minimise ``c^T x`` s.t. ``A x <= b`` (:func:`mgmpc.lp.solve_lp`, HiGHS); an outcome other
+    than optimal, infeasible or unbounded is a :class:`~mgmpc.errors.SetError`."""
     res = solve_lp(c, A, b, bounds=bounds)
-    if res.status == "optimal":
-        assert res.x is not None
-        return _LPResult("optimal", res.x, res.fun)
-    if res.status in ("infeasible", "unbounded"):
-        return _LPResult(res.status, None, res.fun)
+    if res.status in ("optimal", "infeasible", "unbounded"):
+        return res
     raise SetError(
         f"{what}: the linear program solved by HiGHS ended with status '{res.raw_status}'; "
         "expected an optimal, infeasible or unbounded outcome. The set is probably badly "
@@ -201,6 +191,8 @@ def _facets_of_cloud(Y: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.
 
 def _cdd_facets(Y: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Facets ``A y <= b`` of a point cloud with cddlib (floating point)."""
+    import cdd  # local: cddlib only where a hull is built
+
     k, d = Y.shape
     mat = cdd.matrix_from_array(
         np.hstack([np.ones((k, 1)), Y]).tolist(), rep_type=cdd.RepType.GENERATOR
@@ -247,6 +239,8 @@ def _vertices_full_dim(A: FloatArray, b: FloatArray, x0: FloatArray, size: float
         eq = ConvexHull(A / s[:, None]).equations  # f^T p + off <= 0, off < 0
         Y = eq[:, :-1] / -eq[:, -1:]
     except QhullError:
+        import cdd  # local: cddlib only where Qhull fails
+
         mat = cdd.matrix_from_array(
             np.hstack([s[:, None], -A]).tolist(), rep_type=cdd.RepType.INEQUALITY
         )
