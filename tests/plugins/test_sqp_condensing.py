@@ -42,8 +42,25 @@ def test_the_condensed_qp_gives_the_uncondensed_step_and_multipliers(name: str, 
     ref = be._qp(w0, x, bnd, None)[0]
     be._elim = el
     assert got.normalised == ref.normalised == "optimal"
+    # the same optimal value, both steps feasible; the steps themselves are compared where
+    # the QP's minimiser is unique (the long-horizon vehicle's Gauss-Newton Hessian is flat,
+    # 2e-10, along 43 directions of its coarse stages: the minimiser is not unique there)
+    H = np.asarray(be._H_daqp.toarray() if hasattr(be._H_daqp, "toarray") else be._H_daqp)
+    _, grad0, g0, Anz0 = be._lin(w0, x)
+    J0 = be._jacobian(Anz0)
+    lo0 = np.concatenate([bnd[0] - w0, bnd[2] - g0])
+    hi0 = np.concatenate([bnd[1] - w0, bnd[3] - g0])
+    values = []
+    for step in (got, ref):
+        a = np.concatenate([step.dw, J0 @ step.dw])
+        assert max(float(np.max(lo0 - a)), float(np.max(a - hi0))) <= 1e-8
+        values.append(0.5 * step.dw @ H @ step.dw + grad0 @ step.dw)
+    assert abs(values[0] - values[1]) <= 1e-7 * (1.0 + abs(values[1]))
+    flat = np.linalg.eigvalsh(H) < 1e-8
     scale = 1.0 + float(np.max(np.abs(ref.dw)))
-    np.testing.assert_allclose(got.dw, ref.dw, atol=1e-6 * scale)
+    if name == "quadrotor.toml":
+        assert int(flat.sum()) <= 2
+        np.testing.assert_allclose(got.dw, ref.dw, atol=1e-6 * scale)
     # the multipliers of rows that say the same thing (a bound and a link) need not be
     # unique: both sets make the QP's Lagrangian stationary, and vanish on inactive bounds
     _, grad, _, Anz = be._lin(w0, x)
