@@ -26,3 +26,50 @@ EXAMPLES = ROOT / "examples"
 def examples_dir() -> Path:
     """The repository's examples/ folder."""
     return EXAMPLES
+
+
+class CliResult:
+    """What :func:`mgmpc_cli` returns: the fields of ``subprocess.CompletedProcess`` the tests read."""
+
+    def __init__(self, args: list[str], returncode: int, stdout: str, stderr: str) -> None:
+        self.args, self.returncode, self.stdout, self.stderr = args, returncode, stdout, stderr
+
+
+@pytest.fixture
+def mgmpc_cli(capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch):  # noqa: ANN201
+    """``run(*args, cwd=None, env=None)``: the console script's ``main()`` in this process.
+
+    The same entry point as the ``mgmpc`` script (``mgmpc.cli:main``: exit 2 for an mgmpc error)
+    without the interpreter start and the imports of a subprocess (about 1 CPU second each). The
+    output is captured at the file descriptors (``capfd``), so what a C library prints (a solver's
+    banner) is in ``stdout`` as it would be from a subprocess. An exception that escapes ``main``
+    is exit 1 with its traceback in ``stderr``, as from the script. Tests where the process
+    boundary is the point (signals, the installed script) keep a real subprocess.
+    """
+    import sys
+    import traceback
+
+    from mgmpc.cli import main
+
+    def run(*args: str, cwd: str | Path | None = None, env: dict[str, str] | None = None) -> CliResult:
+        capfd.readouterr()  # drop what came before
+        with monkeypatch.context() as m:
+            if cwd is not None:
+                m.chdir(cwd)
+            for k, v in (env or {}).items():
+                m.setenv(k, v)
+            m.setattr(sys, "argv", ["mgmpc", *map(str, args)])
+            code = 0
+            try:
+                main()
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            except Exception:  # noqa: BLE001 - the script's uncaught exception: exit 1
+                traceback.print_exc()
+                code = 1
+            sys.stdout.flush()
+            sys.stderr.flush()
+        out, err = capfd.readouterr()
+        return CliResult(["mgmpc", *map(str, args)], code, out, err)
+
+    return run

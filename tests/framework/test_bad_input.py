@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -162,10 +160,9 @@ def test_dimension_error_from_python_api() -> None:
     assert "expected (2, 1) but found (3, 1)" in str(exc.value)
 
 
-def test_cli_exit_status_2_on_bad_input(tmp_path, examples_dir) -> None:
+def test_cli_exit_status_2_on_bad_input(tmp_path, examples_dir, mgmpc_cli) -> None:
     f = variant(tmp_path, examples_dir, "[simulation]", "[simulaton]")
-    exe = Path(sys.executable).with_name("mgmpc")
-    r = subprocess.run([str(exe), "run", str(f)], capture_output=True, text=True, timeout=120)
+    r = mgmpc_cli("run", f)
     assert r.returncode == 2
     assert "did you mean 'simulation'" in r.stderr
     assert "Traceback" not in r.stderr
@@ -263,17 +260,14 @@ def test_velocity_bound_is_computed_for_a_damped_velocity(tmp_path, examples_dir
     np.testing.assert_allclose(seg.input_set.bounding_box().ub, [3 / 1.9] * 2, rtol=1e-7)
 
 
-def test_run_steps_must_be_positive_and_partial_run_exits_1(tmp_path, examples_dir) -> None:
-    exe = Path(sys.executable).with_name("mgmpc")
-    r = subprocess.run([str(exe), "run", str(examples_dir / "robot.toml"), "--steps", "0"],
-                       capture_output=True, text=True, timeout=120)
+def test_run_steps_must_be_positive_and_partial_run_exits_1(tmp_path, examples_dir, mgmpc_cli) -> None:
+    r = mgmpc_cli("run", examples_dir / "robot.toml", "--steps", "0")
     assert r.returncode == 2 and "--steps" in r.stderr
     # a disturbance the nominal controller cannot absorb: infeasible part-way, summary + exit 1
     f = variant(tmp_path, examples_dir, "[simulation]\nsteps = 40",
                 "[simulation]\nsteps = 40\ndisturbance = { states = { py = 0.3, vy = 0.3 }, seed = 0 }")
     js = tmp_path / "partial.json"
-    r = subprocess.run([str(exe), "run", str(f), "--json", str(js)], capture_output=True, text=True,
-                       timeout=300, env={"COLUMNS": "160", "PATH": "/usr/bin:/bin"})
+    r = mgmpc_cli("run", f, "--json", js, env={"COLUMNS": "160"})
     assert r.returncode == 1, r.stderr
     assert "the run stopped at step" in r.stderr and "Traceback" not in r.stderr
     assert "MPC steps" in r.stdout

@@ -1,4 +1,5 @@
-"""`mgmpc run`: table, JSON and figures, through the real console script."""
+"""`mgmpc run`: table, JSON and figures, through the real console script (one subprocess: the
+installed script is the point of ``run_out``; the other tests call its ``main`` in process)."""
 
 from __future__ import annotations
 
@@ -58,15 +59,14 @@ def test_run_reports_what_was_applied(run_out) -> None:
                for s in js["steps"])
 
 
-def test_a_failed_first_step_is_exit_1_with_the_reason(tmp_path, examples_dir) -> None:
+def test_a_failed_first_step_is_exit_1_with_the_reason(tmp_path, examples_dir, mgmpc_cli) -> None:
     """An iteration limit is a failed run (exit 1) that names the limit, not unusable input."""
     text = (examples_dir / "robot.toml").read_text()
     assert "[backend]" in text
     text = text.replace("[backend]", '[backend]\noptions = { options = { "ipopt.max_iter" = 2 } }', 1)
     f = tmp_path / "limited.toml"
     f.write_text(text)
-    r = subprocess.run([EXE, "run", str(f)], capture_output=True, text=True, timeout=300,
-                       env={"COLUMNS": "160", "PATH": "/usr/bin:/bin"})
+    r = mgmpc_cli("run", f, env={"COLUMNS": "160"})
     assert r.returncode == 1, r.stdout + r.stderr
     assert "the run stopped at its first step (SolverError)" in r.stderr
     assert "raise backend option 'ipopt.max_iter' (now 2)" in " ".join(r.stderr.split())

@@ -1,23 +1,21 @@
-"""``mgmpc check``: exit status 0 / 1 / 2, the table, counterexamples and JSON (subprocesses)."""
+"""``mgmpc check``: exit status 0 / 1 / 2, the table, counterexamples and JSON (the console
+script's ``main`` in process, output captured at the file descriptors: see ``mgmpc_cli``)."""
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
+import pytest
 from proofs_helpers import BROKEN, ROOT
 
-MGMPC = Path(sys.executable).with_name("mgmpc")
+
+@pytest.fixture
+def _run(mgmpc_cli):  # noqa: ANN001, ANN202
+    return lambda *args: mgmpc_cli("check", *args, cwd=ROOT)
 
 
-def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(MGMPC), "check", *args], capture_output=True, text=True,
-                          cwd=ROOT, timeout=300)
-
-
-def test_robot_exits_0_with_every_obligation(tmp_path: Path) -> None:
+def test_robot_exits_0_with_every_obligation(_run, tmp_path: Path) -> None:
     out = tmp_path / "v.json"
     p = _run("examples/robot.toml", "--examples", "3", "--json", str(out))
     assert p.returncode == 0, p.stdout + p.stderr
@@ -38,13 +36,13 @@ def test_robot_exits_0_with_every_obligation(tmp_path: Path) -> None:
     assert data["examples"] == 3 and data["seed"] == 0
 
 
-def test_robot_paper_exits_0_through_the_re_chosen_switch_input() -> None:
+def test_robot_paper_exits_0_through_the_re_chosen_switch_input(_run) -> None:
     p = _run("examples/robot_paper.toml", "--only", "recursive-feasibility", "--examples", "2")
     assert p.returncode == 0, p.stdout + p.stderr
     assert "re-chosen switch input" in p.stdout
 
 
-def test_hidden_window_three_level_exits_1_naming_the_failing_families() -> None:
+def test_hidden_window_three_level_exits_1_naming_the_failing_families(_run) -> None:
     p = _run(str(BROKEN / "three_level_hidden_window.toml"), "--only", "recursive-feasibility",
              "--examples", "2")
     assert p.returncode == 1, p.stdout + p.stderr
@@ -52,13 +50,13 @@ def test_hidden_window_three_level_exits_1_naming_the_failing_families() -> None
     assert '"per_state_proof": 0.65' in p.stdout  # the counterexample is printed below the table
 
 
-def test_broken_variant_exits_1() -> None:
+def test_broken_variant_exits_1(_run) -> None:
     p = _run(str(BROKEN / "loose_velocity.toml"), "--only", "model-consistency")
     assert p.returncode == 1
     assert '"v_next"' in p.stdout
 
 
-def test_unusable_input_exits_2(tmp_path: Path) -> None:
+def test_unusable_input_exits_2(_run, tmp_path: Path) -> None:
     p = _run(str(tmp_path / "missing.toml"))
     assert p.returncode == 2 and "no such problem file" in p.stderr
     p = _run("examples/robot.toml", "--only", "model-consistancy")

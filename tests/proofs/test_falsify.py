@@ -5,8 +5,6 @@ verdict."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +20,6 @@ from mgmpc.proofs._common import CheckContext
 from mgmpc.registry import registry
 from mgmpc.sets import Box, Polytope
 
-MGMPC = Path(sys.executable).with_name("mgmpc")
 DRAG = ROOT / "examples" / "robot_drag.toml"
 
 # A nonlinear projection v = u + b(x), b a narrow bump (height 1.52, half-width 0.05) at x = C.
@@ -129,10 +126,9 @@ def test_the_unit_cube_maps_into_the_sets() -> None:
 
 
 # ---------------------------------------------------------------------------- the shipped example
-def test_robot_drag_keeps_passing_and_carries_n_seed_and_margin(tmp_path: Path) -> None:
+def test_robot_drag_keeps_passing_and_carries_n_seed_and_margin(tmp_path: Path, mgmpc_cli) -> None:
     out = tmp_path / "drag.json"
-    p = subprocess.run([str(MGMPC), "check", str(DRAG), "--examples", "12", "--seed", "3",
-                        "--json", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    p = mgmpc_cli("check", DRAG, "--examples", "12", "--seed", "3", "--json", out, cwd=ROOT)
     assert p.returncode == 0, p.stdout + p.stderr
     vs = {v["obligation"]: v for v in json.loads(out.read_text())["verdicts"]}
     for name in ("model-consistency", "recursive-feasibility"):

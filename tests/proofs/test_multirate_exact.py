@@ -102,19 +102,13 @@ def test_without_aligned_the_exact_check_says_how_to_get_it() -> None:
     assert "aligned = true" in rf.method  # type: ignore[attr-defined]
 
 
-def test_check_cli_exit_codes(tmp_path: Path) -> None:
-    import subprocess
-    import sys
-
-    mgmpc = Path(sys.executable).with_name("mgmpc")
-    p = subprocess.run([str(mgmpc), "check", "examples/robot_multirate.toml", "--examples", "3"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+def test_check_cli_exit_codes(tmp_path: Path, mgmpc_cli) -> None:
+    p = mgmpc_cli("check", "examples/robot_multirate.toml", "--examples", "3", cwd=ROOT)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "8 obligations: 7 hold, 1 not applicable (exit 0)" in p.stdout
     bad = _variant(tmp_path, "robot_multirate.toml", [("params = { dt = 1.0 } }",
                                                        "params = { dt = 0.75 } }")])
-    p = subprocess.run([str(mgmpc), "check", str(bad)], capture_output=True, text=True,
-                       cwd=ROOT, timeout=300)
+    p = mgmpc_cli("check", bad, cwd=ROOT)
     assert p.returncode == 2
     assert "integer multiple of the first stage's dt = 0.5 s, found dt = 0.75 s" in (
         p.stdout + p.stderr).replace("\n", " ")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 from hypothesis.errors import InvalidArgument
 
@@ -94,8 +94,11 @@ def test_feasible_initial_states_and_shift_property(robot_paper: BuiltProblem,
 
     exact()
 
+    # no shrinking: every state of robot_paper fails at step 2, so hypothesis's shrinking (about
+    # 110 more shift checks, 10 s) would only look for a smaller state with the same failure
     @given(feasible_initial_states(robot_paper))
-    @settings(max_examples=3, deadline=None, database=None)
+    @settings(max_examples=3, deadline=None, database=None,
+              phases=[Phase.explicit, Phase.reuse, Phase.generate])
     def paper(s: strategies.InitialState) -> None:
         try:
             properties.assert_shift_feasible(robot_paper, s.x0, s.t)

@@ -3,8 +3,6 @@ nonlinear projections, the plant disturbance against D, initial feasibility by L
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import casadi as ca
@@ -22,7 +20,6 @@ from mgmpc.proofs._common import TOLERANCES, CheckContext
 from mgmpc.proofs.feasibility import ShiftOutcome
 from mgmpc.proofs.verdict import Verdict
 
-MGMPC = Path(sys.executable).with_name("mgmpc")
 ROBOT = ROOT / "examples" / "robot.toml"
 
 
@@ -30,9 +27,10 @@ def _v(status: str, error_kind: str = "") -> Verdict:
     return Verdict("x", "ref", "none", status, 0.0, "", error_kind=error_kind)  # type: ignore[arg-type]
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(MGMPC), "check", *args], capture_output=True, text=True, cwd=ROOT,
-                          timeout=300)
+@pytest.fixture
+def _cli(mgmpc_cli):  # noqa: ANN001, ANN202
+    """``mgmpc check ARGS`` in process (see ``mgmpc_cli`` in tests/conftest.py)."""
+    return lambda *args: mgmpc_cli("check", *args, cwd=ROOT)
 
 
 def _by_name(vs: list[Verdict]) -> dict[str, Verdict]:
@@ -67,7 +65,7 @@ def test_only_holds_and_not_applicable_are_ok() -> None:
         [True, True, False, False, False]
 
 
-def test_no_terminal_set_is_unchecked_exit_4_and_allowed(tmp_path: Path) -> None:
+def test_no_terminal_set_is_unchecked_exit_4_and_allowed(_cli, tmp_path: Path) -> None:
     text = ROBOT.read_text()
     f = tmp_path / "no_terminal.toml"
     f.write_text(text[:text.index("[terminal]")] + text[text.index("[simulation]"):])
@@ -79,25 +77,18 @@ def test_no_terminal_set_is_unchecked_exit_4_and_allowed(tmp_path: Path) -> None
 
 
 # ---------------------------------------------------------------------------- errors are not passes
-_PATCHED_DYNAMICS = """
-import sys
-import casadi as ca
-from mgmpc import model as m
-orig = m.LinearModel.f
-def f(self, x, u):
-    if not isinstance(x, (ca.SX, ca.MX)) and self.name == "robot-detailed":
-        raise AssertionError("a user's assert inside the dynamics")
-    return orig(self, x, u)
-m.LinearModel.f = f
-from mgmpc.cli import main
-sys.argv = ["mgmpc", "check", "examples/robot.toml", "--examples", "2"]
-main()
-"""
+def test_assertion_error_in_dynamics_is_an_error_verdict_and_exit_3(_cli, monkeypatch) -> None:
+    from mgmpc import model as m
 
+    orig = m.LinearModel.f
 
-def test_assertion_error_in_dynamics_is_an_error_verdict_and_exit_3() -> None:
-    p = subprocess.run([sys.executable, "-c", _PATCHED_DYNAMICS], capture_output=True, text=True,
-                       cwd=ROOT, timeout=300)
+    def f(self, x, u):  # noqa: ANN001, ANN202
+        if not isinstance(x, (ca.SX, ca.MX)) and self.name == "robot-detailed":
+            raise AssertionError("a user's assert inside the dynamics")
+        return orig(self, x, u)
+
+    monkeypatch.setattr(m.LinearModel, "f", f)
+    p = _cli("examples/robot.toml", "--examples", "2")
     assert p.returncode == 3, p.stdout + p.stderr
     assert "recursive-feasibility (Proposition 3.2) error (internal)" in p.stdout
     assert "AssertionError" in p.stdout and "a user's assert inside the dynamics" in p.stdout
@@ -291,21 +282,14 @@ def test_a_window_after_the_simulated_span_is_examined(tmp_path: Path) -> None:
     assert v.counterexample["violation"] == pytest.approx(24.4, abs=0.1)
 
 
-_PATCHED_CONTEXT = """
-import sys
-from mgmpc.proofs import _common
-def boom(*a, **k):
-    raise ZeroDivisionError("a bug outside every obligation")
-_common.CheckContext.from_built = classmethod(boom)
-from mgmpc.cli import main
-sys.argv = ["mgmpc", "check", "examples/robot.toml"]
-main()
-"""
+def test_an_internal_error_outside_the_obligations_exits_3(_cli, monkeypatch) -> None:
+    from mgmpc.proofs import _common
 
+    def boom(*a, **k):  # noqa: ANN002, ANN003, ANN202
+        raise ZeroDivisionError("a bug outside every obligation")
 
-def test_an_internal_error_outside_the_obligations_exits_3() -> None:
-    p = subprocess.run([sys.executable, "-c", _PATCHED_CONTEXT], capture_output=True, text=True,
-                       cwd=ROOT, timeout=300)
+    monkeypatch.setattr(_common.CheckContext, "from_built", classmethod(boom))
+    p = _cli("examples/robot.toml")
     assert p.returncode == 3, p.stdout + p.stderr
     assert "internal error: ZeroDivisionError" in p.stderr
 
