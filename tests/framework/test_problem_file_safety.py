@@ -31,7 +31,8 @@ from mgmpc.plotting import figure_paths
 from mgmpc.simulation import Interrupted, simulate
 
 EXE = str(Path(sys.executable).with_name("mgmpc"))
-ENV = {"COLUMNS": "160", "PATH": "/usr/bin:/bin"}
+ENV = {"COLUMNS": "160", "PATH": "/usr/bin:/bin"}  # the SIGINT subprocesses
+CLI_ENV = {"COLUMNS": "160"}  # the in-process CLI calls (mgmpc_cli in tests/conftest.py)
 BACKEND = '[backend]\nplugin = "casadi"'
 
 
@@ -147,20 +148,18 @@ def test_every_allowed_option_is_documented(examples_dir) -> None:
     assert missing == []
 
 
-def test_cli_refuses_unsafe_option_and_accepts_it_with_the_flag(tmp_path, examples_dir) -> None:
+def test_cli_refuses_unsafe_option_and_accepts_it_with_the_flag(tmp_path, examples_dir, mgmpc_cli) -> None:
     log = tmp_path / "ipopt.log"
     f = with_options(tmp_path, examples_dir,
                      f'options = {{ options = {{ "ipopt.output_file" = "{log}" }} }}')
-    r = subprocess.run([EXE, "run", str(f), "--steps", "1"], capture_output=True, text=True,
-                       timeout=300, env=ENV)
+    r = mgmpc_cli("run", f, "--steps", "1", env=CLI_ENV)
     assert r.returncode == 2 and "--allow-unsafe-options" in r.stderr and not log.exists()
-    r = subprocess.run([EXE, "run", str(f), "--steps", "1", "--allow-unsafe-options"],
-                       capture_output=True, text=True, timeout=300, env=ENV)
+    r = mgmpc_cli("run", f, "--steps", "1", "--allow-unsafe-options", env=CLI_ENV)
     assert r.returncode == 0, r.stderr
     assert log.exists()
 
 
-def test_check_takes_the_flag_to_its_controllers(tmp_path, examples_dir) -> None:
+def test_check_takes_the_flag_to_its_controllers(tmp_path, examples_dir, mgmpc_cli) -> None:
     from mgmpc.proofs._common import CheckContext
 
     f = with_options(tmp_path, examples_dir,
@@ -168,8 +167,7 @@ def test_check_takes_the_flag_to_its_controllers(tmp_path, examples_dir) -> None
     with pytest.raises(ConfigError, match="allow-unsafe-options"):
         CheckContext.from_built(load(f)).controller()
     assert CheckContext.from_built(load(f, allow_unsafe=True)).controller() is not None
-    r = subprocess.run([EXE, "check", "--help"], capture_output=True, text=True, timeout=120,
-                       env=ENV)
+    r = mgmpc_cli("check", "--help", env=CLI_ENV)
     assert "--allow-unsafe-options" in r.stdout
 
 
@@ -203,11 +201,10 @@ def test_output_file_refuses_names_with_a_directory(tmp_path) -> None:
 
 
 @pytest.mark.parametrize("name", ["../escaped", "/tmp/mgmpc_absolute_escape"])
-def test_run_plot_keeps_figures_inside_the_directory(tmp_path, examples_dir, name) -> None:
+def test_run_plot_keeps_figures_inside_the_directory(tmp_path, examples_dir, name, mgmpc_cli) -> None:
     f = variant(tmp_path, examples_dir, 'name = "robot"', f'name = "{name}"')
     plots = tmp_path / "plots"
-    r = subprocess.run([EXE, "run", str(f), "--steps", "4", "--plot", str(plots)],
-                       capture_output=True, text=True, timeout=300, env=ENV)
+    r = mgmpc_cli("run", f, "--steps", "4", "--plot", plots, env=CLI_ENV)
     assert r.returncode == 0, r.stderr
     stem = slug(name)
     assert sorted(p.name for p in plots.iterdir()) == [f"{stem}_closed_loop.png",
@@ -215,36 +212,32 @@ def test_run_plot_keeps_figures_inside_the_directory(tmp_path, examples_dir, nam
     assert not list(tmp_path.glob("escaped*")) and not Path(f"{name}_predictions.png").exists()
 
 
-def test_names_are_shown_literally_not_as_markup(tmp_path, examples_dir) -> None:
+def test_names_are_shown_literally_not_as_markup(tmp_path, examples_dir, mgmpc_cli) -> None:
     f = variant(tmp_path, examples_dir, 'name = "robot"', 'name = "[/oops] [bold]x"')
     out = tmp_path / "[bold]j"
     out.mkdir()
-    r = subprocess.run([EXE, "run", str(f), "--steps", "2", "--json", str(out / "r.json")],
-                       capture_output=True, text=True, timeout=300, env=ENV)
+    r = mgmpc_cli("run", f, "--steps", "2", "--json", out / "r.json", env=CLI_ENV)
     assert r.returncode == 0, r.stderr
     assert "[/oops] [bold]x (casadi)" in r.stdout and "[bold]j/r.json" in r.stdout
 
 
-def test_output_directory_checked_before_any_work(tmp_path, examples_dir) -> None:
+def test_output_directory_checked_before_any_work(tmp_path, examples_dir, mgmpc_cli) -> None:
     missing = tmp_path / "no" / "such" / "run.json"
-    r = subprocess.run([EXE, "run", str(examples_dir / "robot.toml"), "--json", str(missing)],
-                       capture_output=True, text=True, timeout=120, env=ENV)
+    r = mgmpc_cli("run", examples_dir / "robot.toml", "--json", missing, env=CLI_ENV)
     assert r.returncode == 2 and "does not exist" in r.stderr and "MPC steps" not in r.stdout
     assert "Traceback" not in r.stderr
     a_file = tmp_path / "file"
     a_file.write_text("x")
-    r = subprocess.run([EXE, "run", str(examples_dir / "robot.toml"), "--plot", str(a_file)],
-                       capture_output=True, text=True, timeout=120, env=ENV)
+    r = mgmpc_cli("run", examples_dir / "robot.toml", "--plot", a_file, env=CLI_ENV)
     assert r.returncode == 2 and "expected a directory, found a file" in r.stderr
 
 
 @pytest.mark.parametrize("command", ["check", "bench"])
 def test_check_and_bench_json_locations_checked_before_any_work(tmp_path, examples_dir,
-                                                               command) -> None:
+                                                               command, mgmpc_cli) -> None:
     f = str(examples_dir / "robot.toml")
     extra = ["--baseline", str(examples_dir / "robot_full.toml")] if command == "bench" else []
-    r = subprocess.run([EXE, command, f, *extra, "--json", str(tmp_path / "no" / "x" / "o.json")],
-                       capture_output=True, text=True, timeout=120, env=ENV)
+    r = mgmpc_cli(command, f, *extra, "--json", tmp_path / "no" / "x" / "o.json", env=CLI_ENV)
     assert r.returncode == 2 and "--json" in r.stderr and "does not exist" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "no").exists()
 
@@ -428,9 +421,8 @@ def test_tree_size_is_refused_before_the_tree_is_built(tmp_path, examples_dir, m
         assert what in str(exc.value) and "docs/problem-files.md" in str(exc.value)
 
 
-def test_cli_huge_steps_exit_2(examples_dir) -> None:
-    r = subprocess.run([EXE, "run", str(examples_dir / "robot.toml"), "--steps", "1000000000"],
-                       capture_output=True, text=True, timeout=120, env=ENV)
+def test_cli_huge_steps_exit_2(examples_dir, mgmpc_cli) -> None:
+    r = mgmpc_cli("run", examples_dir / "robot.toml", "--steps", "1000000000", env=CLI_ENV)
     assert r.returncode == 2 and f"limit of {MAX_SIMULATION_STEPS}" in r.stderr
 
 
@@ -552,7 +544,9 @@ def test_sigint_leaves_valid_json_marked_interrupted(tmp_path, examples_dir, com
             if command == "run" else
             [EXE, "check", str(examples_dir / "robot.toml"), "--examples", "100000"])
     data = None
-    for wait_s in (8.0, 16.0, 32.0):  # until the signal lands after the work has started
+    # until the signal lands after the work has started: a signal that lands earlier must also be
+    # exit 130 without a traceback (asserted each time), then the next try waits twice as long
+    for wait_s in (3.0, 6.0, 12.0, 24.0, 48.0):
         code, data, err = _sigint_json([*args, "--json", str(out)], out, wait_s)
         assert code == 130, err
         assert "Traceback" not in err

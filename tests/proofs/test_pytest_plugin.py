@@ -1,4 +1,5 @@
-"""The pytest plugin: marker, fixtures, option (with pytester) and its light import."""
+"""The pytest plugin: marker, fixtures, option (with pytester, in process) and its light import
+(a subprocess each: a fresh interpreter is the point)."""
 
 from __future__ import annotations
 
@@ -55,7 +56,7 @@ def test_marker_passes_and_fails_with_the_counterexample(pytester: pytest.Pytest
             b = mgmpc_problem({str(ROOT / 'examples' / 'robot.toml')!r})
             assert b.problem.n_stages == 2 and mgmpc_examples == 7
     """)
-    res = pytester.runpytest_subprocess("--mgmpc-examples", "7", "-p", "no:cacheprovider")
+    res = pytester.runpytest_inprocess("--mgmpc-examples", "7", "-p", "no:cacheprovider")
     res.assert_outcomes(passed=2, failed=1)
     res.stdout.fnmatch_lines(["*CheckError*model-consistency (Assumption 2.5) violated*"])
 
@@ -68,7 +69,7 @@ def test_marker_without_path_is_a_usage_error(pytester: pytest.Pytester) -> None
         def test_x():
             pass
     """)
-    res = pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    res = pytester.runpytest_inprocess("-p", "no:cacheprovider")
     assert res.ret != 0
     res.stdout.fnmatch_lines(["*expected @pytest.mark.mgmpc_obligations(path) with the problem file path*"])
     assert Path(PLUGIN).is_file()
