@@ -19,6 +19,7 @@ Example counts: ``HYPOTHESIS_PROFILE=ci`` (``make test``) runs :data:`CI_EXAMPLE
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
 import os
@@ -52,6 +53,7 @@ SEED = int(os.environ.get("MGMPC_FUZZ_SEED", 0))
 SKIP = int(os.environ.get("MGMPC_FUZZ_SKIP", 0))  # counting mode: resume after this many
 SAVE = os.environ.get("MGMPC_FUZZ_SAVE")  # counting mode: also save each file here (a corpus)
 _calls = [0]
+_seen: dict[tuple[str, bytes], tuple[str, BaseException | None]] = {}  # outcome by file bytes
 SIM_STEPS = 2
 TIMEOUT_S = 60  # counting mode only: a mutation that runs longer counts as a hang
 
@@ -281,7 +283,12 @@ def test_fuzz_problem_files_give_mgmpc_errors_only(case: tuple[str, bytes, list[
         old = signal.signal(signal.SIGALRM, _alarm)
         signal.alarm(TIMEOUT_S)
     try:
-        result, exc = outcome(suffix, raw)
+        # the same bytes have the same outcome: a file met before (mostly an unmutated example,
+        # which hypothesis draws often) is not loaded, built and simulated again
+        key = (suffix, hashlib.sha256(raw).digest())
+        if RECORD or key not in _seen:
+            _seen[key] = outcome(suffix, raw)
+        result, exc = _seen[key]
     finally:
         if RECORD:
             signal.alarm(0)
