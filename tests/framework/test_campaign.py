@@ -133,6 +133,7 @@ def test_rows_of_another_campaign_are_refused(client, tmp_path):
         run_campaign(spec(runs=1, seed=9), out, client=client, resume=True)
 
 
+@pytest.mark.slow
 def test_killed_worker_loses_and_doubles_nothing(tmp_path):
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                        dashboard_address=":0")

@@ -12,6 +12,7 @@ from mgmpc.errors import ConfigError, UnknownPluginError
 runner = CliRunner()
 
 
+@pytest.mark.slow
 def test_campaign_runs_and_prints_the_summary(tmp_path):
     out = tmp_path / "out"
     args = ["campaign", "robot_tube_first", "--runs", "2", "--steps", "3", "--workers", "1",

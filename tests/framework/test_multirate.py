@@ -65,6 +65,7 @@ def test_stage_moves_and_warm_start_follow_absolute_time(multirate: BuiltProblem
     np.testing.assert_array_equal(X_new[:, -1], X_old[:, -1])  # past the end: the last node
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["casadi", "qp:osqp", "qp:daqp"])
 def test_closed_loop_reaches_the_target_on_every_back_end(multirate: BuiltProblem,
                                                           backend: str) -> None:

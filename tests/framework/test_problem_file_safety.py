@@ -537,6 +537,7 @@ def _sigint_json(args: list[str], out: Path, wait_s: float) -> tuple[int, dict |
     return p.returncode, data, err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["run", "check"])
 def test_sigint_leaves_valid_json_marked_interrupted(tmp_path, examples_dir, command) -> None:
     out = tmp_path / "out.json"

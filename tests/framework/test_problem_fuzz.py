@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 import tomllib
 import yaml
 from hypothesis import HealthCheck, given, seed, settings
@@ -269,6 +270,7 @@ _fuzz_settings = settings(
 )
 
 
+@pytest.mark.slow
 @seed(SEED)
 @_fuzz_settings
 @given(case=mutated_problem())

@@ -71,6 +71,7 @@ def _stressed_loop(ctrl: Controller, built: BuiltProblem, half: np.ndarray, seed
 
 
 # ------------------------------------------------------------------ 1. verified solutions
+@pytest.mark.slow
 @pytest.mark.parametrize(("backend", "opts"), BACKENDS, ids=BACKEND_IDS)
 def test_tree_with_disturbances_past_its_realisations(tree: BuiltProblem, backend: str,
                                                       opts: dict) -> None:
@@ -148,6 +149,7 @@ def test_input_outside_the_input_set_raises_instead_of_being_applied(tube: Built
 
 
 # ------------------------------------------------------------------ 2. measurements
+@pytest.mark.slow
 @pytest.mark.parametrize(("backend", "opts"), BACKENDS, ids=BACKEND_IDS)
 @pytest.mark.parametrize("file", ["robot.toml", "robot_tube_first.toml"])
 @pytest.mark.parametrize("later", [False, True], ids=["first-step", "later-step"])

@@ -240,6 +240,7 @@ def test_building_scenario_closed_loop_keeps_comfort() -> None:
 
 
 # ------------------------------------------------------------------------------- the checker
+@pytest.mark.slow
 def test_building_is_certified_exactly() -> None:
     vs = check_problem(mgmpc.load(EXAMPLES / "building.toml"), examples=5)
     status = {v.obligation: v.status for v in vs}
@@ -249,6 +250,7 @@ def test_building_is_certified_exactly() -> None:
     assert rf.method.startswith("exact") and "'proof'" in rf.method
 
 
+@pytest.mark.slow
 def test_a_heat_bound_above_the_derived_one_is_not_certified(tmp_path: Path) -> None:
     """Q <= 8.6 kW (derived 7.758): cold wall and slab with warm air need q > 10 kW."""
     text = (EXAMPLES / "building.toml").read_text()

@@ -15,6 +15,7 @@ def _run(mgmpc_cli):  # noqa: ANN001, ANN202
     return lambda *args: mgmpc_cli("check", *args, cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_robot_exits_0_with_every_obligation(_run, tmp_path: Path) -> None:
     out = tmp_path / "v.json"
     p = _run("examples/robot.toml", "--examples", "3", "--json", str(out))

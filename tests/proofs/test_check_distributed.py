@@ -33,6 +33,7 @@ def _essentials(v) -> dict:  # noqa: ANN001
     return d
 
 
+@pytest.mark.slow
 def test_distributed_verdicts_equal_local_ones(client, monkeypatch) -> None:  # noqa: ANN001
     """Obligations as tasks, and recursive feasibility's exact LPs spread over the patterns in
     chunks (merged into what one loop gives): every verdict equals the local one."""
@@ -64,6 +65,7 @@ def test_a_task_that_fails_is_an_error_verdict(client, monkeypatch) -> None:  # 
     assert v.status == "error" and "nonexistent" in v.message
 
 
+@pytest.mark.slow
 def test_cli_check_on_a_local_cluster(tmp_path) -> None:  # noqa: ANN001
     from typer.testing import CliRunner
 
@@ -77,6 +79,7 @@ def test_cli_check_on_a_local_cluster(tmp_path) -> None:  # noqa: ANN001
     assert v["obligation"] == "terminal-invariance" and v["status"] == "holds"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("file", ["robot.toml", "robot_paper.toml"])
 def test_chunks_of_patterns_merge_into_the_single_loop(file: str) -> None:
     """robot_paper's 'proof' family fails: the worst case and the kept violations must come out

@@ -18,6 +18,7 @@ NORM = ROOT / "examples" / "robot_norm.toml"
 SOFT = ROOT / "examples" / "robot_soft.toml"
 
 
+@pytest.mark.slow
 def test_robot_with_euclidean_speed_bound_is_certified() -> None:
     verdicts = {v.obligation: v for v in check_problem(load(NORM), examples=4)}
     assert {k: v.status for k, v in verdicts.items()} == {
@@ -40,6 +41,7 @@ def test_cone_rows_are_zero_rows_for_the_exact_check_only() -> None:
     assert np.any(G[[r for r in range(tr.ng) if r not in set(rows)]])
 
 
+@pytest.mark.slow
 def test_a_violated_cone_is_found(tmp_path: Path) -> None:
     # the closing input v = 0 lies outside the ball ||v - (1, 0)|| <= 0.5: the candidate's
     # constant argument violates every such row, and no input in the ball keeps Z_f

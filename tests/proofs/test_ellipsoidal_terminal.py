@@ -98,6 +98,7 @@ def test_terminal_ball_with_box_bounds(tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------ the checker
+@pytest.mark.slow
 def test_example_is_certified_with_the_ellipsoidal_certificate() -> None:
     verdicts = {v.obligation: v for v in check_problem(load(EXAMPLE), examples=4)}
     assert {k: v.status for k, v in verdicts.items()} == {

@@ -103,6 +103,7 @@ def test_robot_paper_proof_family_worst_case_is_6(robot_paper: BuiltProblem) -> 
 
 
 # ---------------------------------------------------------------------------- robot_three_level
+@pytest.mark.slow
 def test_three_level_second_transition_is_rejected_with_the_0_65_counterexample() -> None:
     """The first robot_three_level.toml (planar stage of 7 steps); the shipped one is certified
     (tests/test_examples_multistage.py)."""
@@ -123,6 +124,7 @@ def test_three_level_second_transition_is_rejected_with_the_0_65_counterexample(
 
 
 # ---------------------------------------------------------------------------- every t >= 0
+@pytest.mark.slow
 def test_a_window_after_the_simulated_span_breaks_recursive_feasibility(tmp_path: Path) -> None:
     v = _rf(_with_window(tmp_path, "late wall", "[60.0, 60.5]", "{ px = [0.0, 5.0] }"))
     assert v.status == "violated" and v.kind == "exact"
@@ -184,12 +186,14 @@ TUBE = ROOT / "examples" / "robot_tube_first.toml"
 _PLANT = "disturbance = { states = { px = 0.02, vx = 0.02, py = 0.02, vy = 0.02 }"
 
 
+@pytest.mark.slow
 def test_tube_first_stage_is_exact_for_every_plant_disturbance_in_the_box() -> None:
     v = _rf(load(TUBE))
     assert v.status == "holds" and v.kind == "exact", v.message
     assert "d in the [simulation].disturbance box" in v.message
 
 
+@pytest.mark.slow
 def test_a_plant_disturbance_three_times_d_breaks_recursive_feasibility(tmp_path: Path) -> None:
     text = TUBE.read_text()
     assert _PLANT in text

@@ -126,6 +126,7 @@ def test_the_unit_cube_maps_into_the_sets() -> None:
 
 
 # ---------------------------------------------------------------------------- the shipped example
+@pytest.mark.slow
 def test_robot_drag_keeps_passing_and_carries_n_seed_and_margin(tmp_path: Path, mgmpc_cli) -> None:
     out = tmp_path / "drag.json"
     p = mgmpc_cli("check", DRAG, "--examples", "12", "--seed", "3", "--json", out, cwd=ROOT)

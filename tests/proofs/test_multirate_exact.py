@@ -45,6 +45,7 @@ def test_pattern_times_follow_the_phase() -> None:
         assert np.array_equal(tr_n.bounds(ts[-1] + 0.5)[1], tr_n.bounds(late + 0.5)[1])
 
 
+@pytest.mark.slow
 def test_the_multirate_example_is_certified_exactly() -> None:
     verdicts = _verdicts(EXAMPLES / "robot_multirate.toml")
     assert {k: v.status for k, v in verdicts.items()} == {  # type: ignore[attr-defined]
@@ -57,6 +58,7 @@ def test_the_multirate_example_is_certified_exactly() -> None:
     assert "(1198 LPs, 44 patterns" in rf.method  # type: ignore[attr-defined]
 
 
+@pytest.mark.slow
 def test_a_window_between_two_coarser_nodes_is_rejected(tmp_path: Path) -> None:
     """robot_three_stage.toml made aligned: the window [7.0, 7.5] holds at the coarser node 7 s,
     not at 8 s; the fine node at 7.5 s between them is where the two-step refinement fails."""
@@ -77,6 +79,7 @@ def test_a_window_between_two_coarser_nodes_is_rejected(tmp_path: Path) -> None:
     assert "not certified" in rf.message and "VIOLATED" not in rf.message  # type: ignore[attr-defined]
 
 
+@pytest.mark.slow
 def test_a_coarser_bound_too_loose_for_two_fine_steps_is_rejected(tmp_path: Path) -> None:
     # the computed bound of the coarser stage (1.5) overridden by a typed one, too loose; the
     # coarse stage types its own 1.5 (so the chain carries no tightening from it that would clip
@@ -102,6 +105,7 @@ def test_without_aligned_the_exact_check_says_how_to_get_it() -> None:
     assert "aligned = true" in rf.method  # type: ignore[attr-defined]
 
 
+@pytest.mark.slow
 def test_check_cli_exit_codes(tmp_path: Path, mgmpc_cli) -> None:
     p = mgmpc_cli("check", "examples/robot_multirate.toml", "--examples", "3", cwd=ROOT)
     assert p.returncode == 0, p.stdout + p.stderr

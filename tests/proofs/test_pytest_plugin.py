@@ -38,6 +38,7 @@ def test_plugin_import_does_not_import_casadi() -> None:
     assert out.strip() == "False"
 
 
+@pytest.mark.slow
 def test_marker_passes_and_fails_with_the_counterexample(pytester: pytest.Pytester) -> None:
     pytester.makepyfile(f"""
         import pytest

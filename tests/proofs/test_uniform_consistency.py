@@ -66,6 +66,7 @@ def test_rc_with_the_consistency_scheme_is_certified(tmp_path: Path) -> None:
     assert vs["recursive-feasibility"].kind == "exact"
 
 
+@pytest.mark.slow
 def test_robot_and_multi_rate_three_stage_hold_exactly(robot: BuiltProblem) -> None:
     vs = _check(robot, "uniform-consistency", "model-consistency")
     u = vs["uniform-consistency"]
