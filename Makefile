@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck bench bench-pytest check clean
+.PHONY: demo test test-quick lint typecheck bench bench-pytest check clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +20,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -n 2 --durations=15
+
+# while you work: everything but the tests marked slow (docs/testing.md); `make test` runs all
+test-quick: $(STAMP)
+	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -n 2 --durations=15 -m "not slow"
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
