@@ -154,8 +154,12 @@ class CondensedQPSolver(QPSolver):
         Ain = qp.A[~eq].toarray()
         n = Aeq.shape[1]
         if Aeq.shape[0]:
-            Wp = sla.pinv(Aeq)  # particular solution of A_eq w = b_eq
-            Z = sla.null_space(Aeq)  # orthonormal
+            # one SVD serves both: the pseudo-inverse (particular solution of A_eq w = b_eq) and
+            # an orthonormal null-space basis, with the rank threshold of scipy's pinv/null_space
+            U, sv, Vh = sla.svd(Aeq, full_matrices=True)
+            r = int(np.sum(sv > max(Aeq.shape) * np.finfo(float).eps * sv[0])) if sv.size else 0
+            Wp = (Vh[:r].T / sv[:r]) @ U[:, :r].T
+            Z = Vh[r:].T
         else:
             Wp, Z = np.zeros((n, 0)), np.eye(n)
         P = qp.P.toarray()
