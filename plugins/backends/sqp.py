@@ -432,32 +432,82 @@ class SQPBackend(Backend):
         v = float(f[0]) + mu * float(np.sum(self._violation(w, r, bnd)))
         return v if np.isfinite(v) else np.inf
 
+    def _eq_defect(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]
+                   ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """The rows at ``w`` as the restoration sees them: ``(f(w), r, S, res, scale,
+        residual)``, ``S`` the equality rows and the inequality rows active or violated (within
+        ``1e-9`` relative of a bound or beyond), ``res`` their distance to their target (the
+        bound of an equality, the nearest point of the interval of another), ``residual`` its
+        largest entry relative to ``scale = 1 + |target|``."""
+        lbr, ubr = bnd[2], bnd[3]
+        fv, r = self._merit_fn(w, x0)  # the rows only; the Jacobian when a correction follows
+        target = np.clip(r, lbr, ubr)
+        target[self._eq_r] = lbr[self._eq_r]
+        scale = 1.0 + np.abs(np.where(np.isfinite(target), target, 0.0))
+        near = 1e-9 * scale
+        S = self._eq_r | (r <= lbr + near) | (r >= ubr - near)
+        res = r[S] - target[S]
+        return (float(fv[0]), r, S, res, scale,
+                float(np.max(np.abs(res) / scale[S], initial=0.0)))
+
+    def _restore_pivots(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]
+                        ) -> tuple[np.ndarray, int, float, float] | None:
+        """The equality rows restored by their pivot variables alone (:mod:`.sqp_condensing`):
+        Newton steps ``J_D dD = -res_eq``, each one triangular solve, the other variables held;
+        ``J_D`` the last QP's while every step cuts the residual by 100 or more, else evaluated
+        at ``w``. ``(w, corrections, residual, f(w))`` when this meets the projections' own test
+        (:meth:`_eq_defect`'s residual <= 1e-11) with every variable inside its bounds; None as
+        soon as a step would leave a variable's bounds or an inequality row is violated (which
+        moving the pivots does not mend), or after ``restore`` steps."""
+        el = self._elim
+        assert el is not None  # the caller's test
+        lbw, ubw, lbr = bnd[0], bnd[1], bnd[2]
+        D, rows, eq = el.D, el.rows, self._eq_r
+        Anz, prev = self._last_Anz, np.inf
+        for k in range(self.restore + 1):
+            f, r, S, res, scale, res_max = self._eq_defect(w, x0, bnd)
+            if res_max <= 1e-11:
+                return w, k, res_max, f
+            ineq = ~eq[S]
+            if (k == self.restore or not np.isfinite(res_max)
+                    or np.any(np.abs(res[ineq]) > 1e-11 * scale[S][ineq])):
+                return None
+            if res_max > 1e-2 * prev:  # the chord too slow: J_D at w
+                Anz = self._jac_fn(w, x0)[0]
+            prev = res_max
+            wD = w[D] + el.pivot_correction(Anz, r[rows] - lbr[rows])
+            if np.any(wD < lbw[D]) or np.any(wD > ubw[D]):
+                return None
+            w = w.copy()
+            w[D] = wD
+        raise AssertionError("unreachable: the loop returns at k == restore")
+
     def _restore_eq(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]
                     ) -> tuple[np.ndarray, int, float, float]:
         """Gauss-Newton projections onto the equality rows: ``(w, projections, residual, f(w))``.
 
-        Each correction is the minimal-norm ``d`` with ``J_S d = -res_S`` over the variables
-        not at a bound, where ``S`` holds the equality rows and the inequality rows that are
-        active or violated (held at their bound), so the correction does not move them. A
-        correction after one that cut the residual by 100 or more, with the same ``S`` and the
-        same free variables, reuses its Jacobian and factorisation (a chord step: the residual
-        is then ~1e-9, and one step takes it below 1e-11)."""
+        With the condensing's elimination the pivot variables' Newton steps come first
+        (:meth:`_restore_pivots`); where they do not end inside every bound, the projections
+        start from ``w`` as given. Each projection is the minimal-norm ``d`` with
+        ``J_S d = -res_S`` over the variables not at a bound, where ``S`` holds the equality
+        rows and the inequality rows that are active or violated (held at their bound), so the
+        correction does not move them. A correction after one that cut the residual by 100 or
+        more, with the same ``S`` and the same free variables, reuses its Jacobian and
+        factorisation (a chord step: the residual is then ~1e-9, and one step takes it below
+        1e-11)."""
         from scipy.linalg import lapack  # local: not at plugin load (mgmpc start-up)
-        lbw, ubw, lbr, ubr = bnd
+        lbw, ubw = bnd[0], bnd[1]
         w = np.clip(w, lbw, ubw)
+        if self._elim is not None:
+            got = self._restore_pivots(w, x0, bnd)
+            if got is not None:
+                return got
         last: tuple[np.ndarray, np.ndarray, np.ndarray, Any] | None = None
         prev = np.inf
         for k in range(self.restore + 1):
-            fv, r = self._merit_fn(w, x0)  # the rows only; the Jacobian when a correction follows
-            target = np.clip(r, lbr, ubr)
-            target[self._eq_r] = lbr[self._eq_r]
-            scale = 1.0 + np.abs(np.where(np.isfinite(target), target, 0.0))
-            near = 1e-9 * scale
-            S = self._eq_r | (r <= lbr + near) | (r >= ubr - near)
-            res = r[S] - target[S]
-            res_max = float(np.max(np.abs(res) / scale[S], initial=0.0))
+            f, _r, S, res, _scale, res_max = self._eq_defect(w, x0, bnd)
             if res_max <= 1e-11 or k == self.restore or not np.isfinite(res_max):
-                return w, k, res_max, float(fv[0])
+                return w, k, res_max, f
             free = (w > lbw) & (w < ubw)
             if not (self._chord and last is not None and res_max <= 1e-2 * prev
                     and np.array_equal(S, last[0])

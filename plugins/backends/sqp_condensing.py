@@ -119,6 +119,7 @@ class Elimination:
         self._nz = [(jk[m], (r[m] * width + c[m] + off)) for m, width, off in (
             (e & d, ne, 0), (e & ~d, nI + 1, 1), (~e & d, ne, 0), (~e & ~d, nI, 0))]
         self.JD = np.zeros((ne, ne))
+        self._JD_corr = np.zeros((ne, ne))  # pivot_correction's own (condense's is expand's)
         self.rhs = np.zeros((ne, nI + 1))
         self.KD = np.zeros((ni, ne))
         self.KI = np.zeros((ni, nI))
@@ -253,6 +254,30 @@ class Elimination:
         np.minimum(upper, big, out=upper)
         A = np.concatenate([T[bounded], KZ]) if self.in_rows.size else T[bounded]
         return CondensedQP(Hc, f, np.ascontiguousarray(A), lower, upper, t, T, bounded)
+
+    def pivot_correction(self, Anz: np.ndarray, res: np.ndarray) -> np.ndarray:
+        """``dD`` with ``J_D dD = -res``: the pivot variables' change that removes the equality
+        rows' residuals ``res`` (in :attr:`rows` order) to first order, the other variables
+        held (one triangular solve, a forward pass through the chain).
+
+        Parameters
+        ----------
+        Anz : numpy.ndarray
+            The nonzeros of ``A = [I; dr/dw]`` the Jacobian ``J_D`` is read from.
+        res : numpy.ndarray
+            The equality rows' residuals, ``r - b``, in :attr:`rows` order.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``dD``, in :attr:`D` order.
+        """
+        from scipy.linalg import blas  # local: not at plugin load (mgmpc start-up)
+
+        kdd, fdd = self._nz[0]
+        JD = self._JD_corr
+        JD.flat[fdd] = Anz[kdd]
+        return -blas.dtrsv(JD.T, res, lower=0, trans=1)  # (J_D')' dD = -res
 
     def expand(self, qp: CondensedQP, x: np.ndarray, lam: np.ndarray, H: np.ndarray,
                g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

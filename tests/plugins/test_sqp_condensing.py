@@ -154,3 +154,51 @@ def test_buffered_arguments_of_another_size_go_to_the_function_and_it_pickles() 
         bf(np.array([1.0, 2.0, 3.0]))
     again = pickle.loads(pickle.dumps(bf))
     assert again(np.array([3.0, 1.0]))[0].tolist() == [6.0, 2.0]
+
+
+@pytest.mark.parametrize("name, steps", [("vehicle.toml", 12), ("quadrotor.toml", 8)])
+def test_the_pivot_correction_removes_the_equality_residual_to_first_order(name: str, steps: int
+                                                                          ) -> None:
+    be, w0, x, bnd = _warm_point(name, steps)
+    el = be._elim
+    eq = el.rows
+    step = be._qp(w0, x, bnd, None)[0]
+    w, _k, residual, _f = be._restore_eq(w0 + step.dw, x, bnd)  # on the rows to 1e-11
+    assert residual <= 1e-11
+    rng = np.random.default_rng(0)
+    w[el.D] += 1e-4 * rng.standard_normal(el.D.size)
+    res = be._merit_fn(w, x)[1][eq] - bnd[2][eq]
+    assert float(np.max(np.abs(res))) > 1e-6
+    w1 = w.copy()
+    w1[el.D] += el.pivot_correction(be._jac_fn(w, x)[0], res)
+    res1 = be._merit_fn(w1, x)[1][eq] - bnd[2][eq]
+    # Newton: the residual squared (up to the curvature), the other variables unmoved
+    assert float(np.max(np.abs(res1))) <= 1e-3 * float(np.max(np.abs(res)))
+    assert np.array_equal(w1[el.I], w[el.I])
+
+
+def test_the_pivot_restoration_meets_the_projections_test_or_hands_over() -> None:
+    # (at step 31 of the closed loop no pivot variable is at a bound and no row is active)
+    be, w0, x, bnd = _warm_point("vehicle.toml", 31)
+    el = be._elim
+    step = be._qp(w0, x, bnd, None)[0]
+    w = np.clip(w0 + step.dw, bnd[0], bnd[1])
+    D = el.D
+    inside = (w[D] > bnd[0][D]) & (w[D] < bnd[1][D])
+    got = be._restore_pivots(w, x, bnd)
+    assert got is not None
+    if got is not None:
+        wr, k, residual, _f = got
+        assert k >= 1 and residual == be._eq_defect(wr, x, bnd)[5] <= 1e-11
+        assert np.all(wr >= bnd[0]) and np.all(wr <= bnd[1])
+        assert np.array_equal(wr[el.I], w[el.I])
+    # a pivot variable held at its bound where the correction must move it: handed over
+    j = int(np.flatnonzero(inside)[0])
+    lo = bnd[0].copy()
+    lo[D[j]] = w[D[j]] + 1e-3
+    w2 = w.copy()
+    w2[D[j]] = lo[D[j]]
+    tight = (lo, bnd[1], bnd[2], bnd[3])
+    assert be._restore_pivots(w2, x, tight) is None
+    wr, _k, residual, _f = be._restore_eq(w2, x, tight)
+    assert residual <= 1e-11 and wr[D[j]] >= lo[D[j]]
