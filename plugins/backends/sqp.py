@@ -452,17 +452,19 @@ class SQPBackend(Backend):
 
     def _restore_pivots(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]
                         ) -> tuple[np.ndarray, int, float, float] | None:
-        """The equality rows restored by their pivot variables alone (:mod:`.sqp_condensing`):
-        Newton steps ``J_D dD = -res_eq``, each one triangular solve, the other variables held;
-        ``J_D`` the last QP's while every step cuts the residual by 100 or more, else evaluated
-        at ``w``. ``(w, corrections, residual, f(w))`` when this meets the projections' own test
-        (:meth:`_eq_defect`'s residual <= 1e-11) with every variable inside its bounds; None as
-        soon as a step would leave a variable's bounds or an inequality row is violated (which
-        moving the pivots does not mend), or after ``restore`` steps."""
+        """The equality rows restored through the condensing's pivots (:mod:`.sqp_condensing`):
+        Newton steps ``J_D dD + J_I dI = -res_eq``, each a triangular solve, ``dI = 0`` unless
+        pivot variables are at a bound (they are held, and the free independent variables take
+        the minimal-norm ``dI`` that keeps them); the Jacobians the last QP's while every step
+        cuts the residual by 100 or more, else evaluated at ``w``. ``(w, corrections, residual,
+        f(w))`` when this meets the projections' own test (:meth:`_eq_defect`'s residual <=
+        1e-11) with every variable inside its bounds; None as soon as a step would leave a
+        variable's bounds, the held pivots cannot be kept or an inequality row is violated
+        (which this does not mend), or after ``restore`` steps."""
         el = self._elim
         assert el is not None  # the caller's test
         lbw, ubw, lbr = bnd[0], bnd[1], bnd[2]
-        D, rows, eq = el.D, el.rows, self._eq_r
+        D, I, rows, eq = el.D, el.I, el.rows, self._eq_r
         Anz, prev = self._last_Anz, np.inf
         for k in range(self.restore + 1):
             f, r, S, res, scale, res_max = self._eq_defect(w, x0, bnd)
@@ -475,11 +477,16 @@ class SQPBackend(Backend):
             if res_max > 1e-2 * prev:  # the chord too slow: J_D at w
                 Anz = self._jac_fn(w, x0)[0]
             prev = res_max
-            wD = w[D] + el.pivot_correction(Anz, r[rows] - lbr[rows])
-            if np.any(wD < lbw[D]) or np.any(wD > ubw[D]):
+            held = (w[D] <= lbw[D]) | (w[D] >= ubw[D])
+            step = el.pivot_correction(Anz, r[rows] - lbr[rows], held,
+                                       (w[I] > lbw[I]) & (w[I] < ubw[I]))
+            if step is None:
                 return None
             w = w.copy()
-            w[D] = wD
+            w[D] += step[0]
+            w[I] += step[1]
+            if np.any(w < lbw) or np.any(w > ubw):
+                return None
         raise AssertionError("unreachable: the loop returns at k == restore")
 
     def _restore_eq(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]

@@ -119,7 +119,9 @@ class Elimination:
         self._nz = [(jk[m], (r[m] * width + c[m] + off)) for m, width, off in (
             (e & d, ne, 0), (e & ~d, nI + 1, 1), (~e & d, ne, 0), (~e & ~d, nI, 0))]
         self.JD = np.zeros((ne, ne))
-        self._JD_corr = np.zeros((ne, ne))  # pivot_correction's own (condense's is expand's)
+        # pivot_correction's own J_D and [0, -J_I] (condense's are expand's)
+        self._JD_corr = np.zeros((ne, ne))
+        self._rhs_corr = np.zeros((ne, nI + 1))
         self.rhs = np.zeros((ne, nI + 1))
         self.KD = np.zeros((ni, ne))
         self.KI = np.zeros((ni, nI))
@@ -255,29 +257,57 @@ class Elimination:
         A = np.concatenate([T[bounded], KZ]) if self.in_rows.size else T[bounded]
         return CondensedQP(Hc, f, np.ascontiguousarray(A), lower, upper, t, T, bounded)
 
-    def pivot_correction(self, Anz: np.ndarray, res: np.ndarray) -> np.ndarray:
-        """``dD`` with ``J_D dD = -res``: the pivot variables' change that removes the equality
-        rows' residuals ``res`` (in :attr:`rows` order) to first order, the other variables
-        held (one triangular solve, a forward pass through the chain).
+    def pivot_correction(self, Anz: np.ndarray, res: np.ndarray, held: np.ndarray,
+                         movable: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(dD, dI)`` with ``J_D dD + J_I dI = -res``, ``dD = 0`` on the ``held`` pivot
+        variables: the change that removes the equality rows' residuals ``res`` to first order.
+
+        Without held pivots, ``dI = 0`` and ``dD = -J_D^{-1} res`` (one triangular solve, a
+        forward pass through the chain). With ``k`` held ones, ``dD = -J_D^{-1}(res + J_I dI)``
+        vanishes on them for the minimal-norm ``dI`` over the ``movable`` independent
+        variables, from a ``k x k`` system (the held rows of ``T = -J_D^{-1} J_I`` by ``k``
+        transposed triangular solves).
 
         Parameters
         ----------
         Anz : numpy.ndarray
-            The nonzeros of ``A = [I; dr/dw]`` the Jacobian ``J_D`` is read from.
+            The nonzeros of ``A = [I; dr/dw]`` the Jacobians ``J_D``, ``J_I`` are read from.
         res : numpy.ndarray
             The equality rows' residuals, ``r - b``, in :attr:`rows` order.
+        held : numpy.ndarray
+            Per pivot variable (:attr:`D` order): kept where it is.
+        movable : numpy.ndarray
+            Per independent variable (:attr:`I` order): may move.
 
         Returns
         -------
-        numpy.ndarray
-            ``dD``, in :attr:`D` order.
+        tuple of numpy.ndarray or None
+            ``(dD, dI)`` in :attr:`D` and :attr:`I` order; None when the held pivots cannot
+            be kept by the movable variables (a singular ``k x k`` system).
         """
-        from scipy.linalg import blas  # local: not at plugin load (mgmpc start-up)
+        from scipy.linalg import blas, lapack  # local: not at plugin load (mgmpc start-up)
 
-        kdd, fdd = self._nz[0]
-        JD = self._JD_corr
+        (kdd, fdd), (kdi, fdi) = self._nz[0], self._nz[1]
+        JD, mJI = self._JD_corr, self._rhs_corr
         JD.flat[fdd] = Anz[kdd]
-        return -blas.dtrsv(JD.T, res, lower=0, trans=1)  # (J_D')' dD = -res
+        mJI.flat[fdi] = -Anz[kdi]  # [0, -J_I]
+        F = np.flatnonzero(held)
+        dI = np.zeros(self.I.size)
+        if F.size:
+            # rows F of J_D^{-1}: J_D' Y = E_F (J_D' is J_D.T, upper triangular)
+            E = np.zeros((F.size, JD.shape[0]))
+            E[np.arange(F.size), F] = 1.0
+            Y = blas.dtrsm(1.0, JD.T, E.T, lower=0)  # J_D.T: J_D' in Fortran order
+            TF = (Y.T @ mJI[:, 1:])[:, movable]  # rows F of T over the movable columns
+            tF = blas.dtrsv(JD.T, -res, lower=0, trans=1)[F]
+            fac, info = lapack.dpotrf(TF @ TF.T, lower=False, clean=False)
+            if info != 0 or np.any(np.abs(np.diag(fac)) < 1e-8 * max(1.0, float(
+                    np.max(np.abs(TF), initial=1.0)))):
+                return None
+            dI[movable] = -TF.T @ lapack.dpotrs(fac, tF, lower=False)[0]
+        dD = blas.dtrsv(JD.T, -res + mJI[:, 1:] @ dI, lower=0, trans=1)  # (J_D')' dD = ...
+        dD[F] = 0.0
+        return dD, dI
 
     def expand(self, qp: CondensedQP, x: np.ndarray, lam: np.ndarray, H: np.ndarray,
                g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -169,12 +169,29 @@ def test_the_pivot_correction_removes_the_equality_residual_to_first_order(name:
     w[el.D] += 1e-4 * rng.standard_normal(el.D.size)
     res = be._merit_fn(w, x)[1][eq] - bnd[2][eq]
     assert float(np.max(np.abs(res))) > 1e-6
-    w1 = w.copy()
-    w1[el.D] += el.pivot_correction(be._jac_fn(w, x)[0], res)
-    res1 = be._merit_fn(w1, x)[1][eq] - bnd[2][eq]
-    # Newton: the residual squared (up to the curvature), the other variables unmoved
-    assert float(np.max(np.abs(res1))) <= 1e-3 * float(np.max(np.abs(res)))
-    assert np.array_equal(w1[el.I], w[el.I])
+    Anz = be._jac_fn(w, x)[0]
+    none = np.zeros(el.D.size, bool)
+    movable = np.ones(el.I.size, bool)
+    movable[::3] = False
+    held = none.copy()
+    held[el.D.size // 3::el.D.size // 3] = True  # pivots inside the chain, not its last one
+    for keep in (none, held):
+        got = el.pivot_correction(Anz, res, keep, movable)
+        assert got is not None
+        w1 = w.copy()
+        w1[el.D] += got[0]
+        w1[el.I] += got[1]
+        res1 = be._merit_fn(w1, x)[1][eq] - bnd[2][eq]
+        # Newton: the linearised residual removed, the residual cut to second order; the held
+        # pivots and the variables not movable unmoved, the independent ones too when no
+        # pivot is held
+        lin = res + be._jacobian(Anz)[eq] @ (w1 - w)
+        assert float(np.max(np.abs(lin))) <= 1e-12 * (1.0 + float(np.max(np.abs(w1 - w))))
+        assert float(np.max(np.abs(res1))) <= 1e-2 * float(np.max(np.abs(res)))
+        assert np.array_equal(w1[el.D[keep]], w[el.D[keep]])
+        assert np.array_equal(w1[el.I[~movable]], w[el.I[~movable]])
+        assert keep.any() or np.array_equal(w1[el.I], w[el.I])
+        assert not keep.any() or float(np.max(np.abs(got[1]))) > 0.0
 
 
 def test_the_pivot_restoration_meets_the_projections_test_or_hands_over() -> None:
@@ -192,13 +209,19 @@ def test_the_pivot_restoration_meets_the_projections_test_or_hands_over() -> Non
         assert k >= 1 and residual == be._eq_defect(wr, x, bnd)[5] <= 1e-11
         assert np.all(wr >= bnd[0]) and np.all(wr <= bnd[1])
         assert np.array_equal(wr[el.I], w[el.I])
-    # a pivot variable held at its bound where the correction must move it: handed over
-    j = int(np.flatnonzero(inside)[0])
+    # a pivot variable at its bound where the correction would move it: held there, the
+    # independent variables keep it; with none of them free, handed over (None)
+    j = int(np.flatnonzero(inside)[-1])  # (the first ones: initial states, which no input moves)
     lo = bnd[0].copy()
-    lo[D[j]] = w[D[j]] + 1e-3
+    lo[D[j]] = w[D[j]] + 1e-4
     w2 = w.copy()
     w2[D[j]] = lo[D[j]]
     tight = (lo, bnd[1], bnd[2], bnd[3])
-    assert be._restore_pivots(w2, x, tight) is None
-    wr, _k, residual, _f = be._restore_eq(w2, x, tight)
-    assert residual <= 1e-11 and wr[D[j]] >= lo[D[j]]
+    got = be._restore_pivots(w2, x, tight)
+    assert got is not None
+    wr, _k, residual, _f = got
+    assert residual == be._eq_defect(wr, x, tight)[5] <= 1e-11 and wr[D[j]] == lo[D[j]]
+    assert np.all(wr >= lo) and np.all(wr <= bnd[1]) and not np.array_equal(wr[el.I], w2[el.I])
+    fixed = (lo.copy(), bnd[1].copy(), bnd[2], bnd[3])
+    fixed[0][el.I] = fixed[1][el.I] = w2[el.I]
+    assert be._restore_pivots(w2, x, fixed) is None
