@@ -451,29 +451,32 @@ class SQPBackend(Backend):
                 float(np.max(np.abs(res) / scale[S], initial=0.0)))
 
     def _restore_pivots(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]
-                        ) -> tuple[np.ndarray, int, float, float] | None:
+                        ) -> tuple[np.ndarray, int, float, float, bool]:
         """The equality rows restored through the condensing's pivots (:mod:`.sqp_condensing`):
         Newton steps ``J_D dD + J_I dI = -res_eq``, each a triangular solve, ``dI = 0`` unless
         pivot variables are at a bound (they are held, and the free independent variables take
         the minimal-norm ``dI`` that keeps them); the Jacobians the last QP's while every step
         cuts the residual by 100 or more, else evaluated at ``w``. ``(w, corrections, residual,
-        f(w))`` when this meets the projections' own test (:meth:`_eq_defect`'s residual <=
-        1e-11) with every variable inside its bounds; None as soon as a step would leave a
-        variable's bounds, the held pivots cannot be kept or an inequality row is violated
-        (which this does not mend), or after ``restore`` steps."""
+        f(w), done)``: ``done`` when ``w`` meets the projections' own test (:meth:`_eq_defect`'s
+        residual <= 1e-11) inside every bound; else ``w`` is the last point inside every bound
+        (the projections go on from it), reached when a step would leave a variable's bounds,
+        the held pivots cannot be kept, the residual does not decrease or an inequality row is
+        violated (which this does not mend), or after ``restore`` steps."""
         el = self._elim
         assert el is not None  # the caller's test
         lbw, ubw, lbr = bnd[0], bnd[1], bnd[2]
         D, I, rows, eq = el.D, el.I, el.rows, self._eq_r
         Anz, prev = self._last_Anz, np.inf
+        last = w
         for k in range(self.restore + 1):
             f, r, S, res, scale, res_max = self._eq_defect(w, x0, bnd)
             if res_max <= 1e-11:
-                return w, k, res_max, f
+                return w, k, res_max, f, True
             ineq = ~eq[S]
-            if (k == self.restore or not np.isfinite(res_max)
-                    or np.any(np.abs(res[ineq]) > 1e-11 * scale[S][ineq])):
-                return None
+            if not res_max < prev:  # not decreasing: back to the last point
+                return last, k - 1, prev, f, False
+            if k == self.restore or np.any(np.abs(res[ineq]) > 1e-11 * scale[S][ineq]):
+                return w, k, res_max, f, False
             if res_max > 1e-2 * prev:  # the chord too slow: J_D at w
                 Anz = self._jac_fn(w, x0)[0]
             prev = res_max
@@ -481,21 +484,21 @@ class SQPBackend(Backend):
             step = el.pivot_correction(Anz, r[rows] - lbr[rows], held,
                                        (w[I] > lbw[I]) & (w[I] < ubw[I]))
             if step is None:
-                return None
-            w = w.copy()
+                return w, k, res_max, f, False
+            last, w = w, w.copy()
             w[D] += step[0]
             w[I] += step[1]
             if np.any(w < lbw) or np.any(w > ubw):
-                return None
+                return last, k, res_max, f, False
         raise AssertionError("unreachable: the loop returns at k == restore")
 
     def _restore_eq(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]
                     ) -> tuple[np.ndarray, int, float, float]:
         """Gauss-Newton projections onto the equality rows: ``(w, projections, residual, f(w))``.
 
-        With the condensing's elimination the pivot variables' Newton steps come first
-        (:meth:`_restore_pivots`); where they do not end inside every bound, the projections
-        start from ``w`` as given. Each projection is the minimal-norm ``d`` with
+        With the condensing's elimination the pivots' Newton steps come first
+        (:meth:`_restore_pivots`); where they do not meet the test, the projections go on from
+        the last point they reached inside every bound. Each projection is the minimal-norm ``d`` with
         ``J_S d = -res_S`` over the variables not at a bound, where ``S`` holds the equality
         rows and the inequality rows that are active or violated (held at their bound), so the
         correction does not move them. A correction after one that cut the residual by 100 or
@@ -505,16 +508,17 @@ class SQPBackend(Backend):
         from scipy.linalg import lapack  # local: not at plugin load (mgmpc start-up)
         lbw, ubw = bnd[0], bnd[1]
         w = np.clip(w, lbw, ubw)
+        done = 0  # corrections by the pivots
         if self._elim is not None:
-            got = self._restore_pivots(w, x0, bnd)
-            if got is not None:
-                return got
+            w, done, res_max, f, ok = self._restore_pivots(w, x0, bnd)
+            if ok:
+                return w, done, res_max, f
         last: tuple[np.ndarray, np.ndarray, np.ndarray, Any] | None = None
         prev = np.inf
         for k in range(self.restore + 1):
             f, _r, S, res, _scale, res_max = self._eq_defect(w, x0, bnd)
             if res_max <= 1e-11 or k == self.restore or not np.isfinite(res_max):
-                return w, k, res_max, f
+                return w, done + k, res_max, f
             free = (w > lbw) & (w < ubw)
             if not (self._chord and last is not None and res_max <= 1e-2 * prev
                     and np.array_equal(S, last[0])

@@ -266,7 +266,8 @@ class Elimination:
         forward pass through the chain). With ``k`` held ones, ``dD = -J_D^{-1}(res + J_I dI)``
         vanishes on them for the minimal-norm ``dI`` over the ``movable`` independent
         variables, from a ``k x k`` system (the held rows of ``T = -J_D^{-1} J_I`` by ``k``
-        transposed triangular solves).
+        transposed triangular solves, solved by least squares: the rows of held pivots tied
+        by a link are equal).
 
         Parameters
         ----------
@@ -282,10 +283,10 @@ class Elimination:
         Returns
         -------
         tuple of numpy.ndarray or None
-            ``(dD, dI)`` in :attr:`D` and :attr:`I` order; None when the held pivots cannot
-            be kept by the movable variables (a singular ``k x k`` system).
+            ``(dD, dI)`` in :attr:`D` and :attr:`I` order; None when the movable variables
+            cannot keep the held pivots (the ``k x k`` system inconsistent).
         """
-        from scipy.linalg import blas, lapack  # local: not at plugin load (mgmpc start-up)
+        from scipy.linalg import blas  # local: not at plugin load (mgmpc start-up)
 
         (kdd, fdd), (kdi, fdi) = self._nz[0], self._nz[1]
         JD, mJI = self._JD_corr, self._rhs_corr
@@ -293,20 +294,26 @@ class Elimination:
         mJI.flat[fdi] = -Anz[kdi]  # [0, -J_I]
         F = np.flatnonzero(held)
         dI = np.zeros(self.I.size)
+        t = blas.dtrsv(JD.T, -res, lower=0, trans=1) if F.size else None  # J_D t = -res
+        if t is not None:
+            # held pivots the residual does not move (|t| <= 1e-13, e.g. a fixed initial
+            # state's): kept without a row in the k x k system
+            F = F[np.abs(t[F]) > 1e-13]
         if F.size:
+            assert t is not None
             # rows F of J_D^{-1}: J_D' Y = E_F (J_D' is J_D.T, upper triangular)
             E = np.zeros((F.size, JD.shape[0]))
             E[np.arange(F.size), F] = 1.0
             Y = blas.dtrsm(1.0, JD.T, E.T, lower=0)  # J_D.T: J_D' in Fortran order
             TF = (Y.T @ mJI[:, 1:])[:, movable]  # rows F of T over the movable columns
-            tF = blas.dtrsv(JD.T, -res, lower=0, trans=1)[F]
-            fac, info = lapack.dpotrf(TF @ TF.T, lower=False, clean=False)
-            if info != 0 or np.any(np.abs(np.diag(fac)) < 1e-8 * max(1.0, float(
-                    np.max(np.abs(TF), initial=1.0)))):
-                return None
-            dI[movable] = -TF.T @ lapack.dpotrs(fac, tF, lower=False)[0]
+            tF = t[F]
+            # minimal norm, by least squares: held pivots tied by a link have equal rows
+            d = np.linalg.lstsq(TF, -tF, rcond=1e-10)[0]
+            if not float(np.max(np.abs(TF @ d + tF))) <= 1e-6 * float(np.max(np.abs(tF))):
+                return None  # held pivots no movable variable keeps
+            dI[movable] = d
         dD = blas.dtrsv(JD.T, -res + mJI[:, 1:] @ dI, lower=0, trans=1)  # (J_D')' dD = ...
-        dD[F] = 0.0
+        dD[held] = 0.0
         return dD, dI
 
     def expand(self, qp: CondensedQP, x: np.ndarray, lam: np.ndarray, H: np.ndarray,

@@ -202,26 +202,26 @@ def test_the_pivot_restoration_meets_the_projections_test_or_hands_over() -> Non
     w = np.clip(w0 + step.dw, bnd[0], bnd[1])
     D = el.D
     inside = (w[D] > bnd[0][D]) & (w[D] < bnd[1][D])
-    got = be._restore_pivots(w, x, bnd)
-    assert got is not None
-    if got is not None:
-        wr, k, residual, _f = got
-        assert k >= 1 and residual == be._eq_defect(wr, x, bnd)[5] <= 1e-11
-        assert np.all(wr >= bnd[0]) and np.all(wr <= bnd[1])
-        assert np.array_equal(wr[el.I], w[el.I])
+    wr, k, residual, _f, done = be._restore_pivots(w, x, bnd)
+    assert done and k >= 1 and residual == be._eq_defect(wr, x, bnd)[5] <= 1e-11
+    assert np.all(wr >= bnd[0]) and np.all(wr <= bnd[1])
+    assert np.array_equal(wr[el.I], w[el.I])
     # a pivot variable at its bound where the correction would move it: held there, the
-    # independent variables keep it; with none of them free, handed over (None)
+    # independent variables keep it; with none of them free, handed over to the projections
+    # at the point reached (here the start: the first step cannot keep it)
     j = int(np.flatnonzero(inside)[-1])  # (the first ones: initial states, which no input moves)
     lo = bnd[0].copy()
     lo[D[j]] = w[D[j]] + 1e-4
     w2 = w.copy()
     w2[D[j]] = lo[D[j]]
     tight = (lo, bnd[1], bnd[2], bnd[3])
-    got = be._restore_pivots(w2, x, tight)
-    assert got is not None
-    wr, _k, residual, _f = got
-    assert residual == be._eq_defect(wr, x, tight)[5] <= 1e-11 and wr[D[j]] == lo[D[j]]
+    wr, _k, residual, _f, done = be._restore_pivots(w2, x, tight)
+    assert done and residual == be._eq_defect(wr, x, tight)[5] <= 1e-11 and wr[D[j]] == lo[D[j]]
     assert np.all(wr >= lo) and np.all(wr <= bnd[1]) and not np.array_equal(wr[el.I], w2[el.I])
     fixed = (lo.copy(), bnd[1].copy(), bnd[2], bnd[3])
     fixed[0][el.I] = fixed[1][el.I] = w2[el.I]
-    assert be._restore_pivots(w2, x, fixed) is None
+    wr, k, residual, _f, done = be._restore_pivots(w2, x, fixed)
+    assert not done and k == 0 and residual > 1e-11 and np.array_equal(wr, w2)
+    # (the projections then move the free pivots: inside the bounds, the held one kept)
+    wr = be._restore_eq(w2, x, fixed)[0]
+    assert np.all(wr >= fixed[0]) and np.all(wr <= fixed[1]) and wr[D[j]] == lo[D[j]]
