@@ -119,6 +119,9 @@ class Elimination:
         self._nz = [(jk[m], (r[m] * width + c[m] + off)) for m, width, off in (
             (e & d, ne, 0), (e & ~d, nI + 1, 1), (~e & d, ne, 0), (~e & ~d, nI, 0))]
         self.JD = np.zeros((ne, ne))
+        # pivot_correction's own J_D and [0, -J_I] (condense's are expand's)
+        self._JD_corr = np.zeros((ne, ne))
+        self._rhs_corr = np.zeros((ne, nI + 1))
         self.rhs = np.zeros((ne, nI + 1))
         self.KD = np.zeros((ni, ne))
         self.KI = np.zeros((ni, nI))
@@ -253,6 +256,65 @@ class Elimination:
         np.minimum(upper, big, out=upper)
         A = np.concatenate([T[bounded], KZ]) if self.in_rows.size else T[bounded]
         return CondensedQP(Hc, f, np.ascontiguousarray(A), lower, upper, t, T, bounded)
+
+    def pivot_correction(self, Anz: np.ndarray, res: np.ndarray, held: np.ndarray,
+                         movable: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(dD, dI)`` with ``J_D dD + J_I dI = -res``, ``dD = 0`` on the ``held`` pivot
+        variables: the change that removes the equality rows' residuals ``res`` to first order.
+
+        Without held pivots, ``dI = 0`` and ``dD = -J_D^{-1} res`` (one triangular solve, a
+        forward pass through the chain). With ``k`` held ones, ``dD = -J_D^{-1}(res + J_I dI)``
+        vanishes on them for the minimal-norm ``dI`` over the ``movable`` independent
+        variables, from a ``k x k`` system (the held rows of ``T = -J_D^{-1} J_I`` by ``k``
+        transposed triangular solves, solved by least squares: the rows of held pivots tied
+        by a link are equal).
+
+        Parameters
+        ----------
+        Anz : numpy.ndarray
+            The nonzeros of ``A = [I; dr/dw]`` the Jacobians ``J_D``, ``J_I`` are read from.
+        res : numpy.ndarray
+            The equality rows' residuals, ``r - b``, in :attr:`rows` order.
+        held : numpy.ndarray
+            Per pivot variable (:attr:`D` order): kept where it is.
+        movable : numpy.ndarray
+            Per independent variable (:attr:`I` order): may move.
+
+        Returns
+        -------
+        tuple of numpy.ndarray or None
+            ``(dD, dI)`` in :attr:`D` and :attr:`I` order; None when the movable variables
+            cannot keep the held pivots (the ``k x k`` system inconsistent).
+        """
+        from scipy.linalg import blas  # local: not at plugin load (mgmpc start-up)
+
+        (kdd, fdd), (kdi, fdi) = self._nz[0], self._nz[1]
+        JD, mJI = self._JD_corr, self._rhs_corr
+        JD.flat[fdd] = Anz[kdd]
+        mJI.flat[fdi] = -Anz[kdi]  # [0, -J_I]
+        F = np.flatnonzero(held)
+        dI = np.zeros(self.I.size)
+        t = blas.dtrsv(JD.T, -res, lower=0, trans=1) if F.size else None  # J_D t = -res
+        if t is not None:
+            # held pivots the residual does not move (|t| <= 1e-13, e.g. a fixed initial
+            # state's): kept without a row in the k x k system
+            F = F[np.abs(t[F]) > 1e-13]
+        if F.size:
+            assert t is not None
+            # rows F of J_D^{-1}: J_D' Y = E_F (J_D' is J_D.T, upper triangular)
+            E = np.zeros((F.size, JD.shape[0]))
+            E[np.arange(F.size), F] = 1.0
+            Y = blas.dtrsm(1.0, JD.T, E.T, lower=0)  # J_D.T: J_D' in Fortran order
+            TF = (Y.T @ mJI[:, 1:])[:, movable]  # rows F of T over the movable columns
+            tF = t[F]
+            # minimal norm, by least squares: held pivots tied by a link have equal rows
+            d = np.linalg.lstsq(TF, -tF, rcond=1e-10)[0]
+            if not float(np.max(np.abs(TF @ d + tF))) <= 1e-6 * float(np.max(np.abs(tF))):
+                return None  # held pivots no movable variable keeps
+            dI[movable] = d
+        dD = blas.dtrsv(JD.T, -res + mJI[:, 1:] @ dI, lower=0, trans=1)  # (J_D')' dD = ...
+        dD[held] = 0.0
+        return dD, dI
 
     def expand(self, qp: CondensedQP, x: np.ndarray, lam: np.ndarray, H: np.ndarray,
                g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

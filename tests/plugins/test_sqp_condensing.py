@@ -154,3 +154,74 @@ def test_buffered_arguments_of_another_size_go_to_the_function_and_it_pickles() 
         bf(np.array([1.0, 2.0, 3.0]))
     again = pickle.loads(pickle.dumps(bf))
     assert again(np.array([3.0, 1.0]))[0].tolist() == [6.0, 2.0]
+
+
+@pytest.mark.parametrize("name, steps", [("vehicle.toml", 12), ("quadrotor.toml", 8)])
+def test_the_pivot_correction_removes_the_equality_residual_to_first_order(name: str, steps: int
+                                                                          ) -> None:
+    be, w0, x, bnd = _warm_point(name, steps)
+    el = be._elim
+    eq = el.rows
+    step = be._qp(w0, x, bnd, None)[0]
+    w, _k, residual, _f = be._restore_eq(w0 + step.dw, x, bnd)  # on the rows to 1e-11
+    assert residual <= 1e-11
+    rng = np.random.default_rng(0)
+    w[el.D] += 1e-4 * rng.standard_normal(el.D.size)
+    res = be._merit_fn(w, x)[1][eq] - bnd[2][eq]
+    assert float(np.max(np.abs(res))) > 1e-6
+    Anz = be._jac_fn(w, x)[0]
+    none = np.zeros(el.D.size, bool)
+    movable = np.ones(el.I.size, bool)
+    movable[::3] = False
+    held = none.copy()
+    held[el.D.size // 3::el.D.size // 3] = True  # pivots inside the chain, not its last one
+    for keep in (none, held):
+        got = el.pivot_correction(Anz, res, keep, movable)
+        assert got is not None
+        w1 = w.copy()
+        w1[el.D] += got[0]
+        w1[el.I] += got[1]
+        res1 = be._merit_fn(w1, x)[1][eq] - bnd[2][eq]
+        # Newton: the linearised residual removed, the residual cut to second order; the held
+        # pivots and the variables not movable unmoved, the independent ones too when no
+        # pivot is held
+        lin = res + be._jacobian(Anz)[eq] @ (w1 - w)
+        assert float(np.max(np.abs(lin))) <= 1e-12 * (1.0 + float(np.max(np.abs(w1 - w))))
+        assert float(np.max(np.abs(res1))) <= 1e-2 * float(np.max(np.abs(res)))
+        assert np.array_equal(w1[el.D[keep]], w[el.D[keep]])
+        assert np.array_equal(w1[el.I[~movable]], w[el.I[~movable]])
+        assert keep.any() or np.array_equal(w1[el.I], w[el.I])
+        assert not keep.any() or float(np.max(np.abs(got[1]))) > 0.0
+
+
+def test_the_pivot_restoration_meets_the_projections_test_or_hands_over() -> None:
+    # (at step 31 of the closed loop no pivot variable is at a bound and no row is active)
+    be, w0, x, bnd = _warm_point("vehicle.toml", 31)
+    el = be._elim
+    step = be._qp(w0, x, bnd, None)[0]
+    w = np.clip(w0 + step.dw, bnd[0], bnd[1])
+    D = el.D
+    inside = (w[D] > bnd[0][D]) & (w[D] < bnd[1][D])
+    wr, k, residual, _f, done = be._restore_pivots(w, x, bnd)
+    assert done and k >= 1 and residual == be._eq_defect(wr, x, bnd)[5] <= 1e-11
+    assert np.all(wr >= bnd[0]) and np.all(wr <= bnd[1])
+    assert np.array_equal(wr[el.I], w[el.I])
+    # a pivot variable at its bound where the correction would move it: held there, the
+    # independent variables keep it; with none of them free, handed over to the projections
+    # at the point reached (here the start: the first step cannot keep it)
+    j = int(np.flatnonzero(inside)[-1])  # (the first ones: initial states, which no input moves)
+    lo = bnd[0].copy()
+    lo[D[j]] = w[D[j]] + 1e-4
+    w2 = w.copy()
+    w2[D[j]] = lo[D[j]]
+    tight = (lo, bnd[1], bnd[2], bnd[3])
+    wr, _k, residual, _f, done = be._restore_pivots(w2, x, tight)
+    assert done and residual == be._eq_defect(wr, x, tight)[5] <= 1e-11 and wr[D[j]] == lo[D[j]]
+    assert np.all(wr >= lo) and np.all(wr <= bnd[1]) and not np.array_equal(wr[el.I], w2[el.I])
+    fixed = (lo.copy(), bnd[1].copy(), bnd[2], bnd[3])
+    fixed[0][el.I] = fixed[1][el.I] = w2[el.I]
+    wr, k, residual, _f, done = be._restore_pivots(w2, x, fixed)
+    assert not done and k == 0 and residual > 1e-11 and np.array_equal(wr, w2)
+    # (the projections then move the free pivots: inside the bounds, the held one kept)
+    wr = be._restore_eq(w2, x, fixed)[0]
+    assert np.all(wr >= fixed[0]) and np.all(wr <= fixed[1]) and wr[D[j]] == lo[D[j]]
