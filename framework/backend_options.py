@@ -25,8 +25,8 @@ from typing import Any
 
 from mgmpc.errors import ConfigError
 
-__all__ = ["Opt", "ESCAPE_HATCH", "check_options", "check_solver_name", "flatten_options",
-           "unsafe_reason"]
+__all__ = ["Opt", "ESCAPE_HATCH", "check_choice", "check_number", "check_options",
+           "check_solver_name", "flatten_options", "unsafe_reason"]
 
 #: How to run a trusted file with options outside the allow-list (quoted in every refusal).
 ESCAPE_HATCH = ("if you trust this problem file, pass --allow-unsafe-options (mgmpc run / mgmpc "
@@ -264,3 +264,62 @@ def check_options(options: Mapping[str, Any] | None, allowed: Mapping[str, Opt],
                           f"list is in docs/problem-files.md); to pass it unchecked, "
                           f"{ESCAPE_HATCH}.")
     return flat
+
+
+def check_choice(value: Any, allowed: tuple[str, ...], option: str, *, who: str) -> str:
+    """``value`` if it is one of ``allowed``, else a ConfigError naming the back end and option.
+
+    Parameters
+    ----------
+    value : Any
+        The option's value (a keyword argument of a back end's constructor).
+    allowed : tuple of str
+        The values it may take.
+    option : str
+        The option's name.
+    who : str
+        The back end's name, for the message.
+
+    Returns
+    -------
+    str
+    """
+    if not isinstance(value, str) or value not in allowed:
+        raise ConfigError(f"back end '{who}': option '{option}' = {value!r} is not allowed; "
+                          f"expected one of {list(allowed)}.")
+    return value
+
+
+def check_number(value: Any, option: str, *, who: str, lo: float | None = None,
+                 integer: bool = False) -> Any:
+    """``value`` if it is a finite number (an integer when asked) ``>= lo``, or ``> 0`` when
+    ``lo`` is None; else a ConfigError naming the back end and option.
+
+    Parameters
+    ----------
+    value : Any
+        The option's value.
+    option : str
+        The option's name.
+    who : str
+        The back end's name, for the message.
+    lo : float, optional
+        The smallest value allowed (default: any positive value).
+    integer : bool
+        Whether only integers are allowed (``bool`` never is).
+
+    Returns
+    -------
+    int or float
+    """
+    ok = isinstance(value, int) if integer else isinstance(value, (int, float))
+    if isinstance(value, bool) or not ok or not math.isfinite(value) or (
+            value <= 0 if lo is None else value < lo):
+        if lo is None:
+            kind = "a positive integer" if integer else "a positive finite number"
+        else:
+            kind = (f"an integer >= {lo:g}" if integer else f"a finite number >= {lo:g}")
+        raise ConfigError(f"back end '{who}': option '{option}' = {value!r} is not allowed; "
+                          f"expected {kind}.")
+    return value
+

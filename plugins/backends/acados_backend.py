@@ -37,7 +37,7 @@ import casadi as ca
 import numpy as np
 
 from mgmpc.backend import Backend, SolveResult
-from mgmpc.backend_options import Opt, check_options, check_solver_name
+from mgmpc.backend_options import Opt, check_choice, check_number, check_options, check_solver_name
 from mgmpc.errors import BackendError, ConfigError, UnsupportedProblemError
 from mgmpc.features import refuse_features
 from mgmpc.transcription import Transcription
@@ -149,24 +149,6 @@ def _quiet(log: Path) -> Iterator[None]:
                 os.close(fd)
 
 
-def _choice(value: Any, allowed: tuple[str, ...], option: str) -> str:
-    """``value`` if it is one of ``allowed``, else a ConfigError naming the option."""
-    if not isinstance(value, str) or value not in allowed:
-        raise ConfigError(f"back end 'acados': option '{option}' = {value!r} is not allowed; "
-                          f"expected one of {list(allowed)}.")
-    return value
-
-
-def _positive(value: Any, option: str, integer: bool = False) -> Any:
-    """``value`` if it is a positive finite number (an integer when asked), else a ConfigError."""
-    ok = isinstance(value, int) if integer else isinstance(value, (int, float))
-    if isinstance(value, bool) or not ok or not np.isfinite(value) or value <= 0:
-        kind = "a positive integer" if integer else "a positive finite number"
-        raise ConfigError(f"back end 'acados': option '{option}' = {value!r} is not allowed; "
-                          f"expected {kind}.")
-    return value
-
-
 class AcadosBackend(Backend):
     """Full problems (one stage, box constraints) by acados' SQP-RTI; built and compiled once.
 
@@ -226,11 +208,11 @@ class AcadosBackend(Backend):
                 f"back end 'acados': unknown option(s) {sorted(unknown)}; accepted: solver, mode, "
                 f"hessian, options, max_iter, tol, defect_tol.")
         solver = check_solver_name(solver, self.solvers, who="back end 'acados'")
-        self.mode = _choice(mode, MODES, "mode")
-        self.hessian = _choice(hessian, HESSIANS, "hessian")
-        self.max_iter = int(_positive(max_iter, "max_iter", integer=True))
-        self.tol = float(_positive(tol, "tol"))
-        self.defect_tol = float(_positive(defect_tol, "defect_tol"))
+        self.mode = check_choice(mode, MODES, "mode", who="acados")
+        self.hessian = check_choice(hessian, HESSIANS, "hessian", who="acados")
+        self.max_iter = int(check_number(max_iter, "max_iter", who="acados", integer=True))
+        self.tol = float(check_number(tol, "tol", who="acados"))
+        self.defect_tol = float(check_number(defect_tol, "defect_tol", who="acados"))
         self.settings = check_options(options, _OPTIONS, {}, who=f"back end 'acados', solver "
                                       f"'{solver}'")
         self.solver_name = solver

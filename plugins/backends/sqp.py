@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 from mgmpc.backend import Backend, SolveResult
-from mgmpc.backend_options import Opt, check_options, check_solver_name
+from mgmpc.backend_options import Opt, check_choice, check_number, check_options, check_solver_name
 from mgmpc.casadi_buffer import BufferedFunction
 from mgmpc.errors import ConfigError
 from mgmpc.features import refuse_features
@@ -76,24 +76,6 @@ class _QPStep:
     raw: str
     time_s: float
     iterations: int
-
-
-def _choice(value: Any, allowed: tuple[str, ...], option: str) -> str:
-    """``value`` if it is one of ``allowed``, else a ConfigError naming the option."""
-    if not isinstance(value, str) or value not in allowed:
-        raise ConfigError(f"back end 'sqp': option '{option}' = {value!r} is not allowed; expected "
-                          f"one of {list(allowed)}.")
-    return value
-
-
-def _number(value: Any, option: str, lo: float, integer: bool = False) -> Any:
-    """``value`` if it is a finite number (an integer when asked) >= ``lo``, else a ConfigError."""
-    ok = isinstance(value, int) if integer else isinstance(value, (int, float))
-    if isinstance(value, bool) or not ok or not np.isfinite(value) or value < lo:
-        kind = "an integer" if integer else "a finite number"
-        raise ConfigError(f"back end 'sqp': option '{option}' = {value!r} is not allowed; expected "
-                          f"{kind} >= {lo:g}.")
-    return value
 
 
 class SQPBackend(Backend):
@@ -155,13 +137,15 @@ class SQPBackend(Backend):
                 raise ConfigError(f"back end 'sqp': solver ':{suffix}' and option 'mode' = "
                                   f"{mode!r} disagree; give the mode once.")
             mode = suffix
-        self.mode = _choice("rti" if mode is None else mode, MODES, "mode")
-        self.hessian = _choice(hessian, HESSIANS, "hessian")
-        self.globalisation = _choice(globalisation, GLOBALISATIONS, "globalisation")
-        self.max_iter = int(_number(max_iter, "max_iter", 1, integer=True))
-        self.tol = float(_number(tol, "tol", 1e-300))
-        self.restore = int(_number(restore, "restore", 0, integer=True))
-        self.regularisation = float(_number(regularisation, "regularisation", 1e-300))
+        self.mode = check_choice("rti" if mode is None else mode, MODES, "mode", who="sqp")
+        self.hessian = check_choice(hessian, HESSIANS, "hessian", who="sqp")
+        self.globalisation = check_choice(globalisation, GLOBALISATIONS, "globalisation",
+                                          who="sqp")
+        self.max_iter = int(check_number(max_iter, "max_iter", who="sqp", lo=1, integer=True))
+        self.tol = float(check_number(tol, "tol", who="sqp", lo=1e-300))
+        self.restore = int(check_number(restore, "restore", who="sqp", lo=0, integer=True))
+        self.regularisation = float(check_number(regularisation, "regularisation", who="sqp",
+                                                 lo=1e-300))
         solver = check_solver_name(solver, self.solvers, who="back end 'sqp'")
         checked = check_options(options, self.allowed_options[solver], self.unsafe_options,
                                 who=f"back end 'sqp', solver '{solver}'",
