@@ -396,7 +396,6 @@ class Transcription:
         self._pat_sign = np.r_[np.ones(k), -np.ones(k)]
         self._pat_off = np.r_[trip[:, 0], -trip[:, 0]]
         self._pat_bnd = np.r_[trip[:, 1], -trip[:, 2]]
-        self._eval_g = ca.Function("g", [self.w, self.p], [self.g])
         # constraints(): into preallocated buffers (0.065 -> 0.01 ms for the vehicle's 517 rows)
         self._g_buf = BufferedFunction(ca.Function("g_dense", [self.w, self.p],
                                                    [ca.densify(self.g)]))
