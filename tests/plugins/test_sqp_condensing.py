@@ -46,15 +46,15 @@ def test_the_condensed_qp_gives_the_uncondensed_step_and_multipliers(name: str, 
     # the QP's minimiser is unique (the long-horizon vehicle's Gauss-Newton Hessian is flat,
     # 2e-10, along 43 directions of its coarse stages: the minimiser is not unique there)
     H = np.asarray(be._H_daqp.toarray() if hasattr(be._H_daqp, "toarray") else be._H_daqp)
-    _, grad0, g0, Anz0 = be._lin(w0, x)
-    J0 = be._jacobian(Anz0)
-    lo0 = np.concatenate([bnd[0] - w0, bnd[2] - g0])
-    hi0 = np.concatenate([bnd[1] - w0, bnd[3] - g0])
+    _, grad, g, Anz = be._lin(w0, x)
+    J = be._jacobian(Anz)
+    lo = np.concatenate([bnd[0] - w0, bnd[2] - g])
+    hi = np.concatenate([bnd[1] - w0, bnd[3] - g])
     values = []
     for step in (got, ref):
-        a = np.concatenate([step.dw, J0 @ step.dw])
-        assert max(float(np.max(lo0 - a)), float(np.max(a - hi0))) <= 1e-8
-        values.append(0.5 * step.dw @ H @ step.dw + grad0 @ step.dw)
+        a = np.concatenate([step.dw, J @ step.dw])
+        assert max(float(np.max(lo - a)), float(np.max(a - hi))) <= 1e-8
+        values.append(0.5 * step.dw @ H @ step.dw + grad @ step.dw)
     assert abs(values[0] - values[1]) <= 1e-7 * (1.0 + abs(values[1]))
     flat = np.linalg.eigvalsh(H) < 1e-8
     scale = 1.0 + float(np.max(np.abs(ref.dw)))
@@ -63,10 +63,6 @@ def test_the_condensed_qp_gives_the_uncondensed_step_and_multipliers(name: str, 
         np.testing.assert_allclose(got.dw, ref.dw, atol=1e-6 * scale)
     # the multipliers of rows that say the same thing (a bound and a link) need not be
     # unique: both sets make the QP's Lagrangian stationary, and vanish on inactive bounds
-    _, grad, _, Anz = be._lin(w0, x)
-    J = be._jacobian(Anz)
-    lo = np.concatenate([bnd[0] - w0, bnd[2] - be._lin(w0, x)[2]])
-    hi = np.concatenate([bnd[1] - w0, bnd[3] - be._lin(w0, x)[2]])
     Adw = np.concatenate([got.dw, J @ got.dw])
     for step in (got, ref):
         stat = be._H_daqp @ step.dw + grad + step.y[:be.transcription.nw] + J.T @ step.y[
