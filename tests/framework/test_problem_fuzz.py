@@ -8,7 +8,10 @@ it, builds its controller and runs two closed-loop steps. The outcome must be "a
 :class:`~mgmpc.errors.MgmpcError`; any other exception fails the test.
 
 Example counts: ``HYPOTHESIS_PROFILE=ci`` (``make test``) runs :data:`CI_EXAMPLES`, fixed seed;
-``HYPOTHESIS_PROFILE=deep`` runs :data:`DEEP_EXAMPLES`. Counting mode, for before/after figures:
+``HYPOTHESIS_PROFILE=deep`` runs :data:`DEEP_EXAMPLES`. They are split over :data:`SHARDS` tests
+(``[shard-k]``, seed ``SEED * SHARDS + k``, the same strategies): one test cannot be split by xdist, and
+200 examples in one test left a worker idle while the other finished it. The shards' example
+counts add up to the profile's. Counting mode (one shard, seed ``SEED``), for before/after figures:
 ``MGMPC_FUZZ_RECORD=out.jsonl`` records every outcome instead of failing (with
 ``MGMPC_FUZZ_EXAMPLES`` and ``MGMPC_FUZZ_SEED``; ``MGMPC_FUZZ_SKIP=K`` resumes after K), e.g.::
 
@@ -53,6 +56,7 @@ N_EXAMPLES = int(os.environ.get("MGMPC_FUZZ_EXAMPLES", 0)) or {
 SEED = int(os.environ.get("MGMPC_FUZZ_SEED", 0))
 SKIP = int(os.environ.get("MGMPC_FUZZ_SKIP", 0))  # counting mode: resume after this many
 SAVE = os.environ.get("MGMPC_FUZZ_SAVE")  # counting mode: also save each file here (a corpus)
+SHARDS = 1 if RECORD else 8  # counting mode keeps one sequence (SKIP resumes it)
 _calls = [0]
 _seen: dict[tuple[str, bytes], tuple[str, BaseException | None]] = {}  # outcome by file bytes
 SIM_STEPS = 2
@@ -86,6 +90,10 @@ def to_toml(data: dict[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------ mutations
+
+# libyaml's emitter where PyYAML has it: the pure-Python one spent most of the generation time on
+# the huge arrays (40 000 numbers); both write valid YAML of the same data
+_YAML_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 
 
 def _paths(data: Any, prefix: tuple = ()) -> list[tuple]:
@@ -223,7 +231,8 @@ def mutated_problem(draw: st.DrawFn) -> tuple[str, bytes, list[str]]:
     for _ in range(draw(st.integers(0, 3))):
         what.append(draw(structural(data)))
     suffix = draw(st.sampled_from([".toml", ".yaml"]))
-    text = to_toml(data) if suffix == ".toml" else yaml.safe_dump(data, allow_unicode=True)
+    text = to_toml(data) if suffix == ".toml" else yaml.dump(data, Dumper=_YAML_DUMPER,
+                                                             allow_unicode=True)
     text = _deep_text(text, suffix)
     raw, kind = draw(byte_mutation(text.encode("utf-8"), suffix))
     what.append(f"{suffix} bytes: {kind}")
@@ -263,18 +272,13 @@ def outcome(suffix: str, raw: bytes) -> tuple[str, BaseException | None]:
             return f"other: {type(exc).__name__}", exc
 
 
-_fuzz_settings = settings(
-    max_examples=N_EXAMPLES, deadline=None, print_blob=True,
-    suppress_health_check=list(HealthCheck),
-    **({"database": None, "derandomize": False} if RECORD else {}),
-)
+def _shard_examples(shard: int) -> int:
+    """Shard ``shard``'s part of :data:`N_EXAMPLES` (the parts add up to it)."""
+    return N_EXAMPLES // SHARDS + (shard < N_EXAMPLES % SHARDS)
 
 
-@pytest.mark.slow
-@seed(SEED)
-@_fuzz_settings
-@given(case=mutated_problem())
-def test_fuzz_problem_files_give_mgmpc_errors_only(case: tuple[str, bytes, list[str]]) -> None:
+def _check_case(case: tuple[str, bytes, list[str]]) -> None:
+    """One drawn file: accepted or an mgmpc error (counting mode: recorded instead)."""
     suffix, raw, what = case
     _calls[0] += 1
     if SAVE:
@@ -301,6 +305,23 @@ def test_fuzz_problem_files_give_mgmpc_errors_only(case: tuple[str, bytes, list[
                                  "error": None if exc is None else f"{type(exc).__name__}: {str(exc)[:300]}"}) + "\n")
         return
     assert not result.startswith("other"), f"{result} for {what}: {exc!r}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shard", range(SHARDS), ids=[f"shard-{k}" for k in range(SHARDS)])
+def test_fuzz_problem_files_give_mgmpc_errors_only(shard: int) -> None:
+    """:data:`N_EXAMPLES` mutated files in :data:`SHARDS` parts, each its own seeded search."""
+    fuzz = seed(SEED * SHARDS + shard)(settings(
+        max_examples=_shard_examples(shard), deadline=None, print_blob=True,
+        suppress_health_check=list(HealthCheck),
+        **({"database": None, "derandomize": False} if RECORD else {}),
+    )(given(case=mutated_problem())(_check_case)))
+    fuzz()
+
+
+def test_the_shards_add_up_to_the_profiles_examples() -> None:
+    assert sum(_shard_examples(k) for k in range(SHARDS)) == N_EXAMPLES
+    assert min(_shard_examples(k) for k in range(SHARDS)) == N_EXAMPLES // SHARDS  # balanced
 
 
 def summarise(path: str) -> Counter[str]:
