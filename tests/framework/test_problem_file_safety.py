@@ -518,11 +518,36 @@ def test_ctrl_c_inside_a_solve_keeps_the_steps_before(robot, monkeypatch) -> Non
     assert res.interrupted and len(res.steps) == 2 and res.states.shape[1] == 3
 
 
-def _sigint_json(args: list[str], out: Path, wait_s: float) -> tuple[int, dict | None, str]:
-    """Run ``args``, SIGINT after ``wait_s``; the exit status, the JSON written (or None), stderr."""
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of process ``pid`` so far (Linux ``/proc``), or None without it."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _wait_for_work(p: subprocess.Popen, cpu_s: float) -> None:
+    """Until ``p`` has used ``cpu_s`` CPU seconds (or ended): on a busy machine the wall time to
+    the same point of the work grows, the CPU time does not. Without ``/proc``: 3 * ``cpu_s`` of
+    wall time."""
+    deadline = time.monotonic() + 120
+    while p.poll() is None and time.monotonic() < deadline:
+        used = _cpu_seconds(p.pid)
+        if used is None:
+            time.sleep(3 * cpu_s)
+            return
+        if used >= cpu_s:
+            return
+        time.sleep(0.02)
+
+
+def _sigint_json(args: list[str], out: Path, cpu_s: float) -> tuple[int, dict | None, str]:
+    """Run ``args``, SIGINT once it has used ``cpu_s`` CPU seconds; the exit status, the JSON
+    written (or None), stderr."""
     p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     try:
-        time.sleep(wait_s)
+        _wait_for_work(p, cpu_s)
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=300)
     finally:
@@ -545,10 +570,11 @@ def test_sigint_leaves_valid_json_marked_interrupted(tmp_path, examples_dir, com
             if command == "run" else
             [EXE, "check", str(examples_dir / "robot.toml"), "--examples", "100000"])
     data = None
-    # until the signal lands after the work has started: a signal that lands earlier must also be
-    # exit 130 without a traceback (asserted each time), then the next try waits twice as long
-    for wait_s in (3.0, 6.0, 12.0, 24.0, 48.0):
-        code, data, err = _sigint_json([*args, "--json", str(out)], out, wait_s)
+    # until the signal lands after the work has started (at 0.8 CPU seconds the run had made 48
+    # steps and the check 2 verdicts): a signal that lands earlier must also be exit 130 without
+    # a traceback (asserted each time), then the next try waits for twice as much CPU time
+    for cpu_s in (1.0, 2.0, 4.0, 8.0, 16.0, 32.0):
+        code, data, err = _sigint_json([*args, "--json", str(out)], out, cpu_s)
         assert code == 130, err
         assert "Traceback" not in err
         if data is not None:
