@@ -1,9 +1,11 @@
-"""Shared test configuration: hypothesis profiles (``HYPOTHESIS_PROFILE=ci`` in ``make test``)."""
+"""Shared test configuration: hypothesis profiles (``HYPOTHESIS_PROFILE=ci`` in ``make test``), the
+in-process CLI, and the examples' problems and closed loops built once per worker."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -26,6 +28,51 @@ EXAMPLES = ROOT / "examples"
 def examples_dir() -> Path:
     """The repository's examples/ folder."""
     return EXAMPLES
+
+
+_PROBLEMS: dict[str, Any] = {}
+_LOOPS: dict[tuple[str, str | None, bool], Any] = {}
+
+
+def _example(name: str) -> Any:
+    """``examples/<name>`` loaded once per worker (a ``BuiltProblem``)."""
+    if name not in _PROBLEMS:
+        from mgmpc.build import load
+
+        _PROBLEMS[name] = load(EXAMPLES / name)
+    return _PROBLEMS[name]
+
+
+@pytest.fixture(scope="session")
+def example_problem():  # noqa: ANN201
+    """``example_problem(name)``: ``examples/<name>`` loaded once per worker, shared.
+
+    For tests that only read the problem or build their own controllers from it; a test that
+    changes the problem (its sets, its stages, its spec) loads its own.
+    """
+    return _example
+
+
+@pytest.fixture(scope="session")
+def closed_loop():  # noqa: ANN201
+    """``closed_loop(name, backend=None, record_predictions=True)``: the closed loop of
+    ``examples/<name>`` with the file's settings (``BuiltProblem.simulate``) on the file's back end
+    or ``backend`` (``"qp:osqp"``), simulated once per worker and shared by every test that asks
+    for the same one.
+
+    The :class:`~mgmpc.simulation.Result` is shared: read it, never change it (nor its controller);
+    a test that steps the controller further or edits the result simulates its own.
+    """
+
+    def get(name: str, backend: str | None = None, record_predictions: bool = True) -> Any:
+        key = (name, backend, record_predictions)
+        if key not in _LOOPS:
+            built = _example(name)
+            _LOOPS[key] = built.simulate(built.controller(backend),
+                                         record_predictions=record_predictions)
+        return _LOOPS[key]
+
+    return get
 
 
 class CliResult:

@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mgmpc.build import load
 from mgmpc.proofs import check_file
 
 
-def test_three_level_runs_to_target(examples_dir) -> None:
-    res = load(examples_dir / "robot_three_level.toml").simulate()
+def test_three_level_runs_to_target(closed_loop) -> None:
+    res = closed_loop("robot_three_level.toml")
     assert [s.model.name for s in res.controller.graph.segments] == [
         "robot-detailed", "robot-coarse", "progress"]
     assert all(s["success"] for s in res.steps)

@@ -17,13 +17,12 @@ NORMS = 'constraints.norms = [{ inputs = ["vx", "vy"], max = 1.5 }]'
 
 
 @pytest.fixture(scope="module")
-def norm_runs(examples_dir: Path):  # noqa: ANN201
-    built = load(examples_dir / "robot_norm.toml")
-    return built, {b: built.simulate(built.controller(b), record_predictions=True)
-                   for b in ("cvxpy", "casadi")}
+def norm_runs(example_problem, closed_loop):  # noqa: ANN001, ANN201
+    return example_problem("robot_norm.toml"), {b: closed_loop("robot_norm.toml", b)
+                                                for b in ("cvxpy", "casadi")}
 
 
-def test_norm_bound_holds_and_binds_on_the_coarse_stage(norm_runs) -> None:  # noqa: ANN001
+def test_norm_bound_holds_and_binds_on_the_coarse_stage(norm_runs, closed_loop) -> None:  # noqa: ANN001
     built, runs = norm_runs
     res = runs["cvxpy"]
     assert res.failure is None and res.steps_to_target() == 22
@@ -31,7 +30,7 @@ def test_norm_bound_holds_and_binds_on_the_coarse_stage(norm_runs) -> None:  # n
     assert speeds.max() <= 1.5 + 1e-6  # interior point: within its feasibility tolerance
     # binding: the plan cruises on the cone, where the box version plans faster diagonals
     assert speeds.max() >= 1.5 - 1e-6
-    box = load(built.source.replace("robot_norm", "robot")).simulate(record_predictions=True)
+    box = closed_loop("robot.toml")  # the same file without the norm bound
     box_speeds = np.concatenate([np.linalg.norm(p[1][1], axis=0) for p in box.predictions])
     assert box_speeds.max() > 1.6
 

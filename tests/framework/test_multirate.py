@@ -67,9 +67,8 @@ def test_stage_moves_and_warm_start_follow_absolute_time(multirate: BuiltProblem
 
 @pytest.mark.slow
 @pytest.mark.parametrize("backend", ["casadi", "qp:osqp", "qp:daqp"])
-def test_closed_loop_reaches_the_target_on_every_back_end(multirate: BuiltProblem,
-                                                          backend: str) -> None:
-    res = multirate.simulate(multirate.controller(backend))
+def test_closed_loop_reaches_the_target_on_every_back_end(closed_loop, backend: str) -> None:  # noqa: ANN001
+    res = closed_loop(NAME, backend)
     assert all(s["outcome"] == "solved" for s in res.steps)
     assert res.steps_to_target() == 22
     assert max(res.constraint_violations().values()) <= 1e-6

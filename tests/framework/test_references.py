@@ -22,10 +22,10 @@ TABLE = "x_ref_table = { t = [0.0, 4.0, 8.0, 12.0, 16.0], states = { px = [0.0, 
 
 
 @pytest.fixture(scope="module")
-def tracking(examples_dir: Path):  # noqa: ANN201
-    built = load(examples_dir / "robot_tracking.toml")
-    return built, {b: built.simulate(built.controller(b), record_predictions=False)
-                   for b in ("qp", "cvxpy", "casadi")}
+def tracking(example_problem, closed_loop):  # noqa: ANN001, ANN201
+    return example_problem("robot_tracking.toml"), {
+        b: closed_loop("robot_tracking.toml", b, record_predictions=False)
+        for b in ("qp", "cvxpy", "casadi")}
 
 
 def test_moving_target_is_tracked_on_every_back_end(tracking) -> None:  # noqa: ANN001

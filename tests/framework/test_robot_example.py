@@ -5,23 +5,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mgmpc.build import load
 from mgmpc.simulation import Result
 
 
 @pytest.fixture(scope="module")
-def robot(examples_dir) -> Result:
-    return load(examples_dir / "robot.toml").simulate()
+def robot(closed_loop) -> Result:
+    return closed_loop("robot.toml")
 
 
 @pytest.fixture(scope="module")
-def robot_full(examples_dir) -> Result:
-    return load(examples_dir / "robot_full.toml").simulate()
+def robot_full(closed_loop) -> Result:
+    return closed_loop("robot_full.toml")
 
 
 @pytest.fixture(scope="module")
-def robot_paper(examples_dir) -> Result:
-    return load(examples_dir / "robot_paper.toml").simulate()
+def robot_paper(closed_loop) -> Result:
+    return closed_loop("robot_paper.toml")
 
 
 def _target_ok(res: Result) -> int:

@@ -16,9 +16,8 @@ SOFT = 'constraints.soft = { weight = 1000.0, norm = "l1" }\n'
 
 @pytest.mark.parametrize("backend", ["cvxpy", "qp", "casadi"])
 def test_start_outside_the_state_set_reaches_the_target_with_soft_constraints(
-        examples_dir: Path, backend: str) -> None:
-    built = load(examples_dir / "robot_soft.toml")
-    res = built.simulate(built.controller(backend), record_predictions=False)
+        closed_loop, backend: str) -> None:  # noqa: ANN001
+    res = closed_loop("robot_soft.toml", backend, record_predictions=False)
     assert res.failure is None
     assert res.steps_to_target() == 22
     slack = np.array([s["slack_max"] for s in res.steps])

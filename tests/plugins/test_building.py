@@ -197,10 +197,6 @@ def test_tube_file_bounds_lie_inside_the_tightened_detailed_sets() -> None:
 
 
 # ------------------------------------------------------------------------------ closed loops
-def _run(name: str) -> mgmpc.Result:
-    return mgmpc.load(EXAMPLES / name).simulate()
-
-
 def _comfort_excess(res: mgmpc.Result) -> float:
     """Largest excursion of T_air out of 20-24 degC while a comfort window is active (day 1)."""
     day = (res.time >= 25200.0) & (res.time <= 79200.0)
@@ -208,8 +204,8 @@ def _comfort_excess(res: mgmpc.Result) -> float:
     return float(max(np.max(20.0 - T), np.max(T - 24.0), 0.0))
 
 
-def test_building_closed_loop_keeps_comfort_and_sets_back_at_night() -> None:
-    res, full = _run("building.toml"), _run("building_full.toml")
+def test_building_closed_loop_keeps_comfort_and_sets_back_at_night(closed_loop) -> None:  # noqa: ANN001
+    res, full = closed_loop("building.toml"), closed_loop("building_full.toml")
     for r in (res, full):
         assert r.failure is None and r.states.shape == (3, 49)
         assert _comfort_excess(r) < 1e-5
@@ -222,8 +218,8 @@ def test_building_closed_loop_keeps_comfort_and_sets_back_at_night() -> None:
     assert abs(res.closed_loop_cost() - full.closed_loop_cost()) / full.closed_loop_cost() < 1e-3
 
 
-def test_building_tube_closed_loop_keeps_comfort_under_the_outdoor_disturbance() -> None:
-    res = _run("building_tube.toml")
+def test_building_tube_closed_loop_keeps_comfort_under_the_outdoor_disturbance(closed_loop) -> None:  # noqa: ANN001
+    res = closed_loop("building_tube.toml")
     assert res.failure is None
     assert np.abs(res.realised_disturbances()).max() > 0.1  # the plant really was disturbed
     assert _comfort_excess(res) == 0.0
@@ -231,8 +227,8 @@ def test_building_tube_closed_loop_keeps_comfort_under_the_outdoor_disturbance()
     assert res.steps_to_target() is not None
 
 
-def test_building_scenario_closed_loop_keeps_comfort() -> None:
-    res = _run("building_scenario.toml")
+def test_building_scenario_closed_loop_keeps_comfort(closed_loop) -> None:  # noqa: ANN001
+    res = closed_loop("building_scenario.toml")
     assert res.failure is None
     assert np.abs(res.realised_disturbances()).max() > 0.1
     assert _comfort_excess(res) < 1e-5

@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import casadi as ca
 import numpy as np
 import pytest
 
 from mgmpc import Box, Controller, Problem, QuadraticCost, Stage
-from mgmpc.build import load
 from mgmpc.errors import ConfigError, UnsupportedProblemError
 from mgmpc.model import LinearModel, Model
 from mgmpc.plugins.backends.cvxpy_backend import (
@@ -18,13 +15,14 @@ from mgmpc.plugins.backends.cvxpy_backend import (
     CvxpyBackend,
     installed_solvers,
 )
+from mgmpc.plugins.backends.qp import DEFAULT_SOLVER as QP_DEFAULT_SOLVER
 
 
 @pytest.fixture(scope="module")
-def robot(examples_dir: Path):  # noqa: ANN201
-    built = load(examples_dir / "robot.toml")
-    ref = built.simulate(built.controller("qp"), record_predictions=False)
-    return built, ref
+def robot(example_problem, closed_loop):  # noqa: ANN001, ANN201
+    # the qp back end on its default solver (shared with tests/plugins/test_qp_backend.py)
+    return example_problem("robot.toml"), closed_loop("robot.toml", f"qp:{QP_DEFAULT_SOLVER}",
+                                                      record_predictions=False)
 
 
 def test_closed_loop_matches_qp_backend_on_robot(robot) -> None:  # noqa: ANN001

@@ -42,9 +42,9 @@ TOL = {"daqp": 1e-4, "osqp": 1e-4, "piqp": 1e-3}
 
 
 @pytest.mark.parametrize("solver", sorted(SOLVERS))
-def test_closed_loop_matches_casadi_on_robot(robot, solver: str) -> None:  # noqa: ANN001
-    built, ref = robot
-    res = built.simulate(built.controller("qp", solver=solver), record_predictions=False)
+def test_closed_loop_matches_casadi_on_robot(robot, closed_loop, solver: str) -> None:  # noqa: ANN001
+    _, ref = robot
+    res = closed_loop("robot.toml", f"qp:{solver}", record_predictions=False)
     assert all(s["success"] for s in res.steps), {s["status"] for s in res.steps}
     assert np.abs(res.states - ref.states).max() <= TOL[solver]
     assert res.steps_to_target() == ref.steps_to_target() is not None

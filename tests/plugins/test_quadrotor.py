@@ -56,9 +56,8 @@ def test_projection_refuses_other_models() -> None:
         QuadrotorToPointMass.create(QuadrotorToPointMass.Params(), _point_mass(), _point_mass())
 
 
-def test_quadrotor_climbs_over_the_wall_and_hovers_at_the_goal() -> None:
-    res = mgmpc.load(EXAMPLES / "quadrotor.toml").simulate()
-    full = mgmpc.load(EXAMPLES / "quadrotor_full.toml").simulate()
+def test_quadrotor_climbs_over_the_wall_and_hovers_at_the_goal(closed_loop) -> None:  # noqa: ANN001
+    res, full = closed_loop("quadrotor.toml"), closed_loop("quadrotor_full.toml")
     for r in (res, full):
         assert r.failure is None
         wall = (r.time >= 1.0) & (r.time <= 2.0)
@@ -69,9 +68,9 @@ def test_quadrotor_climbs_over_the_wall_and_hovers_at_the_goal() -> None:
     assert abs(res.closed_loop_cost() / full.closed_loop_cost() - 1.0) < 1e-3
 
 
-def test_the_baseline_is_the_quadrotor_over_the_same_12_s() -> None:
+def test_the_baseline_is_the_quadrotor_over_the_same_12_s(example_problem) -> None:  # noqa: ANN001
     """1 s of quadrotor (0.1 s steps) + 11 s of point mass (1 s steps) against 120 quadrotor steps."""
-    mg, full = mgmpc.load(EXAMPLES / "quadrotor.toml"), mgmpc.load(EXAMPLES / "quadrotor_full.toml")
+    mg, full = example_problem("quadrotor.toml"), example_problem("quadrotor_full.toml")
     assert [(s.model.dt, s.steps) for s in mg.problem.stages] == [(0.1, 10), (1.0, 11)]
     assert [(s.model.dt, s.steps) for s in full.problem.stages] == [(0.1, 120)]
     horizon = [sum(s.model.dt * s.steps for s in b.problem.stages) for b in (mg, full)]

@@ -71,8 +71,8 @@ def test_scheme_refuses_first_position_and_nonlinear_finer_model(tmp_path, examp
         load(g).problem.graph()
 
 
-def test_nonlinear_detailed_model_closed_loop(examples_dir) -> None:
-    res = load(examples_dir / "robot_drag.toml").simulate()
+def test_nonlinear_detailed_model_closed_loop(closed_loop) -> None:
+    res = closed_loop("robot_drag.toml")
     assert not res.controller.problem.first_model.is_linear
     assert all(s["success"] for s in res.steps)
     k = res.steps_to_target()

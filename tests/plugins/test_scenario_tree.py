@@ -112,10 +112,8 @@ def test_single_zero_realisation_equals_nominal() -> None:
     np.testing.assert_allclose(tree.u, nom.u, atol=1e-6)
 
 
-def test_scenario_example_closed_loop_is_feasible() -> None:
-    from mgmpc.build import load
-
-    res = load(EXAMPLES / "robot_scenario.toml").simulate()
+def test_scenario_example_closed_loop_is_feasible(closed_loop) -> None:  # noqa: ANN001
+    res = closed_loop("robot_scenario.toml")
     assert all(s["success"] for s in res.steps)
     assert res.summary()["max_violation"] <= 1e-6 and res.steps_to_target() is not None
 

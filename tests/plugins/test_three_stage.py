@@ -7,15 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mgmpc.build import load
 from mgmpc.simulation import Result
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "robot_three_stage.toml"
 
 
 @pytest.fixture(scope="module")
-def result() -> Result:
-    return load(EXAMPLE).simulate()
+def result(closed_loop) -> Result:  # noqa: ANN001
+    return closed_loop(EXAMPLE.name)
 
 
 def test_reaches_the_target_within_40_steps(result: Result) -> None:

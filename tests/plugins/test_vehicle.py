@@ -86,9 +86,8 @@ def test_zoh_of_the_bicycle_is_refused(tmp_path: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def runs() -> tuple[mgmpc.Result, mgmpc.Result]:
-    return (mgmpc.load(EXAMPLES / "vehicle.toml").simulate(),
-            mgmpc.load(EXAMPLES / "vehicle_full.toml").simulate())
+def runs(closed_loop) -> tuple[mgmpc.Result, mgmpc.Result]:  # noqa: ANN001
+    return closed_loop("vehicle.toml"), closed_loop("vehicle_full.toml")
 
 
 def test_vehicle_reaches_the_goal_around_the_lane_closures(runs: tuple[mgmpc.Result, mgmpc.Result]) -> None:
@@ -114,10 +113,10 @@ def test_vehicle_cost_against_full_mpc(runs: tuple[mgmpc.Result, mgmpc.Result]) 
     assert 1.0 <= ratio < 1.005, ratio
 
 
-def test_the_baseline_is_the_bicycle_over_the_same_24_s() -> None:
+def test_the_baseline_is_the_bicycle_over_the_same_24_s(example_problem) -> None:  # noqa: ANN001
     """The MG problem and its baseline predict over the same time: 2.4 s bicycle + 0.6 s point mass
     + 21 s single integrator (1 s steps) against 120 bicycle steps; MG has 0.24x the variables."""
-    mg, full = mgmpc.load(EXAMPLES / "vehicle.toml"), mgmpc.load(EXAMPLES / "vehicle_full.toml")
+    mg, full = example_problem("vehicle.toml"), example_problem("vehicle_full.toml")
     assert [(s.model.dt, s.steps) for s in mg.problem.stages] == [(0.2, 12), (0.2, 3), (1.0, 21)]
     assert [(s.model.dt, s.steps) for s in full.problem.stages] == [(0.2, 120)]
     horizon = [sum(s.model.dt * s.steps for s in b.problem.stages) for b in (mg, full)]
