@@ -50,6 +50,13 @@ def tree() -> BuiltProblem:
     return load(EXAMPLES / "robot_scenario.toml")
 
 
+@pytest.fixture(scope="module")
+def fresh_first_input() -> dict:
+    """``(file, back end) -> u``: a freshly built controller's first input from the file's x0,
+    computed once per module (the determinism tests below show it is the same every time)."""
+    return {}
+
+
 def _stressed_loop(ctrl: Controller, built: BuiltProblem, half: np.ndarray, seed: int,
                    steps: int) -> tuple[list, ControlStepError | None, list]:
     """Closed loop with uniform plant disturbances in ``[-half, half]``; returns the steps, the
@@ -153,8 +160,10 @@ def test_input_outside_the_input_set_raises_instead_of_being_applied(tube: Built
 @pytest.mark.parametrize(("backend", "opts"), BACKENDS, ids=BACKEND_IDS)
 @pytest.mark.parametrize("file", ["robot.toml", "robot_tube_first.toml"])
 @pytest.mark.parametrize("later", [False, True], ids=["first-step", "later-step"])
-def test_bad_measurements_raise(file: str, backend: str, opts: dict, later: bool) -> None:
-    built = load(EXAMPLES / file)
+def test_bad_measurements_raise(file: str, backend: str, opts: dict, later: bool,
+                                robot: BuiltProblem, tube: BuiltProblem,
+                                fresh_first_input: dict) -> None:
+    built = {"robot.toml": robot, "robot_tube_first.toml": tube}[file]
     ctrl = built.controller(backend, **opts)
     x, t = built.x0.copy(), 0.0
     if later:
@@ -175,10 +184,12 @@ def test_bad_measurements_raise(file: str, backend: str, opts: dict, later: bool
     with pytest.raises(MeasurementError, match="time must be a finite number"):
         ctrl.step(x, float("nan"))
     # the controller is still usable afterwards and gives the same answer as a fresh one
-    fresh = built.controller(backend, **opts)
+    key = (file, backend, opts.get("solver"))
+    if key not in fresh_first_input:
+        fresh_first_input[key] = built.controller(backend, **opts).step(built.x0, 0.0).u
     if later:
         ctrl.reset()
-    np.testing.assert_array_equal(ctrl.step(built.x0, 0.0).u, fresh.step(built.x0, 0.0).u)
+    np.testing.assert_array_equal(ctrl.step(built.x0, 0.0).u, fresh_first_input[key])
 
 
 def test_nan_in_a_candidate_is_a_violation_not_zero(robot: BuiltProblem) -> None:
