@@ -16,9 +16,14 @@ FILES = ["robot.toml", "robot_full.toml", "robot_drag.toml", "robot_tube_first.t
          "robot_three_stage.toml"]
 
 
+_TRANSCRIPTIONS: dict[str, Transcription] = {}
+
+
 def _transcription(examples_dir: Path, name: str) -> Transcription:
-    built = load(examples_dir / name)
-    return Transcription(built.problem.graph())
+    """The example's transcription, built once per module: the tests here only read it."""
+    if name not in _TRANSCRIPTIONS:
+        _TRANSCRIPTIONS[name] = Transcription(load(examples_dir / name).problem.graph())
+    return _TRANSCRIPTIONS[name]
 
 
 def _members(G: RowGroups) -> list[tuple[int, np.ndarray]]:
