@@ -12,7 +12,7 @@ import pytest
 
 import mgmpc.controller as controller_module
 from mgmpc import Box, Controller, Problem, QuadraticCost, Stage
-from mgmpc.build import BuiltProblem, load
+from mgmpc.build import BuiltProblem
 from mgmpc.errors import ConfigError, DimensionError
 from mgmpc.model import Model
 from mgmpc.plugins.backends.casadi_nlp import CasadiBackend
@@ -24,8 +24,8 @@ FEAS = 1e-6
 
 
 @pytest.fixture(scope="module")
-def solved() -> tuple[BuiltProblem, Controller, Any, np.ndarray]:
-    built = load(EXAMPLES / "robot_scenario.toml")
+def solved(example_problem) -> tuple[BuiltProblem, Controller, Any, np.ndarray]:  # noqa: ANN001
+    built = example_problem("robot_scenario.toml")
     ctrl = built.controller()
     r = ctrl.step(built.x0, 0.0)
     assert r.success
@@ -125,8 +125,8 @@ def test_candidate_without_a_measurement_assumes_the_nominal_plant(
     assert float(ctrl.transcription.violation(cand.w, x_nom, 0.5).max()) <= FEAS
 
 
-def test_realised_combination() -> None:
-    lin = load(EXAMPLES / "robot_scenario.toml").problem.first_model
+def test_realised_combination(example_problem) -> None:  # noqa: ANN001
+    lin = example_problem("robot_scenario.toml").problem.first_model
     D = np.array([[0, 0, 0, 0], [0, 0.05, 0, 0.05], [0, -0.05, 0, -0.05]], float)
     lam, gap = realised_combination(lin, D, 0.25 * D[1] + 0.75 * D[2])
     assert gap <= 1e-12
@@ -189,10 +189,10 @@ def _fail_once_at(monkeypatch: pytest.MonkeyPatch, ctrl: Controller, t_fail: flo
 
 
 @pytest.mark.parametrize(("scale", "pass_x"), [(None, False), (1, True), (0.5, True)])
-def test_one_solver_failure_mid_run_falls_back(monkeypatch: pytest.MonkeyPatch,
+def test_one_solver_failure_mid_run_falls_back(monkeypatch: pytest.MonkeyPatch, example_problem,
                                                scale: float | None, pass_x: bool) -> None:
     """The plant's disturbance: none, realisation 1 at every step, or half of it."""
-    built = load(EXAMPLES / "robot_scenario.toml")
+    built = example_problem("robot_scenario.toml")
     ctrl = built.controller()
     _fail_once_at(monkeypatch, ctrl, 3.0, pass_x)
     d = None if scale is None else scale * _realisations(ctrl)[1]
@@ -207,8 +207,8 @@ def test_one_solver_failure_mid_run_falls_back(monkeypatch: pytest.MonkeyPatch,
 
 
 def test_one_solver_failure_outside_the_hull_stops_with_the_reason(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    built = load(EXAMPLES / "robot_scenario.toml")
+        monkeypatch: pytest.MonkeyPatch, example_problem) -> None:  # noqa: ANN001
+    built = example_problem("robot_scenario.toml")
     ctrl = built.controller()
     _fail_once_at(monkeypatch, ctrl, 3.0, True)
     d = 1.2 * _realisations(ctrl)[1]
