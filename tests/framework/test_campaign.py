@@ -183,8 +183,11 @@ def test_sweep_value_invalid_for_the_file(client, tmp_path):
 
 
 def test_too_many_runs():
-    with pytest.raises(ConfigError, match="MAX_CAMPAIGN_RUNS"):
-        plan_runs(spec(runs=1000, sweeps=(parse_sweep("simulation.t0=0:1:999999"),)))
+    # just past the limit (1000 x 1001 = 1 001 000 > 1 000 000): a sweep of 999 999 points made
+    # the same error after parsing and gridding a million values
+    with pytest.raises(ConfigError, match=r"1000 runs x 1001 sweep points = 1001000 runs exceed "
+                                          r"the limit of 1000000 \(MAX_CAMPAIGN_RUNS\)"):
+        plan_runs(spec(runs=1000, sweeps=(parse_sweep("simulation.t0=0:1:1001"),)))
 
 
 @pytest.mark.parametrize("bad", [0, -1, True, 1.5])
