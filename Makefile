@@ -19,11 +19,11 @@ demo: $(STAMP)
 	@echo "figures and JSON written to out/"
 
 test: $(STAMP)
-	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -n 2 --durations=15
+	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -n 2 --dist worksteal --durations=15
 
 # while you work: everything but the tests marked slow (docs/testing.md); `make test` runs all
 test-quick: $(STAMP)
-	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -n 2 --durations=15 -m "not slow"
+	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -n 2 --dist worksteal --durations=15 -m "not slow"
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
