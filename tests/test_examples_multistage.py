@@ -22,6 +22,7 @@ def test_three_level_runs_to_target(closed_loop) -> None:
         np.testing.assert_allclose(U2[0, 0], U1[0, -1], atol=1e-7)
 
 
+@pytest.mark.slow
 def test_three_level_is_certified(examples_dir) -> None:
     """Every obligation holds, recursive-feasibility exactly: the planar stage covers every window
     (its 7-step first version is tests/proofs/broken/three_level_hidden_window.toml, rejected)."""
@@ -34,6 +35,7 @@ def test_three_level_is_certified(examples_dir) -> None:
     assert rf.kind == "exact" and "for every feasible state and every t >= 0" in rf.message
 
 
+@pytest.mark.slow
 def test_multi_rate_three_stage_is_not_certified_and_says_why(examples_dir) -> None:
     verdicts = {v.obligation: v for v in check_file(examples_dir / "robot_three_stage.toml",
                                                     examples=4, seed=0)}

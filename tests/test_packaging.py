@@ -34,6 +34,7 @@ def wheel(tmp_path_factory) -> Path:
     return whl
 
 
+@pytest.mark.slow
 def test_wheel_contains_every_package_folder(wheel: Path) -> None:
     names = zipfile.ZipFile(wheel).namelist()
     folders = {n.rsplit("/", 1)[0] for n in names if n.endswith("__init__.py")}
@@ -50,6 +51,7 @@ def test_wheel_contains_every_package_folder(wheel: Path) -> None:
                    for n in names)
 
 
+@pytest.mark.slow
 def test_wheel_declares_entry_points_and_console_script(wheel: Path) -> None:
     zf = zipfile.ZipFile(wheel)
     ep = next(n for n in zf.namelist() if n.endswith("entry_points.txt"))

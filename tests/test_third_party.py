@@ -59,6 +59,7 @@ def _probe(site: Path, **env_extra: str) -> subprocess.CompletedProcess[str]:
                           env=env, cwd=site)
 
 
+@pytest.mark.slow
 def test_installed_distribution_is_found_through_its_entry_points(site: Path) -> None:
     r = _probe(site)
     assert r.returncode == 0, r.stderr
@@ -70,6 +71,7 @@ def test_installed_distribution_is_found_through_its_entry_points(site: Path) ->
     assert abs(out["final"] - 21.0) < 0.1
 
 
+@pytest.mark.slow
 def test_autoload_switch_hides_the_third_party_distribution(site: Path) -> None:
     r = _probe(site, **{AUTOLOAD_ENV: "1"})
     assert r.returncode != 0

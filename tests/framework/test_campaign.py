@@ -78,6 +78,7 @@ def test_task_row_is_reproducible():
     assert stable(a) == stable(b)
 
 
+@pytest.mark.slow
 def test_swept_mass_changes_the_loop():
     s = spec(runs=1, sweeps=(parse_sweep("stages[0].model.params.m=0.4:0.6:2"),))
     light, heavy = (run_task(s, r) for r in plan_runs(s))

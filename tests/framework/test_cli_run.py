@@ -22,6 +22,7 @@ def run_out(tmp_path_factory, examples_dir):
     return r, out
 
 
+@pytest.mark.slow
 def test_run_prints_summary(run_out) -> None:
     r, _ = run_out
     assert r.returncode == 0, r.stderr
@@ -30,6 +31,7 @@ def test_run_prints_summary(run_out) -> None:
         assert row in r.stdout
 
 
+@pytest.mark.slow
 def test_run_json_fields(run_out) -> None:
     _, out = run_out
     js = json.loads((out / "r.json").read_text())
@@ -41,6 +43,7 @@ def test_run_json_fields(run_out) -> None:
     assert len(js["predictions"]) == 40 and len(js["predictions"][0]["stages"]) == 2
 
 
+@pytest.mark.slow
 def test_run_writes_both_figures(run_out) -> None:
     _, out = run_out
     for name in ("robot_predictions.png", "robot_closed_loop.png"):
@@ -49,6 +52,7 @@ def test_run_writes_both_figures(run_out) -> None:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_run_reports_what_was_applied(run_out) -> None:
     r, out = run_out
     assert "applied" in r.stdout and "solved: 40" in r.stdout

@@ -200,6 +200,7 @@ def test_output_file_refuses_names_with_a_directory(tmp_path) -> None:
     assert output_file(tmp_path, "ok.json") == tmp_path / "ok.json"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["../escaped", "/tmp/mgmpc_absolute_escape"])
 def test_run_plot_keeps_figures_inside_the_directory(tmp_path, examples_dir, name, mgmpc_cli) -> None:
     f = variant(tmp_path, examples_dir, 'name = "robot"', f'name = "{name}"')

@@ -227,6 +227,7 @@ def test_building_tube_closed_loop_keeps_comfort_under_the_outdoor_disturbance(c
     assert res.steps_to_target() is not None
 
 
+@pytest.mark.slow
 def test_building_scenario_closed_loop_keeps_comfort(closed_loop) -> None:  # noqa: ANN001
     res = closed_loop("building_scenario.toml")
     assert res.failure is None

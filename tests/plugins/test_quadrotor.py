@@ -56,6 +56,7 @@ def test_projection_refuses_other_models() -> None:
         QuadrotorToPointMass.create(QuadrotorToPointMass.Params(), _point_mass(), _point_mass())
 
 
+@pytest.mark.slow
 def test_quadrotor_climbs_over_the_wall_and_hovers_at_the_goal(closed_loop) -> None:  # noqa: ANN001
     res, full = closed_loop("quadrotor.toml"), closed_loop("quadrotor_full.toml")
     for r in (res, full):

@@ -90,6 +90,7 @@ def runs(closed_loop) -> tuple[mgmpc.Result, mgmpc.Result]:  # noqa: ANN001
     return closed_loop("vehicle.toml"), closed_loop("vehicle_full.toml")
 
 
+@pytest.mark.slow
 def test_vehicle_reaches_the_goal_around_the_lane_closures(runs: tuple[mgmpc.Result, mgmpc.Result]) -> None:
     res, _ = runs
     assert res.failure is None
@@ -104,6 +105,7 @@ def test_vehicle_reaches_the_goal_around_the_lane_closures(runs: tuple[mgmpc.Res
     assert res.states[3].min() > 9.9 and res.states[3].max() < 10.2  # speed held near 10 m/s
 
 
+@pytest.mark.slow
 def test_vehicle_cost_against_full_mpc(runs: tuple[mgmpc.Result, mgmpc.Result]) -> None:
     """Same goal step; the MG closed loop costs 0.09 % more than full bicycle MPC (147.433 against
     147.294; 0.22 % with the earlier 7 s problem)."""
