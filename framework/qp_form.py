@@ -27,7 +27,7 @@ from mgmpc.transcription import Transcription
 if TYPE_CHECKING:
     import scipy.sparse as sp
 
-__all__ = ["QPData"]
+__all__ = ["QPData", "refuse_nonaffine", "refuse_nonquadratic"]
 
 
 class QPData:
@@ -59,16 +59,11 @@ class QPData:
         w, p = tr.w, tr.p
         wp = ca.vertcat(w, p)
         H = ca.hessian(tr.f, w)[0]
-        if ca.depends_on(H, wp):
-            raise UnsupportedProblemError(
-                f"back end 'qp': the objective of problem '{tr.graph.segments[0].label}' is not "
-                f"quadratic in the decision variables (its Hessian depends on them); expected "
-                f"quadratic stage and terminal costs; use back end 'casadi'."
-            )
+        refuse_nonquadratic(tr, H, wp, "qp", "quadratic stage and terminal costs")
         grad = ca.gradient(tr.f, w)
         J = ca.jacobian(tr.g, w)
         Jp = ca.jacobian(tr.g, p)
-        self._refuse_nonaffine(tr, J, Jp, wp)
+        refuse_nonaffine(tr, (J, Jp), wp, "qp", "linear models, projections and polytopic sets")
         # the linear term changes per step with x0, or with t (references by time)
         self.q_depends_on_p = bool(ca.depends_on(grad, p)) or tr.has_references
         Gq = ca.jacobian(grad, p)
@@ -93,22 +88,6 @@ class QPData:
         self._reduce(tr, J_csr, g0v, Ap)
 
     # ------------------------------------------------------------------ build helpers
-    @staticmethod
-    def _refuse_nonaffine(tr: Transcription, J: ca.SX, Jp: ca.SX, wp: ca.SX) -> None:
-        bad: list[int] = []
-        for M in (J, Jp):
-            if M.nnz() and ca.depends_on(M, wp):
-                dep = ca.jacobian(M.nz[:], wp).sparsity()  # which nonzeros depend on (w, p)
-                rows_nz = np.unique(np.asarray(dep.get_triplet()[0], int))
-                r_of_nz = np.asarray(M.sparsity().get_triplet()[0], int)
-                bad.extend(int(r) for r in np.unique(r_of_nz[rows_nz]))
-        if bad:
-            names = "; ".join(tr.label(r, 0.0) for r in sorted(set(bad))[:3])
-            raise UnsupportedProblemError(
-                f"back end 'qp': constraints are not affine in the decision variables and the "
-                f"measured state (expected linear models, projections and polytopic sets); found "
-                f"{len(set(bad))} nonlinear row(s), e.g. {names}; use back end 'casadi'."
-            )
 
     def _reduce(self, tr: Transcription, J: sp.csr_matrix, g0: np.ndarray, Ap: np.ndarray) -> None:
         """Merge rows with the same (normalised) coefficients; drop rows never finite."""
@@ -203,3 +182,74 @@ def _csc(M: ca.DM) -> sp.csc_matrix:
 
     r, c = M.sparsity().get_triplet()
     return sp.csc_matrix((np.asarray(M.nonzeros(), float), (r, c)), shape=M.shape)
+
+
+def refuse_nonquadratic(tr: Transcription, H: ca.SX, wp: ca.SX, backend: str, expected: str
+                        ) -> None:
+    """Raise when the objective's Hessian ``H`` depends on the variables ``wp``.
+
+    One check for every back end that needs a QP (the ``qp`` and ``cvxpy`` back ends).
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP (named in the message).
+    H : casadi.SX
+        Hessian of the (smooth part of the) objective.
+    wp : casadi.SX
+        The symbols it must not depend on (decision variables, measured state).
+    backend : str
+        The back end's name, for the message.
+    expected : str
+        What the back end accepts, for the message (e.g. "quadratic stage and terminal costs").
+
+    Raises
+    ------
+    UnsupportedProblemError
+        When ``H`` is not constant.
+    """
+    if ca.depends_on(H, wp):
+        raise UnsupportedProblemError(
+            f"back end '{backend}': the objective of problem '{tr.graph.segments[0].label}' is "
+            f"not quadratic in the decision variables (its Hessian depends on them); expected "
+            f"{expected}; use back end 'casadi'.")
+
+
+def refuse_nonaffine(tr: Transcription, mats: tuple[ca.SX, ...], wp: ca.SX, backend: str,
+                     expected: str, rows: np.ndarray | None = None) -> None:
+    """Raise, naming the rows, when a constraint Jacobian in ``mats`` depends on ``wp``.
+
+    Parameters
+    ----------
+    tr : Transcription
+        The OCP (its row labels name the nonlinear rows).
+    mats : tuple of casadi.SX
+        Jacobians of the constraint rows (one row per constraint row).
+    wp : casadi.SX
+        The symbols they must not depend on.
+    backend : str
+        The back end's name, for the message.
+    expected : str
+        What the back end accepts (e.g. "linear models, projections and polytopic sets").
+    rows : numpy.ndarray, optional
+        The transcription row of each Jacobian row (default: the same index).
+
+    Raises
+    ------
+    UnsupportedProblemError
+        When a row is not affine in ``wp``.
+    """
+    bad: set[int] = set()
+    for M in mats:
+        if M.nnz() and ca.depends_on(M, wp):
+            dep = ca.jacobian(M.nz[:], wp).sparsity()  # which nonzeros depend on (w, p)
+            rows_nz = np.unique(np.asarray(dep.get_triplet()[0], int))
+            r_of_nz = np.asarray(M.sparsity().get_triplet()[0], int)
+            bad.update(int(r) for r in np.unique(r_of_nz[rows_nz]))
+    if bad:
+        of = (lambda r: int(rows[r])) if rows is not None else (lambda r: r)
+        names = "; ".join(tr.label(of(r), 0.0) for r in sorted(bad)[:3])
+        raise UnsupportedProblemError(
+            f"back end '{backend}': constraints are not affine in the decision variables and the "
+            f"measured state (expected {expected}); found {len(bad)} nonlinear row(s), e.g. "
+            f"{names}; use back end 'casadi'.")

@@ -32,7 +32,8 @@ import numpy as np
 
 from mgmpc.backend import Backend, SolveResult
 from mgmpc.backend_options import Opt, check_options, check_solver_name
-from mgmpc.errors import BackendError, ConfigError, UnsupportedProblemError
+from mgmpc.errors import BackendError, ConfigError
+from mgmpc.qp_form import refuse_nonaffine, refuse_nonquadratic
 from mgmpc.sets.timevarying import within
 from mgmpc.transcription import Transcription
 
@@ -176,18 +177,10 @@ class CvxpyBackend(Backend):
         keep = np.flatnonzero(~cone_rows)
         g = tr.g[keep.tolist()] if keep.size < tr.ng else tr.g
         H = ca.hessian(tr.f, wp)[0]
-        if ca.depends_on(H, wp):
-            raise UnsupportedProblemError(
-                f"back end 'cvxpy': the smooth part of the objective of problem "
-                f"'{tr.graph.segments[0].label}' is not quadratic (its Hessian depends on the "
-                f"decision variables); expected quadratic, linear and norm costs; use back end "
-                f"'casadi'.")
+        refuse_nonquadratic(tr, H, wp, "cvxpy", "quadratic, linear and norm costs")
         J = ca.jacobian(g, wp)
-        if J.nnz() and ca.depends_on(J, wp):
-            raise UnsupportedProblemError(
-                "back end 'cvxpy': constraints are not affine in the decision variables and the "
-                "measured state (expected linear models, projections, polytopic and norm-bound "
-                "sets); use back end 'casadi'.")
+        refuse_nonaffine(tr, (J,), wp, "cvxpy",
+                         "linear models, projections, polytopic and norm-bound sets", rows=keep)
         zero = np.zeros(nw + nx0)
         fn = ca.Function("cvxpy_data", [w, p], [H, ca.gradient(tr.f, wp), tr.f, J, g])
         Hn, c, f0, Jn, g0 = fn(zero[:nw], zero[nw:])

@@ -102,6 +102,24 @@ def test_refuses_nonlinear_model_naming_it() -> None:
         Controller(prob, CvxpyBackend)
 
 
+def test_refuses_nonaffine_constraints_naming_the_rows() -> None:
+    """A model that claims to be linear is caught symbolically; the message names its rows (one
+    check with the qp back end: mgmpc.qp_form.refuse_nonaffine)."""
+    class Liar(Model):
+        is_linear = True
+
+    def f(x, u):  # noqa: ANN001, ANN202
+        return ca.vertcat(x[0] + 0.1 * x[1], x[1] - 0.1 * ca.sin(x[0]) + 0.1 * u[0])
+
+    m = Liar("liar", ["a", "b"], ["u"], 0.1, f, state_set=Box([-3.0, -3.0], [3.0, 3.0]),
+             input_set=Box([-1.0], [1.0]))
+    prob = Problem([Stage(m, 3, QuadraticCost.build(2, 1, [1, 1], [0.1]))])
+    with pytest.raises(UnsupportedProblemError,
+                       match=r"back end 'cvxpy': constraints are not affine.*found 3 nonlinear "
+                             r"row\(s\), e\.g\. .*dynamics"):
+        Controller(prob, CvxpyBackend)
+
+
 def test_bad_options_are_config_errors(robot) -> None:  # noqa: ANN001
     built, _ = robot
     with pytest.raises(ConfigError, match="accepted: solver, options, polish"):
