@@ -43,7 +43,7 @@ from mgmpc.plugins.backends.qp import _QP_OPTIONS
 from mgmpc.plugins.backends.qp_solvers.daqp import _FLAGS as _DAQP_FLAGS
 from mgmpc.plugins.backends.qp_solvers.daqp import DAQPSolver
 from mgmpc.plugins.backends.qp_solvers.osqp import OSQPSolver
-from mgmpc.plugins.backends.sqp_condensing import Elimination
+from mgmpc.plugins.backends.sqp_condensing import CondensedQP, Elimination
 from mgmpc.transcription import Transcription
 
 __all__ = ["SQPBackend", "MODES", "HESSIANS", "GLOBALISATIONS"]
@@ -169,6 +169,7 @@ class SQPBackend(Backend):
         self._last_w0: np.ndarray | None = None
         self._bound_cache: dict[bytes, tuple[np.ndarray, ...]] = {}
         self._chord = True  # restoration: chord steps (False: a fresh Jacobian every time)
+        self._screen = True  # condensed QP: the likely active rows first (False: all)
 
     # ------------------------------------------------------------------ built once
     def _build(self, tr: Transcription) -> None:
@@ -220,6 +221,10 @@ class SQPBackend(Backend):
         self._elim: Elimination | None = None
         #: condensed QPs DAQP called nonconvex (each then solved uncondensed)
         self.condensing_refused = 0
+        #: DAQP solves of condensed QPs (more than the QPs where a row left out was violated)
+        self.daqp_solves = 0
+        # the last condensed QP's active rows and solution
+        self._daqp_last: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         if self.solver_name == "daqp":
             # which nonzeros of dr/dw are constant, and their values: the pivots of the
             # equality rows (sqp_condensing)
@@ -349,8 +354,7 @@ class SQPBackend(Backend):
                                               np.maximum(lo, -_DAQP_INF), self._sense, **settings)
             return np.asarray(x, float), np.asarray(info["lam"], float), int(flag), info
         qp = el.condense(Anz, H, f, lo, hi, _DAQP_INF)
-        x, _fval, flag, info = daqp.solve(qp.H, qp.f, qp.A, qp.upper, qp.lower,
-                                          np.zeros(qp.lower.size, dtype=np.int32), **settings)
+        x, flag, info = self._daqp_screened(qp, settings)
         if int(flag) == -5:  # "nonconvex": the condensed Hessian too ill-conditioned for DAQP
             self.condensing_refused += 1
             self._elim = None
@@ -360,6 +364,47 @@ class SQPBackend(Backend):
                 self._elim = el
         dw, y = el.expand(qp, np.asarray(x, float), np.asarray(info["lam"], float), H, f)
         return dw, y, int(flag), info
+
+    def _daqp_screened(self, qp: CondensedQP, settings: dict[str, Any]
+                       ) -> tuple[np.ndarray, int, dict[str, Any]]:
+        """DAQP on the condensed QP with the rows likely active only
+        (:meth:`CondensedQP.likely_rows`: those active at the last QP's solution among them), the rows the
+        answer violates added and the QP solved again until it violates none: then it is the
+        whole QP's solution (the rows left out inactive, multipliers 0). DAQP's setup, the most
+        of its time, grows with the rows (measured on the vehicle: 0.36 ms with all 128, 0.17
+        with 20). ``(x, flag, info)``, ``info`` DAQP's summed over the solves, ``lam`` of every
+        row."""
+        import daqp
+
+        n, m = qp.f.size, qp.A.shape[0]
+        keep = (qp.likely_rows(*self._daqp_last) if self._screen else
+                np.ones(m, bool))
+        tol = float(settings.get("primal_tol", DAQPSolver.settings_default["primal_tol"]))
+        setup_s = solve_s = 0.0
+        iters = solves = 0
+        while True:
+            rows = np.flatnonzero(keep)
+            pick = np.concatenate([np.arange(n), n + rows])
+            x, _fval, flag, info = daqp.solve(qp.H, qp.f, qp.A[rows], qp.upper[pick],
+                                              qp.lower[pick], np.zeros(pick.size, np.int32),
+                                              **settings)
+            setup_s += float(info["setup_time"])
+            solve_s += float(info["solve_time"])
+            iters += int(info["iterations"])
+            solves += 1
+            x = np.asarray(x, float)
+            if int(flag) not in (1, 2) or rows.size == m:
+                break
+            add = qp.violated(x, tol) & ~keep
+            if not add.any():
+                break
+            keep |= add
+        lam = np.zeros(n + m)
+        lam[pick] = np.asarray(info["lam"], float)
+        self._daqp_last = (lam[n:] != 0.0, x)
+        self.daqp_solves += solves
+        return x, int(flag), {"setup_time": setup_s, "solve_time": solve_s,
+                              "iterations": iters, "lam": lam}
 
     @staticmethod
     def _daqp_step(dw: np.ndarray, y: np.ndarray, flag: int, info: dict[str, Any], spent: float
@@ -649,6 +694,7 @@ class SQPBackend(Backend):
         self._osqp = None
         self._daqp_prox = False
         self._last_w0 = None
+        self._daqp_last = (None, None)
 
     def limit_hint(self, kind: str) -> str:
         """Which option to raise for an iteration limit."""

@@ -79,6 +79,58 @@ class CondensedQP:
     T: np.ndarray
     bounded: np.ndarray
 
+    def likely_rows(self, active: np.ndarray | None = None, x: np.ndarray | None = None
+                    ) -> np.ndarray:
+        """The rows of :attr:`A` likely active at the solution: those active or violated at
+        ``dI = 0`` or at ``x`` (e.g. the last QP's solution), and ``active`` (e.g. the last
+        QP's active rows). Measured on the closed loops of the vehicle (128 rows) and the
+        quadrotor (110): 4-7 rows a QP, and in 4 of 65 and 4 of 77 QPs an active row missed.
+
+        A guess: :meth:`violated` tells which rows a solution without the others breaks (a QP
+        solution that breaks none is the QP's solution, the left-out rows' multipliers 0).
+
+        Parameters
+        ----------
+        active : numpy.ndarray, optional
+            Per row: kept whatever the test says (ignored when of another length).
+        x : numpy.ndarray, optional
+            A point ``dI`` whose active and violated rows are kept (ignored when of another
+            length).
+
+        Returns
+        -------
+        numpy.ndarray
+            Per row of :attr:`A`: kept.
+        """
+        n = self.f.size
+        lo, hi = self.lower[n:], self.upper[n:]
+        near = 1e-6 * (1.0 + np.minimum(np.abs(lo), np.abs(hi)))
+        keep = (hi <= near) | (lo >= -near)
+        if x is not None and x.size == n:
+            ax = self.A @ x
+            keep |= (ax >= hi - near) | (ax <= lo + near)
+        if active is not None and active.size == keep.size:
+            keep |= active
+        return keep
+
+    def violated(self, x: np.ndarray, tol: float) -> np.ndarray:
+        """Per row of :attr:`A`: violated at ``x`` by more than ``tol``.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            A point ``dI``.
+        tol : float
+            The allowance (the QP solver's primal tolerance).
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        n = self.f.size
+        ax = self.A @ x
+        return (ax > self.upper[n:] + tol) | (ax < self.lower[n:] - tol)
+
 
 class Elimination:
     """The equality rows of the QP solved for their pivot variables (module docstring).

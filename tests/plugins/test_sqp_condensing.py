@@ -221,3 +221,50 @@ def test_the_pivot_restoration_meets_the_projections_test_or_hands_over() -> Non
     # (the projections then move the free pivots: inside the bounds, the held one kept)
     wr = be._restore_eq(w2, x, fixed)[0]
     assert np.all(wr >= fixed[0]) and np.all(wr <= fixed[1]) and wr[D[j]] == lo[D[j]]
+
+
+@pytest.mark.parametrize("name, steps", [("vehicle.toml", 12), ("vehicle.toml", 40),
+                                         ("quadrotor.toml", 8)])
+def test_the_rows_left_out_of_the_condensed_qp_change_nothing(name: str, steps: int) -> None:
+    # the condensed QP with the likely active rows only (added while the answer violates one)
+    # gives the answer with every row: the same step, the same multipliers (0 on the rows
+    # left out); also from no rows at all, and from hints of the wrong length
+    be, w0, x, bnd = _warm_point(name, steps)
+    el = be._elim
+    H = be._H_daqp
+    _, grad, g, Anz = be._lin(w0, x)
+    lo = np.concatenate([bnd[0] - w0, bnd[2] - g])
+    hi = np.concatenate([bnd[1] - w0, bnd[3] - g])
+    qp = el.condense(Anz, H, grad, lo, hi, 1e30)
+    be._screen = False
+    ref_x, ref_flag, ref = be._daqp_screened(qp, be.settings)
+    be._screen = True
+    m = qp.A.shape[0]
+    n = qp.f.size
+    active = ref["lam"][n:] != 0.0
+    starts = [be._daqp_last, (None, None), (np.zeros(m + 1, bool), np.zeros(n + 1)),
+              (np.zeros(m, bool), np.zeros(n))]
+    for start in starts:
+        be._daqp_last = start
+        solves = be.daqp_solves
+        got_x, flag, got = be._daqp_screened(qp, be.settings)
+        assert flag == ref_flag == 1
+        np.testing.assert_allclose(got_x, ref_x, atol=1e-8 * (1.0 + np.max(np.abs(ref_x))))
+        np.testing.assert_allclose(got["lam"], ref["lam"],
+                                   atol=1e-7 * (1.0 + np.max(np.abs(ref["lam"]))))
+        assert be.daqp_solves - solves >= 1
+        if start[0] is not None and start[0].size == m and not start[0].any():
+            resolves = be.daqp_solves - solves - 1
+        assert np.array_equal(be._daqp_last[0], got["lam"][n:] != 0.0)
+    # every row the full solve holds active is among the kept ones or found by a resolve:
+    # from no hint, the zero step's active rows are kept
+    keep = qp.likely_rows(None, None)
+    lo_r, hi_r = qp.lower[n:], qp.upper[n:]
+    assert np.array_equal(keep, (hi_r <= 1e-6 * (1 + np.minimum(abs(lo_r), abs(hi_r))))
+                          | (lo_r >= -1e-6 * (1 + np.minimum(abs(lo_r), abs(hi_r)))))
+    assert np.all(qp.likely_rows(active, None) >= active)
+    assert not qp.violated(ref_x, 1e-8).any()
+    # from no hint, an active row the zero step does not show is found by solving again
+    assert (resolves >= 1) == bool((active & ~keep).any())
+    if name == "vehicle.toml" and steps == 12:
+        assert resolves >= 1
