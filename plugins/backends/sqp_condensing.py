@@ -51,6 +51,22 @@ def _triangular_order(n: int, rows: np.ndarray, cols: np.ndarray, piv: np.ndarra
     return np.asarray(order, int) if len(order) == n else None
 
 
+def _min_norm(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The minimal-norm least-squares solution of ``A x = b`` for a wide ``A`` with few rows
+    (``A' z``, ``z`` from the rows' Gram matrix, its eigenvalues below ``1e-12`` of the largest
+    dropped, i.e. singular values below ``1e-6`` of the largest: the Gram matrix holds the
+    eigenvalue of two equal rows, e.g. held pivots tied by a link, only to ``~1e-16`` of the
+    largest, so such rows count once). The callers check the residual."""
+    if A.shape[0] == 1:
+        nn = float(A[0] @ A[0])
+        return A[0] * (float(b[0]) / nn) if nn > 0.0 else np.zeros(A.shape[1])
+    ev, V = np.linalg.eigh(A @ A.T)
+    big = float(ev[-1]) if ev.size else 0.0
+    inv = np.where(ev > 1e-12 * big, 1.0 / np.where(ev > 0.0, ev, 1.0), 0.0) if big > 0.0 \
+        else np.zeros_like(ev)
+    return A.T @ (V @ (inv * (V.T @ b)))
+
+
 @dataclass
 class CondensedQP:
     """One condensed QP (DAQP's form: simple bounds on ``dI`` first, then the rows) and what
@@ -145,31 +161,70 @@ class Elimination:
         The equality rows ordered by their pivot.
     pivots : numpy.ndarray
         Their pivot variables, pair by pair in an order that makes ``J_D`` lower triangular.
+    constant : numpy.ndarray, optional
+        Per nonzero of ``dr/dw``: its value depends on neither ``w`` nor ``x0`` (the columns
+        of ``T`` made of such entries only are computed once; None: every column each time).
     """
 
     def __init__(self, nw: int, nr: int, jr: np.ndarray, jc: np.ndarray, jk: np.ndarray,
-                 eq_rows: np.ndarray, pivots: np.ndarray) -> None:
+                 eq_rows: np.ndarray, pivots: np.ndarray, constant: np.ndarray | None = None
+                 ) -> None:
         self.nw, self.nr = nw, nr
         self.rows, self.D = eq_rows, pivots  # in an order that makes J_D lower triangular
         is_d = np.zeros(nw, bool)
         is_d[pivots] = True
-        self.I = np.flatnonzero(~is_d)
         is_eq = np.zeros(nr, bool)
         is_eq[eq_rows] = True
         self.in_rows = np.flatnonzero(~is_eq)
-        ne, ni, nI = eq_rows.size, self.in_rows.size, self.I.size
-        # where each nonzero of dr/dw goes: J_D and [b, -J_I] (one buffer, the triangular
-        # solve's right-hand side) for the equality rows, K_D and K_I for the others
+        ne, ni = eq_rows.size, self.in_rows.size
         pos_row = np.full(nr, -1)
         pos_row[eq_rows] = np.arange(ne)
         pos_row[self.in_rows] = np.arange(ni)
+        # the independent variables whose column of T = -J_D^{-1} J_I changes with the point
+        # first, then the others, whose columns condense computes once. Column j is nonzero
+        # on the rows that J_I's column reaches through J_D (the pattern of J_D^{-1} J_I, by a
+        # triangular solve on the patterns with ones: sums of positive terms, no cancellation)
+        # and made of J_I's column and J_D's columns on those rows: constant when they all are
+        I0 = np.flatnonzero(~is_d)
+        varying = np.ones(I0.size, bool)
+        if constant is not None:
+            from scipy.linalg import solve_triangular  # local: not at plugin load
+
+            pos_d = np.full(nw, -1)
+            pos_d[pivots] = np.arange(ne)
+            pos_i = np.full(nw, -1)
+            pos_i[I0] = np.arange(I0.size)
+            e = is_eq[jr]
+            ed, ei = e & is_d[jc], e & ~is_d[jc]
+            L = np.zeros((ne, ne))
+            L[pos_row[jr[ed]], pos_d[jc[ed]]] = -1.0
+            np.fill_diagonal(L, 1.0)
+            R = np.zeros((ne, I0.size))
+            R[pos_row[jr[ei]], pos_i[jc[ei]]] = 1.0
+            with np.errstate(over="ignore", invalid="ignore"):
+                reach = solve_triangular(L, R, lower=True, unit_diagonal=True) != 0.0
+            vary_d = np.zeros(ne, bool)  # J_D's columns with an entry that changes
+            vary_d[pos_d[jc[ed & ~constant]]] = True
+            varying = np.zeros(I0.size, bool)
+            varying[pos_i[jc[ei & ~constant]]] = True
+            varying |= (reach & vary_d[:, None]).any(axis=0)
+        self.I = np.concatenate([I0[varying], I0[~varying]])
+        nI = self.I.size
+        #: independent variables (the first of :attr:`I`) whose columns of ``T`` change
+        self.n_varying = nv = int(varying.sum())
+        # where each nonzero of dr/dw goes: J_D and [b, -J_I] (one buffer, the triangular
+        # solve's right-hand side) for the equality rows, K_D and K_I for the others
         pos_col = np.full(nw, -1)
         pos_col[pivots] = np.arange(ne)
         pos_col[self.I] = np.arange(nI)
         e, d = is_eq[jr], is_d[jc]
         r, c = pos_row[jr], pos_col[jc]
         self._nz = [(jk[m], (r[m] * width + c[m] + off)) for m, width, off in (
-            (e & d, ne, 0), (e & ~d, nI + 1, 1), (~e & d, ne, 0), (~e & ~d, nI, 0))]
+            (e & d, ne, 0), (e & ~d, nI + 1, 1), (~e & d, ne, 0), (~e & ~d, nI, 0),
+            (e & ~d & (c < nv), nv + 1, 1))]  # the last: [b, -J_I] on the varying columns
+        self.rhs_v = np.zeros((ne, nv + 1))
+        self._Tc: np.ndarray | None = None  # T's constant columns (the last nI - nv)
+        self._Hcc: tuple[np.ndarray, np.ndarray] | None = None  # diag(hD) Tc, Tc' diag(hD) Tc
         self.JD = np.zeros((ne, ne))
         # pivot_correction's own J_D and [0, -J_I] (condense's are expand's)
         self._JD_corr = np.zeros((ne, ne))
@@ -178,6 +233,7 @@ class Elimination:
         self.KD = np.zeros((ni, ne))
         self.KI = np.zeros((ni, nI))
         self._diag_src: np.ndarray | None = None
+        self._last_T: tuple[np.ndarray, np.ndarray] | None = None  # condense's Anz and T
         self._diag_H: tuple[np.ndarray, np.ndarray] | None = None
 
     @classmethod
@@ -228,7 +284,7 @@ class Elimination:
         order = _triangular_order(eq_rows.size, pos[jr[is_eq[jr]]], jc[is_eq[jr]], piv)
         if order is None:
             return None
-        return cls(nw, nr, jr, jc, jk, eq_rows[order], piv[order])
+        return cls(nw, nr, jr, jc, jk, eq_rows[order], piv[order], constant)
 
     def use_diagonal_hessian(self, H: np.ndarray) -> None:
         """Use the diagonal of ``H`` in the products of :meth:`condense` when ``H`` is diagonal
@@ -239,7 +295,7 @@ class Elimination:
         H : numpy.ndarray
             The QP's Hessian, ``nw x nw``, constant from now on.
         """
-        self._diag_src, self._diag_H = None, None
+        self._diag_src, self._diag_H, self._Hcc = None, None, None
         if not np.count_nonzero(H - np.diag(np.diag(H))):
             h = np.diag(H)
             self._diag_src, self._diag_H = H, (h[self.D].copy(), h[self.I].copy())
@@ -267,19 +323,46 @@ class Elimination:
         """
         from scipy.linalg import blas  # local: not at plugin load (mgmpc start-up)
 
-        (kdd, fdd), (kdi, fdi), (kkd, fkd), (kki, fki) = self._nz
+        (kdd, fdd), (kdi, fdi), (kkd, fkd), (kki, fki), (kv, fv) = self._nz
         self.JD.flat[fdd] = Anz[kdd]
-        rhs = self.rhs
-        rhs.flat[fdi] = -Anz[kdi]
-        nw, D, I = self.nw, self.D, self.I
-        rhs[:, 0] = lo[nw + self.rows]
+        nw, D, I, nv = self.nw, self.D, self.I, self.n_varying
+        nI = I.size
+        Tc = self._Tc
         # J_D X = rhs by BLAS directly (J_D' is J_D's memory in Fortran order; X' Y = rhs')
-        X = blas.dtrsm(1.0, self.JD.T, rhs.T, side=1, lower=0).T
-        t, T = X[:, 0], X[:, 1:]
+        if Tc is None:  # every column (the first time: the constant ones kept)
+            rhs = self.rhs
+            rhs.flat[fdi] = -Anz[kdi]
+            rhs[:, 0] = lo[nw + self.rows]
+            X = blas.dtrsm(1.0, self.JD.T, rhs.T, side=1, lower=0).T
+            t, T = X[:, 0], X[:, 1:]
+            if nv < nI:
+                self._Tc = T[:, nv:].copy()
+        else:  # the columns that change, the others as computed once
+            rhs = self.rhs_v
+            rhs.flat[fv] = -Anz[kv]
+            rhs[:, 0] = lo[nw + self.rows]
+            Xv = blas.dtrsm(1.0, self.JD.T, rhs.T, side=1, lower=0).T
+            t = Xv[:, 0]
+            T = np.empty((D.size, nI))
+            T[:, :nv] = Xv[:, 1:]
+            T[:, nv:] = Tc
+        self._last_T = (Anz.copy(), T)  # pivot_correction's at the same point
         if self._diag_H is not None and H is self._diag_src:
             hD, hI = self._diag_H
-            HT = hD[:, None] * T
-            Hc = T.T @ HT
+            if self._Tc is None:
+                Hc = T.T @ (hD[:, None] * T)
+            else:  # [[Tv' h Tv, Tv' h Tc], [.', Tc' h Tc]], the last block computed once
+                Tc = self._Tc
+                if self._Hcc is None:
+                    HTc = hD[:, None] * Tc
+                    self._Hcc = (HTc, Tc.T @ HTc)
+                HTc, Hcc = self._Hcc
+                Tv = T[:, :nv]
+                Hc = np.empty((nI, nI))
+                Hc[:nv, :nv] = Tv.T @ (hD[:, None] * Tv)
+                Hc[:nv, nv:] = Tv.T @ HTc
+                Hc[nv:, :nv] = Hc[:nv, nv:].T
+                Hc[nv:, nv:] = Hcc
             Hc.flat[::Hc.shape[0] + 1] += hI
             v_d, v_i = g[D] + hD * t, g[I]
         else:
@@ -340,31 +423,39 @@ class Elimination:
         """
         from scipy.linalg import blas  # local: not at plugin load (mgmpc start-up)
 
-        (kdd, fdd), (kdi, fdi) = self._nz[0], self._nz[1]
-        JD, mJI = self._JD_corr, self._rhs_corr
-        JD.flat[fdd] = Anz[kdd]
-        mJI.flat[fdi] = -Anz[kdi]  # [0, -J_I]
-        F = np.flatnonzero(held)
-        dI = np.zeros(self.I.size)
-        t = blas.dtrsv(JD.T, -res, lower=0, trans=1) if F.size else None  # J_D t = -res
-        if t is not None:
-            # held pivots the residual does not move (|t| <= 1e-13, e.g. a fixed initial
-            # state's): kept without a row in the k x k system
-            F = F[np.abs(t[F]) > 1e-13]
-        if F.size:
-            assert t is not None
+        last = self._last_T
+        if last is not None and np.array_equal(last[0], Anz):
+            JD, T = self.JD, last[1]  # condense's J_D and T at this point
+        else:
+            (kdd, fdd), (kdi, fdi) = self._nz[0], self._nz[1]
+            JD, mJI = self._JD_corr, self._rhs_corr
+            JD.flat[fdd] = Anz[kdd]
+            mJI.flat[fdi] = -Anz[kdi]  # [0, -J_I]
+            T = None
+        t = blas.dtrsv(JD.T, -res, lower=0, trans=1)  # J_D t = -res
+        # held pivots the residual does not move (|t| <= 1e-13, e.g. a fixed initial state's):
+        # kept without a row in the k x k system
+        F = np.flatnonzero(held & (np.abs(t) > 1e-13))
+        if F.size == 0:
+            t[held] = 0.0
+            return t, np.zeros(self.I.size)
+        if T is None:
             # rows F of J_D^{-1}: J_D' Y = E_F (J_D' is J_D.T, upper triangular)
             E = np.zeros((F.size, JD.shape[0]))
             E[np.arange(F.size), F] = 1.0
             Y = blas.dtrsm(1.0, JD.T, E.T, lower=0)  # J_D.T: J_D' in Fortran order
             TF = (Y.T @ mJI[:, 1:])[:, movable]  # rows F of T over the movable columns
-            tF = t[F]
-            # minimal norm, by least squares: held pivots tied by a link have equal rows
-            d = np.linalg.lstsq(TF, -tF, rcond=1e-10)[0]
-            if not float(np.max(np.abs(TF @ d + tF))) <= 1e-6 * float(np.max(np.abs(tF))):
-                return None  # held pivots no movable variable keeps
-            dI[movable] = d
-        dD = blas.dtrsv(JD.T, -res + mJI[:, 1:] @ dI, lower=0, trans=1)  # (J_D')' dD = ...
+        else:
+            TF = T[F][:, movable]
+        tF = t[F]
+        d = _min_norm(TF, -tF)
+        if not float(np.max(np.abs(TF @ d + tF))) <= 1e-6 * float(np.max(np.abs(tF))):
+            return None  # held pivots no movable variable keeps
+        dI = np.zeros(self.I.size)
+        dI[movable] = d
+        # (J_D')' dD = -res - J_I dI, or dD = t + T dI with condense's T
+        dD = blas.dtrsv(JD.T, -res + mJI[:, 1:] @ dI, lower=0, trans=1) if T is None else \
+            t + T @ dI
         dD[held] = 0.0
         return dD, dI
 

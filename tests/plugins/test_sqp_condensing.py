@@ -268,3 +268,37 @@ def test_the_rows_left_out_of_the_condensed_qp_change_nothing(name: str, steps: 
     assert (resolves >= 1) == bool((active & ~keep).any())
     if name == "vehicle.toml" and steps == 12:
         assert resolves >= 1
+
+
+@pytest.mark.parametrize("name, varying", [("vehicle.toml", 25), ("quadrotor.toml", 22)])
+def test_the_constant_columns_of_the_condensing_are_those_of_a_fresh_one(name: str, varying: int
+                                                                        ) -> None:
+    # the inputs of the linear stages (and the quadrotor's after its nonlinear part) have
+    # columns of T made of constant Jacobian entries only: computed once, the same at every
+    # point as an elimination that computes every column each time
+    built = mgmpc.load(EXAMPLES / name)
+    be = built.controller("sqp:daqp:rti").backend
+    el = be._elim
+    assert el is not None and el.n_varying == varying < el.I.size
+    full = Elimination(el.nw, el.nr, be._jr, be._jc, be._jk, el.rows, el.D, None)
+    assert full.n_varying == full.I.size
+    order = np.argsort(full.I)[np.searchsorted(np.sort(full.I), el.I)]  # el.I in full.I's terms
+    assert np.array_equal(full.I[order], el.I)
+    nw, nr = be.transcription.nw, be.nr
+    rng = np.random.default_rng(5)
+    H = np.diag(rng.uniform(0.5, 2.0, nw))
+    el.use_diagonal_hessian(H)
+    full.use_diagonal_hessian(H)
+    for _ in range(3):
+        w = rng.normal(0.0, 1.0, nw)
+        Anz = be._jac_fn(w, rng.normal(0.0, 1.0, be.transcription.nx0))[0]
+        g = rng.normal(0.0, 1.0, nw)
+        lo, hi = -rng.uniform(0.5, 1.0, nw + nr), rng.uniform(0.5, 1.0, nw + nr)
+        lo[nw + el.rows] = hi[nw + el.rows]
+        a, b = el.condense(Anz, H, g, lo, hi, 1e30), full.condense(Anz, H, g, lo, hi, 1e30)
+        tol = 1e-9 * (1.0 + float(np.max(np.abs(b.H))))
+        np.testing.assert_allclose(a.t, b.t, atol=tol)
+        np.testing.assert_allclose(a.T, b.T[:, order], atol=tol)
+        np.testing.assert_allclose(a.H, b.H[np.ix_(order, order)], atol=tol)
+        np.testing.assert_allclose(a.f, b.f[order], atol=tol)
+        np.testing.assert_allclose(a.A, b.A[:, order], atol=tol)
