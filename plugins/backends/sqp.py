@@ -487,10 +487,11 @@ class SQPBackend(Backend):
         the minimal-norm ``dI`` that keeps them); the Jacobians the last QP's while every step
         cuts the residual by 100 or more, else evaluated at ``w``. ``(w, corrections, residual,
         f(w), done)``: ``done`` when ``w`` meets the projections' own test (:meth:`_eq_defect`'s
-        residual <= 1e-11) inside every bound; else ``w`` is the last point inside every bound
-        (the projections go on from it), reached when a step would leave a variable's bounds,
-        the held pivots cannot be kept, the residual does not decrease or an inequality row is
-        violated (which this does not mend), or after ``restore`` steps."""
+        residual <= 1e-11) inside every bound; else ``w`` is the last point reached (inside
+        every bound: a variable a step takes past a bound is set to it, and held from then
+        on; the projections go on from it) when the held pivots cannot be kept, the residual
+        does not decrease or an inequality row is violated (which this does not mend), or
+        after ``restore`` steps."""
         el = self._elim
         assert el is not None  # the caller's test
         lbw, ubw, lbr = bnd[0], bnd[1], bnd[2]
@@ -517,8 +518,10 @@ class SQPBackend(Backend):
             last, w = w, w.copy()
             w[D] += step[0]
             w[I] += step[1]
-            if np.any(w < lbw) or np.any(w > ubw):
-                return last, k, res_max, f, False
+            # a variable the step takes past a bound stays at it (held from the next step
+            # on); handing over to the projections there instead cost 4 of the vehicle's 60
+            # steps 2-3 Jacobians and factorisations
+            np.clip(w, lbw, ubw, out=w)
         raise AssertionError("unreachable: the loop returns at k == restore")
 
     def _restore_eq(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]

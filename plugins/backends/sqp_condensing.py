@@ -433,10 +433,8 @@ class Elimination:
             mJI.flat[fdi] = -Anz[kdi]  # [0, -J_I]
             T = None
         t = blas.dtrsv(JD.T, -res, lower=0, trans=1)  # J_D t = -res
-        # held pivots the residual does not move (|t| <= 1e-13, e.g. a fixed initial state's):
-        # kept without a row in the k x k system
-        F = np.flatnonzero(held & (np.abs(t) > 1e-13))
-        if F.size == 0:
+        F = np.flatnonzero(held)
+        if not np.any(np.abs(t[F]) > 1e-13):  # the held pivots stay without moving an input
             t[held] = 0.0
             return t, np.zeros(self.I.size)
         if T is None:
@@ -447,6 +445,12 @@ class Elimination:
             TF = (Y.T @ mJI[:, 1:])[:, movable]  # rows F of T over the movable columns
         else:
             TF = T[F][:, movable]
+        # a row for each held pivot the residual or a movable input moves; the others (e.g.
+        # a fixed initial state's, |t| <= 1e-13) stay without one (a held pivot left out of
+        # the system while dI moves it would get that move as its row's residual, which
+        # stalled the steps near 1e-11 and handed them over to the projections)
+        rows = (np.abs(t[F]) > 1e-13) | np.any(TF != 0.0, axis=1)
+        F, TF = F[rows], TF[rows]
         tF = t[F]
         d = _min_norm(TF, -tF)
         if not float(np.max(np.abs(TF @ d + tF))) <= 1e-6 * float(np.max(np.abs(tF))):
