@@ -493,6 +493,8 @@ class Elimination:
         y[D[qp.bounded]] = lam[nI:nI + nb]
         y_in = lam[nI + nb:]
         y[nw + self.in_rows] = y_in
-        res = -(H[D] @ dw + g[D]) - y[D] - self.KD.T @ y_in
+        Hdw = self._diag_H[0] * dw[D] if self._diag_H is not None and H is self._diag_src \
+            else H[D] @ dw
+        res = -(Hdw + g[D]) - y[D] - self.KD.T @ y_in
         y[nw + self.rows] = blas.dtrsv(self.JD.T, res, lower=0, trans=0)  # J_D' y = res
         return dw, y
