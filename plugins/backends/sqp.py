@@ -376,7 +376,7 @@ class SQPBackend(Backend):
         row."""
         import daqp
 
-        n, m = qp.f.size, qp.A.shape[0]
+        n, m = qp.f.size, qp.bounded.size + qp.KZ.shape[0]
         keep = (qp.likely_rows(*self._daqp_last) if self._screen else
                 np.ones(m, bool))
         tol = float(settings.get("primal_tol", DAQPSolver.settings_default["primal_tol"]))
@@ -385,7 +385,7 @@ class SQPBackend(Backend):
         while True:
             rows = np.flatnonzero(keep)
             pick = np.concatenate([np.arange(n), n + rows])
-            x, _fval, flag, info = daqp.solve(qp.H, qp.f, qp.A[rows], qp.upper[pick],
+            x, _fval, flag, info = daqp.solve(qp.H, qp.f, qp.rows_of(rows), qp.upper[pick],
                                               qp.lower[pick], np.zeros(pick.size, np.int32),
                                               **settings)
             setup_s += float(info["setup_time"])

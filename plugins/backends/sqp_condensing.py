@@ -76,8 +76,8 @@ class CondensedQP:
     ----------
     H, f : numpy.ndarray
         Hessian and linear term in ``dI``.
-    A : numpy.ndarray
-        The rows: the bounded pivot variables' ``T``, then the inequality rows ``K Z``.
+    KZ : numpy.ndarray
+        The inequality rows in ``dI``, ``K Z`` (the last rows of :attr:`A`).
     lower, upper : numpy.ndarray
         Bounds of ``[dI; rows]`` (DAQP's order).
     t, T : numpy.ndarray
@@ -88,12 +88,50 @@ class CondensedQP:
 
     H: np.ndarray
     f: np.ndarray
-    A: np.ndarray
+    KZ: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
     t: np.ndarray
     T: np.ndarray
     bounded: np.ndarray
+
+    @property
+    def A(self) -> np.ndarray:  # noqa: N802 (the matrix's name in the docs)
+        """The rows: the bounded pivot variables' ``T``, then the inequality rows ``K Z``."""
+        return self.rows_of(np.arange(self.bounded.size + self.KZ.shape[0]))
+
+    def rows_of(self, idx: np.ndarray) -> np.ndarray:
+        """Rows ``idx`` of :attr:`A` (ascending), C-contiguous.
+
+        Parameters
+        ----------
+        idx : numpy.ndarray
+            Row positions in :attr:`A`, ascending.
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        nb = self.bounded.size
+        cut = int(np.searchsorted(idx, nb))
+        out = np.empty((idx.size, self.f.size))
+        out[:cut] = self.T[self.bounded[idx[:cut]]]
+        out[cut:] = self.KZ[idx[cut:] - nb]
+        return out
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        """``A x`` (without forming :attr:`A`).
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            A point ``dI``.
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        return np.concatenate([(self.T @ x)[self.bounded], self.KZ @ x])
 
     def likely_rows(self, active: np.ndarray | None = None, x: np.ndarray | None = None
                     ) -> np.ndarray:
@@ -123,7 +161,7 @@ class CondensedQP:
         near = 1e-6 * (1.0 + np.minimum(np.abs(lo), np.abs(hi)))
         keep = (hi <= near) | (lo >= -near)
         if x is not None and x.size == n:
-            ax = self.A @ x
+            ax = self.times(x)
             keep |= (ax >= hi - near) | (ax <= lo + near)
         if active is not None and active.size == keep.size:
             keep |= active
@@ -144,7 +182,7 @@ class CondensedQP:
         numpy.ndarray
         """
         n = self.f.size
-        ax = self.A @ x
+        ax = self.times(x)
         return (ax > self.upper[n:] + tol) | (ax < self.lower[n:] - tol)
 
 
@@ -389,8 +427,7 @@ class Elimination:
         upper = np.concatenate([hi[I], hi_d[bounded], hi[rows_in] - Kt])
         np.maximum(lower, -big, out=lower)
         np.minimum(upper, big, out=upper)
-        A = np.concatenate([T[bounded], KZ]) if self.in_rows.size else T[bounded]
-        return CondensedQP(Hc, f, np.ascontiguousarray(A), lower, upper, t, T, bounded)
+        return CondensedQP(Hc, f, KZ, lower, upper, t, T, bounded)
 
     def pivot_correction(self, Anz: np.ndarray, res: np.ndarray, held: np.ndarray,
                          movable: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:

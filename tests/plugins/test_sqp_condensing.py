@@ -240,6 +240,8 @@ def test_the_rows_left_out_of_the_condensed_qp_change_nothing(name: str, steps: 
     ref_x, ref_flag, ref = be._daqp_screened(qp, be.settings)
     be._screen = True
     m = qp.A.shape[0]
+    np.testing.assert_allclose(qp.times(ref_x), qp.A @ ref_x, rtol=0,
+                               atol=1e-12 * (1 + float(np.max(np.abs(qp.A)))))
     n = qp.f.size
     active = ref["lam"][n:] != 0.0
     starts = [be._daqp_last, (None, None), (np.zeros(m + 1, bool), np.zeros(n + 1)),
