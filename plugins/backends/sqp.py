@@ -225,6 +225,7 @@ class SQPBackend(Backend):
         self.daqp_solves = 0
         # the last condensed QP's active rows and solution
         self._daqp_last: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+        self._daqp_eye: np.ndarray | None = None  # DAQP's Hessian in u = R dI
         if self.solver_name == "daqp":
             # which nonzeros of dr/dw are constant, and their values: the pivots of the
             # equality rows (sqp_condensing)
@@ -367,41 +368,62 @@ class SQPBackend(Backend):
 
     def _daqp_screened(self, qp: CondensedQP, settings: dict[str, Any]
                        ) -> tuple[np.ndarray, int, dict[str, Any]]:
-        """DAQP on the condensed QP with the rows likely active only
-        (:meth:`CondensedQP.likely_rows`: those active at the last QP's solution among them), the rows the
-        answer violates added and the QP solved again until it violates none: then it is the
-        whole QP's solution (the rows left out inactive, multipliers 0). DAQP's setup, the most
-        of its time, grows with the rows (measured on the vehicle: 0.36 ms with all 128, 0.17
-        with 20). ``(x, flag, info)``, ``info`` DAQP's summed over the solves, ``lam`` of every
-        row."""
+        """DAQP on the condensed QP in the variables ``u = R dI`` (``H = R'R`` by LAPACK,
+        so DAQP's Hessian is the identity: its own setup, a factorisation and an inverse in
+        plain loops, took 0.09 ms of its 0.12 on the vehicle's 72 variables, against 0.02
+        for LAPACK's), with the constraints (simple bounds and rows, all rows ``C R^{-1}`` in
+        ``u``) likely active only (:meth:`CondensedQP.likely_rows`); the ones the answer
+        violates are added and the QP solved again until it violates none: then it is the
+        whole QP's solution (the ones left out inactive, multipliers 0; the multipliers do
+        not change with the variables). ``dI = R^{-1} u``, clipped to its bounds (it
+        holds them to round-off). ``(x, flag, info)``, ``info`` DAQP's summed over the solves
+        (the factorisation and the products counted in its setup), ``lam`` of every
+        constraint; flag -5 ("nonconvex") when ``H`` has no Cholesky factor."""
         import daqp
+        from scipy.linalg import blas, lapack  # local: not at plugin load (mgmpc start-up)
 
         n, m = qp.f.size, qp.bounded.size + qp.KZ.shape[0]
+        t0 = time.perf_counter()
+        # H is symmetric: its memory in Fortran order is H itself, so R comes out as R'
+        # in C order; dpotrf of H.T (F-ordered, no copy) gives R upper in Fortran order
+        R, info = lapack.dpotrf(qp.H.T, lower=0, clean=1, overwrite_a=0)
+        if info != 0:
+            return np.zeros(n), -5, {"setup_time": time.perf_counter() - t0, "solve_time": 0.0,
+                                     "iterations": 0, "lam": np.zeros(n + m)}
+        fu = blas.dtrsv(R, qp.f, lower=0, trans=1)  # R' fu = f
+        lo_x, hi_x = qp.lower[:n], qp.upper[:n]
         keep = (qp.likely_rows(*self._daqp_last) if self._screen else
-                np.ones(m, bool))
+                np.ones(n + m, bool))
         tol = float(settings.get("primal_tol", DAQPSolver.settings_default["primal_tol"]))
-        setup_s = solve_s = 0.0
+        setup_s, solve_s = time.perf_counter() - t0, 0.0
         iters = solves = 0
+        eye = self._daqp_eye
+        if eye is None or eye.shape[0] != n:
+            eye = self._daqp_eye = np.eye(n)
         while True:
             rows = np.flatnonzero(keep)
-            pick = np.concatenate([np.arange(n), n + rows])
-            x, _fval, flag, info = daqp.solve(qp.H, qp.f, qp.rows_of(rows), qp.upper[pick],
-                                              qp.lower[pick], np.zeros(pick.size, np.int32),
+            t0 = time.perf_counter()
+            # the rows in u: C R^{-1}, i.e. X R = C (BLAS on the transposes: R' X' = C')
+            M = blas.dtrsm(1.0, R, qp.rows_of(rows).T, side=0, lower=0, trans_a=1).T
+            setup_s += time.perf_counter() - t0
+            u, _fval, flag, info = daqp.solve(eye, fu, np.ascontiguousarray(M), qp.upper[rows],
+                                              qp.lower[rows], np.zeros(rows.size, np.int32),
                                               **settings)
             setup_s += float(info["setup_time"])
             solve_s += float(info["solve_time"])
             iters += int(info["iterations"])
             solves += 1
-            x = np.asarray(x, float)
-            if int(flag) not in (1, 2) or rows.size == m:
+            x = blas.dtrsv(R, np.asarray(u, float), lower=0)  # R x = u
+            if int(flag) not in (1, 2) or rows.size == n + m:
                 break
-            add = qp.violated(x, tol) & ~keep
+            add = qp.violated(x, tol) & ~keep  # (before the clipping, which would hide some)
             if not add.any():
                 break
             keep |= add
+        np.clip(x, lo_x, hi_x, out=x)
         lam = np.zeros(n + m)
-        lam[pick] = np.asarray(info["lam"], float)
-        self._daqp_last = (lam[n:] != 0.0, x)
+        lam[rows] = np.asarray(info["lam"], float)
+        self._daqp_last = (lam != 0.0, x)
         self.daqp_solves += solves
         return x, int(flag), {"setup_time": setup_s, "solve_time": solve_s,
                               "iterations": iters, "lam": lam}

@@ -98,25 +98,32 @@ class CondensedQP:
     @property
     def A(self) -> np.ndarray:  # noqa: N802 (the matrix's name in the docs)
         """The rows: the bounded pivot variables' ``T``, then the inequality rows ``K Z``."""
-        return self.rows_of(np.arange(self.bounded.size + self.KZ.shape[0]))
+        n = self.f.size
+        return self.rows_of(np.arange(n, n + self.bounded.size + self.KZ.shape[0]))
 
     def rows_of(self, idx: np.ndarray) -> np.ndarray:
-        """Rows ``idx`` of :attr:`A` (ascending), C-contiguous.
+        """Rows ``idx`` of ``[I; A]`` (the simple bounds' then :attr:`A`'s; ascending),
+        C-contiguous.
 
         Parameters
         ----------
         idx : numpy.ndarray
-            Row positions in :attr:`A`, ascending.
+            Positions in ``[I; A]``, ascending (those of :attr:`lower`, :attr:`upper`).
 
         Returns
         -------
         numpy.ndarray
         """
-        nb = self.bounded.size
-        cut = int(np.searchsorted(idx, nb))
-        out = np.empty((idx.size, self.f.size))
-        out[:cut] = self.T[self.bounded[idx[:cut]]]
-        out[cut:] = self.KZ[idx[cut:] - nb]
+        n, nb = self.f.size, self.bounded.size
+        c1 = int(np.count_nonzero(idx < n))
+        c2 = int(np.count_nonzero(idx < n + nb))
+        out = np.zeros((idx.size, n))
+        if c1:
+            out.flat[np.arange(c1) * n + idx[:c1]] = 1.0
+        if c2 > c1:
+            out[c1:c2] = self.T[self.bounded[idx[c1:c2] - n]]
+        if idx.size > c2:
+            out[c2:] = self.KZ[idx[c2:] - n - nb]
         return out
 
     def times(self, x: np.ndarray) -> np.ndarray:
@@ -135,40 +142,42 @@ class CondensedQP:
 
     def likely_rows(self, active: np.ndarray | None = None, x: np.ndarray | None = None
                     ) -> np.ndarray:
-        """The rows of :attr:`A` likely active at the solution: those active or violated at
-        ``dI = 0`` or at ``x`` (e.g. the last QP's solution), and ``active`` (e.g. the last
-        QP's active rows). Measured on the closed loops of the vehicle (128 rows) and the
-        quadrotor (110): 4-7 rows a QP, and in 4 of 65 and 4 of 77 QPs an active row missed.
+        """The constraints (simple bounds, then the rows of :attr:`A`) likely active at the
+        solution: those active or violated at ``dI = 0`` or at ``x`` (e.g. the last QP's
+        solution), and ``active`` (e.g. the last QP's active ones). Measured on the closed
+        loops of the vehicle and the quadrotor (rows alone: 128 and 110): 4-7 rows a QP, and
+        in 4 of 65 and 4 of 77 QPs an active row missed.
 
-        A guess: :meth:`violated` tells which rows a solution without the others breaks (a QP
-        solution that breaks none is the QP's solution, the left-out rows' multipliers 0).
+        A guess: :meth:`violated` tells which constraints a solution without the others
+        breaks (a QP solution that breaks none is the QP's solution, the left-out ones'
+        multipliers 0).
 
         Parameters
         ----------
         active : numpy.ndarray, optional
-            Per row: kept whatever the test says (ignored when of another length).
+            Per constraint: kept whatever the test says (ignored when of another length).
         x : numpy.ndarray, optional
-            A point ``dI`` whose active and violated rows are kept (ignored when of another
-            length).
+            A point ``dI`` whose active and violated constraints are kept (ignored when of
+            another length).
 
         Returns
         -------
         numpy.ndarray
-            Per row of :attr:`A`: kept.
+            Per constraint (:attr:`lower`'s order): kept.
         """
-        n = self.f.size
-        lo, hi = self.lower[n:], self.upper[n:]
+        lo, hi = self.lower, self.upper
         near = 1e-6 * (1.0 + np.minimum(np.abs(lo), np.abs(hi)))
         keep = (hi <= near) | (lo >= -near)
-        if x is not None and x.size == n:
-            ax = self.times(x)
+        if x is not None and x.size == self.f.size:
+            ax = np.concatenate([x, self.times(x)])
             keep |= (ax >= hi - near) | (ax <= lo + near)
         if active is not None and active.size == keep.size:
             keep |= active
         return keep
 
     def violated(self, x: np.ndarray, tol: float) -> np.ndarray:
-        """Per row of :attr:`A`: violated at ``x`` by more than ``tol``.
+        """Per constraint (simple bounds, then the rows of :attr:`A`): violated at ``x`` by
+        more than ``tol``.
 
         Parameters
         ----------
@@ -181,9 +190,8 @@ class CondensedQP:
         -------
         numpy.ndarray
         """
-        n = self.f.size
-        ax = self.times(x)
-        return (ax > self.upper[n:] + tol) | (ax < self.lower[n:] - tol)
+        ax = np.concatenate([x, self.times(x)])
+        return (ax > self.upper + tol) | (ax < self.lower - tol)
 
 
 class Elimination:

@@ -225,10 +225,14 @@ def test_the_pivot_restoration_meets_the_projections_test_or_hands_over() -> Non
 
 @pytest.mark.parametrize("name, steps", [("vehicle.toml", 12), ("vehicle.toml", 40),
                                          ("quadrotor.toml", 8)])
-def test_the_rows_left_out_of_the_condensed_qp_change_nothing(name: str, steps: int) -> None:
-    # the condensed QP with the likely active rows only (added while the answer violates one)
-    # gives the answer with every row: the same step, the same multipliers (0 on the rows
-    # left out); also from no rows at all, and from hints of the wrong length
+def test_the_constraints_left_out_of_the_condensed_qp_change_nothing(name: str, steps: int
+                                                                     ) -> None:
+    # the condensed QP in u = R dI with the likely active constraints only (added while the
+    # answer violates one) gives DAQP's answer on the whole QP in dI: the same step, the
+    # same multipliers (0 on the ones left out); from the closed loop's hint, from no hint,
+    # from hints of the wrong length and from nothing kept
+    import daqp
+
     be, w0, x, bnd = _warm_point(name, steps)
     el = be._elim
     H = be._H_daqp
@@ -236,40 +240,54 @@ def test_the_rows_left_out_of_the_condensed_qp_change_nothing(name: str, steps: 
     lo = np.concatenate([bnd[0] - w0, bnd[2] - g])
     hi = np.concatenate([bnd[1] - w0, bnd[3] - g])
     qp = el.condense(Anz, H, grad, lo, hi, 1e30)
-    be._screen = False
-    ref_x, ref_flag, ref = be._daqp_screened(qp, be.settings)
-    be._screen = True
-    m = qp.A.shape[0]
+    n = qp.f.size
+    nc = qp.lower.size  # simple bounds, then the rows
+    ref_x, _fval, ref_flag, ref = daqp.solve(qp.H, qp.f, qp.A, qp.upper, qp.lower,
+                                             np.zeros(nc, np.int32), **be.settings)
     np.testing.assert_allclose(qp.times(ref_x), qp.A @ ref_x, rtol=0,
                                atol=1e-12 * (1 + float(np.max(np.abs(qp.A)))))
-    n = qp.f.size
-    active = ref["lam"][n:] != 0.0
-    starts = [be._daqp_last, (None, None), (np.zeros(m + 1, bool), np.zeros(n + 1)),
-              (np.zeros(m, bool), np.zeros(n))]
-    for start in starts:
+    active = ref["lam"] != 0.0
+
+    def value(z: np.ndarray) -> float:
+        return float(0.5 * z @ qp.H @ z + qp.f @ z)
+
+    starts = [be._daqp_last, (None, None), (np.zeros(nc + 1, bool), np.zeros(n + 1)),
+              (np.zeros(nc, bool), np.zeros(n))]
+    resolves = {}
+    for i, start in enumerate(starts):
         be._daqp_last = start
         solves = be.daqp_solves
         got_x, flag, got = be._daqp_screened(qp, be.settings)
         assert flag == ref_flag == 1
-        np.testing.assert_allclose(got_x, ref_x, atol=1e-8 * (1.0 + np.max(np.abs(ref_x))))
+        # (the condensed Hessian is flat, 1e-10, along directions without cost: the steps
+        # agree to 1e-6 there, the values to 1e-9, as in the comparison above)
+        np.testing.assert_allclose(got_x, ref_x, atol=1e-6 * (1.0 + np.max(np.abs(ref_x))))
+        assert abs(value(got_x) - value(ref_x)) <= 1e-9 * (1.0 + abs(value(ref_x)))
         np.testing.assert_allclose(got["lam"], ref["lam"],
                                    atol=1e-7 * (1.0 + np.max(np.abs(ref["lam"]))))
-        assert be.daqp_solves - solves >= 1
-        if start[0] is not None and start[0].size == m and not start[0].any():
-            resolves = be.daqp_solves - solves - 1
-        assert np.array_equal(be._daqp_last[0], got["lam"][n:] != 0.0)
-    # every row the full solve holds active is among the kept ones or found by a resolve:
-    # from no hint, the zero step's active rows are kept
+        resolves[i] = be.daqp_solves - solves - 1
+        assert resolves[i] >= 0
+        assert np.array_equal(be._daqp_last[0], got["lam"] != 0.0)
+        assert np.all(got_x >= qp.lower[:n]) and np.all(got_x <= qp.upper[:n])
+    # from no hint the zero step's active constraints are kept; an active one it does not
+    # show is found by solving again
     keep = qp.likely_rows(None, None)
-    lo_r, hi_r = qp.lower[n:], qp.upper[n:]
-    assert np.array_equal(keep, (hi_r <= 1e-6 * (1 + np.minimum(abs(lo_r), abs(hi_r))))
-                          | (lo_r >= -1e-6 * (1 + np.minimum(abs(lo_r), abs(hi_r)))))
+    near = 1e-6 * (1 + np.minimum(abs(qp.lower), abs(qp.upper)))
+    assert np.array_equal(keep, (qp.upper <= near) | (qp.lower >= -near))
     assert np.all(qp.likely_rows(active, None) >= active)
     assert not qp.violated(ref_x, 1e-8).any()
-    # from no hint, an active row the zero step does not show is found by solving again
-    assert (resolves >= 1) == bool((active & ~keep).any())
+    assert (resolves[3] >= 1) == bool((active & ~keep).any())
     if name == "vehicle.toml" and steps == 12:
-        assert resolves >= 1
+        assert resolves[3] >= 1
+    # all constraints kept (the screening off): one solve
+    be._screen = False
+    solves = be.daqp_solves
+    got_x = be._daqp_screened(qp, be.settings)[0]
+    assert be.daqp_solves - solves == 1
+    np.testing.assert_allclose(got_x, ref_x, atol=1e-6 * (1.0 + np.max(np.abs(ref_x))))
+    # no Cholesky factor: "nonconvex", as DAQP calls it
+    bad = el.condense(Anz, -np.eye(be.transcription.nw), grad, lo, hi, 1e30)
+    assert be._daqp_screened(bad, be.settings)[1] == -5
 
 
 @pytest.mark.parametrize("name, varying", [("vehicle.toml", 25), ("quadrotor.toml", 22)])
