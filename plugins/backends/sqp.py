@@ -492,11 +492,14 @@ class SQPBackend(Backend):
         largest entry relative to ``scale = 1 + |target|``."""
         lbr, ubr = bnd[2], bnd[3]
         fv, r = self._merit_fn(w, x0)  # the rows only; the Jacobian when a correction follows
-        target = np.clip(r, lbr, ubr)
-        target[self._eq_r] = lbr[self._eq_r]
-        scale = 1.0 + np.abs(np.where(np.isfinite(target), target, 0.0))
+        eq = self._eq_r
+        target = np.minimum(np.maximum(r, lbr), ubr)
+        target[eq] = lbr[eq]
+        scale = np.abs(target)
+        scale[~np.isfinite(scale)] = 0.0
+        scale += 1.0
         near = 1e-9 * scale
-        S = self._eq_r | (r <= lbr + near) | (r >= ubr - near)
+        S = eq | (r <= lbr + near) | (r >= ubr - near)
         res = r[S] - target[S]
         return (float(fv[0]), r, S, res, scale,
                 float(np.max(np.abs(res) / scale[S], initial=0.0)))
@@ -518,6 +521,7 @@ class SQPBackend(Backend):
         assert el is not None  # the caller's test
         lbw, ubw, lbr = bnd[0], bnd[1], bnd[2]
         D, I, rows, eq = el.D, el.I, el.rows, self._eq_r
+        lo_d, hi_d, lo_i, hi_i, b = lbw[D], ubw[D], lbw[I], ubw[I], lbr[rows]
         Anz, prev = self._last_Anz, np.inf
         last = w
         for k in range(self.restore + 1):
@@ -532,9 +536,9 @@ class SQPBackend(Backend):
             if res_max > 1e-2 * prev:  # the chord too slow: J_D at w
                 Anz = self._jac_fn(w, x0)[0]
             prev = res_max
-            held = (w[D] <= lbw[D]) | (w[D] >= ubw[D])
-            step = el.pivot_correction(Anz, r[rows] - lbr[rows], held,
-                                       (w[I] > lbw[I]) & (w[I] < ubw[I]))
+            wd, wi = w[D], w[I]
+            held = (wd <= lo_d) | (wd >= hi_d)
+            step = el.pivot_correction(Anz, r[rows] - b, held, (wi > lo_i) & (wi < hi_i))
             if step is None:
                 return w, k, res_max, f, False
             last, w = w, w.copy()
@@ -626,9 +630,14 @@ class SQPBackend(Backend):
                 normalised, raw = step.normalised, f"QP {it}: {step.raw}"
                 break
             dw, y = step.dw, step.y
+            if max_iter == 1:  # a real-time iteration: no convergence test, no line search
+                w = np.clip(w + dw, lbw, ubw)
+                alphas.append(1.0)
+                normalised, raw = step.normalised, f"one QP (real-time iteration; {step.raw})"
+                break
             viol = self._violation(w, r, bnd)
             vsum = float(np.sum(viol))
-            if max_iter > 1 and float(np.max(np.abs(dw), initial=0.0)) <= self.tol * (
+            if float(np.max(np.abs(dw), initial=0.0)) <= self.tol * (
                     1.0 + float(np.max(np.abs(w), initial=0.0))):
                 merit.append(f + mu * vsum)
                 if float(np.max(viol, initial=0.0)) <= _VIOL_TOL:
@@ -638,7 +647,7 @@ class SQPBackend(Backend):
                                                      f"violation ({vsum:.3g}) after {it} QPs")
                 break
             alpha = 1.0
-            if self.globalisation == "merit" and max_iter > 1:
+            if self.globalisation == "merit":
                 mu = max(mu, 1.1 * float(np.max(np.abs(y), initial=0.0)) + 1e-8)
                 phi0 = f + mu * vsum
                 D = float(grad @ dw) - mu * (vsum - slack)
@@ -656,8 +665,6 @@ class SQPBackend(Backend):
                 merit.append(phi)
             w = np.clip(w + alpha * dw, lbw, ubw)
             alphas.append(alpha)
-            if max_iter == 1:
-                normalised, raw = step.normalised, f"one QP (real-time iteration; {step.raw})"
         stats = {"merit": merit, "steps": alphas, "qp_time_s": qp_time, "qp_iterations": qp_iters,
                  "sqp_iterations": it, "elastic_qps": elastic}
         return w, y, normalised, raw, stats
