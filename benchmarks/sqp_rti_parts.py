@@ -14,8 +14,10 @@ root::
 
 The parts: ``linearisation`` (f, grad f, r and the nonzeros of A in one CasADi call), ``QP
 solve`` (the condensing or the dense assembly, DAQP, the expansion), ``QP solver's own`` (DAQP's
-setup and solve), ``restoration`` (its CasADi calls included), ``back end solve`` (all of it),
-``verification`` (every row of the OCP checked), ``controller step`` (the whole step).
+setup and solve; on the condensed QP the LAPACK factorisation and the triangular solves that
+hand DAQP the identity Hessian count as its setup), ``restoration`` (its CasADi calls
+included), ``back end solve`` (all of it), ``verification`` (every row of the OCP checked),
+``controller step`` (the whole step).
 """
 
 from __future__ import annotations
