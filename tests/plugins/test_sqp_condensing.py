@@ -224,7 +224,7 @@ def test_the_pivot_restoration_meets_the_projections_test_or_hands_over() -> Non
 
 
 @pytest.mark.parametrize("name, steps", [("vehicle.toml", 12), ("vehicle.toml", 40),
-                                         ("quadrotor.toml", 8)])
+                                         ("vehicle.toml", 50), ("quadrotor.toml", 8)])
 def test_the_constraints_left_out_of_the_condensed_qp_change_nothing(name: str, steps: int
                                                                      ) -> None:
     # the condensed QP in u = R dI with the likely active constraints only (added while the
@@ -279,6 +279,8 @@ def test_the_constraints_left_out_of_the_condensed_qp_change_nothing(name: str, 
     assert (resolves[3] >= 1) == bool((active & ~keep).any())
     if name == "vehicle.toml" and steps == 12:
         assert resolves[3] >= 1
+    if name == "vehicle.toml" and steps == 50:  # nothing active: DAQP gets no row at all
+        assert not keep.any() and not active.any() and resolves[3] == 0
     # all constraints kept (the screening off): one solve
     be._screen = False
     solves = be.daqp_solves
