@@ -35,12 +35,13 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from mgmpc.errors import ModelError, SetError
 from mgmpc.lp import solve_lp
-from mgmpc.sets import Polytope, TimeVaryingSet
+from mgmpc.sets import Box, Polytope, TimeVaryingSet
 from mgmpc.sets.polytope import product
 
 __all__ = ["LinearTransition", "TransitionSets", "UniformResult", "ConsistencyResult",
@@ -325,6 +326,14 @@ def _rows(P: Polytope) -> tuple[np.ndarray, np.ndarray]:
 
 
 
+def _product(X: Polytope, U: Polytope) -> Polytope:
+    """``X x U``; a :class:`~mgmpc.sets.Box` when both are, so that its linear images are
+    zonotopes with analytic facets (no vertex enumeration, no convex hull)."""
+    if isinstance(X, Box) and isinstance(U, Box):
+        return Box(np.concatenate([X.lb, U.lb]), np.concatenate([X.ub, U.ub]))
+    return product(X, U)
+
+
 def switch_states(tr: LinearTransition, X: Polytope, U: Polytope,
                   X_before: Polytope | None) -> Polytope:
     """``X_switch = X ∩ (A X_before ⊕ B U ⊕ c)`` (``X`` when ``X_before`` is None).
@@ -347,7 +356,7 @@ def switch_states(tr: LinearTransition, X: Polytope, U: Polytope,
     """
     if X_before is None:
         return X
-    img = product(X_before, U).linear_image(np.hstack([tr.A, tr.B]), tr.c)
+    img = _product(X_before, U).linear_image(np.hstack([tr.A, tr.B]), tr.c)
     return X.intersect(img)
 
 
@@ -374,7 +383,7 @@ def representable_states(tr: LinearTransition, X: Polytope, U: Polytope, Z: Poly
     Polytope or None
     """
     nz = tr.nz
-    img = product(X, U).linear_image(np.hstack([tr.Px[:nz], tr.Pu[:nz]]), tr.p0[:nz])
+    img = _product(X, U).linear_image(np.hstack([tr.Px[:nz], tr.Pu[:nz]]), tr.p0[:nz])
     if img.contains_set(Z, tol):
         return None
     return Z.intersect(img)
@@ -654,6 +663,38 @@ def check_uniform(tr: LinearTransition, S: TransitionSets) -> UniformResult:
     return UniformResult(float(r[i]), worst, len(verts), hidden)
 
 
+#: :func:`affine_residual` builds its LP as dense arrays up to this many matrix entries (no
+#: scipy import for the small LPs of a problem file's load), as scipy.sparse matrices above.
+_DENSE_LP_ENTRIES = 2_000_000
+
+
+class _Blocks:
+    """Block-matrix building in numpy (``dense``) or scipy.sparse (CSR), one interface."""
+
+    def __init__(self, dense: bool) -> None:
+        self.dense = dense
+        if not dense:
+            import scipy.sparse as sp  # local: only large LPs need it
+
+            self.sp = sp
+
+    def eye(self, n: int) -> Any:
+        return np.eye(n) if self.dense else self.sp.identity(n, format="csr")
+
+    def zeros(self, r: int, c: int) -> Any:
+        return np.zeros((r, c)) if self.dense else self.sp.csr_matrix((r, c))
+
+    def kron(self, a: Any, b: Any) -> Any:
+        return np.kron(a, b) if self.dense else self.sp.kron(a, b, format="csr")
+
+    def hstack(self, blocks: list[Any]) -> Any:
+        return np.hstack(blocks) if self.dense else self.sp.hstack(
+            [self.sp.csr_matrix(b) for b in blocks], format="csr")
+
+    def vstack(self, blocks: list[Any]) -> Any:
+        return np.vstack(blocks) if self.dense else self.sp.vstack(blocks, format="csr")
+
+
 def affine_residual(tr: LinearTransition, S: TransitionSets) -> float:
     """Certificate of uniform consistency with inputs ``q = K y + k`` (one LP, LP duality).
 
@@ -674,8 +715,6 @@ def affine_residual(tr: LinearTransition, S: TransitionSets) -> float:
         The smallest excess (``<= 0`` up to the tolerance: certified; ``inf``: no affine
         selection meets the equalities).
     """
-    import scipy.sparse as sp  # local, as in _residuals
-
     Q = outer_set(tr, S)
     HQ, hQ = _rows(Q)
     G, Gy, g0, E, Ey, e0, _ = _inner(tr, S)
@@ -684,28 +723,25 @@ def affine_residual(tr: LinearTransition, S: TransitionSets) -> float:
     nK = nq * ny
     n = nK + nq + mi * mq + 1  # vec(K) row-major, k, multipliers, s
     is_ = nK + nq + mi * mq
+    m = _Blocks((mi * ny + me * ny + me + mi) * n <= _DENSE_LP_ENTRIES)
     # sum_a G_ia K_ab - sum_j L_ij HQ_jb = Gy_ib
     eq_rows, eq_rhs = [], []
-    GK = sp.kron(sp.csr_matrix(G), sp.identity(ny))  # (mi*ny, nq*ny)
-    LH = sp.kron(sp.identity(mi), sp.csr_matrix(HQ.T))  # (mi*ny, mi*mq)
-    eq_rows.append(sp.hstack([GK, sp.csr_matrix((mi * ny, nq)), -LH,
-                              sp.csr_matrix((mi * ny, 1))]))
+    GK = m.kron(G, m.eye(ny))  # (mi*ny, nq*ny)
+    LH = m.kron(m.eye(mi), HQ.T)  # (mi*ny, mi*mq)
+    eq_rows.append(m.hstack([GK, m.zeros(mi * ny, nq), -LH, m.zeros(mi * ny, 1)]))
     eq_rhs.append(Gy.reshape(-1))
     if me:
-        EK = sp.kron(sp.csr_matrix(E), sp.identity(ny))
-        eq_rows.append(sp.hstack([EK, sp.csr_matrix((me * ny, nq + mi * mq + 1))]))
+        EK = m.kron(E, m.eye(ny))
+        eq_rows.append(m.hstack([EK, m.zeros(me * ny, nq + mi * mq + 1)]))
         eq_rhs.append(Ey.reshape(-1))
-        eq_rows.append(sp.hstack([sp.csr_matrix((me, nK)), sp.csr_matrix(E),
-                                  sp.csr_matrix((me, mi * mq + 1))]))
+        eq_rows.append(m.hstack([m.zeros(me, nK), E, m.zeros(me, mi * mq + 1)]))
         eq_rhs.append(e0)
     # l_i^T hQ + G_i k - s <= g0_i
-    ub = sp.hstack([sp.csr_matrix((mi, nK)), sp.csr_matrix(G),
-                    sp.kron(sp.identity(mi), sp.csr_matrix(hQ[None, :])),
-                    sp.csr_matrix(-np.ones((mi, 1)))])
+    ub = m.hstack([m.zeros(mi, nK), G, m.kron(m.eye(mi), hQ[None, :]), -np.ones((mi, 1))])
     cost = np.zeros(n)
     cost[is_] = 1.0
     bounds = ([(None, None)] * (nK + nq) + [(0, None)] * (mi * mq) + [(-1.0, None)])
-    res = solve_lp(cost, A_ub=ub.tocsr(), b_ub=g0, A_eq=sp.vstack(eq_rows).tocsr(),
+    res = solve_lp(cost, A_ub=ub, b_ub=g0, A_eq=m.vstack(eq_rows),
                   b_eq=np.concatenate(eq_rhs), bounds=bounds)
     if not res.success:
         return float("inf")

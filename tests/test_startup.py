@@ -89,6 +89,17 @@ def test_listing_plugins_loads_no_scipy() -> None:
     assert _loaded(r["all"], ("scipy", "cvxpy", "cdd", "hypothesis", "matplotlib")) == []
 
 
+def test_robot_run_loads_no_scipy(tmp_path: Path) -> None:
+    """Loading the robot file computes consistency sets, an invariant set and their hulls, and
+    the CasADi back end solves: none of it imports scipy (about 0.3 s of start-up)."""
+    out = tmp_path / "run.json"
+    (r,) = _probe(["run", str(ROOT / "examples/robot.toml"), "--steps", "1", "--json", str(out)])
+    assert r["exit"] == 0
+    assert json.loads(out.read_text())["summary"]["steps"] == 1
+    assert "mgmpc.consistency" in r["all"] and "mgmpc.invariant" in r["all"]
+    assert _loaded(r["all"], ("scipy", "cvxpy", "hypothesis", "matplotlib")) == []
+
+
 def test_qp_run_loads_no_cvxpy_scipy_optimize_or_hypothesis(tmp_path: Path) -> None:
     out = tmp_path / "run.json"
     (r,) = _probe(["run", str(ROOT / "examples/building.toml"), "--steps", "1", "--json",

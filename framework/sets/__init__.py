@@ -1,8 +1,9 @@
 """Convex polyhedral sets: :class:`Polytope`, :class:`Box` and time-varying sets.
 
 A :class:`Polytope` is stored in H-representation ``{x : H x <= h}``.  Linear programs are
-solved with HiGHS (:func:`mgmpc.lp.solve_lp`); facet and vertex enumeration use Qhull with
-cddlib as the fallback (:mod:`mgmpc.sets._kernels` explains why).
+solved with HiGHS (:func:`mgmpc.lp.solve_lp`); facet and vertex enumeration are analytic or
+combinatorial in small dimensions and use Qhull (cddlib as the fallback) above them
+(:mod:`mgmpc.sets._kernels` explains why).
 
 :class:`Box` is an axis-aligned polytope with analytic fast paths.  :class:`TimeVaryingSet` is
 a base polytope plus :class:`TimeWindow` s of *absolute* time during which extra constraints

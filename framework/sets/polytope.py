@@ -29,6 +29,7 @@ from mgmpc.sets._kernels import (
     _solve_lp,
     _vector,
     _vertices_full_dim,
+    _zonotope,
 )
 from mgmpc.tolerances import TOLERANCES
 
@@ -171,7 +172,7 @@ class Polytope:
 
     @classmethod
     def from_vertices(cls, V: ArrayLike, *, name: str | None = None) -> Polytope:
-        """Return the convex hull of the rows of ``V`` (facet enumeration with cddlib).
+        """Return the convex hull of the rows of ``V`` (facet enumeration, :mod:`mgmpc.sets`).
 
         Lower-dimensional hulls are returned with their equalities as pairs of inequalities.
         The rows of the result have unit Euclidean norm.
@@ -192,7 +193,7 @@ class Polytope:
         DimensionError
             If ``V`` is not a 2-D array with at least one column.
         SetError
-            If a point is not finite or cddlib's result fails the containment check.
+            If a point is not finite or the facets found fail the containment check.
         """
         P = np.asarray(V, dtype=float)
         if P.ndim != 2 or P.shape[1] < 1:
@@ -457,8 +458,10 @@ class Polytope:
         """Return the vertices, one per row.
 
         The set is reduced to its affine hull (implicit equalities found with LPs) and the
-        vertices are the facets of the polar of the set around its Chebyshev centre (Qhull,
-        cddlib as the fallback).  Sets built by :meth:`from_vertices` know their vertices.
+        vertices are the solutions of its ``n``-subsets of rows in small problems, else the
+        facets of the polar of the set around its Chebyshev centre (the monotone chain in the
+        plane, Qhull with cddlib as the fallback above).  Sets built by :meth:`from_vertices`
+        know their vertices.
 
         Returns
         -------
@@ -615,8 +618,11 @@ class Polytope:
                 f"map of shape {_shape_str(Mm.shape)}, found an unbounded set; intersect it "
                 "with a box first."
             )
-        W = self.vertices() @ Mm.T + cv
-        return Polytope.from_vertices(W, name=name)
+        return self._bounded_image(Mm, cv, name)
+
+    def _bounded_image(self, M: FloatArray, c: FloatArray, name: str | None) -> Polytope:
+        """``{M x + c}`` of the non-empty bounded set: the hull of its mapped vertices."""
+        return Polytope.from_vertices(self.vertices() @ M.T + c, name=name)
 
     def preimage(self, M: ArrayLike, c: ArrayLike | None = None) -> Polytope:
         """Return ``{x : M x + c in P}``, i.e. ``H M x <= h - H c``.
@@ -1160,6 +1166,14 @@ class Box(Polytope):
                 name = None if self.name is None else f"M({self.name})"
                 return Box(np.minimum(a, b) + cv, np.maximum(a, b) + cv, name=name)
         return super().linear_image(M, c)
+
+    def _bounded_image(self, M: FloatArray, c: FloatArray, name: str | None) -> Polytope:
+        """The image is a zonotope: its facets come from the generators ``M diag(ub - lb) / 2``
+        (:func:`~mgmpc.sets._kernels._zonotope`), not from the hull of ``2^n`` mapped corners."""
+        rows = _zonotope(M @ (0.5 * (self.lb + self.ub)) + c, M * (0.5 * (self.ub - self.lb)))
+        if rows is None:
+            return super()._bounded_image(M, c, name)
+        return Polytope(*rows, name=name)
 
     def scaled(self, alpha: float) -> Box:
         """Return the box ``[alpha lb, alpha ub]``."""

@@ -155,6 +155,22 @@ def test_the_affine_certificate_is_sound_and_exact_here() -> None:
             assert (check_uniform(tr, S).residual <= 1e-7) == ok
 
 
+def test_the_affine_certificate_lp_is_the_same_dense_and_sparse(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Small LPs are built as dense arrays (no scipy at load), large ones sparse: one LP."""
+    import mgmpc.consistency as consistency
+
+    tr, fine, coarse = _robot()
+    for f in (0.98, 1.02):
+        S = _sets(tr, fine, coarse, f * 1.5)
+        dense = affine_residual(tr, S)
+        monkeypatch.setattr(consistency, "_DENSE_LP_ENTRIES", 0)
+        sparse = affine_residual(tr, S)
+        monkeypatch.undo()
+        assert dense == sparse
+        assert (dense <= 1e-9) == (f < 1.0)
+
+
 def test_switch_states_are_the_reachable_part_of_x() -> None:
     """A 1-D x+ = 0.5 x + u with X = [-4, 4], U = [-1, 1]: the switch states are [-3, 3]."""
     fine = LinearModel("lag", ("x",), ("u",), 1.0, [[0.5]], [[1.0]],
