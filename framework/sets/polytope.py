@@ -35,6 +35,8 @@ from mgmpc.tolerances import TOLERANCES
 
 #: Largest number of corners :meth:`Box.vertices` will enumerate.
 MAX_BOX_VERTICES = 2**16
+#: Supports (LPs) a set remembers, per direction, before it starts again.
+_SUPPORT_CACHE_SIZE = 4096
 
 # --------------------------------------------------------------------------------------------
 # Polytope
@@ -305,6 +307,9 @@ class Polytope:
         return self._support(av)
 
     def _support(self, a: FloatArray) -> float:
+        known = self._known_support(a[None, :])
+        if known is not None:
+            return float(known[0])
         A, b = self.finite_rows()
         if A.shape[0] == 0:
             return 0.0 if not np.any(a) else np.inf
@@ -343,9 +348,18 @@ class Polytope:
         """
         D = _matrix(A, (None, self.dim), f"{self._label()}.support_many(A)",
                     "pass one direction per row.")
+        known = self._known_support(D)
+        if known is not None:
+            return known
         out = np.empty(D.shape[0])
+        seen: dict[bytes, float] = self._cache.setdefault("support", {})
         for i in range(D.shape[0]):
-            out[i] = self._support(D[i])
+            key = D[i].tobytes()  # the set is immutable: a direction's support is computed once
+            if key not in seen:
+                if len(seen) >= _SUPPORT_CACHE_SIZE:
+                    seen.clear()
+                seen[key] = self._support(D[i])
+            out[i] = seen[key]
         return out
 
     def is_empty(self) -> bool:
@@ -357,13 +371,47 @@ class Polytope:
         """
         if "empty" not in self._cache:
             A, b = self.finite_rows()
-            if A.shape[0] == 0:
+            known = self._cache.get("vertices")
+            if A.shape[0] == 0 or self._axis_bounds() is not None or (
+                    known is not None and known.shape[0]):
                 self._cache["empty"] = False
             else:
                 r = _solve_lp(np.zeros(self.dim), A, b, _free(self.dim),
                               f"{self._label()}.is_empty")
                 self._cache["empty"] = r.status == "infeasible"
         return bool(self._cache["empty"])
+
+    def _known_support(self, D: FloatArray) -> FloatArray | None:
+        """Supports without LPs when the set is a box in disguise (:meth:`_axis_bounds`) or its
+        vertices are known (built by :meth:`from_vertices`, or enumerated before); else None."""
+        box = self._axis_bounds()
+        if box is not None:
+            return _box_support(*box, D)
+        V = self._cache.get("vertices")
+        if V is not None and V.shape[0]:
+            out: FloatArray = np.max(D @ V.T, axis=1)
+            return out
+        return None
+
+    def _axis_bounds(self) -> tuple[FloatArray, FloatArray] | None:
+        """``(lb, ub)`` when every finite row bounds a single coordinate and no bounds cross:
+        the set is then that box, and its supports are analytic (no LP).  None otherwise, also
+        for the whole space and for crossing bounds (the LPs decide those).  Cached."""
+        if "axis_bounds" not in self._cache:
+            A, b = self.finite_rows()
+            out = None
+            if A.shape[0] and np.all(np.count_nonzero(A, axis=1) == 1):
+                j = np.argmax(A != 0, axis=1)
+                a = A[np.arange(A.shape[0]), j]
+                v = b / a
+                lb, ub = np.full(self.dim, -np.inf), np.full(self.dim, np.inf)
+                np.minimum.at(ub, j[a > 0], v[a > 0])
+                np.maximum.at(lb, j[a < 0], v[a < 0])
+                if np.all(lb <= ub):
+                    out = (_readonly(lb), _readonly(ub))
+            self._cache["axis_bounds"] = out
+        box: tuple[FloatArray, FloatArray] | None = self._cache["axis_bounds"]
+        return box
 
     def is_bounded(self) -> bool:
         """Return whether the set is bounded (the empty set is bounded).
@@ -562,7 +610,11 @@ class Polytope:
             r = _solve_lp(-An[i], Aub, bub, _free(n), f"{self._label()}.minimal")
             if r.status != "optimal" or -r.fun > bn[i] + tol:
                 keep[i] = True
-        return Polytope(A[keep], b[keep], name=self.name)
+        out = Polytope(A[keep], b[keep], name=self.name)
+        for key in ("vertices", "axis"):  # the same set: what is known of it stays known
+            if key in self._cache:
+                out._cache[key] = self._cache[key]
+        return out
 
     # ---------------------------------------------------------------- set operations
 
@@ -942,6 +994,14 @@ def _with_rhs(S: Polytope, h: FloatArray) -> Polytope | None:
     return Polytope(S.H, h, name=S.name)
 
 
+def _box_support(lb: FloatArray, ub: FloatArray, D: FloatArray) -> FloatArray:
+    """``sum_i max(d_i lb_i, d_i ub_i)`` for every row ``d`` of ``D`` (``inf`` where unbounded)."""
+    with np.errstate(invalid="ignore"):
+        val = np.where(D > 0, D * ub, np.where(D < 0, D * lb, 0.0))
+    out: FloatArray = val.sum(axis=1)
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # Box
 # --------------------------------------------------------------------------------------------
@@ -1029,10 +1089,7 @@ class Box(Polytope):
         return float(self._support_rows(a[None, :])[0])
 
     def _support_rows(self, D: FloatArray) -> FloatArray:
-        with np.errstate(invalid="ignore"):
-            val = np.where(D > 0, D * self.ub, np.where(D < 0, D * self.lb, 0.0))
-        out: FloatArray = val.sum(axis=1)
-        return out
+        return _box_support(self.lb, self.ub, D)
 
     def support_many(self, A: ArrayLike) -> FloatArray:
         """Analytic :meth:`Polytope.support_many`."""

@@ -166,6 +166,7 @@ class TimeVaryingSet:
         self.base: Polytope = base
         self.windows: tuple[TimeWindow, ...] = wins
         self._stack: tuple[FloatArray, FloatArray, NDArray[np.int_]] | None = None
+        self._at: dict[tuple[bool, ...], Polytope] = {}
 
     def _label(self) -> str:
         return f"TimeVaryingSet '{self.name}'" if self.name else "unnamed TimeVaryingSet"
@@ -186,12 +187,18 @@ class TimeVaryingSet:
         Returns
         -------
         Polytope
-            The base itself when no window is active.
+            The base itself when no window is active; one object per pattern of active
+            windows (the sets are immutable), so what it caches (supports, emptiness) is
+            computed once.
         """
-        out = self.base
-        for w in self.windows:
-            if bool(w.active(t)):
-                out = out.intersect(w.set)
+        key = tuple(bool(w.active(t)) for w in self.windows)
+        out = self._at.get(key)
+        if out is None:
+            out = self.base
+            for w, on in zip(self.windows, key, strict=True):
+                if on:
+                    out = out.intersect(w.set)
+            self._at[key] = out
         return out
 
     def stacked(self) -> tuple[FloatArray, FloatArray, NDArray[np.int_]]:

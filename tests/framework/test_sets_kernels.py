@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import mgmpc.sets
+from mgmpc.errors import EmptySetError
 from mgmpc.sets import Box, Polytope, _kernels, ellipsoid, polytope, timevarying
 
 # every name the single module mgmpc/sets.py defined, public or private
@@ -205,3 +206,72 @@ def test_planar_hull_of_a_noisy_grid_keeps_its_corners(seed: int) -> None:
     assert A.shape == (4, 2)
     assert P.equals(Box([x[0], y[0]], [x[-1], y[-1]]), tol=1e-12)
     assert len(ext) == 4
+
+
+# ---------------------------------------------------------------- supports without LPs
+
+
+@pytest.fixture
+def lp_calls(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """Counts the LPs the set classes solve."""
+    calls = [0]
+    solve = polytope._solve_lp
+
+    def counted(*args, **kwargs):
+        calls[0] += 1
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(polytope, "_solve_lp", counted)
+    return calls
+
+
+def test_a_box_in_disguise_answers_supports_without_lps(lp_calls: list[int]) -> None:
+    # rows bounding single coordinates, scaled, repeated and one-sided: the box [-1, 2] x [0, inf)
+    P = Polytope([[2.0, 0.0], [-1.0, 0.0], [4.0, 0.0], [0.0, -3.0]], [4.0, 1.0, 100.0, 0.0])
+    D = np.array([[1.0, 0.0], [-1.0, 0.0], [0.5, -2.0], [0.0, 1.0]])
+    np.testing.assert_array_equal(P.support_many(D), [2.0, 1.0, 1.0, np.inf])
+    assert P.is_empty() is False and P.is_bounded() is False
+    assert lp_calls[0] == 0
+    rotated = Polytope(P.H @ np.array([[0.6, -0.8], [0.8, 0.6]]), P.h)  # the LP route, for reference
+    R = np.array([[0.6, -0.8], [0.8, 0.6]])
+    np.testing.assert_allclose(rotated.support_many(D[:3] @ R), P.support_many(D[:3]), atol=1e-9)
+    assert lp_calls[0] > 0
+
+
+def test_crossing_bounds_are_left_to_the_lps(lp_calls: list[int]) -> None:
+    P = Polytope([[1.0, 0.0], [-1.0, 0.0]], [0.0, -1.0])  # x <= 0 and x >= 1
+    assert P.is_empty() and lp_calls[0] == 1
+    with pytest.raises(EmptySetError, match="empty"):
+        P.support([1.0, 0.0])
+
+
+def test_known_vertices_answer_supports_and_survive_minimal(lp_calls: list[int]) -> None:
+    T = Polytope.from_vertices([[0.0, 0.0], [2.0, 0.0], [0.0, 1.0], [0.5, 0.2]])
+    D = np.array([[1.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+    np.testing.assert_allclose(T.support_many(D), [2.0, 0.0, 0.0])
+    assert T.is_bounded() and lp_calls[0] == 0
+    M = T.minimal()  # one LP per row, then the same set: its vertices are still known
+    n_minimal = lp_calls[0]
+    assert n_minimal == T.n_constraints
+    np.testing.assert_allclose(M.support_many(D), [2.0, 0.0, 0.0])
+    assert M.bounding_box().equals(Box([0.0, 0.0], [2.0, 1.0])) and lp_calls[0] == n_minimal
+
+
+def test_a_direction_is_solved_once_per_set(lp_calls: list[int]) -> None:
+    P = Polytope([[1.0, 1.0], [-1.0, 0.0], [0.0, -1.0]], [1.0, 0.0, 0.0])  # a triangle
+    D = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
+    np.testing.assert_allclose(P.support_many(D), [1.0, 1.0, 1.0])
+    assert lp_calls[0] == 2
+    np.testing.assert_allclose(P.support_many(D[:1]), [1.0])
+    assert lp_calls[0] == 2
+
+
+def test_the_set_at_a_time_is_one_object_per_pattern_of_windows() -> None:
+    from mgmpc.sets import TimeVaryingSet, TimeWindow
+
+    S = TimeVaryingSet(Box([0.0], [10.0]), [TimeWindow(1.0, 2.0, Polytope([[1.0]], [5.0])),
+                                             TimeWindow(1.5, 3.0, Polytope([[-1.0]], [-1.0]))])
+    assert S.at(0.0) is S.base and S.at(5.0) is S.base
+    assert S.at(1.2) is S.at(1.4)
+    assert S.at(1.7) is S.at(1.9) is not S.at(1.2)
+    assert S.at(1.7).equals(Box([1.0], [5.0])) and S.at(2.5).equals(Box([1.0], [10.0]))
