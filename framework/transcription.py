@@ -725,7 +725,7 @@ class Transcription:
         # a nonzero of J that itself depends on (w, p) makes its row nonlinear
         nonconst = np.zeros(rr.size, bool)
         if J.nnz() and ca.depends_on(J, wp):
-            dep = ca.jacobian(J.nz[:], wp).sparsity().get_triplet()[0]
+            dep = ca.jacobian_sparsity(J.nz[:], wp).get_triplet()[0]  # the pattern only
             nonconst[np.unique(np.asarray(dep, int))] = True
         ng = self.ng
         linear = np.bincount(rr[nonconst], minlength=ng) == 0

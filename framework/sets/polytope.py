@@ -213,6 +213,7 @@ class Polytope:
         H, h, ext = _hull(_dedupe(P))
         out = Polytope(H, h, name=name)
         out._cache["vertices"] = _readonly(ext.copy())  # known already: no enumeration later
+        out._cache["minimal"] = True  # a hull's rows are its facets
         return out
 
     @classmethod
@@ -371,9 +372,7 @@ class Polytope:
         """
         if "empty" not in self._cache:
             A, b = self.finite_rows()
-            known = self._cache.get("vertices")
-            if A.shape[0] == 0 or self._axis_bounds() is not None or (
-                    known is not None and known.shape[0]):
+            if A.shape[0] == 0 or self._axis_bounds() is not None:
                 self._cache["empty"] = False
             else:
                 r = _solve_lp(np.zeros(self.dim), A, b, _free(self.dim),
@@ -382,15 +381,17 @@ class Polytope:
         return bool(self._cache["empty"])
 
     def _known_support(self, D: FloatArray) -> FloatArray | None:
-        """Supports without LPs when the set is a box in disguise (:meth:`_axis_bounds`) or its
-        vertices are known (built by :meth:`from_vertices`, or enumerated before); else None."""
+        """Supports without LPs when the set is a box in disguise (:meth:`_axis_bounds`), else
+        None.
+
+        Supports over known vertices would save the LPs of hulls too, but they differ from the
+        LPs' in the last bits, and the QP solvers' paths on degenerate OCPs follow such bits (the
+        first OCP of examples/robot_tube_first.toml then converges in OSQP instead of reaching its
+        iteration limit): the compiled OCPs are kept bit for bit.
+        """
         box = self._axis_bounds()
         if box is not None:
             return _box_support(*box, D)
-        V = self._cache.get("vertices")
-        if V is not None and V.shape[0]:
-            out: FloatArray = np.max(D @ V.T, axis=1)
-            return out
         return None
 
     def _axis_bounds(self) -> tuple[FloatArray, FloatArray] | None:
@@ -575,7 +576,9 @@ class Polytope:
         Rows with ``h = +inf`` and rows ``0 x <= h_i`` (``h_i >= 0``) are dropped; a row is
         redundant when maximising it over the other remaining rows does not exceed its right
         hand side by more than ``tol`` (on the unit-normalised row).  The kept rows keep their
-        scaling.  An empty set becomes the canonical empty set ``0 x <= -1``.
+        scaling.  An empty set becomes the canonical empty set ``0 x <= -1``.  A set whose rows
+        are known to be facets (a convex hull, a box's image, a result of ``minimal``) keeps
+        all of them, without LPs.
 
         Parameters
         ----------
@@ -586,6 +589,10 @@ class Polytope:
         -------
         Polytope
         """
+        if self._cache.get("minimal"):
+            out = Polytope(self.H, self.h, name=self.name)  # its vertices are not carried (as
+            out._cache["minimal"] = True                    # below: see _known_support)
+            return out
         A, b = self.finite_rows()
         n = self.dim
         if self.is_empty():
@@ -611,9 +618,7 @@ class Polytope:
             if r.status != "optimal" or -r.fun > bn[i] + tol:
                 keep[i] = True
         out = Polytope(A[keep], b[keep], name=self.name)
-        for key in ("vertices", "axis"):  # the same set: what is known of it stays known
-            if key in self._cache:
-                out._cache[key] = self._cache[key]
+        out._cache["minimal"] = True
         return out
 
     # ---------------------------------------------------------------- set operations
@@ -1230,7 +1235,9 @@ class Box(Polytope):
         rows = _zonotope(M @ (0.5 * (self.lb + self.ub)) + c, M * (0.5 * (self.ub - self.lb)))
         if rows is None:
             return super()._bounded_image(M, c, name)
-        return Polytope(*rows, name=name)
+        out = Polytope(*rows, name=name)
+        out._cache["minimal"] = True  # the zonotope's rows are its facets
+        return out
 
     def scaled(self, alpha: float) -> Box:
         """Return the box ``[alpha lb, alpha ub]``."""

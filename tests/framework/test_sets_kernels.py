@@ -245,18 +245,6 @@ def test_crossing_bounds_are_left_to_the_lps(lp_calls: list[int]) -> None:
         P.support([1.0, 0.0])
 
 
-def test_known_vertices_answer_supports_and_survive_minimal(lp_calls: list[int]) -> None:
-    T = Polytope.from_vertices([[0.0, 0.0], [2.0, 0.0], [0.0, 1.0], [0.5, 0.2]])
-    D = np.array([[1.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
-    np.testing.assert_allclose(T.support_many(D), [2.0, 0.0, 0.0])
-    assert T.is_bounded() and lp_calls[0] == 0
-    M = T.minimal()  # one LP per row, then the same set: its vertices are still known
-    n_minimal = lp_calls[0]
-    assert n_minimal == T.n_constraints
-    np.testing.assert_allclose(M.support_many(D), [2.0, 0.0, 0.0])
-    assert M.bounding_box().equals(Box([0.0, 0.0], [2.0, 1.0])) and lp_calls[0] == n_minimal
-
-
 def test_a_direction_is_solved_once_per_set(lp_calls: list[int]) -> None:
     P = Polytope([[1.0, 1.0], [-1.0, 0.0], [0.0, -1.0]], [1.0, 0.0, 0.0])  # a triangle
     D = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
@@ -275,3 +263,17 @@ def test_the_set_at_a_time_is_one_object_per_pattern_of_windows() -> None:
     assert S.at(1.2) is S.at(1.4)
     assert S.at(1.7) is S.at(1.9) is not S.at(1.2)
     assert S.at(1.7).equals(Box([1.0], [5.0])) and S.at(2.5).equals(Box([1.0], [10.0]))
+
+
+def test_hulls_and_minimal_sets_skip_the_redundancy_lps(lp_calls: list[int]) -> None:
+    T = Polytope.from_vertices([[0.0, 0.0], [2.0, 0.0], [0.0, 1.0], [0.5, 0.2]])
+    Z = Box([-1.0, -1.0, 0.0], [1.0, 1.0, 2.0]).linear_image([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0]])
+    for S in (T, Z):
+        M = S.minimal()
+        np.testing.assert_array_equal(M.H, S.H)
+        np.testing.assert_array_equal(M.h, S.h)
+    assert lp_calls[0] == 0 and T.n_constraints == 3 and Z.n_constraints == 6
+    P = Polytope([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0], [1.0, 1.0]], [1.0, 1.0, 0.0, 5.0])
+    M = P.minimal()  # an emptiness LP, then one LP per row: the last row is redundant
+    assert M.n_constraints == 3 and lp_calls[0] == 5
+    assert M.minimal().n_constraints == 3 and lp_calls[0] == 5
