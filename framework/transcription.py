@@ -419,8 +419,8 @@ class Transcription:
     def _mat(self, idx: np.ndarray) -> ca.SX:
         if idx.size == 0:
             return ca.SX(idx.shape[0], 0)
-        cols = [ca.vertcat(*[self.w[int(k)] for k in idx[:, j]]) for j in range(idx.shape[1])]
-        return ca.horzcat(*cols)
+        # one indexing call, then column-major reshape: the same symbols as element by element
+        return ca.reshape(self.w[idx.ravel(order="F").tolist()], idx.shape[0], idx.shape[1])
 
     @staticmethod
     def _dist(s: Segment, j: int) -> ca.DM:
