@@ -173,9 +173,14 @@ class Registry:
             return
         self._loaded = True
         only_builtin = os.environ.get(AUTOLOAD_ENV, "") not in ("", "0")
+        dists: dict[int, tuple[str, str]] = {}  # name and version parse the metadata: once each
         for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
-            dist = ep.dist.name if ep.dist is not None else "unknown"
-            version = ep.dist.version if ep.dist is not None else "?"
+            if ep.dist is None:
+                dist, version = "unknown", "?"
+            else:
+                if id(ep.dist) not in dists:
+                    dists[id(ep.dist)] = (ep.dist.name, ep.dist.version)
+                dist, version = dists[id(ep.dist)]
             if only_builtin and dist != "mgmpc":
                 continue
             where = f"entry point '{ep.name} = {ep.value}' of distribution '{dist}'"
