@@ -29,11 +29,14 @@ from mgmpc.sets._kernels import (
     _solve_lp,
     _vector,
     _vertices_full_dim,
+    _zonotope,
 )
 from mgmpc.tolerances import TOLERANCES
 
 #: Largest number of corners :meth:`Box.vertices` will enumerate.
 MAX_BOX_VERTICES = 2**16
+#: Supports (LPs) a set remembers, per direction, before it starts again.
+_SUPPORT_CACHE_SIZE = 4096
 
 # --------------------------------------------------------------------------------------------
 # Polytope
@@ -171,7 +174,7 @@ class Polytope:
 
     @classmethod
     def from_vertices(cls, V: ArrayLike, *, name: str | None = None) -> Polytope:
-        """Return the convex hull of the rows of ``V`` (facet enumeration with cddlib).
+        """Return the convex hull of the rows of ``V`` (facet enumeration, :mod:`mgmpc.sets`).
 
         Lower-dimensional hulls are returned with their equalities as pairs of inequalities.
         The rows of the result have unit Euclidean norm.
@@ -192,7 +195,7 @@ class Polytope:
         DimensionError
             If ``V`` is not a 2-D array with at least one column.
         SetError
-            If a point is not finite or cddlib's result fails the containment check.
+            If a point is not finite or the facets found fail the containment check.
         """
         P = np.asarray(V, dtype=float)
         if P.ndim != 2 or P.shape[1] < 1:
@@ -210,6 +213,7 @@ class Polytope:
         H, h, ext = _hull(_dedupe(P))
         out = Polytope(H, h, name=name)
         out._cache["vertices"] = _readonly(ext.copy())  # known already: no enumeration later
+        out._cache["minimal"] = True  # a hull's rows are its facets
         return out
 
     @classmethod
@@ -304,6 +308,9 @@ class Polytope:
         return self._support(av)
 
     def _support(self, a: FloatArray) -> float:
+        known = self._known_support(a[None, :])
+        if known is not None:
+            return float(known[0])
         A, b = self.finite_rows()
         if A.shape[0] == 0:
             return 0.0 if not np.any(a) else np.inf
@@ -342,9 +349,18 @@ class Polytope:
         """
         D = _matrix(A, (None, self.dim), f"{self._label()}.support_many(A)",
                     "pass one direction per row.")
+        known = self._known_support(D)
+        if known is not None:
+            return known
         out = np.empty(D.shape[0])
+        seen: dict[bytes, float] = self._cache.setdefault("support", {})
         for i in range(D.shape[0]):
-            out[i] = self._support(D[i])
+            key = D[i].tobytes()  # the set is immutable: a direction's support is computed once
+            if key not in seen:
+                if len(seen) >= _SUPPORT_CACHE_SIZE:
+                    seen.clear()
+                seen[key] = self._support(D[i])
+            out[i] = seen[key]
         return out
 
     def is_empty(self) -> bool:
@@ -356,13 +372,47 @@ class Polytope:
         """
         if "empty" not in self._cache:
             A, b = self.finite_rows()
-            if A.shape[0] == 0:
+            if A.shape[0] == 0 or self._axis_bounds() is not None:
                 self._cache["empty"] = False
             else:
                 r = _solve_lp(np.zeros(self.dim), A, b, _free(self.dim),
                               f"{self._label()}.is_empty")
                 self._cache["empty"] = r.status == "infeasible"
         return bool(self._cache["empty"])
+
+    def _known_support(self, D: FloatArray) -> FloatArray | None:
+        """Supports without LPs when the set is a box in disguise (:meth:`_axis_bounds`), else
+        None.
+
+        Supports over known vertices would save the LPs of hulls too, but they differ from the
+        LPs' in the last bits, and the QP solvers' paths on degenerate OCPs follow such bits (the
+        first OCP of examples/robot_tube_first.toml then converges in OSQP instead of reaching its
+        iteration limit): the compiled OCPs are kept bit for bit.
+        """
+        box = self._axis_bounds()
+        if box is not None:
+            return _box_support(*box, D)
+        return None
+
+    def _axis_bounds(self) -> tuple[FloatArray, FloatArray] | None:
+        """``(lb, ub)`` when every finite row bounds a single coordinate and no bounds cross:
+        the set is then that box, and its supports are analytic (no LP).  None otherwise, also
+        for the whole space and for crossing bounds (the LPs decide those).  Cached."""
+        if "axis_bounds" not in self._cache:
+            A, b = self.finite_rows()
+            out = None
+            if A.shape[0] and np.all(np.count_nonzero(A, axis=1) == 1):
+                j = np.argmax(A != 0, axis=1)
+                a = A[np.arange(A.shape[0]), j]
+                v = b / a
+                lb, ub = np.full(self.dim, -np.inf), np.full(self.dim, np.inf)
+                np.minimum.at(ub, j[a > 0], v[a > 0])
+                np.maximum.at(lb, j[a < 0], v[a < 0])
+                if np.all(lb <= ub):
+                    out = (_readonly(lb), _readonly(ub))
+            self._cache["axis_bounds"] = out
+        box: tuple[FloatArray, FloatArray] | None = self._cache["axis_bounds"]
+        return box
 
     def is_bounded(self) -> bool:
         """Return whether the set is bounded (the empty set is bounded).
@@ -457,8 +507,10 @@ class Polytope:
         """Return the vertices, one per row.
 
         The set is reduced to its affine hull (implicit equalities found with LPs) and the
-        vertices are the facets of the polar of the set around its Chebyshev centre (Qhull,
-        cddlib as the fallback).  Sets built by :meth:`from_vertices` know their vertices.
+        vertices are the solutions of its ``n``-subsets of rows in small problems, else the
+        facets of the polar of the set around its Chebyshev centre (the monotone chain in the
+        plane, Qhull with cddlib as the fallback above).  Sets built by :meth:`from_vertices`
+        know their vertices.
 
         Returns
         -------
@@ -524,7 +576,9 @@ class Polytope:
         Rows with ``h = +inf`` and rows ``0 x <= h_i`` (``h_i >= 0``) are dropped; a row is
         redundant when maximising it over the other remaining rows does not exceed its right
         hand side by more than ``tol`` (on the unit-normalised row).  The kept rows keep their
-        scaling.  An empty set becomes the canonical empty set ``0 x <= -1``.
+        scaling.  An empty set becomes the canonical empty set ``0 x <= -1``.  A set whose rows
+        are known to be facets (a convex hull, a box's image, a result of ``minimal``) keeps
+        all of them, without LPs.
 
         Parameters
         ----------
@@ -535,6 +589,10 @@ class Polytope:
         -------
         Polytope
         """
+        if self._cache.get("minimal"):
+            out = Polytope(self.H, self.h, name=self.name)  # its vertices are not carried (as
+            out._cache["minimal"] = True                    # below: see _known_support)
+            return out
         A, b = self.finite_rows()
         n = self.dim
         if self.is_empty():
@@ -559,7 +617,9 @@ class Polytope:
             r = _solve_lp(-An[i], Aub, bub, _free(n), f"{self._label()}.minimal")
             if r.status != "optimal" or -r.fun > bn[i] + tol:
                 keep[i] = True
-        return Polytope(A[keep], b[keep], name=self.name)
+        out = Polytope(A[keep], b[keep], name=self.name)
+        out._cache["minimal"] = True
+        return out
 
     # ---------------------------------------------------------------- set operations
 
@@ -615,8 +675,11 @@ class Polytope:
                 f"map of shape {_shape_str(Mm.shape)}, found an unbounded set; intersect it "
                 "with a box first."
             )
-        W = self.vertices() @ Mm.T + cv
-        return Polytope.from_vertices(W, name=name)
+        return self._bounded_image(Mm, cv, name)
+
+    def _bounded_image(self, M: FloatArray, c: FloatArray, name: str | None) -> Polytope:
+        """``{M x + c}`` of the non-empty bounded set: the hull of its mapped vertices."""
+        return Polytope.from_vertices(self.vertices() @ M.T + c, name=name)
 
     def preimage(self, M: ArrayLike, c: ArrayLike | None = None) -> Polytope:
         """Return ``{x : M x + c in P}``, i.e. ``H M x <= h - H c``.
@@ -936,6 +999,14 @@ def _with_rhs(S: Polytope, h: FloatArray) -> Polytope | None:
     return Polytope(S.H, h, name=S.name)
 
 
+def _box_support(lb: FloatArray, ub: FloatArray, D: FloatArray) -> FloatArray:
+    """``sum_i max(d_i lb_i, d_i ub_i)`` for every row ``d`` of ``D`` (``inf`` where unbounded)."""
+    with np.errstate(invalid="ignore"):
+        val = np.where(D > 0, D * ub, np.where(D < 0, D * lb, 0.0))
+    out: FloatArray = val.sum(axis=1)
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # Box
 # --------------------------------------------------------------------------------------------
@@ -1023,10 +1094,7 @@ class Box(Polytope):
         return float(self._support_rows(a[None, :])[0])
 
     def _support_rows(self, D: FloatArray) -> FloatArray:
-        with np.errstate(invalid="ignore"):
-            val = np.where(D > 0, D * self.ub, np.where(D < 0, D * self.lb, 0.0))
-        out: FloatArray = val.sum(axis=1)
-        return out
+        return _box_support(self.lb, self.ub, D)
 
     def support_many(self, A: ArrayLike) -> FloatArray:
         """Analytic :meth:`Polytope.support_many`."""
@@ -1160,6 +1228,16 @@ class Box(Polytope):
                 name = None if self.name is None else f"M({self.name})"
                 return Box(np.minimum(a, b) + cv, np.maximum(a, b) + cv, name=name)
         return super().linear_image(M, c)
+
+    def _bounded_image(self, M: FloatArray, c: FloatArray, name: str | None) -> Polytope:
+        """The image is a zonotope: its facets come from the generators ``M diag(ub - lb) / 2``
+        (:func:`~mgmpc.sets._kernels._zonotope`), not from the hull of ``2^n`` mapped corners."""
+        rows = _zonotope(M @ (0.5 * (self.lb + self.ub)) + c, M * (0.5 * (self.ub - self.lb)))
+        if rows is None:
+            return super()._bounded_image(M, c, name)
+        out = Polytope(*rows, name=name)
+        out._cache["minimal"] = True  # the zonotope's rows are its facets
+        return out
 
     def scaled(self, alpha: float) -> Box:
         """Return the box ``[alpha lb, alpha ub]``."""

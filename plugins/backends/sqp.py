@@ -43,7 +43,7 @@ from mgmpc.plugins.backends.qp import _QP_OPTIONS
 from mgmpc.plugins.backends.qp_solvers.daqp import _FLAGS as _DAQP_FLAGS
 from mgmpc.plugins.backends.qp_solvers.daqp import DAQPSolver
 from mgmpc.plugins.backends.qp_solvers.osqp import OSQPSolver
-from mgmpc.plugins.backends.sqp_condensing import Elimination
+from mgmpc.plugins.backends.sqp_condensing import CondensedQP, Elimination
 from mgmpc.transcription import Transcription
 
 __all__ = ["SQPBackend", "MODES", "HESSIANS", "GLOBALISATIONS"]
@@ -169,6 +169,7 @@ class SQPBackend(Backend):
         self._last_w0: np.ndarray | None = None
         self._bound_cache: dict[bytes, tuple[np.ndarray, ...]] = {}
         self._chord = True  # restoration: chord steps (False: a fresh Jacobian every time)
+        self._screen = True  # condensed QP: the likely active rows first (False: all)
 
     # ------------------------------------------------------------------ built once
     def _build(self, tr: Transcription) -> None:
@@ -220,6 +221,11 @@ class SQPBackend(Backend):
         self._elim: Elimination | None = None
         #: condensed QPs DAQP called nonconvex (each then solved uncondensed)
         self.condensing_refused = 0
+        #: DAQP solves of condensed QPs (more than the QPs where a row left out was violated)
+        self.daqp_solves = 0
+        # the last condensed QP's active rows and solution
+        self._daqp_last: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+        self._daqp_eye: np.ndarray | None = None  # DAQP's Hessian in u = R dI
         if self.solver_name == "daqp":
             # which nonzeros of dr/dw are constant, and their values: the pivots of the
             # equality rows (sqp_condensing)
@@ -349,8 +355,7 @@ class SQPBackend(Backend):
                                               np.maximum(lo, -_DAQP_INF), self._sense, **settings)
             return np.asarray(x, float), np.asarray(info["lam"], float), int(flag), info
         qp = el.condense(Anz, H, f, lo, hi, _DAQP_INF)
-        x, _fval, flag, info = daqp.solve(qp.H, qp.f, qp.A, qp.upper, qp.lower,
-                                          np.zeros(qp.lower.size, dtype=np.int32), **settings)
+        x, flag, info = self._daqp_screened(qp, settings)
         if int(flag) == -5:  # "nonconvex": the condensed Hessian too ill-conditioned for DAQP
             self.condensing_refused += 1
             self._elim = None
@@ -360,6 +365,68 @@ class SQPBackend(Backend):
                 self._elim = el
         dw, y = el.expand(qp, np.asarray(x, float), np.asarray(info["lam"], float), H, f)
         return dw, y, int(flag), info
+
+    def _daqp_screened(self, qp: CondensedQP, settings: dict[str, Any]
+                       ) -> tuple[np.ndarray, int, dict[str, Any]]:
+        """DAQP on the condensed QP in the variables ``u = R dI`` (``H = R'R`` by LAPACK,
+        so DAQP's Hessian is the identity: its own setup, a factorisation and an inverse in
+        plain loops, took 0.09 ms of its 0.12 on the vehicle's 72 variables, against 0.02
+        for LAPACK's), with the constraints (simple bounds and rows, all rows ``C R^{-1}`` in
+        ``u``) likely active only (:meth:`CondensedQP.likely_rows`); the ones the answer
+        violates are added and the QP solved again until it violates none: then it is the
+        whole QP's solution (the ones left out inactive, multipliers 0; the multipliers do
+        not change with the variables). ``dI = R^{-1} u``, clipped to its bounds (it
+        holds them to round-off). ``(x, flag, info)``, ``info`` DAQP's summed over the solves
+        (the factorisation and the products counted in its setup), ``lam`` of every
+        constraint; flag -5 ("nonconvex") when ``H`` has no Cholesky factor."""
+        import daqp
+        from scipy.linalg import blas, lapack  # local: not at plugin load (mgmpc start-up)
+
+        n, m = qp.f.size, qp.bounded.size + qp.KZ.shape[0]
+        t0 = time.perf_counter()
+        # H is symmetric: its memory in Fortran order is H itself, so R comes out as R'
+        # in C order; dpotrf of H.T (F-ordered, no copy) gives R upper in Fortran order
+        R, info = lapack.dpotrf(qp.H.T, lower=0, clean=1, overwrite_a=0)
+        if info != 0:
+            return np.zeros(n), -5, {"setup_time": time.perf_counter() - t0, "solve_time": 0.0,
+                                     "iterations": 0, "lam": np.zeros(n + m)}
+        fu = blas.dtrsv(R, qp.f, lower=0, trans=1)  # R' fu = f
+        lo_x, hi_x = qp.lower[:n], qp.upper[:n]
+        keep = (qp.likely_rows(*self._daqp_last) if self._screen else
+                np.ones(n + m, bool))
+        tol = float(settings.get("primal_tol", DAQPSolver.settings_default["primal_tol"]))
+        setup_s, solve_s = time.perf_counter() - t0, 0.0
+        iters = solves = 0
+        eye = self._daqp_eye
+        if eye is None or eye.shape[0] != n:
+            eye = self._daqp_eye = np.eye(n)
+        while True:
+            rows = np.flatnonzero(keep)
+            t0 = time.perf_counter()
+            # the rows in u: C R^{-1}, i.e. X R = C (BLAS on the transposes: R' X' = C')
+            M = blas.dtrsm(1.0, R, qp.rows_of(rows).T, side=0, lower=0, trans_a=1).T
+            setup_s += time.perf_counter() - t0
+            u, _fval, flag, info = daqp.solve(eye, fu, np.ascontiguousarray(M), qp.upper[rows],
+                                              qp.lower[rows], np.zeros(rows.size, np.int32),
+                                              **settings)
+            setup_s += float(info["setup_time"])
+            solve_s += float(info["solve_time"])
+            iters += int(info["iterations"])
+            solves += 1
+            x = blas.dtrsv(R, np.asarray(u, float), lower=0)  # R x = u
+            if int(flag) not in (1, 2) or rows.size == n + m:
+                break
+            add = qp.violated(x, tol) & ~keep  # (before the clipping, which would hide some)
+            if not add.any():
+                break
+            keep |= add
+        np.clip(x, lo_x, hi_x, out=x)
+        lam = np.zeros(n + m)
+        lam[rows] = np.asarray(info["lam"], float)
+        self._daqp_last = (lam != 0.0, x)
+        self.daqp_solves += solves
+        return x, int(flag), {"setup_time": setup_s, "solve_time": solve_s,
+                              "iterations": iters, "lam": lam}
 
     @staticmethod
     def _daqp_step(dw: np.ndarray, y: np.ndarray, flag: int, info: dict[str, Any], spent: float
@@ -425,11 +492,14 @@ class SQPBackend(Backend):
         largest entry relative to ``scale = 1 + |target|``."""
         lbr, ubr = bnd[2], bnd[3]
         fv, r = self._merit_fn(w, x0)  # the rows only; the Jacobian when a correction follows
-        target = np.clip(r, lbr, ubr)
-        target[self._eq_r] = lbr[self._eq_r]
-        scale = 1.0 + np.abs(np.where(np.isfinite(target), target, 0.0))
+        eq = self._eq_r
+        target = np.minimum(np.maximum(r, lbr), ubr)
+        target[eq] = lbr[eq]
+        scale = np.abs(target)
+        scale[~np.isfinite(scale)] = 0.0
+        scale += 1.0
         near = 1e-9 * scale
-        S = self._eq_r | (r <= lbr + near) | (r >= ubr - near)
+        S = eq | (r <= lbr + near) | (r >= ubr - near)
         res = r[S] - target[S]
         return (float(fv[0]), r, S, res, scale,
                 float(np.max(np.abs(res) / scale[S], initial=0.0)))
@@ -442,14 +512,16 @@ class SQPBackend(Backend):
         the minimal-norm ``dI`` that keeps them); the Jacobians the last QP's while every step
         cuts the residual by 100 or more, else evaluated at ``w``. ``(w, corrections, residual,
         f(w), done)``: ``done`` when ``w`` meets the projections' own test (:meth:`_eq_defect`'s
-        residual <= 1e-11) inside every bound; else ``w`` is the last point inside every bound
-        (the projections go on from it), reached when a step would leave a variable's bounds,
-        the held pivots cannot be kept, the residual does not decrease or an inequality row is
-        violated (which this does not mend), or after ``restore`` steps."""
+        residual <= 1e-11) inside every bound; else ``w`` is the last point reached (inside
+        every bound: a variable a step takes past a bound is set to it, and held from then
+        on; the projections go on from it) when the held pivots cannot be kept, the residual
+        does not decrease or an inequality row is violated (which this does not mend), or
+        after ``restore`` steps."""
         el = self._elim
         assert el is not None  # the caller's test
         lbw, ubw, lbr = bnd[0], bnd[1], bnd[2]
         D, I, rows, eq = el.D, el.I, el.rows, self._eq_r
+        lo_d, hi_d, lo_i, hi_i, b = lbw[D], ubw[D], lbw[I], ubw[I], lbr[rows]
         Anz, prev = self._last_Anz, np.inf
         last = w
         for k in range(self.restore + 1):
@@ -464,16 +536,18 @@ class SQPBackend(Backend):
             if res_max > 1e-2 * prev:  # the chord too slow: J_D at w
                 Anz = self._jac_fn(w, x0)[0]
             prev = res_max
-            held = (w[D] <= lbw[D]) | (w[D] >= ubw[D])
-            step = el.pivot_correction(Anz, r[rows] - lbr[rows], held,
-                                       (w[I] > lbw[I]) & (w[I] < ubw[I]))
+            wd, wi = w[D], w[I]
+            held = (wd <= lo_d) | (wd >= hi_d)
+            step = el.pivot_correction(Anz, r[rows] - b, held, (wi > lo_i) & (wi < hi_i))
             if step is None:
                 return w, k, res_max, f, False
             last, w = w, w.copy()
             w[D] += step[0]
             w[I] += step[1]
-            if np.any(w < lbw) or np.any(w > ubw):
-                return last, k, res_max, f, False
+            # a variable the step takes past a bound stays at it (held from the next step
+            # on); handing over to the projections there instead cost 4 of the vehicle's 60
+            # steps 2-3 Jacobians and factorisations
+            np.clip(w, lbw, ubw, out=w)
         raise AssertionError("unreachable: the loop returns at k == restore")
 
     def _restore_eq(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]
@@ -556,9 +630,14 @@ class SQPBackend(Backend):
                 normalised, raw = step.normalised, f"QP {it}: {step.raw}"
                 break
             dw, y = step.dw, step.y
+            if max_iter == 1:  # a real-time iteration: no convergence test, no line search
+                w = np.clip(w + dw, lbw, ubw)
+                alphas.append(1.0)
+                normalised, raw = step.normalised, f"one QP (real-time iteration; {step.raw})"
+                break
             viol = self._violation(w, r, bnd)
             vsum = float(np.sum(viol))
-            if max_iter > 1 and float(np.max(np.abs(dw), initial=0.0)) <= self.tol * (
+            if float(np.max(np.abs(dw), initial=0.0)) <= self.tol * (
                     1.0 + float(np.max(np.abs(w), initial=0.0))):
                 merit.append(f + mu * vsum)
                 if float(np.max(viol, initial=0.0)) <= _VIOL_TOL:
@@ -568,7 +647,7 @@ class SQPBackend(Backend):
                                                      f"violation ({vsum:.3g}) after {it} QPs")
                 break
             alpha = 1.0
-            if self.globalisation == "merit" and max_iter > 1:
+            if self.globalisation == "merit":
                 mu = max(mu, 1.1 * float(np.max(np.abs(y), initial=0.0)) + 1e-8)
                 phi0 = f + mu * vsum
                 D = float(grad @ dw) - mu * (vsum - slack)
@@ -586,8 +665,6 @@ class SQPBackend(Backend):
                 merit.append(phi)
             w = np.clip(w + alpha * dw, lbw, ubw)
             alphas.append(alpha)
-            if max_iter == 1:
-                normalised, raw = step.normalised, f"one QP (real-time iteration; {step.raw})"
         stats = {"merit": merit, "steps": alphas, "qp_time_s": qp_time, "qp_iterations": qp_iters,
                  "sqp_iterations": it, "elastic_qps": elastic}
         return w, y, normalised, raw, stats
@@ -649,6 +726,7 @@ class SQPBackend(Backend):
         self._osqp = None
         self._daqp_prox = False
         self._last_w0 = None
+        self._daqp_last = (None, None)
 
     def limit_hint(self, kind: str) -> str:
         """Which option to raise for an iteration limit."""

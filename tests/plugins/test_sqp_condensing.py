@@ -221,3 +221,106 @@ def test_the_pivot_restoration_meets_the_projections_test_or_hands_over() -> Non
     # (the projections then move the free pivots: inside the bounds, the held one kept)
     wr = be._restore_eq(w2, x, fixed)[0]
     assert np.all(wr >= fixed[0]) and np.all(wr <= fixed[1]) and wr[D[j]] == lo[D[j]]
+
+
+@pytest.mark.parametrize("name, steps", [("vehicle.toml", 12), ("vehicle.toml", 40),
+                                         ("vehicle.toml", 50), ("quadrotor.toml", 8)])
+def test_the_constraints_left_out_of_the_condensed_qp_change_nothing(name: str, steps: int
+                                                                     ) -> None:
+    # the condensed QP in u = R dI with the likely active constraints only (added while the
+    # answer violates one) gives DAQP's answer on the whole QP in dI: the same step, the
+    # same multipliers (0 on the ones left out); from the closed loop's hint, from no hint,
+    # from hints of the wrong length and from nothing kept
+    import daqp
+
+    be, w0, x, bnd = _warm_point(name, steps)
+    el = be._elim
+    H = be._H_daqp
+    _, grad, g, Anz = be._lin(w0, x)
+    lo = np.concatenate([bnd[0] - w0, bnd[2] - g])
+    hi = np.concatenate([bnd[1] - w0, bnd[3] - g])
+    qp = el.condense(Anz, H, grad, lo, hi, 1e30)
+    n = qp.f.size
+    nc = qp.lower.size  # simple bounds, then the rows
+    ref_x, _fval, ref_flag, ref = daqp.solve(qp.H, qp.f, qp.A, qp.upper, qp.lower,
+                                             np.zeros(nc, np.int32), **be.settings)
+    np.testing.assert_allclose(qp.times(ref_x), qp.A @ ref_x, rtol=0,
+                               atol=1e-12 * (1 + float(np.max(np.abs(qp.A)))))
+    active = ref["lam"] != 0.0
+
+    def value(z: np.ndarray) -> float:
+        return float(0.5 * z @ qp.H @ z + qp.f @ z)
+
+    starts = [be._daqp_last, (None, None), (np.zeros(nc + 1, bool), np.zeros(n + 1)),
+              (np.zeros(nc, bool), np.zeros(n))]
+    resolves = {}
+    for i, start in enumerate(starts):
+        be._daqp_last = start
+        solves = be.daqp_solves
+        got_x, flag, got = be._daqp_screened(qp, be.settings)
+        assert flag == ref_flag == 1
+        # (the condensed Hessian is flat, 1e-10, along directions without cost: the steps
+        # agree to 1e-6 there, the values to 1e-9, as in the comparison above)
+        np.testing.assert_allclose(got_x, ref_x, atol=1e-6 * (1.0 + np.max(np.abs(ref_x))))
+        assert abs(value(got_x) - value(ref_x)) <= 1e-9 * (1.0 + abs(value(ref_x)))
+        np.testing.assert_allclose(got["lam"], ref["lam"],
+                                   atol=1e-7 * (1.0 + np.max(np.abs(ref["lam"]))))
+        resolves[i] = be.daqp_solves - solves - 1
+        assert resolves[i] >= 0
+        assert np.array_equal(be._daqp_last[0], got["lam"] != 0.0)
+        assert np.all(got_x >= qp.lower[:n]) and np.all(got_x <= qp.upper[:n])
+    # from no hint the zero step's active constraints are kept; an active one it does not
+    # show is found by solving again
+    keep = qp.likely_rows(None, None)
+    near = 1e-6 * (1 + np.minimum(abs(qp.lower), abs(qp.upper)))
+    assert np.array_equal(keep, (qp.upper <= near) | (qp.lower >= -near))
+    assert np.all(qp.likely_rows(active, None) >= active)
+    assert not qp.violated(ref_x, 1e-8).any()
+    assert (resolves[3] >= 1) == bool((active & ~keep).any())
+    if name == "vehicle.toml" and steps == 12:
+        assert resolves[3] >= 1
+    if name == "vehicle.toml" and steps == 50:  # nothing active: DAQP gets no row at all
+        assert not keep.any() and not active.any() and resolves[3] == 0
+    # all constraints kept (the screening off): one solve
+    be._screen = False
+    solves = be.daqp_solves
+    got_x = be._daqp_screened(qp, be.settings)[0]
+    assert be.daqp_solves - solves == 1
+    np.testing.assert_allclose(got_x, ref_x, atol=1e-6 * (1.0 + np.max(np.abs(ref_x))))
+    # no Cholesky factor: "nonconvex", as DAQP calls it
+    bad = el.condense(Anz, -np.eye(be.transcription.nw), grad, lo, hi, 1e30)
+    assert be._daqp_screened(bad, be.settings)[1] == -5
+
+
+@pytest.mark.parametrize("name, varying", [("vehicle.toml", 25), ("quadrotor.toml", 22)])
+def test_the_constant_columns_of_the_condensing_are_those_of_a_fresh_one(name: str, varying: int
+                                                                        ) -> None:
+    # the inputs of the linear stages (and the quadrotor's after its nonlinear part) have
+    # columns of T made of constant Jacobian entries only: computed once, the same at every
+    # point as an elimination that computes every column each time
+    built = mgmpc.load(EXAMPLES / name)
+    be = built.controller("sqp:daqp:rti").backend
+    el = be._elim
+    assert el is not None and el.n_varying == varying < el.I.size
+    full = Elimination(el.nw, el.nr, be._jr, be._jc, be._jk, el.rows, el.D, None)
+    assert full.n_varying == full.I.size
+    order = np.argsort(full.I)[np.searchsorted(np.sort(full.I), el.I)]  # el.I in full.I's terms
+    assert np.array_equal(full.I[order], el.I)
+    nw, nr = be.transcription.nw, be.nr
+    rng = np.random.default_rng(5)
+    H = np.diag(rng.uniform(0.5, 2.0, nw))
+    el.use_diagonal_hessian(H)
+    full.use_diagonal_hessian(H)
+    for _ in range(3):
+        w = rng.normal(0.0, 1.0, nw)
+        Anz = be._jac_fn(w, rng.normal(0.0, 1.0, be.transcription.nx0))[0]
+        g = rng.normal(0.0, 1.0, nw)
+        lo, hi = -rng.uniform(0.5, 1.0, nw + nr), rng.uniform(0.5, 1.0, nw + nr)
+        lo[nw + el.rows] = hi[nw + el.rows]
+        a, b = el.condense(Anz, H, g, lo, hi, 1e30), full.condense(Anz, H, g, lo, hi, 1e30)
+        tol = 1e-9 * (1.0 + float(np.max(np.abs(b.H))))
+        np.testing.assert_allclose(a.t, b.t, atol=tol)
+        np.testing.assert_allclose(a.T, b.T[:, order], atol=tol)
+        np.testing.assert_allclose(a.H, b.H[np.ix_(order, order)], atol=tol)
+        np.testing.assert_allclose(a.f, b.f[order], atol=tol)
+        np.testing.assert_allclose(a.A, b.A[:, order], atol=tol)
