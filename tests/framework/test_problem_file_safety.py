@@ -529,14 +529,15 @@ def _cpu_seconds(pid: int) -> float | None:
 
 
 def _wait_for_work(p: subprocess.Popen, cpu_s: float) -> None:
-    """Until ``p`` has used ``cpu_s`` CPU seconds (or ended): on a busy machine the wall time to
-    the same point of the work grows, the CPU time does not. Without ``/proc``: 3 * ``cpu_s`` of
-    wall time."""
-    deadline = time.monotonic() + 120
+    """Until ``p`` has used ``cpu_s`` CPU seconds, or 3 * ``cpu_s`` seconds have passed, or it
+    has ended: on a quiet machine the CPU time is reached first (about 1.1 s for 1 CPU s), on a
+    busy one the wall time (the process gets a fraction of a core). Without ``/proc``: the wall
+    time only."""
+    deadline = time.monotonic() + 3 * cpu_s
     while p.poll() is None and time.monotonic() < deadline:
         used = _cpu_seconds(p.pid)
         if used is None:
-            time.sleep(3 * cpu_s)
+            time.sleep(max(0.0, deadline - time.monotonic()))
             return
         if used >= cpu_s:
             return
@@ -544,8 +545,8 @@ def _wait_for_work(p: subprocess.Popen, cpu_s: float) -> None:
 
 
 def _sigint_json(args: list[str], out: Path, cpu_s: float) -> tuple[int, dict | None, str]:
-    """Run ``args``, SIGINT once it has used ``cpu_s`` CPU seconds; the exit status, the JSON
-    written (or None), stderr."""
+    """Run ``args``, SIGINT once it has used ``cpu_s`` CPU seconds (at most 3 * ``cpu_s`` s);
+    the exit status, the JSON written (or None), stderr."""
     p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     try:
         _wait_for_work(p, cpu_s)
@@ -573,8 +574,9 @@ def test_sigint_leaves_valid_json_marked_interrupted(tmp_path, examples_dir, com
     data = None
     # until the signal lands after the work has started (at 0.8 CPU seconds the run had made 48
     # steps and the check 2 verdicts): a signal that lands earlier must also be exit 130 without
-    # a traceback (asserted each time), then the next try waits for twice as much CPU time
-    for cpu_s in (1.0, 2.0, 4.0, 8.0, 16.0, 32.0):
+    # a traceback (asserted each time), then the next try waits twice as long (1 CPU s or 3 s,
+    # then 2 CPU s or 6 s, ...)
+    for cpu_s in (1.0, 2.0, 4.0, 8.0, 16.0):
         code, data, err = _sigint_json([*args, "--json", str(out)], out, cpu_s)
         assert code == 130, err
         assert "Traceback" not in err
