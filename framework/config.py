@@ -61,6 +61,10 @@ MAX_DISTURBANCE = 1e100
 MAX_SIMULATION_STEPS = 100_000
 #: Deepest nesting of tables and arrays in a problem file.
 MAX_NESTING = 32
+
+#: libyaml's safe loader where PyYAML was built with it (8x faster than the pure-Python one on
+#: large files; the same safe constructors), else the pure-Python ``SafeLoader``.
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 #: Most values (numbers, strings, tables, arrays) in a problem file, counting every use of a
 #: YAML alias (an alias repeats its target: a small file can stand for a huge one).
 MAX_VALUES = 1_000_000
@@ -606,10 +610,12 @@ def load_problem_file(path: str | Path) -> ProblemSpec:
     deep = ConfigError(f"{p}: tables or arrays are nested deeper than the limit of {MAX_NESTING} "
                        f"levels (MAX_NESTING, {LIMITS_DOC}); a problem file needs a few levels.")
     try:
-        data = tomllib.loads(text) if suffix == ".toml" else yaml.safe_load(text)
+        data = tomllib.loads(text) if suffix == ".toml" else yaml.load(text, Loader=_YAML_LOADER)
     except RecursionError:
         raise deep from None
     except (yaml.YAMLError, ValueError, OverflowError) as exc:  # TOMLDecodeError is a ValueError
+        if "maximum nesting depth" in str(exc):  # libyaml's own depth limit (1000 levels)
+            raise deep from None
         raise ConfigError(f"{p}: not valid {suffix[1:].upper()}: {exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{p}: the top level must be a table of keys, found {type(data).__name__}.")

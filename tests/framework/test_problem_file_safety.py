@@ -324,6 +324,8 @@ def test_utf8_bom_is_accepted(tmp_path, examples_dir) -> None:
     (".yaml", "deep: " + "[" * 5000 + "1" + "]" * 5000),
     (".yaml", "deep: " + "{a: " * 3000 + "1" + "}" * 3000),
     (".yaml", "deep: &x [*x]"),
+    # block style, 2000 levels: past libyaml's own depth limit (its error is mapped to ours)
+    (".yaml", "".join("  " * i + "a:\n" for i in range(2000)) + "  " * 2000 + "1"),
 ])
 def test_deep_nesting_names_the_limit(tmp_path, suffix, text) -> None:
     f = tmp_path / f"deep{suffix}"
