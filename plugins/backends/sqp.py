@@ -237,6 +237,27 @@ class SQPBackend(Backend):
             values = self._jac_fn(np.zeros(nw), np.zeros(tr.nx0))[0]
             self._elim = Elimination.find(nw, self.nr, self._jr, self._jc, self._jk,
                                           constant[self._jk], values[self._jk], self._eq_r)
+        #: the equality rows solved for their pivots exactly, in their order (_restore_pivots)
+        self._rollout = (None if self._elim is None else
+                         self._rollout_function(r, w, p, self._elim.rows, self._elim.D))
+        self.rollouts = 0  # restorations the roll-out alone did (the rest: Newton steps)
+
+    @staticmethod
+    def _rollout_function(r: Any, w: Any, p: Any, rows: np.ndarray, pivots: np.ndarray
+                          ) -> BufferedFunction:
+        """``(w, x0, b) -> w_D``: the pivots that solve the equality rows ``r_rows = b`` with
+        the other variables as in ``w``. A pivot's coefficient is constant (the elimination's
+        test), so its row is affine in it: ``w_D[i] = w_D[i] - (r_i - b_i) / c_i``, ``r_i`` at the
+        pivots before it already solved (the rows in the order that makes ``J_D`` triangular:
+        a forward substitution through the chain, exact in one evaluation)."""
+        b = ca.SX.sym("b", rows.size)
+        cur = ca.SX(w)
+        for i, (row, piv) in enumerate(zip(rows.tolist(), pivots.tolist(), strict=True)):
+            ri = r[row]
+            c = ca.jacobian(ri, w[piv])
+            cur[piv] = cur[piv] - (ca.substitute(ri, w, cur) - b[i]) / c
+        return BufferedFunction(ca.Function("sqp_rollout", [w, p, b],
+                                            [ca.densify(cur[pivots.tolist()])]))
 
     def _jacobian(self, Anz: np.ndarray) -> np.ndarray:
         """``dr/dw`` (dense) from the nonzeros of ``A``."""
@@ -507,8 +528,11 @@ class SQPBackend(Backend):
     def _restore_pivots(self, w: np.ndarray, x0: np.ndarray, bnd: tuple[np.ndarray, ...]
                         ) -> tuple[np.ndarray, int, float, float, bool]:
         """The equality rows restored through the condensing's pivots (:mod:`.sqp_condensing`):
-        Newton steps ``J_D dD + J_I dI = -res_eq``, each a triangular solve, ``dI = 0`` unless
-        pivot variables are at a bound (they are held, and the free independent variables take
+        when no pivot variable is at a bound, first the roll-out (:meth:`_rollout_function`:
+        the pivots solved exactly, the other variables kept; done when inside the bounds and
+        meeting the test below); else, or when it is not done, Newton steps
+        ``J_D dD + J_I dI = -res_eq``, each a triangular solve, ``dI = 0`` unless pivot
+        variables are at a bound (they are held, and the free independent variables take
         the minimal-norm ``dI`` that keeps them); the Jacobians the last QP's while every step
         cuts the residual by 100 or more, else evaluated at ``w``. ``(w, corrections, residual,
         f(w), done)``: ``done`` when ``w`` meets the projections' own test (:meth:`_eq_defect`'s
@@ -522,6 +546,20 @@ class SQPBackend(Backend):
         lbw, ubw, lbr = bnd[0], bnd[1], bnd[2]
         D, I, rows, eq = el.D, el.I, el.rows, self._eq_r
         lo_d, hi_d, lo_i, hi_i, b = lbw[D], ubw[D], lbw[I], ubw[I], lbr[rows]
+        wd = w[D]
+        if self._rollout is not None and np.all(wd > lo_d) and np.all(wd < hi_d):
+            # no pivot held: the Newton steps keep dI = 0 and converge to the pivots that
+            # solve the rows, which the roll-out gives in one evaluation (0.19 -> 0.09 ms a
+            # restoration on the vehicle): done when they stay inside their bounds and the
+            # projections' own test holds there; else the Newton steps from w
+            wd = self._rollout(w, x0, b)[0]
+            if np.all(wd >= lo_d) and np.all(wd <= hi_d):
+                wr = w.copy()
+                wr[D] = wd
+                f, _r, _S, _res, _scale, res_max = self._eq_defect(wr, x0, bnd)
+                if res_max <= 1e-11:
+                    self.rollouts += 1
+                    return wr, 1, res_max, f, True
         Anz, prev = self._last_Anz, np.inf
         last = w
         for k in range(self.restore + 1):

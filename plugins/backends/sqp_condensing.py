@@ -392,7 +392,9 @@ class Elimination:
             T = np.empty((D.size, nI))
             T[:, :nv] = Xv[:, 1:]
             T[:, nv:] = Tc
-        self._last_T = (Anz.copy(), T)  # pivot_correction's at the same point
+        # pivot_correction's at the same point (this very array: the caller's Anz is not
+        # changed in place; comparing its values cost 0.02 ms a correction)
+        self._last_T = (Anz, T)
         if self._diag_H is not None and H is self._diag_src:
             hD, hI = self._diag_H
             if self._Tc is None:
@@ -452,7 +454,8 @@ class Elimination:
         Parameters
         ----------
         Anz : numpy.ndarray
-            The nonzeros of ``A = [I; dr/dw]`` the Jacobians ``J_D``, ``J_I`` are read from.
+            The nonzeros of ``A = [I; dr/dw]`` the Jacobians ``J_D``, ``J_I`` are read from
+            (the very array last passed to :meth:`condense`, unchanged: its ``T`` is reused).
         res : numpy.ndarray
             The equality rows' residuals, ``r - b``, in :attr:`rows` order.
         held : numpy.ndarray
@@ -469,7 +472,7 @@ class Elimination:
         from scipy.linalg import blas  # local: not at plugin load (mgmpc start-up)
 
         last = self._last_T
-        if last is not None and np.array_equal(last[0], Anz):
+        if last is not None and last[0] is Anz:
             JD, T = self.JD, last[1]  # condense's J_D and T at this point
         else:
             (kdd, fdd), (kdi, fdi) = self._nz[0], self._nz[1]

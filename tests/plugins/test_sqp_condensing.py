@@ -324,3 +324,32 @@ def test_the_constant_columns_of_the_condensing_are_those_of_a_fresh_one(name: s
         np.testing.assert_allclose(a.H, b.H[np.ix_(order, order)], atol=tol)
         np.testing.assert_allclose(a.f, b.f[order], atol=tol)
         np.testing.assert_allclose(a.A, b.A[:, order], atol=tol)
+
+
+@pytest.mark.parametrize("name, steps", [("vehicle.toml", 31), ("quadrotor.toml", 20)])
+def test_the_rollout_gives_the_newton_steps_limit(name: str, steps: int) -> None:
+    # with no pivot variable at a bound the Newton steps keep dI = 0 and converge to the
+    # pivots that solve the equality rows: the roll-out gives that point in one evaluation
+    be, w0, x, bnd = _warm_point(name, steps)
+    el = be._elim
+    step = be._qp(w0, x, bnd, None)[0]
+    w = np.clip(w0 + step.dw, bnd[0], bnd[1])
+    D = el.D
+    assert np.all((w[D] > bnd[0][D]) & (w[D] < bnd[1][D]))
+    b = bnd[2][el.rows]
+    wd = be._rollout(w, x, b)[0]
+    wr = w.copy()
+    wr[D] = wd
+    res = be._merit_fn(wr, x)[1][el.rows] - b
+    assert float(np.max(np.abs(res))) <= 1e-12 * (1.0 + float(np.max(np.abs(b))))
+    assert float(np.max(np.abs(be._merit_fn(w, x)[1][el.rows] - b))) > 1e-9  # (it had work)
+    before = be.rollouts
+    got, k, residual, _f, done = be._restore_pivots(w, x, bnd)
+    assert done and k == 1 and residual <= 1e-11 and be.rollouts == before + 1
+    assert np.array_equal(got, wr)
+    # the Newton steps alone (the roll-out switched off) reach the same point
+    be._rollout = None
+    newton, k2, _r, _f, done2 = be._restore_pivots(w, x, bnd)
+    assert done2 and k2 >= 1
+    assert float(np.max(np.abs(newton - wr))) <= 1e-9 * (1.0 + float(np.max(np.abs(wr))))
+    assert np.array_equal(newton[el.I], w[el.I])
