@@ -51,6 +51,11 @@ def _triangular_order(n: int, rows: np.ndarray, cols: np.ndarray, piv: np.ndarra
     return np.asarray(order, int) if len(order) == n else None
 
 
+def _symmetric(M: np.ndarray) -> np.ndarray:
+    """``(M + M') / 2``, C-contiguous (a new array)."""
+    return 0.5 * (M + M.T)
+
+
 def _min_norm(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The minimal-norm least-squares solution of ``A x = b`` for a wide ``A`` with few rows
     (``A' z``, ``z`` from the rows' Gram matrix, its eigenvalues below ``1e-12`` of the largest
@@ -398,33 +403,35 @@ class Elimination:
         if self._diag_H is not None and H is self._diag_src:
             hD, hI = self._diag_H
             if self._Tc is None:
-                Hc = T.T @ (hD[:, None] * T)
+                Hc = _symmetric(T.T @ (hD[:, None] * T))
             else:  # [[Tv' h Tv, Tv' h Tc], [.', Tc' h Tc]], the last block computed once
                 Tc = self._Tc
                 if self._Hcc is None:
                     HTc = hD[:, None] * Tc
-                    self._Hcc = (HTc, Tc.T @ HTc)
+                    self._Hcc = (HTc, _symmetric(Tc.T @ HTc))
                 HTc, Hcc = self._Hcc
                 Tv = T[:, :nv]
                 Hc = np.empty((nI, nI))
-                Hc[:nv, :nv] = Tv.T @ (hD[:, None] * Tv)
+                # each block symmetric (or mirrored) as it is placed: the whole matrix's
+                # 0.5 (Hc + Hc') would give the same numbers, at 0.015 ms a QP
+                Hc[:nv, :nv] = _symmetric(Tv.T @ (hD[:, None] * Tv))
                 Hc[:nv, nv:] = Tv.T @ HTc
                 Hc[nv:, :nv] = Hc[:nv, nv:].T
                 Hc[nv:, nv:] = Hcc
-            Hc.flat[::Hc.shape[0] + 1] += hI
+            diag = Hc.reshape(-1)[::nI + 1]  # a view (Hc is contiguous)
+            diag += hI
             v_d, v_i = g[D] + hD * t, g[I]
         else:
             HZ = H[:, D] @ T + H[:, I]
-            Hc = T.T @ HZ[D] + HZ[I]
+            Hc = _symmetric(T.T @ HZ[D] + HZ[I])
             v = g + H[:, D] @ t
             v_d, v_i = v[D], v[I]
-        Hc = 0.5 * (Hc + Hc.T)
+            diag = Hc.reshape(-1)[::nI + 1]
         # the regularised Hessian's 1e-10 (relative) comes out as that much in the directions
         # without cost (an input at a switch node no link reads), a curvature at which DAQP's
         # factorisation of the dense condensed Hessian reports "nonconvex": 1e-10 relative to
         # the condensed Hessian's diagonal instead (measured: the step moves by < 1e-6)
-        diag = Hc.flat[::Hc.shape[0] + 1]
-        Hc.flat[::Hc.shape[0] + 1] = diag + 1e-10 * max(1.0, float(np.max(diag, initial=1.0)))
+        diag += 1e-10 * max(1.0, float(np.max(diag, initial=1.0)))
         f = v_i + T.T @ v_d
         self.KD.flat[fkd] = Anz[kkd]
         self.KI.flat[fki] = Anz[kki]
