@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -125,25 +126,21 @@ def _bounds(bounds: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def _model(highspy: Any, c: np.ndarray, A: Any, lo_row: np.ndarray, hi_row: np.ndarray,
-           lo: np.ndarray, hi: np.ndarray, maximize: bool) -> Any:
+def _pass(h: Any, highspy: Any, c: np.ndarray, A: Any, lo_row: np.ndarray, hi_row: np.ndarray,
+          lo: np.ndarray, hi: np.ndarray, maximize: bool) -> None:
+    """Pass the LP to ``h`` as arrays (replacing its model, basis and solution)."""
     inf = highspy.kHighsInf
-    lp = highspy.HighsLp()
-    n = c.shape[0]
-    lp.num_col_, lp.num_row_ = n, lo_row.shape[0]
-    lp.col_cost_ = c
-    lp.col_lower_ = np.where(np.isfinite(lo), lo, -inf)
-    lp.col_upper_ = np.where(np.isfinite(hi), hi, inf)
-    lp.row_lower_ = np.where(np.isfinite(lo_row), lo_row, -inf)
-    lp.row_upper_ = np.where(np.isfinite(hi_row), hi_row, inf)
-    if lo_row.shape[0]:
+    n, m = c.shape[0], lo_row.shape[0]
+    if m:
         start, index, value = _colwise(A)
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_ = start
-        lp.a_matrix_.index_ = index
-        lp.a_matrix_.value_ = value
-    lp.sense_ = highspy.ObjSense.kMaximize if maximize else highspy.ObjSense.kMinimize
-    return lp
+    else:
+        start, index, value = np.zeros(n + 1, np.int32), np.zeros(0, np.int32), np.zeros(0)
+    sense = highspy.ObjSense.kMaximize if maximize else highspy.ObjSense.kMinimize
+    h.passModel(n, m, int(value.shape[0]), int(highspy.MatrixFormat.kColwise), int(sense), 0.0,
+                c, np.where(np.isfinite(lo), lo, -inf), np.where(np.isfinite(hi), hi, inf),
+                np.where(np.isfinite(lo_row), lo_row, -inf),
+                np.where(np.isfinite(hi_row), hi_row, inf), start, index, value,
+                np.zeros(n, np.int32))
 
 
 def _result(h: Any, highspy: Any, maximize: bool) -> LPResult:
@@ -218,17 +215,35 @@ def solve_lp(c: ArrayLike, A_ub: Any = None, b_ub: ArrayLike | None = None, *,
     else:
         A_all, lo_row, hi_row = None, np.zeros(0), np.zeros(0)
     lo, hi = _bounds(bounds, n)
-    h = quiet_highs()
-    h.passModel(_model(highspy, c, A_all, lo_row, hi_row, lo, hi, maximize))
+    h = _shared_highs()
+    _pass(h, highspy, c, A_all, lo_row, hi_row, lo, hi, maximize)
     h.run()
     res = _result(h, highspy, maximize)
     if res.status == "error" or h.getModelStatus() == highspy.HighsModelStatus.kUnboundedOrInfeasible:
         # presolve could not tell unbounded from infeasible, or ended in trouble: solve plainly
         h.setOptionValue("presolve", "off")
-        h.clearSolver()
-        h.run()
-        res = _result(h, highspy, maximize)
+        try:
+            h.clearSolver()
+            h.run()
+            res = _result(h, highspy, maximize)
+        finally:
+            h.setOptionValue("presolve", "choose")  # the shared instance's default again
     return res
+
+
+_LOCAL = threading.local()
+
+
+def _shared_highs() -> Any:
+    """The ``Highs`` instance :func:`solve_lp` reuses in this thread.
+
+    Creating an instance costs about as much as solving a small LP; ``passModel`` replaces the
+    previous model, basis and solution, so each LP is solved from scratch as by a new instance.
+    """
+    h = getattr(_LOCAL, "highs", None)
+    if h is None:
+        h = _LOCAL.highs = quiet_highs()
+    return h
 
 
 class FixedLP:
@@ -255,8 +270,7 @@ class FixedLP:
         self._hs = highspy
         self._h = quiet_highs()
         free = np.full(self.n, np.inf)
-        self._h.passModel(_model(highspy, np.zeros(self.n), A, self.lo, self.hi, -free, free,
-                                 maximize=True))
+        _pass(self._h, highspy, np.zeros(self.n), A, self.lo, self.hi, -free, free, maximize=True)
         self._idx = np.arange(self.n, dtype=np.int32)
 
     def maximise(self, c: ArrayLike) -> LPResult:

@@ -14,6 +14,7 @@ chains"). There is one OCP per phase, built once; the controller picks it by the
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -170,8 +171,16 @@ def phase_plan(problem: Problem) -> PhasePlan | None:
     return PhasePlan(h, period, tuple(steps))
 
 
+#: ``id(problem) -> {stage lengths: phase problem}``, dropped with the problem (Problem is not
+#: hashable): every controller of a problem shares its phase problems and so their graphs
+_PHASES: dict[int, dict[tuple[int, ...], Problem]] = {}
+
+
 def phase_problem(problem: Problem, plan: PhasePlan, p: int) -> Problem:
     """The OCP of phase ``p``: ``problem`` with the stage lengths of that phase.
+
+    Built once per problem and phase (cached while ``problem`` lives), so that its prediction
+    graph is built once however many controllers the problem gets.
 
     Parameters
     ----------
@@ -186,10 +195,20 @@ def phase_problem(problem: Problem, plan: PhasePlan, p: int) -> Problem:
     -------
     Problem
     """
-    stages = [replace(s, steps=n) for s, n in zip(problem.stages, plan.steps[p], strict=True)]
-    return Problem(stages, problem.transitions, problem.terminal_set,
-                   terminal_norms=problem.terminal_norms,
-                   name=f"{problem.name}" if plan.period == 1 else f"{problem.name} (phase {p})")
+    key = id(problem)
+    cache = _PHASES.get(key)
+    if cache is None:
+        cache = _PHASES[key] = {}
+        weakref.finalize(problem, _PHASES.pop, key, None)
+    lengths = (p, plan.period, *plan.steps[p])
+    hit = cache.get(lengths)
+    if hit is None:
+        stages = [replace(s, steps=n) for s, n in zip(problem.stages, plan.steps[p], strict=True)]
+        hit = cache[lengths] = Problem(
+            stages, problem.transitions, problem.terminal_set,
+            terminal_norms=problem.terminal_norms,
+            name=f"{problem.name}" if plan.period == 1 else f"{problem.name} (phase {p})")
+    return hit
 
 
 def stage_moves(tr: Transcription, tr_next: Transcription, h: float) -> list[int]:

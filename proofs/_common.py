@@ -196,13 +196,19 @@ class CheckContext:
         return self.problem.graph()
 
     def controller(self, fresh: bool = False) -> Controller:
-        """A controller on the context's back end (cached unless ``fresh``)."""
-        if fresh:
-            return Controller(self.problem, self.backend, self.backend_options, self.feas_tol,
-                              allow_unsafe=self.allow_unsafe)
+        """The controller on the context's back end, built once (its OCPs transcribed once).
+
+        Parameters
+        ----------
+        fresh : bool
+            Reset it first (:meth:`~mgmpc.controller.Controller.reset`): it then behaves exactly
+            as a freshly built controller, without building one.
+        """
         if self._controller is None:
             self._controller = Controller(self.problem, self.backend, self.backend_options,
                                           self.feas_tol, allow_unsafe=self.allow_unsafe)
+        elif fresh:
+            self._controller.reset()
         return self._controller
 
     def sim_times(self) -> np.ndarray:

@@ -243,7 +243,7 @@ class ShiftOutcome:
 
 def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray | None = None,
                   x_next: np.ndarray | None = None,
-                  tol: float = TOLERANCES.feasibility) -> ShiftOutcome:
+                  tol: float = TOLERANCES.feasibility, resolve: bool = True) -> ShiftOutcome:
     """Solve at ``(x0, t)`` (unless ``w`` is given), shift as the proof does, check and re-solve.
 
     Parameters
@@ -260,6 +260,10 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
         The plant's successor (default: the nominal one, the candidate's first state).
     tol : float
         Feasibility tolerance.
+    resolve : bool
+        Re-solve the next OCP from the candidate (False: the caller knows the outcome of that
+        solve, as the closed loop does from its next step; ``resolved`` is then True and
+        ``resolve_status`` empty until the caller sets them).
 
     Returns
     -------
@@ -276,6 +280,8 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
     if not tr.graph.is_path:  # the proof's shift is defined for chains: re-solve only
         u0 = w[tr.layouts[0].U[:, 0]]
         xn = ctrl.problem.first_model.f(x0, u0) if x_next is None else np.asarray(x_next, float)
+        if not resolve:
+            return ShiftOutcome(x0, t, True, xn, tol=tol)
         nxt = be1.solve(xn, t1)
         ok = bool(nxt.success) and tr1.violation(nxt.w, xn, t1).max(initial=0.0) <= tol
         return ShiftOutcome(x0, t, True, xn, resolved=ok, resolve_status=nxt.status, tol=tol)
@@ -285,10 +291,13 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
     _, ubg = tr1.bounds(t1)
     rows = [f"{tr1.label(int(r), t1, ubg)} (violated by {viol[r]:.3g})"
             for r in np.argsort(-viol)[:4] if viol[r] > tol]
-    nxt = be1.solve(xn, t1, cand.w)
-    resolved = bool(nxt.success) and tr1.violation(nxt.w, xn, t1).max(initial=0.0) <= tol
+    resolved, status = True, ""
+    if resolve:
+        nxt = be1.solve(xn, t1, cand.w)
+        resolved = bool(nxt.success) and tr1.violation(nxt.w, xn, t1).max(initial=0.0) <= tol
+        status = nxt.status
     return ShiftOutcome(x0, t, True, xn, list(cand.failures), float(viol.max(initial=0.0)),
-                        rows, resolved, nxt.status, tol)
+                        rows, resolved, status, tol)
 
 
 def _sampled(ctx: CheckContext, ctrl: Controller, run: ObligationRun | None = None
@@ -364,7 +373,9 @@ def _closed_loop(ctx: CheckContext) -> tuple[int, ShiftOutcome | None, str]:
                                tol=ctx.tol.feasibility)
             return k, out, ""
         if w_prev is not None:
-            out = shift_outcome(ctrl, x_prev, t_prev, w=w_prev, x_next=x, tol=ctx.feas_tol)
+            # the step just taken is the re-solve of the next OCP: no second solve of it
+            out = shift_outcome(ctrl, x_prev, t_prev, w=w_prev, x_next=x, tol=ctx.feas_tol,
+                                resolve=False)
             out.resolved, out.resolve_status = bool(r.success), r.status
             if not out.ok:
                 return k, out, ""
@@ -412,31 +423,61 @@ def _phases(ctrl: Controller) -> list[tuple[Any, Any, Any, Any]]:
     return [(trs[p], rows[p], trs[(p + 1) % n], rows[(p + 1) % n]) for p in range(n)]
 
 
-def _family_at(ctrl: Controller, family: str, times: list[float],
-               D: tuple[np.ndarray, np.ndarray] | None, tol: float,
-               tick: Any = None) -> Any:
-    """:func:`feasibility_exact.check_family` of ``family`` at ``times``, each time with the
-    transcriptions of its phase (one LP family per phase transition), merged in time order."""
-    from mgmpc.proofs import feasibility_exact as fe
+class _Families:
+    """The exact check's set-up for one controller and plant set, built once: per phase the OCPs
+    and their affine rows (:func:`_phases`), per phase and candidate family the affine candidate
+    and its LPs (:class:`feasibility_exact.FamilyLPs`).
 
-    dt = ctrl.problem.dt
-    ph = _phases(ctrl)
-    parts = []
-    groups: list[tuple[int, list[float]]] = []
-    for t in times:  # consecutive runs of one phase, so that merging keeps the time order
-        p = ctrl.phase_at(t)
-        if groups and groups[-1][0] == p:
-            groups[-1][1].append(t)
-        else:
-            groups.append((p, [t]))
-    for p, ts in groups:
-        tr, rows, tr1, rows1 = ph[p]
-        cand = fe.affine_candidate(tr, family, None if tr1 is tr else tr1)
-        parts.append(fe.check_family(tr, rows, cand, dt, ts, D, tol, tick,
-                                     None if tr1 is tr else (tr1, rows1)))
-    if not parts:
-        return fe.ExactResult(family, [])
-    return fe.merge_results(parts)
+    Parameters
+    ----------
+    ctrl : Controller
+        Its transcriptions (one per phase).
+    D : (H, h) or None
+        The plant's disturbance set (:func:`_plant_set`).
+    phases : list, optional
+        :func:`_phases` of ``ctrl`` when already computed.
+    """
+
+    def __init__(self, ctrl: Controller, D: tuple[np.ndarray, np.ndarray] | None,
+                 phases: list[tuple[Any, Any, Any, Any]] | None = None) -> None:
+        self.ctrl, self.D = ctrl, D
+        self.phases = _phases(ctrl) if phases is None else phases
+        self._cands: dict[tuple[int, str], Any] = {}
+        self._lps: dict[tuple[int, str], Any] = {}
+
+    def candidate(self, p: int, family: str) -> Any:
+        """The affine candidate of ``family`` from phase ``p`` to the next."""
+        from mgmpc.proofs import feasibility_exact as fe
+
+        if (p, family) not in self._cands:
+            tr, _, tr1, _ = self.phases[p]
+            self._cands[p, family] = fe.affine_candidate(tr, family, None if tr1 is tr else tr1)
+        return self._cands[p, family]
+
+    def check(self, family: str, times: list[float], tol: float, tick: Any = None) -> Any:
+        """:func:`feasibility_exact.check_family` of ``family`` at ``times``, each time with the
+        transcriptions of its phase (one LP family per phase transition), merged in time order."""
+        from mgmpc.proofs import feasibility_exact as fe
+
+        ctrl = self.ctrl
+        dt = ctrl.problem.dt
+        parts = []
+        groups: list[tuple[int, list[float]]] = []
+        for t in times:  # consecutive runs of one phase, so that merging keeps the time order
+            p = ctrl.phase_at(t)
+            if groups and groups[-1][0] == p:
+                groups[-1][1].append(t)
+            else:
+                groups.append((p, [t]))
+        for p, ts in groups:
+            if (p, family) not in self._lps:
+                tr, rows, tr1, rows1 = self.phases[p]
+                self._lps[p, family] = fe.FamilyLPs(tr, rows, self.candidate(p, family), self.D,
+                                                    None if tr1 is tr else (tr1, rows1))
+            parts.append(self._lps[p, family].run(dt, ts, tol, tick))
+        if not parts:
+            return fe.ExactResult(family, [])
+        return fe.merge_results(parts)
 
 
 def family_check(ctx: CheckContext, family: str, times: list[float]) -> Any:
@@ -460,7 +501,7 @@ def family_check(ctx: CheckContext, family: str, times: list[float]) -> Any:
         The LPs' worst cases at these times.
     """
     D, _ = _plant_set(ctx)
-    return _family_at(ctx.controller(), family, times, D, ctx.tol.lp)
+    return _Families(ctx.controller(), D).check(family, times, ctx.tol.lp)
 
 
 def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, str]:
@@ -481,6 +522,7 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
                                              tr_next=None if tr1 is tr else tr1,
                                              phases=None if n_ph == 1 else (p, n_ph)))
     D, d_set = _plant_set(ctx)
+    fams = _Families(ctrl, D, ph)
     tol = ctx.tol.lp
     results = []
     certified = None
@@ -490,7 +532,7 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
             if ctx.pattern_map is not None:  # the patterns spread over a cluster
                 res = ctx.pattern_map(fam, times)
             else:
-                res = _family_at(ctrl, fam, times, D, tol,
+                res = fams.check(fam, times, tol,
                                  lambda k, n: ctx.tick("recursive-feasibility (exact)", k, n))
         results.append(res)
         if res.holds(tol):
@@ -512,7 +554,7 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
         with located(f"exact recursive feasibility on the grid t0 + k dt, candidate family "
                      f"'{fam}': LPs over the feasible set of the OCP"):
             res = (ctx.pattern_map(fam, grid) if ctx.pattern_map is not None else
-                   _family_at(ctrl, fam, grid, D, tol))
+                   fams.check(fam, grid, tol))
         out.lps += res.lps
         if res.holds(tol):
             out.grid = (fam, grid)
@@ -520,8 +562,7 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
     # no affine family holds: re-choose per state (one LP each) at the worst states found, first
     # the switch inputs alone, then also the last reused input; decide the next OCP there (LP
     # phase 1) before saying "violated"
-    per_fams = [[fe.affine_candidate(tr, f, None if tr1 is tr else tr1) for f in fe.FAMILIES]
-                for tr, _, tr1, _ in ph]
+    per_fams = [[fams.candidate(p, f) for f in fe.FAMILIES] for p in range(len(ph))]
     seen: set[bytes] = set()
     for res in results:
         for rc in res.violations:

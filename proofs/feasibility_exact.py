@@ -46,7 +46,7 @@ from mgmpc.transcription import Transcription
 __all__ = ["FAMILIES", "KEEP", "AffineCandidate", "affine_candidate", "pattern_times",
            "merge_results",
            "distinct_patterns",
-           "exact_unsupported", "RowCheck", "ExactResult", "check_family", "split", "rechoose_at",
+           "exact_unsupported", "RowCheck", "ExactResult", "FamilyLPs", "check_family", "split", "rechoose_at",
            "describe"]
 
 #: The candidate families, tried in this order.
@@ -519,16 +519,14 @@ def _normalise(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return R / sc[:, None], sc
 
 
-def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarray],
-                 cand: AffineCandidate, dt: float, times: list[float],
-                 D: tuple[np.ndarray, np.ndarray] | None, tol: float,
-                 tick: Callable[[int, int], None] | None = None,
-                 nxt: tuple[Transcription, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
-                 ) -> ExactResult:
-    """Every row of the next OCP against the candidate, at every pattern time: LPs over P(t) x D.
+class FamilyLPs:
+    """The LPs of one candidate family over one OCP, set up once for any number of pattern times.
 
-    Rows whose candidate value is a constant, or a positive multiple of a row of P(t) whose bound
-    already implies them, need no LP (that bound is a valid upper bound of the maximum).
+    Everything that does not depend on the time is computed here: the next OCP's rows as affine
+    functions of ``y`` (``r(y) = C y + k``), the rows of ``P(t) x D`` in ``y``, which rows are
+    constant and which are positive multiples of a row of ``P(t)`` (implied when that row's bound
+    implies them). :meth:`run` then solves the LPs of the given times; the parameters are those
+    of :func:`check_family`.
 
     Parameters
     ----------
@@ -538,90 +536,119 @@ def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarr
         ``(G, P, g0)`` of :func:`mgmpc.proofs.feasibility.affine_rows`.
     cand : AffineCandidate
         The candidate family.
-    dt : float
-        The shift.
-    times : list of float
-        One time per pattern (:func:`pattern_times`).
     D : (H, h) or None
         The plant's disturbance set ``H d <= h`` (None: ``d = 0``).
-    tol : float
-        LP tolerance: an excess above it is a violation.
-    tick : callable, optional
-        ``tick(done, total)`` per pattern.
     nxt : (Transcription, rows), optional
-        The OCP at ``t + dt`` and its affine rows when it differs from ``tr`` (the next phase of
-        an aligned multi-rate chain).
-
-    Returns
-    -------
-    ExactResult
+        The OCP at ``t + dt`` and its affine rows when it differs from ``tr``.
     """
-    G, Pm, g0 = rows
-    tr1, (G1, Pm1, g01) = (tr, rows) if nxt is None else nxt
-    nx0, nw = tr.nx0, tr.nw
-    ny = nx0 + nw + nx0
-    # next-OCP rows as affine functions of y: r(y) = C y + k
-    C = G1 @ cand.M + Pm1 @ cand.S
-    k = G1 @ cand.m + Pm1 @ cand.s + g01
-    # P(t) rows in y: lbg - g0 <= [P G 0] y <= ubg(t) - g0
-    Ay = np.hstack([Pm, G, np.zeros((G.shape[0], nx0))])
-    if D is None:
-        Ay = np.vstack([Ay, np.hstack([np.zeros((nx0, nx0 + nw)), np.eye(nx0)])])
-        d_lo = d_hi = np.zeros(nx0)
-    else:
-        HD, hD = D
-        Ay = np.vstack([Ay, np.hstack([np.zeros((HD.shape[0], nx0 + nw)), HD])])
-        d_lo, d_hi = np.full(HD.shape[0], -np.inf), np.asarray(hD, float)
-    # implied rows: C_i = beta * Ay_j (same direction), keyed on the normalised coefficients
-    An, a_sc = _normalise(Ay[:G.shape[0]])
-    Cn, c_sc = _normalise(C)
-    index: dict[bytes, list[int]] = {}
-    for j in range(An.shape[0]):
-        if a_sc[j] > 0 and np.any(An[j]):
-            index.setdefault(np.round(An[j], 10).tobytes(), []).append(j)
-    match: list[list[int]] = [index.get(np.round(Cn[i], 10).tobytes(), []) for i in range(C.shape[0])]
-    const = np.max(np.abs(C), axis=1) <= 1e-12
-    out = ExactResult(cand.family, list(times))
-    lbg1 = tr1.lbg
-    # cones of the OCP at t bound P(t) exactly (SOCPs); a norm-bound row of the next OCP is
-    # decided by _cone_excess (the same cones: cone rows with multi-rate phases are refused
-    # in exact_unsupported), its soft rows are no obligation
-    cones = list(getattr(tr, "cones", ()))
-    soft = set(getattr(tr1, "soft_rows", ()))
-    skip = soft | {c.row for c in getattr(tr1, "cones", ())}
-    out.soft_skipped = len(soft) * len(times)
-    for n_t, t in enumerate(times):
-        _, ub0 = tr.bounds(t)
-        _, ub1 = tr1.bounds(t + dt)
-        lo = np.concatenate([tr.lbg - g0, d_lo])
-        hi = np.concatenate([ub0 - g0, d_hi])
-        lp = FixedLP(Ay, lo, hi)
-        if lp.maximise(np.zeros(ny)).status == "infeasible":
-            out.empty.append(t)  # no feasible state at this pattern: nothing to carry over
-            continue
-        local: list[RowCheck] = []
-        soc = _SOCP(Ay, lo, hi, cones, nx0) if cones else None
-        for i in range(C.shape[0]):
-            if i in skip:
+
+    def __init__(self, tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+                 cand: AffineCandidate, D: tuple[np.ndarray, np.ndarray] | None,
+                 nxt: tuple[Transcription, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+                 ) -> None:
+        G, Pm, g0 = rows
+        tr1, (G1, Pm1, g01) = (tr, rows) if nxt is None else nxt
+        nx0, nw = tr.nx0, tr.nw
+        self.tr, self.tr1, self.cand, self.g0 = tr, tr1, cand, g0
+        self.ny = nx0 + nw + nx0
+        # next-OCP rows as affine functions of y: r(y) = C y + k
+        self.C = C = G1 @ cand.M + Pm1 @ cand.S
+        self.k = G1 @ cand.m + Pm1 @ cand.s + g01
+        # P(t) rows in y: lbg - g0 <= [P G 0] y <= ubg(t) - g0
+        Ay = np.hstack([Pm, G, np.zeros((G.shape[0], nx0))])
+        if D is None:
+            Ay = np.vstack([Ay, np.hstack([np.zeros((nx0, nx0 + nw)), np.eye(nx0)])])
+            self.d_lo = self.d_hi = np.zeros(nx0)
+        else:
+            HD, hD = D
+            Ay = np.vstack([Ay, np.hstack([np.zeros((HD.shape[0], nx0 + nw)), HD])])
+            self.d_lo, self.d_hi = np.full(HD.shape[0], -np.inf), np.asarray(hD, float)
+        self.Ay = Ay
+        # implied rows: C_i = beta * Ay_j (same direction), keyed on the normalised coefficients
+        An, a_sc = _normalise(Ay[:G.shape[0]])
+        Cn, c_sc = _normalise(C)
+        index: dict[bytes, list[int]] = {}
+        for j in range(An.shape[0]):
+            if a_sc[j] > 0 and np.any(An[j]):
+                index.setdefault(np.round(An[j], 10).tobytes(), []).append(j)
+        pairs = [(i, j) for i in range(C.shape[0])
+                 for j in index.get(np.round(Cn[i], 10).tobytes(), [])]
+        self._pi = np.array([p[0] for p in pairs], int)  # (row i, row j of P(t)) candidates
+        self._pj = np.array([p[1] for p in pairs], int)
+        self._ratio = c_sc[self._pi] / a_sc[self._pj]
+        self.const = np.max(np.abs(C), axis=1) <= 1e-12
+        # cones of the OCP at t bound P(t) exactly (SOCPs); a norm-bound row of the next OCP is
+        # decided by _cone_excess (the same cones: cone rows with multi-rate phases are refused
+        # in exact_unsupported), its soft rows are no obligation
+        self.cones = list(getattr(tr, "cones", ()))
+        self.soft = set(getattr(tr1, "soft_rows", ()))
+        self.skip = np.zeros(C.shape[0], bool)
+        self.skip[sorted(self.soft | {c.row for c in getattr(tr1, "cones", ())})] = True
+
+    def _implied(self, sgn: float, bound: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                 ) -> np.ndarray:
+        """Per row: ``sgn * C_i = beta * Ay_j`` with the bound of row ``j`` implying
+        ``sgn * r_i <= sgn * bound_i`` (``sgn * r <= beta * b_j + sgn * k_i``)."""
+        out = np.zeros(self.C.shape[0], bool)
+        if self._pi.size:
+            i, j = self._pi, self._pj
+            beta = sgn * self._ratio
+            b_j = np.where(beta > 0, hi[j], lo[j])
+            with np.errstate(invalid="ignore"):
+                ok = np.isfinite(b_j) & (beta * b_j + sgn * self.k[i] - sgn * bound[i] <= 0.0)
+            out[i[ok]] = True
+        return out
+
+    def run(self, dt: float, times: list[float], tol: float,
+            tick: Callable[[int, int], None] | None = None) -> ExactResult:
+        """Every row of the next OCP against the candidate at each of ``times``.
+
+        Parameters
+        ----------
+        dt : float
+            The shift.
+        times : list of float
+            One time per pattern (:func:`pattern_times`).
+        tol : float
+            LP tolerance: an excess above it is a violation.
+        tick : callable, optional
+            ``tick(done, total)`` per pattern.
+
+        Returns
+        -------
+        ExactResult
+        """
+        tr, tr1, cand, C, k = self.tr, self.tr1, self.cand, self.C, self.k
+        ny, nx0 = self.ny, tr.nx0
+        out = ExactResult(cand.family, list(times))
+        lbg1 = tr1.lbg
+        cones, const = self.cones, self.const
+        out.soft_skipped = len(self.soft) * len(times)
+        lo = np.concatenate([tr.lbg - self.g0, self.d_lo])
+        fin_lo = ~self.skip & np.isfinite(lbg1)
+        for n_t, t in enumerate(times):
+            _, ub0 = tr.bounds(t)
+            _, ub1 = tr1.bounds(t + dt)
+            hi = np.concatenate([ub0 - self.g0, self.d_hi])
+            lp = FixedLP(self.Ay, lo, hi)
+            if lp.maximise(np.zeros(ny)).status == "infeasible":
+                out.empty.append(t)  # no feasible state at this pattern: nothing to carry over
                 continue
-            for side, bound in (("upper", ub1[i]), ("lower", lbg1[i])):
-                if not np.isfinite(bound):
-                    continue
-                sgn = 1.0 if side == "upper" else -1.0
+            local: list[RowCheck] = []
+            soc = _SOCP(self.Ay, lo, hi, cones, nx0) if cones else None
+            # per (row, side) in the order rows, then upper before lower: constant rows are
+            # recorded, implied ones counted, the others get an LP
+            todo = np.column_stack([~self.skip & np.isfinite(ub1), fin_lo])
+            implied = np.column_stack([self._implied(1.0, ub1, lo, hi),
+                                       self._implied(-1.0, lbg1, lo, hi)])
+            implied &= todo & ~const[:, None]
+            out.rows_implied += int(implied.sum())
+            for i, s in zip(*np.nonzero(todo & ~implied), strict=True):
+                side, bound, sgn = (("upper", ub1[i], 1.0) if s == 0 else
+                                    ("lower", lbg1[i], -1.0))
                 if const[i]:
                     ex = sgn * (k[i] - bound)
-                    _record(out, RowCheck(i, side, t, float(ex), None), tol, local)
-                    continue
-                # implied: sgn*C_i = beta*Ay_j with beta>0 gives sgn*r <= beta*hi_j + sgn*k_i
-                implied = False
-                for j in match[i]:
-                    beta = sgn * c_sc[i] / a_sc[j]
-                    b_j = hi[j] if beta > 0 else lo[j]
-                    if np.isfinite(b_j) and beta * b_j + sgn * k[i] - sgn * bound <= 0.0:
-                        implied = True
-                        break
-                if implied:
-                    out.rows_implied += 1
+                    _record(out, RowCheck(int(i), side, t, float(ex), None), tol, local)
                     continue
                 r = lp.maximise(sgn * C[i])
                 out.lps += 1
@@ -634,18 +661,46 @@ def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarr
                         raise ArithmeticError(f"SOCP over P(t={t:g}) ended '{r.raw_status}' for "
                                               f"row {i}")
                     ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
-                _record(out, RowCheck(i, side, t, float(ex), r.x), tol, local)
-        if soc is not None:
-            for cone in cones:
-                ex, y = _cone_excess(cone, cand, cones, soc, nx0, ny)
-                _record(out, RowCheck(cone.row, "upper", t, ex, y), tol, local)
-            out.socps += soc.solves
-        local.sort(key=lambda r: -r.excess)
-        out.violations += local[:KEEP]
-        if tick is not None:
-            tick(n_t + 1, len(times))
-    out.violations.sort(key=lambda r: -r.excess)
-    return out
+                _record(out, RowCheck(int(i), side, t, float(ex), r.x), tol, local)
+            if soc is not None:
+                for cone in cones:
+                    ex, y = _cone_excess(cone, cand, cones, soc, nx0, ny)
+                    _record(out, RowCheck(cone.row, "upper", t, ex, y), tol, local)
+                out.socps += soc.solves
+            local.sort(key=lambda r: -r.excess)
+            out.violations += local[:KEEP]
+            if tick is not None:
+                tick(n_t + 1, len(times))
+        out.violations.sort(key=lambda r: -r.excess)
+        return out
+
+
+def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+                 cand: AffineCandidate, dt: float, times: list[float],
+                 D: tuple[np.ndarray, np.ndarray] | None, tol: float,
+                 tick: Callable[[int, int], None] | None = None,
+                 nxt: tuple[Transcription, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+                 ) -> ExactResult:
+    """Every row of the next OCP against the candidate, at every pattern time: LPs over P(t) x D.
+
+    Rows whose candidate value is a constant, or a positive multiple of a row of P(t) whose bound
+    already implies them, need no LP (that bound is a valid upper bound of the maximum).
+    :class:`FamilyLPs` set up once and run at ``times``; to check the same family at several sets
+    of times, keep the :class:`FamilyLPs`.
+
+    Parameters
+    ----------
+    tr, rows, cand, D, nxt : see :class:`FamilyLPs`
+        The OCP, its affine rows, the candidate family, the plant's disturbance set and the OCP at
+        ``t + dt`` with its rows when it differs from ``tr``.
+    dt, times, tol, tick : see :meth:`FamilyLPs.run`
+        The shift, one time per pattern, the LP tolerance and the progress callback.
+
+    Returns
+    -------
+    ExactResult
+    """
+    return FamilyLPs(tr, rows, cand, D, nxt).run(dt, times, tol, tick)
 
 
 def merge_results(parts: list[ExactResult]) -> ExactResult:
