@@ -28,7 +28,8 @@ from mgmpc.tolerances import TOLERANCES, Tolerances
 __all__ = ["CheckContext", "ObligationRun", "Link", "links", "chain_links", "feasibility_lp",
            "argmax", "product", "signature_times", "finite_rows", "located", "link_sets",
            "Tolerances",
-           "TOLERANCES", "DEFAULT_EXAMPLES", "DEFAULT_SEED", "TOL"]
+           "TOLERANCES", "DEFAULT_EXAMPLES", "DEFAULT_SEED", "TOL", "problem_cache",
+           "shared_controller"]
 
 #: Default number of sampled examples per sampled obligation.
 DEFAULT_EXAMPLES = 40
@@ -196,7 +197,8 @@ class CheckContext:
         return self.problem.graph()
 
     def controller(self, fresh: bool = False) -> Controller:
-        """The controller on the context's back end, built once (its OCPs transcribed once).
+        """The controller on the context's back end, built once per problem (its OCPs
+        transcribed once, :func:`shared_controller`).
 
         Parameters
         ----------
@@ -204,9 +206,10 @@ class CheckContext:
             Reset it first (:meth:`~mgmpc.controller.Controller.reset`): it then behaves exactly
             as a freshly built controller, without building one.
         """
-        if self._controller is None:
-            self._controller = Controller(self.problem, self.backend, self.backend_options,
-                                          self.feas_tol, allow_unsafe=self.allow_unsafe)
+        if self._controller is None:  # the problem's (shared by its checks), reset: as new
+            self._controller = shared_controller(self.problem, self.backend, self.backend_options,
+                                                 self.feas_tol, self.allow_unsafe)
+            self._controller.reset()
         elif fresh:
             self._controller.reset()
         return self._controller
@@ -258,6 +261,69 @@ class CheckContext:
         """Report progress (no-op without a callback)."""
         if self.progress is not None:
             self.progress(name, done, total)
+
+
+def problem_cache(problem: Problem) -> dict[Any, Any]:
+    """The checker's cache of objects built from ``problem`` alone (controllers, the exact
+    check's set-up), kept in the problem's own ``__dict__``: it lives and dies with the problem (a
+    Problem is not hashable, and a dict keyed by ``id`` would keep it alive through the
+    controllers' references to it).
+
+    Parameters
+    ----------
+    problem : Problem
+        The OCP.
+
+    Returns
+    -------
+    dict
+        Empty at first; the same dict on every call for the same problem.
+    """
+    return vars(problem).setdefault("_mgmpc_checker_cache", {})  # type: ignore[no-any-return]
+
+
+def shared_controller(problem: Problem, backend: type[Backend], options: dict[str, Any],
+                      tol: float, allow_unsafe: bool = False, role: str = "check") -> Controller:
+    """The controller of ``problem`` on a back end, built once (:func:`problem_cache`).
+
+    Callers that need the behaviour of a new controller call its ``reset()``. Callers whose
+    solves must not change each other's warm starts use different ``role`` names.
+
+    Parameters
+    ----------
+    problem : Problem
+        The OCP.
+    backend : type[Backend]
+        The back end.
+    options : dict
+        Its options.
+    tol : float
+        The feasibility tolerance.
+    allow_unsafe : bool
+        As :class:`~mgmpc.controller.Controller`.
+    role : str
+        Which user: one controller per role.
+
+    Returns
+    -------
+    Controller
+    """
+    entries = problem_cache(problem).setdefault("controllers", [])
+    for be, opts, tl, unsafe, rl, ctrl in entries:
+        if be is backend and tl == tol and unsafe == allow_unsafe and rl == role \
+                and _same_options(opts, options):
+            return ctrl  # type: ignore[no-any-return]
+    ctrl = Controller(problem, backend, options, tol, allow_unsafe=allow_unsafe)
+    entries.append((backend, dict(options), tol, allow_unsafe, role, ctrl))
+    return ctrl
+
+
+def _same_options(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """``a == b`` for back-end options (False when the comparison is ambiguous, e.g. arrays)."""
+    try:
+        return bool(a == b)
+    except (ValueError, TypeError):
+        return False
 
 
 def _disturbance_box(built: BuiltProblem) -> Polytope | None:

@@ -12,6 +12,7 @@ of the problem file.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,7 +22,7 @@ from hypothesis import Phase
 from mgmpc.controller import Controller
 from mgmpc.errors import ControlStepError, InfeasibleError, InitialStateError, SolverError
 from mgmpc.lp import feasibility_lp
-from mgmpc.proofs._common import CheckContext, ObligationRun, located, round_list
+from mgmpc.proofs._common import CheckContext, ObligationRun, located, problem_cache, round_list
 from mgmpc.proofs.strategies import feasible_initial_states, times
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.shift import shifted_candidate
@@ -53,6 +54,18 @@ def affine_rows(tr: Any, cones_as_zero: bool = False
     (G, P, g0) or None
         Dense Jacobians and the constant term; None when some row is nonlinear.
     """
+    key = bool(cones_as_zero)
+    done = _AFFINE_ROWS.setdefault(tr, {})
+    if key not in done:
+        done[key] = _affine_rows(tr, key)
+    return done[key]
+
+
+#: ``affine_rows`` per transcription (computed once; dropped with the transcription)
+_AFFINE_ROWS: weakref.WeakKeyDictionary[Any, dict[bool, Any]] = weakref.WeakKeyDictionary()
+
+
+def _affine_rows(tr: Any, cones_as_zero: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     import casadi as ca
 
     wp = ca.vertcat(tr.w, tr.p)
@@ -416,11 +429,18 @@ def _plant_set(ctx: CheckContext) -> tuple[tuple[np.ndarray, np.ndarray] | None,
 def _phases(ctrl: Controller) -> list[tuple[Any, Any, Any, Any]]:
     """Per phase ``p`` of the controller: ``(tr_p, rows_p, tr_next, rows_next)``, the OCP at ``t``
     of phase ``p`` and the one at ``t + dt`` (phase ``p + 1``), with their affine rows (None
-    when not affine). One entry unless the chain is aligned multi-rate."""
+    when not affine). One entry unless the chain is aligned multi-rate; computed once per
+    controller (:func:`~mgmpc.proofs._common.problem_cache`)."""
+    entries = problem_cache(ctrl.problem).setdefault("phases", [])
+    for c, ph in entries:
+        if c is ctrl:
+            return ph  # type: ignore[no-any-return]
     trs = ctrl.transcriptions
     rows = [affine_rows(tr, cones_as_zero=True) for tr in trs]  # norm-bound rows: SOCPs later
     n = len(trs)
-    return [(trs[p], rows[p], trs[(p + 1) % n], rows[(p + 1) % n]) for p in range(n)]
+    ph = [(trs[p], rows[p], trs[(p + 1) % n], rows[(p + 1) % n]) for p in range(n)]
+    entries.append((ctrl, ph))
+    return ph
 
 
 class _Families:
@@ -480,6 +500,21 @@ class _Families:
         return fe.merge_results(parts)
 
 
+def _families(ctrl: Controller, D: tuple[np.ndarray, np.ndarray] | None,
+              phases: list[tuple[Any, Any, Any, Any]] | None = None) -> _Families:
+    """The :class:`_Families` of ``ctrl`` and ``D``, set up once per problem
+    (:func:`~mgmpc.proofs._common.problem_cache`): every check of the problem reuses them."""
+    entries = problem_cache(ctrl.problem).setdefault("exact families", [])
+    for c, d, fams in entries:
+        if c is ctrl and ((d is None and D is None) or (
+                d is not None and D is not None and all(
+                    np.array_equal(a, b) for a, b in zip(d, D, strict=True)))):
+            return fams  # type: ignore[no-any-return]
+    fams = _Families(ctrl, D, phases)
+    entries.append((ctrl, None if D is None else tuple(np.array(a) for a in D), fams))
+    return fams
+
+
 def family_check(ctx: CheckContext, family: str, times: list[float]) -> Any:
     """The exact check of one candidate family at the given pattern times (what
     :func:`_exact` runs per family; a cluster runs it per chunk of times, see
@@ -501,7 +536,7 @@ def family_check(ctx: CheckContext, family: str, times: list[float]) -> Any:
         The LPs' worst cases at these times.
     """
     D, _ = _plant_set(ctx)
-    return _Families(ctx.controller(), D).check(family, times, ctx.tol.lp)
+    return _families(ctx.controller(), D).check(family, times, ctx.tol.lp)
 
 
 def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, str]:
@@ -522,7 +557,7 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
                                              tr_next=None if tr1 is tr else tr1,
                                              phases=None if n_ph == 1 else (p, n_ph)))
     D, d_set = _plant_set(ctx)
-    fams = _Families(ctrl, D, ph)
+    fams = _families(ctrl, D, ph)
     tol = ctx.tol.lp
     results = []
     certified = None

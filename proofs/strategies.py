@@ -13,7 +13,6 @@ True
 
 from __future__ import annotations
 
-import weakref
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -203,24 +202,12 @@ def disturbance_sequences(D: Any, length: Any, *, width: int = 64
     return st.tuples(_as_strategy(D), _as_strategy(length)).flatmap(draw)
 
 
-# one controller per (problem, back end), dropped with the problem (Problem is not hashable)
-_solvers: dict[tuple[int, Any], tuple[weakref.ref[Any], Any]] = {}
-
-
 def _controller(prob: Any, be: Any, opts: dict[str, Any], tol: float) -> Any:
-    from mgmpc.controller import Controller
+    """One controller per (problem, back end, options, tolerance), apart from the checks' own
+    (its solves do not touch their warm starts), dropped with the problem."""
+    from mgmpc.proofs._common import shared_controller
 
-    key = (id(prob), be)
-    hit = _solvers.get(key)
-    if hit is not None and hit[0]() is prob:
-        return hit[1]
-    ctrl = Controller(prob, be, opts, tol)
-    def drop(_ref: weakref.ref[Any], k: tuple[int, Any] = key,
-             d: dict[tuple[int, Any], Any] = _solvers) -> None:
-        d.pop(k, None)
-
-    _solvers[key] = (weakref.ref(prob, drop), ctrl)
-    return ctrl
+    return shared_controller(prob, be, opts, tol, role="strategies")
 
 
 def first_ocp_feasible(problem: Any, x0: np.ndarray, t: float, *, backend: Any = None,
