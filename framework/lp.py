@@ -29,7 +29,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["LPResult", "LPStatus", "solve_lp", "FixedLP", "quiet_highs", "feasibility_lp"]
+__all__ = ["LPResult", "LPStatus", "solve_lp", "FixedLP", "quiet_highs", "feasibility_lp",
+           "FeasibilityLP"]
 
 LPStatus = Literal["optimal", "infeasible", "unbounded", "error"]
 
@@ -127,11 +128,15 @@ def _bounds(bounds: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _pass(h: Any, highspy: Any, c: np.ndarray, A: Any, lo_row: np.ndarray, hi_row: np.ndarray,
-          lo: np.ndarray, hi: np.ndarray, maximize: bool) -> None:
-    """Pass the LP to ``h`` as arrays (replacing its model, basis and solution)."""
+          lo: np.ndarray, hi: np.ndarray, maximize: bool,
+          cols: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
+    """Pass the LP to ``h`` as arrays (replacing its model, basis and solution); ``cols``: the
+    compressed columns of ``A`` when already computed."""
     inf = highspy.kHighsInf
     n, m = c.shape[0], lo_row.shape[0]
-    if m:
+    if cols is not None:
+        start, index, value = cols
+    elif m:
         start, index, value = _colwise(A)
     else:
         start, index, value = np.zeros(n + 1, np.int32), np.zeros(0, np.int32), np.zeros(0)
@@ -141,6 +146,23 @@ def _pass(h: Any, highspy: Any, c: np.ndarray, A: Any, lo_row: np.ndarray, hi_ro
                 np.where(np.isfinite(lo_row), lo_row, -inf),
                 np.where(np.isfinite(hi_row), hi_row, inf), start, index, value,
                 np.zeros(n, np.int32))
+
+
+def _run(h: Any, highspy: Any, maximize: bool) -> LPResult:
+    """Run ``h`` on its model from scratch; when presolve cannot tell unbounded from infeasible,
+    or ends in an error, solve again without presolve (then set presolve back to its default)."""
+    h.run()
+    res = _result(h, highspy, maximize)
+    if res.status == "error" or h.getModelStatus() == highspy.HighsModelStatus.kUnboundedOrInfeasible:
+        # presolve could not tell unbounded from infeasible, or ended in trouble: solve plainly
+        h.setOptionValue("presolve", "off")
+        try:
+            h.clearSolver()
+            h.run()
+            res = _result(h, highspy, maximize)
+        finally:
+            h.setOptionValue("presolve", "choose")  # the shared instance's default again
+    return res
 
 
 def _result(h: Any, highspy: Any, maximize: bool) -> LPResult:
@@ -217,18 +239,8 @@ def solve_lp(c: ArrayLike, A_ub: Any = None, b_ub: ArrayLike | None = None, *,
     lo, hi = _bounds(bounds, n)
     h = _shared_highs()
     _pass(h, highspy, c, A_all, lo_row, hi_row, lo, hi, maximize)
-    h.run()
-    res = _result(h, highspy, maximize)
-    if res.status == "error" or h.getModelStatus() == highspy.HighsModelStatus.kUnboundedOrInfeasible:
-        # presolve could not tell unbounded from infeasible, or ended in trouble: solve plainly
-        h.setOptionValue("presolve", "off")
-        try:
-            h.clearSolver()
-            h.run()
-            res = _result(h, highspy, maximize)
-        finally:
-            h.setOptionValue("presolve", "choose")  # the shared instance's default again
-    return res
+    _LOCAL.owner = None
+    return _run(h, highspy, maximize)
 
 
 _LOCAL = threading.local()
@@ -298,6 +310,78 @@ class FixedLP:
         return res
 
 
+class FeasibilityLP:
+    """The residual LP of :func:`feasibility_lp` for one ``E`` and fixed soft and hard rows, for
+    changing right-hand sides ``e`` (a family of LPs that differ only in ``e``).
+
+    The rows are assembled once. Each :meth:`solve` is solved from scratch, as a new LP
+    (presolve, no warm start): the same answer as :func:`feasibility_lp` with that ``e``, without
+    rebuilding the matrix (only the row bounds of ``E`` change when the previous LP of the thread
+    was this one's).
+
+    Parameters
+    ----------
+    n : int
+        Number of variables.
+    E : numpy.ndarray
+        Equalities (their right-hand sides are :meth:`solve`'s argument).
+    soft, hard : sequence of (G, g)
+        Inequality rows measured by the residual, and rows that must hold.
+    """
+
+    def __init__(self, n: int, E: np.ndarray,
+                 soft: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+                 hard: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> None:
+        E = np.asarray(E, float).reshape(-1, n)
+        blocks = [np.hstack([E, -np.ones((E.shape[0], 1))]),
+                  np.hstack([-E, -np.ones((E.shape[0], 1))])]
+        rhs = []
+        for G, g in soft:
+            blocks.append(np.hstack([G, -np.ones((G.shape[0], 1))]))
+            rhs.append(np.asarray(g, float).reshape(-1))
+        for G, g in hard:
+            blocks.append(np.hstack([G, np.zeros((G.shape[0], 1))]))
+            rhs.append(np.asarray(g, float).reshape(-1))
+        self.n, self.m_eq = n, E.shape[0]
+        self._A = np.vstack(blocks)
+        self._rest = np.concatenate(rhs) if rhs else np.zeros(0)
+        self._cols = _colwise(self._A) if self._A.shape[0] else None
+        self._c = np.zeros(n + 1)
+        self._c[-1] = 1.0
+        self._lo, self._hi = _bounds([(None, None)] * n + [(0, None)], n + 1)
+        self._eq_rows = np.arange(2 * self.m_eq, dtype=np.int32)
+
+    def solve(self, e: ArrayLike) -> tuple[np.ndarray | None, float]:
+        """The best ``y`` and its residual for the right-hand sides ``e`` (see
+        :func:`feasibility_lp`).
+
+        Parameters
+        ----------
+        e : array_like, shape (m,)
+            Right-hand sides of ``E y = e``.
+        """
+        import highspy
+
+        e = np.asarray(e, float).reshape(-1)
+        b = np.concatenate([e, -e, self._rest])
+        h = _shared_highs()
+        if getattr(_LOCAL, "owner", None) is self and self.m_eq:
+            inf = highspy.kHighsInf
+            hi_eq = b[:2 * self.m_eq]
+            h.changeRowsBounds(2 * self.m_eq, self._eq_rows, np.full(2 * self.m_eq, -inf),
+                               np.where(np.isfinite(hi_eq), hi_eq, inf))
+            h.clearSolver()  # no warm start: solved as a new LP
+        else:
+            _pass(h, highspy, self._c, self._A, np.full(b.shape, -np.inf), b, self._lo, self._hi,
+                  False, self._cols)
+            _LOCAL.owner = self
+        res = _run(h, highspy, False)
+        if res.x is None:
+            return None, float("inf")
+        y = np.asarray(res.x, float)
+        return y[:self.n], float(max(y[-1], 0.0))
+
+
 def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray,
                    soft: Sequence[tuple[np.ndarray, np.ndarray]] = (),
                    hard: Sequence[tuple[np.ndarray, np.ndarray]] = (),
@@ -306,7 +390,8 @@ def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray,
 
     One LP (HiGHS): minimise ``s`` subject to ``|E y - e| <= s``, ``G y - g <= s`` for the soft
     rows and ``G y <= g`` for the hard rows (rows in that order). The residual-minimising LP of
-    the shifted candidate's steps and of the checker's exact obligations.
+    the shifted candidate's steps and of the checker's exact obligations. For many ``e`` with
+    the same rows, keep a :class:`FeasibilityLP`.
 
     Parameters
     ----------
@@ -324,20 +409,4 @@ def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray,
     residual : float
         ``s`` at the optimum (``inf`` when infeasible).
     """
-    blocks, rhs = [np.hstack([E, -np.ones((E.shape[0], 1))]),
-                   np.hstack([-E, -np.ones((E.shape[0], 1))])], [e, -e]
-    for G, g in soft:
-        blocks.append(np.hstack([G, -np.ones((G.shape[0], 1))]))
-        rhs.append(g)
-    for G, g in hard:
-        blocks.append(np.hstack([G, np.zeros((G.shape[0], 1))]))
-        rhs.append(g)
-    A_ub = np.vstack(blocks)
-    b_ub = np.concatenate(rhs)
-    c = np.zeros(n + 1)
-    c[-1] = 1.0
-    res = solve_lp(c, A_ub, b_ub, bounds=[(None, None)] * n + [(0, None)])
-    if res.x is None:
-        return None, float("inf")
-    y = np.asarray(res.x, float)
-    return y[:n], float(max(y[-1], 0.0))
+    return FeasibilityLP(n, E, soft, hard).solve(e)

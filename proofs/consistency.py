@@ -28,13 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from mgmpc.lp import FeasibilityLP
 from mgmpc.projection import LinearProjection
 from mgmpc.proofs._common import (
     CheckContext,
     Link,
     ObligationRun,
     chain_links,
-    feasibility_lp,
     finite_rows,
     link_sets,
     located,
@@ -45,7 +45,7 @@ from mgmpc.proofs._common import (
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.sets import Polytope
 
-__all__ = ["check_model_consistency", "check_uniform_consistency", "consistent_pair"]
+__all__ = ["check_model_consistency", "check_uniform_consistency", "consistent_pair", "PairLP"]
 
 
 def consistent_pair(lk: Link, t: float, z: np.ndarray, v: np.ndarray, v_next: np.ndarray | None
@@ -70,39 +70,72 @@ def consistent_pair(lk: Link, t: float, z: np.ndarray, v: np.ndarray, v_next: np
     witness : dict
         ``x``, ``u`` (and ``u_next``) of the best LP point.
     """
-    fine, coarse = lk.parent, lk.child
-    P: LinearProjection = coarse.projection  # type: ignore[assignment]
-    A, B, c = require_linear(fine.model)
-    Ag, Bg, cg = require_linear(coarse.model)
-    nx, nu = fine.model.nx, fine.model.nu
-    Px, Pu = np.vstack([P.Pzx, P.Pvx]), np.vstack([P.Pzu, P.Pvu])
-    HX, hX = finite_rows(fine.state_set.at(t))
-    HX1, hX1 = finite_rows(fine.state_set.at(t + fine.dt))
-    HU, hU = finite_rows(fine.input_set)
-    n = nx + 2 * nu
-    # variables y = (x, u, u')
-    E1 = np.hstack([Px, Pu, np.zeros((Pu.shape[0], nu))])
-    e1 = np.concatenate([z, v]) - P.offset
-    soft = [(np.hstack([HX, np.zeros((HX.shape[0], 2 * nu))]), hX),
-            (np.hstack([HX1 @ A, HX1 @ B, np.zeros((HX1.shape[0], nu))]), hX1 - HX1 @ c)]
-    hard = [(np.hstack([np.zeros((HU.shape[0], nx)), HU, np.zeros((HU.shape[0], nu))]), hU)]
-    if v_next is None:
-        E, e = E1, e1
-    else:
-        z1 = Ag @ z + Bg @ v + cg
-        # Proj(A x + B u + c, u') = (z1, v_next)
-        E2 = np.hstack([Px @ A, Px @ B, Pu])
-        e2 = np.concatenate([z1, v_next]) - P.offset - Px @ c
-        E, e = np.vstack([E1, E2]), np.concatenate([e1, e2])
-        hard.append((np.hstack([np.zeros((HU.shape[0], nx + nu)), HU]), hU))
-    y, r = feasibility_lp(n, E, e, soft=soft, hard=hard)
-    wit: dict[str, Any] = {}
-    if y is not None:
-        wit = {"x": round_list(y[:nx]), "u": round_list(y[nx:nx + nu])}
+    return PairLP(lk, t, v_next is not None).solve(z, v, v_next)
+
+
+class PairLP:
+    """The LPs of :func:`consistent_pair` at one transition and time, for any triple: the rows
+    (the detailed sets, the model and the projection) are built once, each triple only changes
+    the right-hand sides of the projection's equalities (:class:`mgmpc.lp.FeasibilityLP`).
+
+    Parameters
+    ----------
+    lk : Link
+        The transition.
+    t : float
+        Absolute time of the coarse node.
+    with_next : bool
+        With the hand-over to a next coarse input ``v'``.
+    """
+
+    def __init__(self, lk: Link, t: float, with_next: bool) -> None:
+        fine, coarse = lk.parent, lk.child
+        P: LinearProjection = coarse.projection  # type: ignore[assignment]
+        self.A, self.B, self.c = A, B, c = require_linear(fine.model)
+        self.g = require_linear(coarse.model)
+        self.nx, self.nu = nx, nu = fine.model.nx, fine.model.nu
+        self.P, self.with_next = P, with_next
+        Px, Pu = np.vstack([P.Pzx, P.Pvx]), np.vstack([P.Pzu, P.Pvu])
+        self.Px = Px
+        HX, hX = finite_rows(fine.state_set.at(t))
+        HX1, hX1 = finite_rows(fine.state_set.at(t + fine.dt))
+        HU, hU = finite_rows(fine.input_set)
+        # variables y = (x, u, u')
+        E = np.hstack([Px, Pu, np.zeros((Pu.shape[0], nu))])
+        soft = [(np.hstack([HX, np.zeros((HX.shape[0], 2 * nu))]), hX),
+                (np.hstack([HX1 @ A, HX1 @ B, np.zeros((HX1.shape[0], nu))]), hX1 - HX1 @ c)]
+        hard = [(np.hstack([np.zeros((HU.shape[0], nx)), HU, np.zeros((HU.shape[0], nu))]), hU)]
+        if with_next:
+            # Proj(A x + B u + c, u') = (z1, v_next)
+            E = np.vstack([E, np.hstack([Px @ A, Px @ B, Pu])])
+            hard.append((np.hstack([np.zeros((HU.shape[0], nx + nu)), HU]), hU))
+        self.lp = FeasibilityLP(nx + 2 * nu, E, soft=soft, hard=hard)
+
+    def solve(self, z: np.ndarray, v: np.ndarray, v_next: np.ndarray | None
+              ) -> tuple[float, dict[str, Any]]:
+        """Residual and witness of one triple (see :func:`consistent_pair`).
+
+        Parameters
+        ----------
+        z, v : numpy.ndarray
+            Coarse state and input.
+        v_next : numpy.ndarray or None
+            Next coarse input (given exactly when ``with_next``).
+        """
+        A, B, c, P, nx, nu = self.A, self.B, self.c, self.P, self.nx, self.nu
+        e = np.concatenate([z, v]) - P.offset
         if v_next is not None:
-            wit["u_next"] = round_list(y[nx + nu:])
-            wit["x_next"] = round_list(A @ y[:nx] + B @ y[nx:nx + nu] + c)
-    return r, wit
+            Ag, Bg, cg = self.g
+            z1 = Ag @ z + Bg @ v + cg
+            e = np.concatenate([e, np.concatenate([z1, v_next]) - P.offset - self.Px @ c])
+        y, r = self.lp.solve(e)
+        wit: dict[str, Any] = {}
+        if y is not None:
+            wit = {"x": round_list(y[:nx]), "u": round_list(y[nx:nx + nu])}
+            if v_next is not None:
+                wit["u_next"] = round_list(y[nx + nu:])
+                wit["x_next"] = round_list(A @ y[:nx] + B @ y[nx:nx + nu] + c)
+        return r, wit
 
 
 def _triples(lk: Link, t: float, with_next: bool) -> np.ndarray:
@@ -173,13 +206,15 @@ def check_model_consistency(ctx: CheckContext) -> Verdict:
                          f"(z, v, v') of stage {lk.child.stage + 1}'s state set Z_n and input set "
                          f"V_n", link_sets(lk)):
                 verts = _triples(lk, t, with_next)
+            pair: PairLP | None = None  # the LPs' rows, built at the first vertex
             for vert in verts:
                 z, v = vert[:nz], vert[nz:nz + nv]
                 vn = vert[nz + nv:] if with_next else None
                 with located(f"transition {lk.index} at t={t:g} s: the consistency LP of one "
                              f"triple (stage {lk.parent.stage + 1}'s model, state set X and input "
                              "set U)", link_sets(lk)):
-                    r, wit = consistent_pair(lk, t, z, v, vn)
+                    pair = PairLP(lk, t, with_next) if pair is None else pair
+                    r, wit = pair.solve(z, v, vn)
                 n_lp += 1
                 count += 1
                 if r > ctx.tol.lp:
