@@ -208,6 +208,8 @@ def phase_problem(problem: Problem, plan: PhasePlan, p: int) -> Problem:
             stages, problem.transitions, problem.terminal_set,
             terminal_norms=problem.terminal_norms,
             name=f"{problem.name}" if plan.period == 1 else f"{problem.name} (phase {p})")
+        if plan.steps[p] == tuple(s.steps for s in problem.stages) and problem._graph is not None:
+            hit._graph = problem._graph  # the same stages: the graph already built is this one's
     return hit
 
 
