@@ -466,10 +466,6 @@ def argmax(P: Polytope, a: np.ndarray) -> tuple[float, np.ndarray]:
     return float(res.fun), res.x
 
 
-def _activity(S: TimeVaryingSet, t: float) -> tuple[bool, ...]:
-    return tuple(bool(w.active(t)) for w in S.windows)
-
-
 def signature_times(times: Iterable[float], probes: Sequence[tuple[TimeVaryingSet, float]]
                     ) -> list[float]:
     """One time per distinct pattern of active windows.
@@ -486,11 +482,15 @@ def signature_times(times: Iterable[float], probes: Sequence[tuple[TimeVaryingSe
     list of float
         The first candidate time of each distinct activity pattern, in increasing order.
     """
-    seen: dict[tuple[tuple[bool, ...], ...], float] = {}
-    for t in sorted(float(x) for x in times):
-        sig = tuple(_activity(S, t + off) for S, off in probes)
-        seen.setdefault(sig, t)
-    return sorted(seen.values())
+    ts = np.array(sorted(float(x) for x in times), dtype=float)
+    if ts.size == 0:
+        return []
+    # one column per (probe, window): its activity at every candidate time (the sets' rule)
+    cols = [np.asarray(w.active(ts + off), dtype=bool) for S, off in probes for w in S.windows]
+    if not cols:
+        return [float(ts[0])]
+    _, first = np.unique(np.column_stack(cols), axis=0, return_index=True)
+    return sorted(float(ts[i]) for i in first)
 
 
 def require_linear(model: Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -584,6 +584,7 @@ class FamilyLPs:
         self.soft = set(getattr(tr1, "soft_rows", ()))
         self.skip = np.zeros(C.shape[0], bool)
         self.skip[sorted(self.soft | {c.row for c in getattr(tr1, "cones", ())})] = True
+        self._memo: dict[tuple[float, float, float], _Pattern] = {}
 
     def _implied(self, sgn: float, bound: np.ndarray, lo: np.ndarray, hi: np.ndarray
                  ) -> np.ndarray:
@@ -603,6 +604,11 @@ class FamilyLPs:
             tick: Callable[[int, int], None] | None = None) -> ExactResult:
         """Every row of the next OCP against the candidate at each of ``times``.
 
+        The LPs of one pattern time are independent of the other times (a new model ``P(t)``
+        each, warm-started from row to row within it), so their answers are kept: a time already
+        checked (with the same ``dt`` and ``tol``) is not solved again, and the result is the one
+        a single loop over ``times`` gives.
+
         Parameters
         ----------
         dt : float
@@ -618,61 +624,85 @@ class FamilyLPs:
         -------
         ExactResult
         """
-        tr, tr1, cand, C, k = self.tr, self.tr1, self.cand, self.C, self.k
-        ny, nx0 = self.ny, tr.nx0
-        out = ExactResult(cand.family, list(times))
-        lbg1 = tr1.lbg
-        cones, const = self.cones, self.const
+        out = ExactResult(self.cand.family, list(times))
         out.soft_skipped = len(self.soft) * len(times)
-        lo = np.concatenate([tr.lbg - self.g0, self.d_lo])
-        fin_lo = ~self.skip & np.isfinite(lbg1)
         for n_t, t in enumerate(times):
-            _, ub0 = tr.bounds(t)
-            _, ub1 = tr1.bounds(t + dt)
-            hi = np.concatenate([ub0 - self.g0, self.d_hi])
-            lp = FixedLP(self.Ay, lo, hi)
-            if lp.maximise(np.zeros(ny)).status == "infeasible":
+            key = (float(t), float(dt), float(tol))
+            pat = self._memo.get(key)
+            if pat is None:
+                pat = self._memo[key] = self._pattern(t, dt, tol)
+            if pat.empty:
                 out.empty.append(t)  # no feasible state at this pattern: nothing to carry over
                 continue
+            out.lps += pat.lps
+            out.rows_implied += pat.rows_implied
+            out.socps += pat.socps
             local: list[RowCheck] = []
-            soc = _SOCP(self.Ay, lo, hi, cones, nx0) if cones else None
-            # per (row, side) in the order rows, then upper before lower: constant rows are
-            # recorded, implied ones counted, the others get an LP
-            todo = np.column_stack([~self.skip & np.isfinite(ub1), fin_lo])
-            implied = np.column_stack([self._implied(1.0, ub1, lo, hi),
-                                       self._implied(-1.0, lbg1, lo, hi)])
-            implied &= todo & ~const[:, None]
-            out.rows_implied += int(implied.sum())
-            for i, s in zip(*np.nonzero(todo & ~implied), strict=True):
-                side, bound, sgn = (("upper", ub1[i], 1.0) if s == 0 else
-                                    ("lower", lbg1[i], -1.0))
-                if const[i]:
-                    ex = sgn * (k[i] - bound)
-                    _record(out, RowCheck(int(i), side, t, float(ex), None), tol, local)
-                    continue
-                r = lp.maximise(sgn * C[i])
-                out.lps += 1
-                if r.status not in ("optimal", "unbounded"):
-                    raise ArithmeticError(f"LP over P(t={t:g}) ended '{r.status}' for row {i}")
-                ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
-                if soc is not None and ex > tol:  # the LP relaxes the cones: decide exactly
-                    r = soc.maximise(sgn * C[i])
-                    if r.status not in ("optimal", "unbounded"):
-                        raise ArithmeticError(f"SOCP over P(t={t:g}) ended '{r.raw_status}' for "
-                                              f"row {i}")
-                    ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
-                _record(out, RowCheck(int(i), side, t, float(ex), r.x), tol, local)
-            if soc is not None:
-                for cone in cones:
-                    ex, y = _cone_excess(cone, cand, cones, soc, nx0, ny)
-                    _record(out, RowCheck(cone.row, "upper", t, ex, y), tol, local)
-                out.socps += soc.solves
+            for rc in pat.records:
+                _record(out, rc, tol, local)
             local.sort(key=lambda r: -r.excess)
             out.violations += local[:KEEP]
             if tick is not None:
                 tick(n_t + 1, len(times))
         out.violations.sort(key=lambda r: -r.excess)
         return out
+
+    def _pattern(self, t: float, dt: float, tol: float) -> _Pattern:
+        """The LPs of one pattern time: every row's worst case, in the order rows, then upper
+        before lower (constant rows recorded, implied ones counted, the others one LP each)."""
+        tr, tr1, cand, C, k = self.tr, self.tr1, self.cand, self.C, self.k
+        ny, nx0 = self.ny, tr.nx0
+        lbg1 = tr1.lbg
+        cones, const = self.cones, self.const
+        lo = np.concatenate([tr.lbg - self.g0, self.d_lo])
+        _, ub0 = tr.bounds(t)
+        _, ub1 = tr1.bounds(t + dt)
+        hi = np.concatenate([ub0 - self.g0, self.d_hi])
+        lp = FixedLP(self.Ay, lo, hi)
+        if lp.maximise(np.zeros(ny)).status == "infeasible":
+            return _Pattern(empty=True)
+        pat = _Pattern(empty=False)
+        soc = _SOCP(self.Ay, lo, hi, cones, nx0) if cones else None
+        todo = np.column_stack([~self.skip & np.isfinite(ub1), ~self.skip & np.isfinite(lbg1)])
+        implied = np.column_stack([self._implied(1.0, ub1, lo, hi),
+                                   self._implied(-1.0, lbg1, lo, hi)])
+        implied &= todo & ~const[:, None]
+        pat.rows_implied = int(implied.sum())
+        for i, s in zip(*np.nonzero(todo & ~implied), strict=True):
+            side, bound, sgn = ("upper", ub1[i], 1.0) if s == 0 else ("lower", lbg1[i], -1.0)
+            if const[i]:
+                ex = sgn * (k[i] - bound)
+                pat.records.append(RowCheck(int(i), side, t, float(ex), None))
+                continue
+            r = lp.maximise(sgn * C[i])
+            pat.lps += 1
+            if r.status not in ("optimal", "unbounded"):
+                raise ArithmeticError(f"LP over P(t={t:g}) ended '{r.status}' for row {i}")
+            ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
+            if soc is not None and ex > tol:  # the LP relaxes the cones: decide exactly
+                r = soc.maximise(sgn * C[i])
+                if r.status not in ("optimal", "unbounded"):
+                    raise ArithmeticError(f"SOCP over P(t={t:g}) ended '{r.raw_status}' for "
+                                          f"row {i}")
+                ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
+            pat.records.append(RowCheck(int(i), side, t, float(ex), r.x))
+        if soc is not None:
+            for cone in cones:
+                ex, y = _cone_excess(cone, cand, cones, soc, nx0, ny)
+                pat.records.append(RowCheck(cone.row, "upper", t, ex, y))
+            pat.socps = soc.solves
+        return pat
+
+
+@dataclass
+class _Pattern:
+    """What the LPs of one pattern time found (:meth:`FamilyLPs.run` keeps it)."""
+
+    empty: bool  # P(t) has no point
+    records: list[RowCheck] = field(default_factory=list)  # every row's worst case, in order
+    lps: int = 0
+    rows_implied: int = 0
+    socps: int = 0
 
 
 def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarray],

@@ -72,7 +72,8 @@ def test_the_closed_loop_solves_each_ocp_once(robot: BuiltProblem, monkeypatch) 
     assert calls["n"] == 6  # one per step; the step is the re-solve of the previous candidate
 
 
-def test_the_exact_set_up_is_reused_with_the_same_answers(robot_paper: BuiltProblem) -> None:
+def test_the_exact_set_up_is_reused_with_the_same_answers(robot_paper: BuiltProblem,
+                                                          monkeypatch) -> None:
     ctx = CheckContext.from_built(robot_paper)
     ctrl = ctx.controller()
     D, _ = _plant_set(ctx)
@@ -81,8 +82,19 @@ def test_the_exact_set_up_is_reused_with_the_same_answers(robot_paper: BuiltProb
     assert affine_rows(ctrl.transcription) is affine_rows(ctrl.transcription)
     times = fe.pattern_times(ctrl.transcription, ctx.problem.dt, start=0.0)
     whole = fams.check("proof", times, ctx.tol.lp)
+    models = {"n": 0}
+    real = fe.FixedLP
+
+    def counted(*a, **k):  # noqa: ANN002, ANN003, ANN202
+        models["n"] += 1
+        return real(*a, **k)
+
+    monkeypatch.setattr(fe, "FixedLP", counted)
     again = fams.check("proof", times, ctx.tol.lp)
     one_by_one = fe.merge_results([fams.check("proof", [t], ctx.tol.lp) for t in times])
+    assert models["n"] == 0  # every pattern time's LPs were kept, none is solved again
+    fams.check("proof", times, 10 * ctx.tol.lp)  # another tolerance: solved anew
+    assert models["n"] == len(times) == 29 and whole.lps == 708  # of the 1300 in docs/proof.md
     key = lambda r: (r.row, r.side, r.t, r.excess)  # noqa: E731
     for other in (again, one_by_one):
         assert (other.lps, other.rows_implied) == (whole.lps, whole.rows_implied)
