@@ -238,8 +238,8 @@ def solve_lp(c: ArrayLike, A_ub: Any = None, b_ub: ArrayLike | None = None, *,
         A_all, lo_row, hi_row = None, np.zeros(0), np.zeros(0)
     lo, hi = _bounds(bounds, n)
     h = _shared_highs()
+    _LOCAL.owner = None  # before the model is replaced, also if passing it fails
     _pass(h, highspy, c, A_all, lo_row, hi_row, lo, hi, maximize)
-    _LOCAL.owner = None
     return _run(h, highspy, maximize)
 
 
@@ -372,6 +372,7 @@ class FeasibilityLP:
                                np.where(np.isfinite(hi_eq), hi_eq, inf))
             h.clearSolver()  # no warm start: solved as a new LP
         else:
+            _LOCAL.owner = None  # before the model is replaced, also if passing it fails
             _pass(h, highspy, self._c, self._A, np.full(b.shape, -np.inf), b, self._lo, self._hi,
                   False, self._cols)
             _LOCAL.owner = self
