@@ -14,7 +14,6 @@ chains"). There is one OCP per phase, built once; the controller picks it by the
 from __future__ import annotations
 
 import math
-import weakref
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -171,15 +170,10 @@ def phase_plan(problem: Problem) -> PhasePlan | None:
     return PhasePlan(h, period, tuple(steps))
 
 
-#: ``id(problem) -> {stage lengths: phase problem}``, dropped with the problem (Problem is not
-#: hashable): every controller of a problem shares its phase problems and so their graphs
-_PHASES: dict[int, dict[tuple[int, ...], Problem]] = {}
-
-
 def phase_problem(problem: Problem, plan: PhasePlan, p: int) -> Problem:
     """The OCP of phase ``p``: ``problem`` with the stage lengths of that phase.
 
-    Built once per problem and phase (cached while ``problem`` lives), so that its prediction
+    Built once per problem and phase (kept in ``problem.derived()``), so that its prediction
     graph is built once however many controllers the problem gets.
 
     Parameters
@@ -195,11 +189,7 @@ def phase_problem(problem: Problem, plan: PhasePlan, p: int) -> Problem:
     -------
     Problem
     """
-    key = id(problem)
-    cache = _PHASES.get(key)
-    if cache is None:
-        cache = _PHASES[key] = {}
-        weakref.finalize(problem, _PHASES.pop, key, None)
+    cache: dict[tuple[int, ...], Problem] = problem.derived().setdefault("phase problems", {})
     lengths = (p, plan.period, *plan.steps[p])
     hit = cache.get(lengths)
     if hit is None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -125,6 +126,7 @@ class Problem:
     name: str = "problem"
     terminal_norms: Sequence[NormBound] = ()
     _graph: PredictionGraph | None = field(default=None, init=False, repr=False)
+    _derived: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.stages = list(self.stages)
@@ -190,6 +192,18 @@ class Problem:
         if self._graph is None:
             self._graph = build_graph(self)
         return self._graph
+
+    def derived(self) -> dict[str, Any]:
+        """The cache of objects built from this problem alone, by name (the phase problems of a
+        multi-rate chain, the checker's controllers and set-ups): it lives and dies with the
+        problem, and the same dict is returned on every call.
+
+        Returns
+        -------
+        dict
+            Empty at first; callers keep their entries under their own keys.
+        """
+        return self._derived
 
     def check_initial_state(self, x0: np.ndarray, t: float = 0.0,
                             tol: float = TOLERANCES.equality) -> None:

@@ -28,7 +28,7 @@ from mgmpc.tolerances import TOLERANCES, Tolerances
 __all__ = ["CheckContext", "ObligationRun", "Link", "links", "chain_links", "feasibility_lp",
            "argmax", "product", "signature_times", "finite_rows", "located", "link_sets",
            "Tolerances",
-           "TOLERANCES", "DEFAULT_EXAMPLES", "DEFAULT_SEED", "TOL", "problem_cache",
+           "TOLERANCES", "DEFAULT_EXAMPLES", "DEFAULT_SEED", "TOL",
            "shared_controller"]
 
 #: Default number of sampled examples per sampled obligation.
@@ -263,28 +263,9 @@ class CheckContext:
             self.progress(name, done, total)
 
 
-def problem_cache(problem: Problem) -> dict[Any, Any]:
-    """The checker's cache of objects built from ``problem`` alone (controllers, the exact
-    check's set-up), kept in the problem's own ``__dict__``: it lives and dies with the problem (a
-    Problem is not hashable, and a dict keyed by ``id`` would keep it alive through the
-    controllers' references to it).
-
-    Parameters
-    ----------
-    problem : Problem
-        The OCP.
-
-    Returns
-    -------
-    dict
-        Empty at first; the same dict on every call for the same problem.
-    """
-    return vars(problem).setdefault("_mgmpc_checker_cache", {})  # type: ignore[no-any-return]
-
-
 def shared_controller(problem: Problem, backend: type[Backend], options: dict[str, Any],
                       tol: float, allow_unsafe: bool = False, role: str = "check") -> Controller:
-    """The controller of ``problem`` on a back end, built once (:func:`problem_cache`).
+    """The controller of ``problem`` on a back end, built once (kept in ``problem.derived()``).
 
     Callers that need the behaviour of a new controller call its ``reset()``. Callers whose
     solves must not change each other's warm starts use different ``role`` names.
@@ -308,7 +289,7 @@ def shared_controller(problem: Problem, backend: type[Backend], options: dict[st
     -------
     Controller
     """
-    entries = problem_cache(problem).setdefault("controllers", [])
+    entries = problem.derived().setdefault("controllers", [])
     for be, opts, tl, unsafe, rl, ctrl in entries:
         if be is backend and tl == tol and unsafe == allow_unsafe and rl == role \
                 and _same_options(opts, options):

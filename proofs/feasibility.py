@@ -22,7 +22,7 @@ from hypothesis import Phase
 from mgmpc.controller import Controller
 from mgmpc.errors import ControlStepError, InfeasibleError, InitialStateError, SolverError
 from mgmpc.lp import feasibility_lp
-from mgmpc.proofs._common import CheckContext, ObligationRun, located, problem_cache, round_list
+from mgmpc.proofs._common import CheckContext, ObligationRun, located, round_list
 from mgmpc.proofs.strategies import feasible_initial_states, times
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.shift import shifted_candidate
@@ -430,8 +430,8 @@ def _phases(ctrl: Controller) -> list[tuple[Any, Any, Any, Any]]:
     """Per phase ``p`` of the controller: ``(tr_p, rows_p, tr_next, rows_next)``, the OCP at ``t``
     of phase ``p`` and the one at ``t + dt`` (phase ``p + 1``), with their affine rows (None
     when not affine). One entry unless the chain is aligned multi-rate; computed once per
-    controller (:func:`~mgmpc.proofs._common.problem_cache`)."""
-    entries = problem_cache(ctrl.problem).setdefault("phases", [])
+    controller (kept in ``ctrl.problem.derived()``)."""
+    entries = ctrl.problem.derived().setdefault("phases", [])
     for c, ph in entries:
         if c is ctrl:
             return ph  # type: ignore[no-any-return]
@@ -503,8 +503,8 @@ class _Families:
 def _families(ctrl: Controller, D: tuple[np.ndarray, np.ndarray] | None,
               phases: list[tuple[Any, Any, Any, Any]] | None = None) -> _Families:
     """The :class:`_Families` of ``ctrl`` and ``D``, set up once per problem
-    (:func:`~mgmpc.proofs._common.problem_cache`): every check of the problem reuses them."""
-    entries = problem_cache(ctrl.problem).setdefault("exact families", [])
+    (kept in ``ctrl.problem.derived()``): every check of the problem reuses them."""
+    entries = ctrl.problem.derived().setdefault("exact families", [])
     for c, d, fams in entries:
         if c is ctrl and ((d is None and D is None) or (
                 d is not None and D is not None and all(
