@@ -18,12 +18,14 @@ demo: $(STAMP)
 	$(BIN)/mgmpc run examples/robot.toml --json out/robot.json --plot out/
 	@echo "figures and JSON written to out/"
 
+# PYTHONDONTWRITEBYTECODE is emptied so that pytest's rewritten test modules and mgmpc's own
+# bytecode are cached: otherwise every worker and every subprocess compiles them again
 test: $(STAMP)
-	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -n 2 --dist worksteal --durations=15
+	PYTHONDONTWRITEBYTECODE= HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -n 2 --dist worksteal --durations=15
 
 # while you work: everything but the tests marked slow (docs/testing.md); `make test` runs all
 test-quick: $(STAMP)
-	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -n 2 --dist worksteal --durations=15 -m "not slow"
+	PYTHONDONTWRITEBYTECODE= HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -n 2 --dist worksteal --durations=15 -m "not slow"
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
