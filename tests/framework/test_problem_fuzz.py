@@ -97,14 +97,44 @@ _YAML_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 
 
 def _paths(data: Any, prefix: tuple = ()) -> list[tuple]:
-    """Every key path into ``data`` (dict keys and list indices)."""
+    """Every key path into ``data`` (dict keys and list indices), depth first: the order of
+    :func:`_n_paths` and :func:`_path_at`, which :func:`structural` uses instead of this list."""
     out = []
-    items = data.items() if isinstance(data, dict) else enumerate(data) \
-        if isinstance(data, list) else ()
-    for k, v in items:
+    for k, v in _children(data):
         out.append((*prefix, k))
         out.extend(_paths(v, (*prefix, k)))
     return out
+
+
+def _children(data: Any) -> Any:
+    return data.items() if isinstance(data, dict) else enumerate(data) \
+        if isinstance(data, list) else ()
+
+
+def _n_paths(data: Any, sizes: dict[int, int]) -> int:
+    """``len(_paths(data))`` without building the paths; ``sizes`` caches it by ``id`` (a
+    mutation can repeat one list, e.g. ``[[1.0] * 200] * 200``) while ``data`` is unchanged."""
+    if id(data) not in sizes:
+        values = data.values() if isinstance(data, dict) else data \
+            if isinstance(data, list) else ()
+        sizes[id(data)] = len(values) + sum(_n_paths(v, sizes) for v in values
+                                            if isinstance(v, (dict, list)))
+    return sizes[id(data)]
+
+
+def _path_at(data: Any, i: int, sizes: dict[int, int]) -> tuple:
+    """``_paths(data)[i]``, walking down to it (``sizes`` as in :func:`_n_paths`)."""
+    path: tuple = ()
+    while True:
+        for k, v in _children(data):
+            if i == 0:
+                return (*path, k)
+            i -= 1
+            n = _n_paths(v, sizes) if isinstance(v, (dict, list)) else 0
+            if i < n:
+                path, data = (*path, k), v
+                break
+            i -= n
 
 
 def _get(data: Any, path: tuple) -> Any:
@@ -174,9 +204,13 @@ def value_mutation(draw: st.DrawFn, old: Any) -> tuple[Any, str]:
 @st.composite
 def structural(draw: st.DrawFn, data: dict[str, Any]) -> str:
     """Mutate ``data`` in place at a random path; a description."""
-    paths = _paths(data)
+    # a path drawn by its index in _paths(data): the same draw as sampled_from(_paths(data)) (a
+    # range is sampled like the list, with the same label), without building every path of the
+    # huge arrays that an earlier mutation may have put in
+    sizes: dict[int, int] = {}
+    n_paths = _n_paths(data, sizes)
     op = draw(st.sampled_from(["drop", "add", "value", "value", "value"]))
-    path = draw(st.sampled_from(paths)) if paths else ()
+    path = _path_at(data, draw(st.sampled_from(range(n_paths))), sizes) if n_paths else ()
     parent = _get(data, path[:-1]) if path else data
     if op == "drop" and path:
         del parent[path[-1]]
@@ -365,3 +399,16 @@ def test_writer_round_trips_the_examples() -> None:
     for name, data in BASES.items():
         assert tomllib.loads(to_toml(data)) == data, name
     assert np.isnan(tomllib.loads(to_toml({"x": math.nan}))["x"])
+
+
+def test_a_path_drawn_by_index_is_the_path_of_the_list() -> None:
+    """:func:`structural` draws an index and walks to it: the same path as indexing the list of
+    :func:`_paths` (so the fuzzer draws what it drew when it sampled that list)."""
+    shared = [[1.0, {"b": [2, 3]}]] * 3
+    docs = [*BASES.values(), {"a": shared, "c": {}, "d": [[]], "e": _nested(40, True)}, [], {}]
+    for data in docs:
+        sizes: dict[int, int] = {}
+        paths = _paths(data)
+        assert _n_paths(data, sizes) == len(paths)
+        assert [_path_at(data, i, sizes) for i in range(len(paths))] == paths
+    assert _n_paths({"a": shared}, {}) == 1 + 3 * (1 + 5)  # a; 3 x (the entry, its 5 paths)
