@@ -65,18 +65,24 @@ def test_typed_tube_fields_and_initial_tube(expanded: tuple[Stage, object]) -> N
     assert it is not None and it.set is meta.tube and np.array_equal(it.K, meta.K)
 
 
+def _worst_successor(P: Polytope, AK: np.ndarray, Dv: np.ndarray, chunk: int = 4096) -> float:
+    """``max (H (A_K e + d) - h)`` over every vertex ``e`` of ``P`` and ``d`` of ``Dv``: every pair
+    evaluated as one row of ``succ @ H.T``, ``chunk`` rows at a time (all of them at once made a
+    matrix of 2704 * 16 * 104 numbers, whose fresh pages cost more than the products)."""
+    succ = ((P.vertices() @ AK.T)[:, None, :] + Dv[None, :, :]).reshape(-1, AK.shape[0])
+    return max(float(np.max(succ[i:i + chunk] @ P.H.T - P.h)) for i in range(0, len(succ), chunk))
+
+
 def test_tube_is_robust_positively_invariant(expanded: tuple[Stage, object]) -> None:
     _, seg = expanded
     Om, D = seg.tube.tube, seg.tube.D  # type: ignore[attr-defined]
-    E, Dv = Om.vertices(), D.vertices()
-    succ = (E @ _closed_loop(seg).T)[:, None, :] + Dv[None, :, :]
-    worst = float(np.max(succ.reshape(-1, 4) @ Om.H.T - Om.h))
+    Dv = D.vertices()
+    worst = _worst_successor(Om, _closed_loop(seg), Dv)
     assert worst <= 1e-9, f"A_K e + d leaves Omega by {worst}"
     assert Om.contains_set(D, tol=1e-12)
     # the check has teeth: a tube 10 % too thin is not invariant
     thin = Om.scaled(0.9)
-    succ = (thin.vertices() @ _closed_loop(seg).T)[:, None, :] + Dv[None, :, :]
-    assert float(np.max(succ.reshape(-1, 4) @ thin.H.T - thin.h)) > 1e-4
+    assert _worst_successor(thin, _closed_loop(seg), Dv) > 1e-4
     # and exactly: support of A_K Omega ⊕ D below that of Omega on Omega's rows
     lhs = Om.support_many(Om.H @ _closed_loop(seg)) + D.support_many(Om.H)
     assert np.all(lhs <= Om.h + 1e-9)

@@ -141,6 +141,45 @@ class QPSolver:
         raise NotImplementedError
 
 
+#: ``(W_p, Z)`` per equality matrix (its CSR arrays as the key), the last few: a problem built
+#: again (a controller per back end, a file loaded twice) reuses its SVD, the same bits
+_ELIMINATIONS: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+_ELIMINATIONS_KEPT = 8
+
+
+def _eliminate(Aeq_sparse: Any, Aeq: np.ndarray, sla: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(W_p, Z)`` of ``A_eq``: its pseudo-inverse and an orthonormal basis of its null space,
+    from one SVD with the rank threshold of scipy's ``pinv``/``null_space`` (read-only arrays,
+    cached in :data:`_ELIMINATIONS` by the exact entries of ``A_eq``).
+
+    Parameters
+    ----------
+    Aeq_sparse : scipy.sparse matrix
+        ``A_eq`` as given (the cache key: its CSR arrays, shape and dtypes).
+    Aeq : numpy.ndarray
+        The same matrix, dense.
+    sla : module
+        :mod:`scipy.linalg`.
+    """
+    csr = Aeq_sparse.tocsr()
+    key = b"|".join([repr((csr.shape, csr.data.dtype.str, csr.indices.dtype.str,
+                           csr.indptr.dtype.str)).encode(), csr.indptr.tobytes(),
+                     csr.indices.tobytes(), csr.data.tobytes()])
+    hit = _ELIMINATIONS.get(key)
+    if hit is not None:
+        return hit
+    U, sv, Vh = sla.svd(Aeq, full_matrices=True)
+    r = int(np.sum(sv > max(Aeq.shape) * np.finfo(float).eps * sv[0])) if sv.size else 0
+    Wp = (Vh[:r].T / sv[:r]) @ U[:, :r].T
+    Z = Vh[r:].T
+    Wp.setflags(write=False)
+    Z.setflags(write=False)
+    if len(_ELIMINATIONS) >= _ELIMINATIONS_KEPT:
+        _ELIMINATIONS.pop(next(iter(_ELIMINATIONS)))  # the oldest
+    _ELIMINATIONS[key] = (Wp, Z)
+    return Wp, Z
+
+
 class CondensedQPSolver(QPSolver):
     """Equalities eliminated once: ``w = Wp b_eq + Z y``; the solver sees a dense QP in ``y``."""
 
@@ -150,16 +189,12 @@ class CondensedQPSolver(QPSolver):
         super().__init__(qp, settings)
         import scipy.linalg as sla  # local: not at plugin load (mgmpc start-up)
         eq = qp.eq
-        Aeq = qp.A[eq].toarray()
+        Aeq_sparse = qp.A[eq]
+        Aeq = Aeq_sparse.toarray()
         Ain = qp.A[~eq].toarray()
         n = Aeq.shape[1]
         if Aeq.shape[0]:
-            # one SVD serves both: the pseudo-inverse (particular solution of A_eq w = b_eq) and
-            # an orthonormal null-space basis, with the rank threshold of scipy's pinv/null_space
-            U, sv, Vh = sla.svd(Aeq, full_matrices=True)
-            r = int(np.sum(sv > max(Aeq.shape) * np.finfo(float).eps * sv[0])) if sv.size else 0
-            Wp = (Vh[:r].T / sv[:r]) @ U[:, :r].T
-            Z = Vh[r:].T
+            Wp, Z = _eliminate(Aeq_sparse, Aeq, sla)
         else:
             Wp, Z = np.zeros((n, 0)), np.eye(n)
         P = qp.P.toarray()
