@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -736,19 +737,81 @@ def realised_combination(model: Model, realisations: np.ndarray, d: np.ndarray
     return lam / lam.sum(), float(np.max(np.abs(Dm.T @ (lam / lam.sum()) - d)))
 
 
-_JACOBIANS: dict[int, tuple[Transcription, ca.Function | None]] = {}
+_JACOBIANS: dict[int, tuple[Transcription, Callable[[np.ndarray, np.ndarray], Any] | None]] = {}
 
 
-def _jacobian(tr: Transcription) -> ca.Function | None:
-    """``w -> dg/dw`` when the constraints are affine in ``w``, else None (once per transcription)."""
+def _jacobian(tr: Transcription) -> Callable[[np.ndarray, np.ndarray], Any] | None:
+    """``(w, x0) -> dg/dw`` (scipy CSC, structural zeros kept) when the constraints are affine in
+    ``w``, else None (once per transcription). A Jacobian that depends on neither ``w`` nor the
+    parameter is evaluated once and the same matrix returned (read it, never change it)."""
     hit = _JACOBIANS.get(id(tr))
     if hit is not None and hit[0] is tr:
         return hit[1]
-    fun = (ca.Function("mgmpc_jac_g", [tr.w, tr.p], [ca.jacobian(tr.g, tr.w)])
-           if ca.is_linear(tr.g, tr.w) else None)
+    from scipy import sparse  # local: only the tree fallback needs it
+
+    fun: Callable[[np.ndarray, np.ndarray], Any] | None = None
+    if ca.is_linear(tr.g, tr.w):
+        J = ca.jacobian(tr.g, tr.w)
+        f = ca.Function("mgmpc_jac_g", [tr.w, tr.p], [J])
+        if ca.depends_on(J, tr.w) or ca.depends_on(J, tr.p):
+            def fun(w: np.ndarray, x0: np.ndarray) -> Any:
+                return sparse.csc_matrix(f(w, x0).sparse())
+        else:
+            const = sparse.csc_matrix(f(np.zeros(tr.nw), np.zeros(tr.nx0)).sparse())
+
+            def fun(w: np.ndarray, x0: np.ndarray) -> Any:
+                return const
     _JACOBIANS.clear()  # one transcription at a time is enough (the controller's)
     _JACOBIANS[id(tr)] = (tr, fun)
     return fun
+
+
+def _repair_rows(J: Any, columns: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                 ) -> tuple[np.ndarray, Any, Any, np.ndarray, np.ndarray]:
+    """The rows of :func:`repair`'s LPs, assembled from the stored entries of ``J``.
+
+    Returns ``rows`` (those with a nonzero entry in ``columns``), ``Gr`` (``J[rows][:, columns]``
+    as CSR), ``A`` (``[Gr[up]; -Gr[dn]]`` with ``up``/``dn`` the rows with a finite upper/lower
+    bound) as CSC, and ``up``, ``dn``: the matrices scipy's slicing and stacking give (every
+    stored entry, zeros included, in the same order), built directly from the coordinates.
+
+    Parameters
+    ----------
+    J : scipy.sparse.csc_matrix
+        The constraint Jacobian.
+    columns : numpy.ndarray
+        The columns that may change.
+    lo, hi : numpy.ndarray
+        The bounds of every constraint row.
+    """
+    from scipy import sparse
+
+    starts, ends = J.indptr[columns], J.indptr[columns + 1]
+    counts = ends - starts
+    take = np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
+    r_all = J.indices[take]
+    v_all = J.data[take]
+    c_all = np.repeat(np.arange(columns.size), counts)
+    rows = np.unique(r_all[v_all != 0])
+    pos = np.full(J.shape[0], -1)
+    pos[rows] = np.arange(rows.size)
+    keep = pos[r_all] >= 0
+    p, c, v = pos[r_all[keep]], c_all[keep], v_all[keep]
+    n, m = columns.size, rows.size
+    order = np.lexsort((c, p))  # by row, then column: CSR
+    Gr = sparse.csr_matrix((v[order], c[order], np.searchsorted(p[order], np.arange(m + 1))),
+                           shape=(m, n))
+    up, dn = np.isfinite(hi[rows]), np.isfinite(lo[rows])
+    rank_up = np.cumsum(up) - 1
+    rank_dn = np.sum(up) + np.cumsum(dn) - 1
+    iu, idn = up[p], dn[p]
+    ra = np.concatenate([rank_up[p[iu]], rank_dn[p[idn]]])
+    ca_ = np.concatenate([c[iu], c[idn]])
+    va = np.concatenate([v[iu], -v[idn]])
+    order = np.lexsort((ra, ca_))  # by column, then row: CSC
+    A = sparse.csc_matrix((va[order], ra[order], np.searchsorted(ca_[order], np.arange(n + 1))),
+                          shape=(int(up.sum() + dn.sum()), n))
+    return rows, Gr, A, up, dn
 
 
 def repair(tr: Transcription, wc: np.ndarray, x0: np.ndarray, t: float, columns: np.ndarray
@@ -779,29 +842,37 @@ def repair(tr: Transcription, wc: np.ndarray, x0: np.ndarray, t: float, columns:
         return wc, float("inf")
     from scipy import sparse  # local: only the tree fallback needs it
 
-    G = sparse.csc_matrix(jac(wc, x0).sparse())[:, columns]
-    rows = np.unique(G.nonzero()[0])
     lbg, ubg = tr.bounds(t)
+    rows, Gr, A, up, dn = _repair_rows(jac(wc, x0), np.asarray(columns, int), lbg, ubg)
     g0 = tr.constraints(wc, x0)[rows]
     lo, hi = lbg[rows], ubg[rows]
-    Gr = sparse.csr_matrix(G[rows])
-    n = columns.size
-    up, dn = np.isfinite(hi), np.isfinite(lo)
+    n, m = columns.size, A.shape[0]
     # G d - s <= hi - g0 (finite hi), -G d - s <= g0 - lo (finite lo)
-    A = sparse.vstack([Gr[up], -Gr[dn]]).tocsr()
     b = np.concatenate([hi[up] - g0[up], g0[dn] - lo[dn]])
-    col_s = sparse.csr_matrix(-np.ones((A.shape[0], 1)))
-    res = solve_lp(np.r_[np.zeros(n), 1.0], A_ub=sparse.hstack([A, col_s]), b_ub=b,
+    A1 = sparse.csc_matrix((np.r_[A.data, np.full(m, -1.0)], np.r_[A.indices, np.arange(m)],
+                            np.r_[A.indptr, A.indptr[-1] + m]), shape=(m, n + 1))
+    res = solve_lp(np.r_[np.zeros(n), 1.0], A_ub=A1, b_ub=b,
                   bounds=[(None, None)] * n + [(0, None)])
     if not res.success:
         return wc, float("inf")
     s = float(max(res.x[-1], 0.0))
     step = np.asarray(res.x[:n], float)
     if s <= 1e-9:
-        # smallest change: variables (d, a) with |d| <= a, min sum a
-        eye = sparse.identity(n, format="csr")
-        A2 = sparse.vstack([sparse.hstack([A, sparse.csr_matrix((A.shape[0], n))]),
-                            sparse.hstack([eye, -eye]), sparse.hstack([-eye, -eye])])
+        # smallest change: variables (d, a) with |d| <= a, min sum a; column j of d holds A's
+        # entries, then +1 (row m + j) and -1 (row m + n + j); column j of a: -1 and -1
+        k = np.diff(A.indptr)
+        j = np.arange(n)
+        ind = np.empty(A.indices.size + 4 * n, A.indices.dtype)
+        val = np.empty(ind.size)
+        ptr = np.r_[0, np.cumsum(np.r_[k + 2, np.full(n, 2)])]
+        at = ptr[:n, None] + np.arange(k.max(initial=0))[None, :]
+        mask = np.arange(k.max(initial=0))[None, :] < k[:, None]
+        ind[at[mask]], val[at[mask]] = A.indices, A.data
+        ind[ptr[:n] + k], val[ptr[:n] + k] = m + j, 1.0
+        ind[ptr[:n] + k + 1], val[ptr[:n] + k + 1] = m + n + j, -1.0
+        ind[ptr[n:-1]], val[ptr[n:-1]] = m + j, -1.0
+        ind[ptr[n:-1] + 1], val[ptr[n:-1] + 1] = m + n + j, -1.0
+        A2 = sparse.csc_matrix((val, ind, ptr), shape=(m + 2 * n, 2 * n))
         b2 = np.concatenate([b, np.zeros(2 * n)])
         res2 = solve_lp(np.r_[np.zeros(n), np.ones(n)], A_ub=A2, b_ub=b2,
                        bounds=[(None, None)] * n + [(0, None)] * n)

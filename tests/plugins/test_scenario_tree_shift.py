@@ -250,3 +250,34 @@ def test_bad_measured_state_is_refused(solved: tuple[BuiltProblem, Controller, A
     _, ctrl, r, _ = solved
     with pytest.raises(error, match=match):
         shifted_candidate(ctrl.transcription, r.w, 0.0, x_meas=np.array(x_meas))
+
+
+def test_repair_rows_are_the_scipy_slices_entry_for_entry() -> None:
+    """:func:`mgmpc.shift._repair_rows` assembles the repair LP's rows from the Jacobian's
+    coordinates: the same stored entries (structural zeros and ``-0.0`` included), in the same
+    order, as slicing and stacking with scipy, so HiGHS sees the same LP bit for bit."""
+    from scipy import sparse
+
+    from mgmpc.shift import _repair_rows
+
+    rng = np.random.default_rng(3)
+    J = sparse.random(40, 30, density=0.2, random_state=4, format="csc")
+    J.data[::5] = 0.0  # stored zeros, as a casadi Jacobian has them
+    lo = np.where(rng.random(40) < 0.7, -rng.random(40), -np.inf)
+    hi = np.where(rng.random(40) < 0.7, rng.random(40), np.inf)
+    for columns in (np.array([3, 1, 7, 20, 29, 0]), np.arange(30), np.array([5]), np.zeros(0, int)):
+        G = J[:, columns]
+        rows = np.unique(G.nonzero()[0])
+        Gr = sparse.csr_matrix(G[rows])
+        up, dn = np.isfinite(hi[rows]), np.isfinite(lo[rows])
+        A = sparse.vstack([Gr[up], -Gr[dn]]).tocsc()
+        A.sort_indices()
+        r2, Gr2, A2, up2, dn2 = _repair_rows(J, columns, lo, hi)
+        assert np.array_equal(rows, r2) and np.array_equal(up, up2) and np.array_equal(dn, dn2)
+        for M, M2 in ((Gr, Gr2), (A, A2)):
+            assert M.shape == M2.shape
+            assert np.array_equal(M.indptr, M2.indptr) and np.array_equal(M.indices, M2.indices)
+            assert M.data.tobytes() == M2.data.tobytes()  # -0.0 is not 0.0 here
+    A_all = _repair_rows(J, np.arange(30), lo, hi)[2]
+    assert (np.signbit(A_all.data) & (A_all.data == 0)).any()  # a -0.0 (a negated stored zero)
+    assert (~np.signbit(A_all.data) & (A_all.data == 0)).any()  # and a 0.0
