@@ -11,14 +11,15 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from shift_fingerprint import phase_transcriptions
 
 from mgmpc.build import load
 from mgmpc.graph import PredictionGraph
-from mgmpc.multirate import phase_plan, phase_problem
 from mgmpc.sets import Polytope, TimeVaryingSet
 from mgmpc.transcription import Transcription
 
@@ -91,17 +92,20 @@ def transcription_fingerprint(tr: Transcription, exact: bool = False) -> dict[st
     }
 
 
-def fingerprints(exact: bool = False) -> dict[str, Any]:
-    """Per example, per phase: its graph's and its transcription's fingerprint."""
+def fingerprints(exact: bool = False,
+                 transcriptions: Callable[[str], list[Transcription]] | None = None
+                 ) -> dict[str, Any]:
+    """Per example, per phase: its graph's and its transcription's fingerprint.
+
+    ``transcriptions(name)``: the example's OCPs, one per phase (the tests pass the ones built
+    once per worker and shared); by default each file is loaded and its OCPs built here.
+    """
     out: dict[str, Any] = {}
     for path in EXAMPLES:
-        problem = load(path).problem
-        plan = phase_plan(problem)
-        problems = [problem] if plan is None else [phase_problem(problem, plan, p)
-                                                   for p in range(plan.period)]
-        out[path.name] = [{"graph": graph_fingerprint(q.graph(), exact),
-                           "transcription": transcription_fingerprint(Transcription(q.graph()), exact)}
-                          for q in problems]
+        trs = (transcriptions(path.name) if transcriptions is not None
+               else phase_transcriptions(load(path).problem))
+        out[path.name] = [{"graph": graph_fingerprint(tr.graph, exact),
+                           "transcription": transcription_fingerprint(tr, exact)} for tr in trs]
     return out
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from mgmpc.build import load
 from mgmpc.multirate import phase_plan, phase_problem
+from mgmpc.problem import Problem
 from mgmpc.shift import ShiftedCandidate, shifted_candidate
 from mgmpc.transcription import Transcription
 
@@ -54,13 +55,17 @@ def candidate_digest(c: ShiftedCandidate) -> str:
     return h.hexdigest()[:20]
 
 
-def transcriptions(path: Path) -> list[Transcription]:
-    """The example's OCPs, one per phase, built as :class:`mgmpc.controller.Controller` does."""
-    problem = load(path).problem
+def phase_transcriptions(problem: Problem) -> list[Transcription]:
+    """The problem's OCPs, one per phase, built as :class:`mgmpc.controller.Controller` does."""
     plan = phase_plan(problem)
     problems = [problem] if plan is None else [phase_problem(problem, plan, p)
                                                for p in range(plan.period)]
     return [Transcription(q.graph()) for q in problems]
+
+
+def transcriptions(path: Path) -> list[Transcription]:
+    """The example's OCPs, one per phase (:func:`phase_transcriptions` of the file loaded)."""
+    return phase_transcriptions(load(path).problem)
 
 
 def replay(trs: list[Transcription], case: dict[str, Any], nominal: bool) -> ShiftedCandidate:

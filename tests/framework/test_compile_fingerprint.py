@@ -24,8 +24,8 @@ EXAMPLES_DIR = EXAMPLES[0].parent
 
 
 @pytest.fixture(scope="module")
-def current() -> dict:
-    return json.loads(json.dumps(fingerprints()))
+def current(example_transcriptions) -> dict:  # noqa: ANN001
+    return json.loads(json.dumps(fingerprints(transcriptions=example_transcriptions)))
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 
 import pytest
-from shift_fingerprint import EXAMPLES, candidate_digest, pack, replay, transcriptions, unpack
+from shift_fingerprint import EXAMPLES, candidate_digest, pack, replay, unpack
 
 GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "shift_fingerprints.json"
 
@@ -33,20 +33,20 @@ def test_every_example_is_recorded(recorded: dict) -> None:
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
-def test_candidates_are_unchanged(path: Path, recorded: dict) -> None:
-    trs = transcriptions(path)
+def test_candidates_are_unchanged(path: Path, recorded: dict, example_transcriptions) -> None:  # noqa: ANN001
+    trs = example_transcriptions(path.name)
     for case in recorded[path.name]:
         where = f"{case['backend']} step {case['step']}"
         assert candidate_digest(replay(trs, case, False)) == case["digest"], where
         assert candidate_digest(replay(trs, case, True)) == case["digest_nominal"], where
 
 
-def test_a_changed_solution_is_seen(recorded: dict) -> None:
+def test_a_changed_solution_is_seen(recorded: dict, example_transcriptions) -> None:  # noqa: ANN001
     """The fingerprint can fail: one entry of the recorded solution moved by 1e-9 changes it."""
     path = next(p for p in EXAMPLES if p.name == "robot.toml")
     case = dict(recorded["robot.toml"][0])
     w = unpack(case["w"])
     w[w.size // 2] += 1e-9
     case["w"] = pack(w)
-    assert candidate_digest(replay(transcriptions(path), case, False)) != \
+    assert candidate_digest(replay(example_transcriptions(path.name), case, False)) != \
         recorded["robot.toml"][0]["digest"]
