@@ -501,11 +501,13 @@ def _box_sum_bound(AK: FloatArray, D: Polytope, s: int) -> int | None:
     return zonotope_vertex_bound(G)
 
 
-def _sum_block(AK: FloatArray, D: Polytope, s: int, task: str) -> Polytope:
+def _sum_block(AK: FloatArray, D: Polytope, s: int, task: str,
+               reports: list[tuple[str, int, int]]) -> Polytope:
     """``D ⊕ AK D ⊕ ... ⊕ AK^(s-1) D`` with :meth:`Polytope.minimal` after every sum.
 
     The same operations, in the same order, as the tube scheme has always used, so the rows of
-    an explicit tube (and what solvers do with them) are unchanged.
+    an explicit tube (and what solvers do with them) are unchanged. Each progress report is also
+    appended to ``reports`` (replayed when the tube comes from :data:`_TUBES`).
     """
     bound = _box_sum_bound(AK, D, s)
     if bound is not None and bound > MAX_TUBE_VERTICES:
@@ -521,6 +523,7 @@ def _sum_block(AK: FloatArray, D: Polytope, s: int, task: str) -> Polytope:
         if nv > MAX_TUBE_VERTICES:
             raise _too_large(task, f"{nv} vertices after {i + 1} of {s} terms")
         report(task, i + 1, s)
+        reports.append((task, i + 1, s))
     return out
 
 
@@ -546,9 +549,51 @@ def _blocks(AK: FloatArray, D: Polytope) -> list[np.ndarray]:
     return coupled_blocks(adj)
 
 
+#: The rows of the explicit tubes built last, and their progress reports, by the exact bytes of
+#: their inputs: a problem built again in one process (a file loaded twice, a controller per
+#: back end) reuses its tube's Minkowski sums, the same rows bit for bit
+_TUBES: dict[bytes, tuple[FloatArray, FloatArray, list[tuple[str, int, int]]]] = {}
+_TUBES_KEPT = 16
+
+
+def _tube_key(AK: FloatArray, D: Polytope, a: float, s: int, name: str | None, where: str) -> bytes:
+    """Everything :func:`_explicit_tube` reads, as bytes: ``A_K``, ``D``'s class and rows, the
+    vertices ``D`` knows already (a hull's are its points, not those enumerated from its rows; none
+    are enumerated here: the blockwise sums never need all of a large box's), a box's bounds,
+    ``a``, ``s``, the name, the context and :data:`MAX_TUBE_VERTICES` (the size refused)."""
+    known = D._cache.get("vertices")
+    parts = [repr((AK.shape, AK.dtype.str, type(D).__qualname__, D.H.shape, float(a).hex(), s,
+                   name, where, None if known is None else known.shape,
+                   MAX_TUBE_VERTICES)).encode(),
+             np.ascontiguousarray(AK).tobytes(), np.ascontiguousarray(D.H).tobytes(),
+             np.ascontiguousarray(D.h).tobytes(),
+             b"" if known is None else np.ascontiguousarray(known).tobytes()]
+    if isinstance(D, Box):
+        parts += [np.ascontiguousarray(D.lb).tobytes(), np.ascontiguousarray(D.ub).tobytes()]
+    return b"|".join(parts)
+
+
 def _explicit_tube(AK: FloatArray, D: Polytope, a: float, s: int, name: str | None,
                    where: str) -> Polytope:
-    """The minimal H-representation of ``F(a, s)``, blockwise when ``AK`` and ``D`` decouple."""
+    """The minimal H-representation of ``F(a, s)``, blockwise when ``AK`` and ``D`` decouple
+    (kept in :data:`_TUBES`; a repeated build replays its progress reports)."""
+    key = _tube_key(AK, D, a, s, name, where)
+    hit = _TUBES.get(key)
+    if hit is None:
+        reports: list[tuple[str, int, int]] = []
+        Omega = _build_explicit_tube(AK, D, a, s, name, where, reports)
+        if len(_TUBES) >= _TUBES_KEPT:
+            _TUBES.pop(next(iter(_TUBES)))  # the oldest
+        hit = _TUBES[key] = (Omega.H, Omega.h, reports)
+    else:
+        for r in hit[2]:
+            report(*r)
+    return Polytope(hit[0], hit[1], name=name)
+
+
+def _build_explicit_tube(AK: FloatArray, D: Polytope, a: float, s: int, name: str | None,
+                         where: str, reports: list[tuple[str, int, int]]) -> Polytope:
+    """:func:`_explicit_tube` computed (``reports``: its progress reports, appended)."""
     n = AK.shape[0]
     task = f"{where}: Minkowski sum of the tube ({s} terms)"
     blocks = _blocks(AK, D)
@@ -560,7 +605,7 @@ def _explicit_tube(AK: FloatArray, D: Polytope, a: float, s: int, name: str | No
             if Db is None:  # a row of D couples blocks: fall back to the full sum
                 pieces = []
                 break
-            pieces.append((idx, _sum_block(AK[np.ix_(idx, idx)], Db, s, task)))
+            pieces.append((idx, _sum_block(AK[np.ix_(idx, idx)], Db, s, task, reports)))
         if pieces:
             rows, rhs = [], []
             for idx, P in pieces:
@@ -570,9 +615,8 @@ def _explicit_tube(AK: FloatArray, D: Polytope, a: float, s: int, name: str | No
                 rhs.append(P.h)
             F_s = Polytope(np.vstack(rows), np.concatenate(rhs))
     if F_s is None:
-        F_s = _sum_block(AK, D, s, task)
-    Omega = Polytope(F_s.H, F_s.h / (1.0 - a), name=name).minimal()
-    return Polytope(Omega.H, Omega.h, name=name)
+        F_s = _sum_block(AK, D, s, task, reports)
+    return Polytope(F_s.H, F_s.h / (1.0 - a), name=name).minimal()
 
 
 def mrpi_outer(AK: ArrayLike, D: Polytope, alpha: float = 0.05, max_s: int = 1000,

@@ -198,3 +198,30 @@ def test_tube_first_stage_never_violates_the_original_constraints(
     Om = seg.tube.tube
     for k, pred in enumerate(res.predictions):  # the plant state stays in the nominal's tube
         assert Om.violation(res.states[:, k] - pred[0][0][:, 0]) <= 1e-6
+
+
+def test_a_repeated_explicit_tube_has_the_same_rows_and_reports_again() -> None:
+    """The explicit tube's rows are kept by their inputs (mgmpc.invariant._TUBES): a second
+    build in the process is a new polytope with the same rows bit for bit, and a progress hook
+    attached to it sees the same reports as the first build's."""
+    import mgmpc.invariant as inv
+    from mgmpc.progress import progress_hook
+
+    stage = _stage(TubeScheme(HALF, "lqr"))
+    seg = stage.scheme.expand(stage, _first())[0]
+    meta = seg.tube  # type: ignore[attr-defined]
+    args = (_closed_loop(seg), meta.D, meta.alpha, meta.s)
+    inv._TUBES.clear()
+    runs = []
+    for _ in range(2):
+        seen: list[tuple[str, int, int | None]] = []
+        with progress_hook(lambda task, done, total, seen=seen: seen.append((task, done, total))):
+            P = inv.ImplicitTube(*args, where="demo").explicit()
+        runs.append((P, seen))
+    (P1, seen1), (P2, seen2) = runs
+    assert P1 is not P2 and P1.H.tobytes() == P2.H.tobytes() and P1.h.tobytes() == P2.h.tobytes()
+    assert seen1 == seen2 and {t for _, _, t in seen1} == {meta.s}  # 2 .. s per coupled block
+    assert [d for _, d, _ in seen1].count(meta.s) >= 1
+    inv._TUBES.clear()  # and built again from nothing: the same rows
+    P3 = inv.ImplicitTube(*args, where="demo").explicit()
+    assert P3.H.tobytes() == P1.H.tobytes() and P3.h.tobytes() == P1.h.tobytes()
