@@ -141,10 +141,42 @@ class QPSolver:
         raise NotImplementedError
 
 
-#: ``(W_p, Z)`` per equality matrix (its CSR arrays as the key), the last few: a problem built
-#: again (a controller per back end, a file loaded twice) reuses its SVD, the same bits
+def _exact_key(*arrays: Any) -> bytes:
+    """The exact entries of ``arrays`` as bytes: a dense array's shape, dtype and data, a scipy
+    sparse matrix's format, shape, dtypes and stored arrays (as stored: the products below sum
+    in that order)."""
+    parts = []
+    for a in arrays:
+        if hasattr(a, "indptr"):
+            parts += [repr((a.format, a.shape, a.data.dtype.str, a.indices.dtype.str,
+                            a.indptr.dtype.str)).encode(),
+                      a.indptr.tobytes(), a.indices.tobytes(), a.data.tobytes()]
+        else:
+            d = np.ascontiguousarray(a)
+            parts += [repr((d.shape, d.dtype.str)).encode(), d.tobytes()]
+    return b"|".join(parts)
+
+
+def _remember(cache: dict[bytes, Any], key: bytes, value: Any, kept: int) -> Any:
+    """``cache[key] = value``, the oldest entry dropped beyond ``kept``; returns ``value``."""
+    if len(cache) >= kept:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
+    return value
+
+
+#: ``(W_p, Z)`` per equality matrix, and the whole condensed form per QP, the last few (by the
+#: exact entries, :func:`_exact_key`): a problem built again (a controller per back end, a file
+#: loaded twice) reuses its SVD and its products, the same bits (read-only arrays)
 _ELIMINATIONS: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-_ELIMINATIONS_KEPT = 8
+_CONDENSED: dict[bytes, tuple[np.ndarray, ...]] = {}
+_KEPT = 8
+
+
+def _readonly(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays
 
 
 def _eliminate(Aeq_sparse: Any, Aeq: np.ndarray, sla: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -155,16 +187,13 @@ def _eliminate(Aeq_sparse: Any, Aeq: np.ndarray, sla: Any) -> tuple[np.ndarray, 
     Parameters
     ----------
     Aeq_sparse : scipy.sparse matrix
-        ``A_eq`` as given (the cache key: its CSR arrays, shape and dtypes).
+        ``A_eq`` as given (the cache key).
     Aeq : numpy.ndarray
         The same matrix, dense.
     sla : module
         :mod:`scipy.linalg`.
     """
-    csr = Aeq_sparse.tocsr()
-    key = b"|".join([repr((csr.shape, csr.data.dtype.str, csr.indices.dtype.str,
-                           csr.indptr.dtype.str)).encode(), csr.indptr.tobytes(),
-                     csr.indices.tobytes(), csr.data.tobytes()])
+    key = _exact_key(Aeq_sparse)
     hit = _ELIMINATIONS.get(key)
     if hit is not None:
         return hit
@@ -172,62 +201,86 @@ def _eliminate(Aeq_sparse: Any, Aeq: np.ndarray, sla: Any) -> tuple[np.ndarray, 
     r = int(np.sum(sv > max(Aeq.shape) * np.finfo(float).eps * sv[0])) if sv.size else 0
     Wp = (Vh[:r].T / sv[:r]) @ U[:, :r].T
     Z = Vh[r:].T
-    Wp.setflags(write=False)
-    Z.setflags(write=False)
-    if len(_ELIMINATIONS) >= _ELIMINATIONS_KEPT:
-        _ELIMINATIONS.pop(next(iter(_ELIMINATIONS)))  # the oldest
-    _ELIMINATIONS[key] = (Wp, Z)
-    return Wp, Z
+    return _remember(_ELIMINATIONS, key, _readonly(Wp, Z), _KEPT)  # type: ignore[no-any-return]
+
+
+def _condense(qp: QPData) -> tuple[np.ndarray, ...]:
+    """``(Z, W_p, H, Z'P W_p, Z'q0, C, A_in W_p, S)`` of the condensed form (``S``: the affine
+    map of :meth:`CondensedQPSolver._affine_maps`, empty when the bounds are not affine), cached
+    in :data:`_CONDENSED` by the exact entries of everything it reads.
+
+    Parameters
+    ----------
+    qp : QPData
+        The QP.
+    """
+    key = _exact_key(qp.eq, qp.A, qp.P, qp.q0, qp.G, qp.Gq) + repr(qp.affine).encode()
+    hit = _CONDENSED.get(key)
+    if hit is not None:
+        return hit
+    import scipy.linalg as sla  # local: not at plugin load (mgmpc start-up)
+    eq = qp.eq
+    Aeq_sparse = qp.A[eq]
+    Aeq = Aeq_sparse.toarray()
+    Ain = qp.A[~eq].toarray()
+    n = Aeq.shape[1]
+    if Aeq.shape[0]:
+        Wp, Z = _eliminate(Aeq_sparse, Aeq, sla)
+    else:
+        Wp, Z = np.zeros((n, 0)), np.eye(n)
+    P = qp.P.toarray()
+    H = Z.T @ P @ Z
+    H = 0.5 * (H + H.T)
+    ZPWp = Z.T @ P @ Wp
+    Zq0 = Z.T @ qp.q0
+    C = Ain @ Z
+    AinWp = Ain @ Wp
+    S = np.zeros((0, 0))
+    if qp.affine:
+        G, Gq, Ps = qp.G, qp.Gq, qp.P
+        Geq = G[eq]
+        D = Wp @ Geq  # w_p = a + D x0
+        F = ZPWp @ Geq + Z.T @ Gq
+        K = G[~eq] - AinWp @ Geq
+        PD = Ps @ D
+        R2 = D.T @ PD + D.T @ Gq + Gq.T @ D
+        S = np.vstack([F, K, K, D, 0.5 * R2])  # R2 symmetric
+    return _remember(_CONDENSED, key, _readonly(Z, Wp, H, ZPWp, Zq0, C, AinWp, S),  # type: ignore[no-any-return]
+                     _KEPT)
 
 
 class CondensedQPSolver(QPSolver):
-    """Equalities eliminated once: ``w = Wp b_eq + Z y``; the solver sees a dense QP in ``y``."""
+    """Equalities eliminated once: ``w = Wp b_eq + Z y``; the solver sees a dense QP in ``y``.
+
+    The condensed form's arrays are read-only and may be shared with other instances of the
+    same QP (:func:`_condense`): a solver gets its own copies of what it may write into."""
 
     inf: ClassVar[float] = 1e30
 
     def __init__(self, qp: QPData, settings: dict[str, Any]) -> None:
         super().__init__(qp, settings)
-        import scipy.linalg as sla  # local: not at plugin load (mgmpc start-up)
-        eq = qp.eq
-        Aeq_sparse = qp.A[eq]
-        Aeq = Aeq_sparse.toarray()
-        Ain = qp.A[~eq].toarray()
-        n = Aeq.shape[1]
-        if Aeq.shape[0]:
-            Wp, Z = _eliminate(Aeq_sparse, Aeq, sla)
-        else:
-            Wp, Z = np.zeros((n, 0)), np.eye(n)
-        P = qp.P.toarray()
-        self.Z, self.Wp = Z, Wp
-        self.H = Z.T @ P @ Z
-        self.H = 0.5 * (self.H + self.H.T)
-        self._ZPWp = Z.T @ P @ Wp
-        self._Zq0 = Z.T @ qp.q0
-        self.C = Ain @ Z
-        self._AinWp = Ain @ Wp
-        self._eq, self._in = eq, ~eq
+        self.Z, self.Wp, self.H, self._ZPWp, self._Zq0, self.C, self._AinWp, S = _condense(qp)
+        self._eq, self._in = qp.eq, ~qp.eq
         self._bigM = self.inf
         if qp.affine:
-            self._affine_maps()
+            self._affine_maps(S)
 
-    def _affine_maps(self) -> None:
+    def _affine_maps(self, S: np.ndarray) -> None:
         """``S`` of ``[f_y; l_y; u_y; w_p; r] = c[pattern] + S x0`` (see :meth:`solve_at`).
 
         ``w_p = Wp b_eq(x0)`` is the particular solution; ``f(w) = y'(f_y + H y / 2) + r0 + x0'r``
-        with ``r = r1 + R2 x0 / 2``, the objective without :meth:`QPData.constant`."""
-        qp, Z, Wp = self.qp, self.Z, self.Wp
-        G, Gq, P = qp.G, qp.Gq, qp.P
-        Geq = G[self._eq]
-        D = Wp @ Geq  # w_p = a + D x0
-        F = self._ZPWp @ Geq + Z.T @ Gq
-        K = G[self._in] - self._AinWp @ Geq
-        PD = P @ D
-        R2 = D.T @ PD + D.T @ Gq + Gq.T @ D
-        self._S = np.vstack([F, K, K, D, 0.5 * R2])  # R2 symmetric
-        ny, mi = Z.shape[1], K.shape[0]
+        with ``r = r1 + R2 x0 / 2``, the objective without :meth:`QPData.constant`.
+
+        Parameters
+        ----------
+        S : numpy.ndarray
+            The map, from :func:`_condense`.
+        """
+        self._S = S
+        ny, mi = self.Z.shape[1], int(np.count_nonzero(self._in))
         e = ny + 2 * mi
         self._Hh = 0.5 * self.H
-        self._sl = (slice(0, ny), slice(ny, ny + mi), slice(ny + mi, e), slice(e, e + Z.shape[0]))
+        self._sl = (slice(0, ny), slice(ny, ny + mi), slice(ny + mi, e), slice(e, e + self.Z.shape[0]))
         self._r0 = 0.0
 
     def _prepare(self, l0: np.ndarray, u0: np.ndarray) -> np.ndarray:

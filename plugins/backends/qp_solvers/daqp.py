@@ -44,8 +44,9 @@ class DAQPSolver(CondensedQPSolver):
         for k, v in self.settings.items():
             st[k] = v
         self._d.settings = st
-        flag, _ = self._d.setup(np.ascontiguousarray(self.H), self._f,
-                                np.ascontiguousarray(self.C), np.full(m, self.inf),
+        # copies: H and C are the condensed form's read-only arrays, perhaps shared
+        flag, _ = self._d.setup(np.array(self.H, order="C"), self._f,
+                                np.array(self.C, order="C"), np.full(m, self.inf),
                                 np.full(m, -self.inf), np.zeros(m, dtype=np.int32))
         if flag < 0:
             raise BackendError(f"back end 'qp', solver 'daqp': setup failed (exit flag {flag}); "
