@@ -16,23 +16,116 @@ must realise the next stage's *new* first node. Where a step of the argument doe
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from mgmpc import lp as _lp
 from mgmpc._arrays import as_vector
 from mgmpc.errors import ConfigError
 from mgmpc.features import inner_input_set
 from mgmpc.graph import Segment
-from mgmpc.lp import feasibility_lp, solve_lp
+from mgmpc.lp import LPResult
 from mgmpc.model import Model
 from mgmpc.projection import LinearProjection, Projection
 from mgmpc.sets import Polytope
 from mgmpc.tolerances import TOLERANCES
 from mgmpc.transcription import Transcription
+
+# ------------------------------------------------------------------ the LPs, each solved once
+#: LP outcomes by the exact bytes of the LP (the last :data:`_LPS_KEPT`): HiGHS solves a model
+#: from scratch and deterministically (:func:`mgmpc.lp.solve_lp`), so an LP met again (the same
+#: terminal step or subtree repair from the measured and the nominal successor, a state seen
+#: twice) has the same solution, bit for bit, without solving it again
+_LPS: dict[bytes, tuple[Any, ...]] = {}
+_LPS_KEPT = 512
+
+
+def _lp_key(*parts: Any) -> bytes:
+    """``parts`` as exact bytes: arrays (dense: shape, dtype, data; scipy sparse: format, shape
+    and stored arrays), sequences of them, and anything else by its ``repr``."""
+    out = []
+    for a in parts:
+        if hasattr(a, "indptr"):
+            out += [repr((a.format, a.shape, a.data.dtype.str, a.indices.dtype.str)).encode(),
+                    a.indptr.tobytes(), a.indices.tobytes(), a.data.tobytes()]
+        elif isinstance(a, np.ndarray):
+            out += [repr((a.shape, a.dtype.str)).encode(), np.ascontiguousarray(a).tobytes()]
+        elif isinstance(a, (list, tuple)) and a and isinstance(a[0], (tuple, np.ndarray)):
+            out += [b"[", _lp_key(*a), b"]"]
+        else:
+            out.append(repr(a).encode())
+    return b"|".join(out)
+
+
+def _once(key: bytes, solve: Callable[[], tuple[Any, ...]]) -> tuple[Any, ...]:
+    """``solve()``, or its outcome kept under ``key``; arrays in it are returned as copies."""
+    hit = _LPS.get(key)
+    if hit is None:
+        hit = solve()
+        hit = tuple(a.copy() if isinstance(a, np.ndarray) else a for a in hit)
+        if len(_LPS) >= _LPS_KEPT:
+            _LPS.pop(next(iter(_LPS)))  # the oldest
+        _LPS[key] = hit
+    return tuple(a.copy() if isinstance(a, np.ndarray) else a for a in hit)
+
+
+def solve_lp(c: np.ndarray, A_ub: Any = None, b_ub: Any = None, *, A_eq: Any = None,
+             b_eq: Any = None, bounds: Any = None) -> LPResult:
+    """:func:`mgmpc.lp.solve_lp`, each LP solved once (:data:`_LPS`).
+
+    Parameters
+    ----------
+    c : numpy.ndarray
+        The objective.
+    A_ub : numpy.ndarray or scipy.sparse matrix, optional
+        Inequality rows.
+    b_ub : array_like, optional
+        Their right-hand sides.
+    A_eq : numpy.ndarray, optional
+        Equality rows.
+    b_eq : array_like, optional
+        Their right-hand sides.
+    bounds : sequence of (lower, upper)
+        Variable bounds (as :func:`mgmpc.lp.solve_lp`).
+    """
+    def exact(a: Any) -> Any:
+        return a if a is None or hasattr(a, "indptr") else np.asarray(a, float)
+
+    key = _lp_key("solve_lp", *(exact(a) for a in (c, A_ub, b_ub, A_eq, b_eq)), bounds)
+    r = _once(key, lambda: _fields(_lp.solve_lp(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq,
+                                                bounds=bounds)))
+    return LPResult(*r)
+
+
+def _fields(r: LPResult) -> tuple[Any, ...]:
+    return (r.status, r.x, r.fun, r.raw_status)
+
+
+def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray,
+                   soft: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+                   hard: Sequence[tuple[np.ndarray, np.ndarray]] = ()
+                   ) -> tuple[np.ndarray | None, float]:
+    """:func:`mgmpc.lp.feasibility_lp`, each LP solved once (:data:`_LPS`).
+
+    Parameters
+    ----------
+    n : int
+        Number of variables.
+    E, e : numpy.ndarray
+        Equalities.
+    soft, hard : sequence of (G, g)
+        Soft and hard inequality rows.
+    """
+    arrays = [np.asarray(a, float) for a in (E, e)]
+    key = _lp_key("feasibility_lp", n, *arrays,
+                  tuple(np.asarray(a, float) for G, g in soft for a in (G, g)), len(soft),
+                  tuple(np.asarray(a, float) for G, g in hard for a in (G, g)), len(hard))
+    y, s = _once(key, lambda: _lp.feasibility_lp(n, E, e, soft=soft, hard=hard))
+    return y, s
 
 __all__ = ["ShiftedCandidate", "shifted_candidate", "find_input", "lift_input", "held_disturbance",
            "realised_combination", "repair"]

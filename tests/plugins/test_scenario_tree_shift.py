@@ -281,3 +281,30 @@ def test_repair_rows_are_the_scipy_slices_entry_for_entry() -> None:
     A_all = _repair_rows(J, np.arange(30), lo, hi)[2]
     assert (np.signbit(A_all.data) & (A_all.data == 0)).any()  # a -0.0 (a negated stored zero)
     assert (~np.signbit(A_all.data) & (A_all.data == 0)).any()  # and a 0.0
+
+
+def test_an_lp_of_the_shift_met_again_is_not_solved_again(monkeypatch: pytest.MonkeyPatch) -> None:
+    """mgmpc.shift keeps its LPs' outcomes by the LP's exact bytes: the same LP gives the same
+    bits without HiGHS, a changed entry is solved, and callers get copies they may edit."""
+    import mgmpc.lp as lp
+    import mgmpc.shift as sh
+
+    calls: list[int] = []
+    real = lp.solve_lp
+    monkeypatch.setattr(lp, "solve_lp", lambda *a, **k: calls.append(1) or real(*a, **k))
+    sh._LPS.clear()
+    A, b = np.array([[1.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]), np.array([1.0, 0.0, 0.0])
+    bounds = [(None, None)] * 2
+    r1 = sh.solve_lp(np.array([-1.0, -2.0]), A_ub=A, b_ub=b, bounds=bounds)
+    r1.x[:] = 99.0  # the caller's copy
+    r2 = sh.solve_lp(np.array([-1.0, -2.0]), A_ub=A.copy(), b_ub=b.copy(), bounds=bounds)
+    assert len(calls) == 1 and r2.success and r2.x.tolist() == [0.0, 1.0] and r2.fun == -2.0
+    b[0] = 2.0  # another LP
+    r3 = sh.solve_lp(np.array([-1.0, -2.0]), A_ub=A, b_ub=b, bounds=bounds)
+    assert len(calls) == 2 and r3.fun == -4.0
+    y1, s1 = sh.feasibility_lp(1, np.array([[1.0]]), np.array([0.5]), hard=[(np.array([[1.0]]), np.array([1.0]))])
+    y2, s2 = sh.feasibility_lp(1, np.array([[1.0]]), np.array([0.5]), hard=[(np.array([[1.0]]), np.array([1.0]))])
+    assert y1 is not None and y2 is not None and y1 is not y2
+    assert y1.tobytes() == y2.tobytes() and s1 == s2 and abs(float(y1[0]) - 0.5) < 1e-9
+    y3, _ = sh.feasibility_lp(1, np.array([[1.0]]), np.array([0.25]), hard=[(np.array([[1.0]]), np.array([1.0]))])
+    assert y3 is not None and abs(float(y3[0]) - 0.25) < 1e-9
