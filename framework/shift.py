@@ -105,20 +105,14 @@ def _fields(r: LPResult) -> tuple[Any, ...]:
     return (r.status, r.x, r.fun, r.raw_status)
 
 
-def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray,
-                   soft: Sequence[tuple[np.ndarray, np.ndarray]] = (),
-                   hard: Sequence[tuple[np.ndarray, np.ndarray]] = ()
-                   ) -> tuple[np.ndarray | None, float]:
-    """:func:`mgmpc.lp.feasibility_lp`, each LP solved once (:data:`_LPS`).
+def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray, soft: Sequence[Any] = (),
+                   hard: Sequence[Any] = ()) -> tuple[np.ndarray | None, float]:
+    """Each LP of :func:`mgmpc.lp.feasibility_lp` solved once (:data:`_LPS`).
 
     Parameters
     ----------
-    n : int
-        Number of variables.
-    E, e : numpy.ndarray
-        Equalities.
-    soft, hard : sequence of (G, g)
-        Soft and hard inequality rows.
+    n, E, e, soft, hard : as in mgmpc.lp.feasibility_lp
+        The number of variables, the equalities, the soft and the hard rows ``(G, g)``.
     """
     arrays = [np.asarray(a, float) for a in (E, e)]
     key = _lp_key("feasibility_lp", n, *arrays,
