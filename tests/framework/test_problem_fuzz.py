@@ -26,6 +26,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import signal
 import tempfile
 from collections import Counter
@@ -284,11 +285,26 @@ def _alarm(signum: int, frame: Any) -> None:
     raise _HangError
 
 
+#: The directory each file is written to, alone (emptied after every file): one directory for
+#: the process instead of one per file, whose removal cost about 4 ms of waiting each
+_WORKDIR = tempfile.TemporaryDirectory(prefix="mgmpc-fuzz-")
+
+
+def _empty(d: Path) -> None:
+    for p in d.iterdir():
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
 def outcome(suffix: str, raw: bytes) -> tuple[str, BaseException | None]:
     """``("accepted" | "mgmpc error" | "other: <type>", exception)`` for one file."""
-    with tempfile.TemporaryDirectory() as d:
-        f = Path(d) / f"problem{suffix}"
-        f.write_bytes(raw)
+    d = Path(_WORKDIR.name)
+    _empty(d)
+    f = d / f"problem{suffix}"
+    f.write_bytes(raw)
+    try:
         try:
             built = load(f)
             ctrl = built.controller()
@@ -304,6 +320,8 @@ def outcome(suffix: str, raw: bytes) -> tuple[str, BaseException | None]:
             return f"other: hang > {TIMEOUT_S} s", exc
         except Exception as exc:  # noqa: BLE001 - what the fuzzer is looking for
             return f"other: {type(exc).__name__}", exc
+    finally:
+        _empty(d)
 
 
 def _shard_examples(shard: int) -> int:
