@@ -46,7 +46,7 @@ _LPS_KEPT = 512
 
 def _lp_key(*parts: Any) -> bytes:
     """``parts`` as exact bytes: arrays (dense: shape, dtype, data; scipy sparse: format, shape
-    and stored arrays), sequences of them, and anything else by its ``repr``."""
+    and stored arrays), sequences (item by item when they hold arrays) and numbers by ``repr``."""
     out = []
     for a in parts:
         if hasattr(a, "indptr"):
@@ -54,8 +54,9 @@ def _lp_key(*parts: Any) -> bytes:
                     a.indptr.tobytes(), a.indices.tobytes(), a.data.tobytes()]
         elif isinstance(a, np.ndarray):
             out += [repr((a.shape, a.dtype.str)).encode(), np.ascontiguousarray(a).tobytes()]
-        elif isinstance(a, (list, tuple)) and a and isinstance(a[0], (tuple, np.ndarray)):
-            out += [b"[", _lp_key(*a), b"]"]
+        elif isinstance(a, (list, tuple)):
+            r = repr(a)  # numbers and None print exactly; arrays print abridged: item by item
+            out += [b"[", _lp_key(*a), b"]"] if "array(" in r or "..." in r else [r.encode()]
         else:
             out.append(repr(a).encode())
     return b"|".join(out)
