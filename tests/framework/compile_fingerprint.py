@@ -74,12 +74,13 @@ def transcription_fingerprint(tr: Transcription, exact: bool = False) -> dict[st
     wv = rng.standard_normal(tr.nw)
     x0 = rng.standard_normal(tr.nx0)
     bounds = {f"{t:g}": _digest(*tr.bounds(t), exact=exact) for t in TIMES}
+    ubg = tr.bounds(0.35)[1]  # what label(r, 0.35) looks up row by row, computed once
     return {
         "sizes": tr.sizes(),
         "slacks": int(tr.slack_index.size),
         "bounds": bounds,
         "blocks": [[b.kind, b.segment, b.start, b.size] for b in tr.blocks],
-        "labels": hashlib.sha256("\n".join(tr.label(r, 0.35) for r in range(tr.ng)).encode())
+        "labels": hashlib.sha256("\n".join(tr.label(r, 0.35, ubg) for r in range(tr.ng)).encode())
         .hexdigest()[:16],
         "soft_rows": tr.soft_rows,
         "cones": [[c.row, c.segment, c.radius] for c in tr.cones],
