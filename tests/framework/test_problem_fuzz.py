@@ -257,18 +257,28 @@ def byte_mutation(draw: st.DrawFn, raw: bytes, suffix: str) -> tuple[bytes, str]
     return raw, "none"
 
 
+#: An unmutated example's text per (name, suffix), written once (it is drawn often)
+_TEXTS: dict[tuple[str, str], str] = {}
+
+
 @st.composite
 def mutated_problem(draw: st.DrawFn) -> tuple[str, bytes, list[str]]:
     """``(suffix, bytes, what was done)``: a mutated example problem file."""
     name = draw(st.sampled_from(sorted(BASES)))
-    data = copy.deepcopy(BASES[name])
     what = [name]
-    for _ in range(draw(st.integers(0, 3))):
+    n_mutations = draw(st.integers(0, 3))
+    data = copy.deepcopy(BASES[name]) if n_mutations else BASES[name]  # read only when unmutated
+    for _ in range(n_mutations):
         what.append(draw(structural(data)))
     suffix = draw(st.sampled_from([".toml", ".yaml"]))
-    text = to_toml(data) if suffix == ".toml" else yaml.dump(data, Dumper=_YAML_DUMPER,
-                                                             allow_unicode=True)
-    text = _deep_text(text, suffix)
+    key = (name, suffix)
+    if n_mutations or key not in _TEXTS:
+        text = to_toml(data) if suffix == ".toml" else yaml.dump(data, Dumper=_YAML_DUMPER,
+                                                                 allow_unicode=True)
+        text = _deep_text(text, suffix)
+        if not n_mutations:
+            _TEXTS[key] = text
+    text = text if n_mutations else _TEXTS[key]
     raw, kind = draw(byte_mutation(text.encode("utf-8"), suffix))
     what.append(f"{suffix} bytes: {kind}")
     return suffix, raw, what
