@@ -65,18 +65,24 @@ def test_typed_tube_fields_and_initial_tube(expanded: tuple[Stage, object]) -> N
     assert it is not None and it.set is meta.tube and np.array_equal(it.K, meta.K)
 
 
+def _worst_successor(P: Polytope, AK: np.ndarray, Dv: np.ndarray, chunk: int = 4096) -> float:
+    """``max (H (A_K e + d) - h)`` over every vertex ``e`` of ``P`` and ``d`` of ``Dv``: every pair
+    evaluated as one row of ``succ @ H.T``, ``chunk`` rows at a time (all of them at once made a
+    matrix of 2704 * 16 * 104 numbers, whose fresh pages cost more than the products)."""
+    succ = ((P.vertices() @ AK.T)[:, None, :] + Dv[None, :, :]).reshape(-1, AK.shape[0])
+    return max(float(np.max(succ[i:i + chunk] @ P.H.T - P.h)) for i in range(0, len(succ), chunk))
+
+
 def test_tube_is_robust_positively_invariant(expanded: tuple[Stage, object]) -> None:
     _, seg = expanded
     Om, D = seg.tube.tube, seg.tube.D  # type: ignore[attr-defined]
-    E, Dv = Om.vertices(), D.vertices()
-    succ = (E @ _closed_loop(seg).T)[:, None, :] + Dv[None, :, :]
-    worst = float(np.max(succ.reshape(-1, 4) @ Om.H.T - Om.h))
+    Dv = D.vertices()
+    worst = _worst_successor(Om, _closed_loop(seg), Dv)
     assert worst <= 1e-9, f"A_K e + d leaves Omega by {worst}"
     assert Om.contains_set(D, tol=1e-12)
     # the check has teeth: a tube 10 % too thin is not invariant
     thin = Om.scaled(0.9)
-    succ = (thin.vertices() @ _closed_loop(seg).T)[:, None, :] + Dv[None, :, :]
-    assert float(np.max(succ.reshape(-1, 4) @ thin.H.T - thin.h)) > 1e-4
+    assert _worst_successor(thin, _closed_loop(seg), Dv) > 1e-4
     # and exactly: support of A_K Omega ⊕ D below that of Omega on Omega's rows
     lhs = Om.support_many(Om.H @ _closed_loop(seg)) + D.support_many(Om.H)
     assert np.all(lhs <= Om.h + 1e-9)
@@ -192,3 +198,30 @@ def test_tube_first_stage_never_violates_the_original_constraints(
     Om = seg.tube.tube
     for k, pred in enumerate(res.predictions):  # the plant state stays in the nominal's tube
         assert Om.violation(res.states[:, k] - pred[0][0][:, 0]) <= 1e-6
+
+
+def test_a_repeated_explicit_tube_has_the_same_rows_and_reports_again() -> None:
+    """The explicit tube's rows are kept by their inputs (mgmpc.invariant._TUBES): a second
+    build in the process is a new polytope with the same rows bit for bit, and a progress hook
+    attached to it sees the same reports as the first build's."""
+    import mgmpc.invariant as inv
+    from mgmpc.progress import progress_hook
+
+    stage = _stage(TubeScheme(HALF, "lqr"))
+    seg = stage.scheme.expand(stage, _first())[0]
+    meta = seg.tube  # type: ignore[attr-defined]
+    args = (_closed_loop(seg), meta.D, meta.alpha, meta.s)
+    inv._TUBES.clear()
+    runs = []
+    for _ in range(2):
+        seen: list[tuple[str, int, int | None]] = []
+        with progress_hook(lambda task, done, total, seen=seen: seen.append((task, done, total))):
+            P = inv.ImplicitTube(*args, where="demo").explicit()
+        runs.append((P, seen))
+    (P1, seen1), (P2, seen2) = runs
+    assert P1 is not P2 and P1.H.tobytes() == P2.H.tobytes() and P1.h.tobytes() == P2.h.tobytes()
+    assert seen1 == seen2 and {t for _, _, t in seen1} == {meta.s}  # 2 .. s per coupled block
+    assert [d for _, d, _ in seen1].count(meta.s) >= 1
+    inv._TUBES.clear()  # and built again from nothing: the same rows
+    P3 = inv.ImplicitTube(*args, where="demo").explicit()
+    assert P3.H.tobytes() == P1.H.tobytes() and P3.h.tobytes() == P1.h.tobytes()
