@@ -99,6 +99,28 @@ class StepResult:
     slack: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+def _transcriptions(problem: Problem) -> tuple[Any, list[PredictionGraph], list[Transcription],
+                                                  list[np.ndarray]]:
+    """The phase plan, graphs, transcriptions and warm-start index maps of ``problem``, built once
+    (kept in ``problem.derived()``): every controller of the problem, on any back end, shares
+    them, as they are read only (a transcription is a pure function of its graph).
+
+    An aligned multi-rate chain has one OCP per phase of t (:mod:`mgmpc.multirate`); every other
+    problem has one phase. ``index[p]`` is the warm start of phase ``p + 1`` from a solution of
+    phase ``p``.
+    """
+    cache = problem.derived()
+    if "controller transcriptions" not in cache:
+        plan = phase_plan(problem)
+        graphs = ([problem.graph()] if plan is None else
+                  [phase_problem(problem, plan, p).graph() for p in range(plan.period)])
+        trs = [Transcription(g) for g in graphs]
+        n = len(trs)
+        index = [warm_start_index(trs[p], trs[(p + 1) % n], problem.dt) for p in range(n)]
+        cache["controller transcriptions"] = (plan, graphs, trs, index)
+    return cache["controller transcriptions"]  # type: ignore[no-any-return]
+
+
 class Controller:
     """Receding-horizon controller for a :class:`~mgmpc.problem.Problem`.
 
@@ -122,21 +144,11 @@ class Controller:
                  backend_options: dict[str, Any] | None = None, feas_tol: float = TOLERANCES.feasibility,
                  allow_unsafe: bool = False) -> None:
         self.problem = problem
-        # an aligned multi-rate chain has one OCP per phase of t (mgmpc.multirate), built once;
-        # every other problem has one phase
-        self.plan = phase_plan(problem)
-        self.graphs = ([problem.graph()] if self.plan is None else
-                       [phase_problem(problem, self.plan, p).graph()
-                        for p in range(self.plan.period)])
-        self.transcriptions = [Transcription(g) for g in self.graphs]
+        self.plan, graphs, transcriptions, self._shift_idx = _transcriptions(problem)
+        self.graphs, self.transcriptions = list(graphs), list(transcriptions)
         self.backends = [backend(tr, **(backend_options or {}), allow_unsafe=allow_unsafe)
                          for tr in self.transcriptions]
         self.feas_tol = feas_tol
-        n = len(self.transcriptions)
-        h = problem.dt
-        #: ``_shift_idx[p]``: the warm start of phase ``p + 1`` from a solution of phase ``p``
-        self._shift_idx = [warm_start_index(self.transcriptions[p], self.transcriptions[(p + 1) % n],
-                                            h) for p in range(n)]
         self._phase = self._w_phase = 0  # the last step's phase, and that of the solution kept
         self._w: np.ndarray | None = None
         self._lam: np.ndarray | None = None

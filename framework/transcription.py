@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -401,6 +402,7 @@ class Transcription:
                                                    [ca.densify(self.g)]))
         self._eval_f = ca.Function("f", [self.w, self.p], [self.f])
         self._vb: VariableBounds | None = None
+        self._derived: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ building helpers
     @staticmethod
@@ -706,6 +708,18 @@ class Transcription:
         tt = t + tv.offset
         ubg[tv.rows] = np.where(within(tt, tv.t_lo, tv.t_hi), tv.h, np.inf)
         return self.lbg, ubg
+
+    def derived(self) -> dict[str, Any]:
+        """The cache of objects built from this transcription alone, by name (a back end's
+        solvers, which are pure functions of the NLP and their options): it lives and dies with
+        the transcription, and the same dict is returned on every call.
+
+        Returns
+        -------
+        dict
+            Empty at first; callers keep their entries under their own keys.
+        """
+        return self._derived
 
     def variable_bounds(self) -> VariableBounds:
         """The OCP with variable bounds (:class:`VariableBounds`), found once from the

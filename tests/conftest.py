@@ -4,17 +4,18 @@ in-process CLI, and the examples' problems and closed loops built once per worke
 from __future__ import annotations
 
 import os
-
-# One BLAS thread per process: `make test` runs two xdist workers on two cores, and OpenBLAS's own
-# threads on top of them oversubscribe the machine (the suite took 93 s with them, 79 s without).
-# Set before numpy is first imported, here and in every subprocess a test starts.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
 from pathlib import Path
 from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, settings
+
+# One BLAS thread per process: `make test` runs two xdist workers on two cores, and OpenBLAS's own
+# threads on top of them oversubscribe the machine (the suite took 93 s with them, 79 s without).
+# Set before numpy is first imported (pytest and hypothesis, imported above and already by
+# pytest's start, do not import it), here and in every subprocess a test starts.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 settings.register_profile(
     "ci", max_examples=25, derandomize=True, deadline=None, print_blob=True,

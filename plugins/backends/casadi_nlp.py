@@ -13,6 +13,7 @@ What IPOPT sees (measured on the robot, docs/benchmarks.md, "IPOPT formulation")
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Any, ClassVar
 
@@ -174,15 +175,6 @@ class CasadiBackend(Backend):
         self.solver_name = solver
         self._options = opts
         self._bounds = tr.variable_bounds()
-        vb = self._bounds
-        g = tr.g[vb.rest_rows.tolist()]
-        if np.any(vb.rest_scale != 1.0):
-            g = g / ca.DM(vb.rest_scale)
-        f, p = tr.f, tr.p
-        if tr.has_references:  # references by time: a linear term c(t)'w, c a parameter
-            cref = ca.SX.sym("reference_cost", tr.nw)
-            f, p = f + ca.dot(cref, tr.w), ca.vertcat(p, cref)
-        self._nlp = {"x": tr.w, "p": p, "f": f, "g": g}
         # cold: the user's options over the defaults without the warm-start ones
         cold = {k: v for k, v in opts.items()
                 if not (k in _WARM_ONLY and _DEFAULT_IPOPT.get(k, object()) == v)}
@@ -196,11 +188,42 @@ class CasadiBackend(Backend):
         #: ``iter_count``, ...): empty before the first
         self.last_stats: dict[str, Any] = {}
 
+    @property
+    def _nlp(self) -> dict[str, ca.SX]:
+        """The NLP handed to ``nlpsol``: rows that bound one variable as variable bounds, the
+        other rows scaled, and a parameter for the reference cost (built once per transcription)."""
+        tr, vb = self.transcription, self._bounds
+        cache = tr.derived()
+        if "casadi nlp" not in cache:
+            g = tr.g[vb.rest_rows.tolist()]
+            if np.any(vb.rest_scale != 1.0):
+                g = g / ca.DM(vb.rest_scale)
+            f, p = tr.f, tr.p
+            if tr.has_references:  # references by time: a linear term c(t)'w, c a parameter
+                cref = ca.SX.sym("reference_cost", tr.nw)
+                f, p = f + ca.dot(cref, tr.w), ca.vertcat(p, cref)
+            cache["casadi nlp"] = {"x": tr.w, "p": p, "f": f, "g": g}
+        return cache["casadi nlp"]  # type: ignore[no-any-return]
+
     def _build(self, name: str, opts: dict[str, Any]) -> ca.Function:
-        """``nlpsol`` on the OCP (rows that bound one variable as variable bounds)."""
+        """``nlpsol`` on the OCP (:attr:`_nlp`), built once per transcription, solver, options
+        and thread (kept in ``transcription.derived()``): a built solver is a pure function of
+        the NLP and its options (each call starts from the arguments it is given), so every back
+        end on the same transcription shares it, and a new controller of the same problem builds
+        nothing. Per thread, because ``stats()`` is read after the call."""
         solver = self.solver_name
         if "record_time" not in opts:
             opts = {**opts, "record_time": True}  # the solver's own time in stats()
+        key = (name, solver, repr(sorted(opts.items())), threading.get_ident())
+        built: dict[tuple[Any, ...], ca.Function] = self.transcription.derived().setdefault(
+            "casadi solvers", {})
+        if key not in built:
+            built[key] = self._nlpsol(name, opts)
+        return built[key]
+
+    def _nlpsol(self, name: str, opts: dict[str, Any]) -> ca.Function:
+        """``nlpsol`` itself; an option the solver refuses is a :class:`ConfigError`."""
+        solver = self.solver_name
         try:
             return ca.nlpsol(name, solver, self._nlp, opts)
         except RuntimeError as exc:
