@@ -35,19 +35,35 @@ BACKENDS = [("casadi", {}), ("qp", {"solver": "osqp"}), ("qp", {"solver": "daqp"
 BACKEND_IDS = ["casadi", "qp-osqp", "qp-daqp", "qp-piqp"]
 
 
+# the examples as every test file of a worker shares them (tests/conftest.py): these tests build
+# controllers on them and step those, and change neither the problems nor their transcriptions
 @pytest.fixture(scope="module")
-def robot() -> BuiltProblem:
-    return load(EXAMPLES / "robot.toml")
-
-
-@pytest.fixture(scope="module")
-def tube() -> BuiltProblem:
-    return load(EXAMPLES / "robot_tube_first.toml")
+def robot(example_problem) -> BuiltProblem:  # noqa: ANN001
+    return example_problem("robot.toml")
 
 
 @pytest.fixture(scope="module")
-def tree() -> BuiltProblem:
-    return load(EXAMPLES / "robot_scenario.toml")
+def tube(example_problem) -> BuiltProblem:  # noqa: ANN001
+    return example_problem("robot_tube_first.toml")
+
+
+@pytest.fixture(scope="module")
+def tree(example_problem) -> BuiltProblem:  # noqa: ANN001
+    return example_problem("robot_scenario.toml")
+
+
+@pytest.fixture(scope="module")
+def fresh() -> dict[str, BuiltProblem]:
+    """``file -> BuiltProblem``: the file loaded again, once per module, for the controllers that
+    stand for "freshly built": they share no transcription and no built solver with the
+    controllers under test (those of one problem share them, mgmpc.controller)."""
+    return {}
+
+
+def _fresh(fresh: dict[str, BuiltProblem], file: str) -> BuiltProblem:
+    if file not in fresh:
+        fresh[file] = load(EXAMPLES / file)
+    return fresh[file]
 
 
 @pytest.fixture(scope="module")
@@ -84,14 +100,18 @@ def test_tree_with_disturbances_past_its_realisations(tree: BuiltProblem, backen
                                                       opts: dict) -> None:
     """1.2x the realisations: every applied input is in U and every applied decision vector
     satisfies the OCP's rows at the tolerance; a run either stays within limits or stops with a
-    ControlStepError (before the verification, OSQP's and DAQP's answers broke rows by up to 8.6)."""
+    ControlStepError (before the verification, OSQP's and DAQP's answers broke rows by up to 8.6).
+
+    15 steps a run: on every back end seed 2 stops at step 14 and seeds 0 and 5 at steps 25 and
+    5 (measured over 30 steps, where the other seeds ran through); a stop costs a cold retry, the
+    fallback and the elastic phase-1 solve, most of the test's time."""
     ctrl = tree.controller(backend, **opts)
     half = 1.2 * realisation_box(tree)
     U = tree.problem.stages[0].input_set
     stopped = 0
     runs = 6 if opts.get("solver") in ("osqp", "daqp") else 3
     for seed in range(runs):
-        steps, err, states = _stressed_loop(ctrl, tree, half, seed, 30)
+        steps, err, states = _stressed_loop(ctrl, tree, half, seed, 15)
         stopped += err is not None
         for r, (x, t) in zip(steps, states, strict=True):
             assert U.violation(r.u) <= 1e-6 * 3.0
@@ -162,7 +182,7 @@ def test_input_outside_the_input_set_raises_instead_of_being_applied(tube: Built
 @pytest.mark.parametrize("later", [False, True], ids=["first-step", "later-step"])
 def test_bad_measurements_raise(file: str, backend: str, opts: dict, later: bool,
                                 robot: BuiltProblem, tube: BuiltProblem,
-                                fresh_first_input: dict) -> None:
+                                fresh: dict[str, BuiltProblem], fresh_first_input: dict) -> None:
     built = {"robot.toml": robot, "robot_tube_first.toml": tube}[file]
     ctrl = built.controller(backend, **opts)
     x, t = built.x0.copy(), 0.0
@@ -186,7 +206,8 @@ def test_bad_measurements_raise(file: str, backend: str, opts: dict, later: bool
     # the controller is still usable afterwards and gives the same answer as a fresh one
     key = (file, backend, opts.get("solver"))
     if key not in fresh_first_input:
-        fresh_first_input[key] = built.controller(backend, **opts).step(built.x0, 0.0).u
+        fresh_first_input[key] = _fresh(fresh, file).controller(backend, **opts).step(built.x0,
+                                                                                     0.0).u
     if later:
         ctrl.reset()
     np.testing.assert_array_equal(ctrl.step(built.x0, 0.0).u, fresh_first_input[key])
@@ -202,8 +223,10 @@ def test_nan_in_a_candidate_is_a_violation_not_zero(robot: BuiltProblem) -> None
 # ------------------------------------------------------------------ 3. determinism
 @pytest.mark.parametrize(("backend", "opts"), BACKENDS, ids=BACKEND_IDS)
 def test_reused_controller_repeats_a_fresh_one_bit_for_bit(tube: BuiltProblem, backend: str,
-                                                           opts: dict) -> None:
-    """Three loops in a row on one controller equal a fresh controller's loop exactly."""
+                                                           opts: dict,
+                                                           fresh: dict[str, BuiltProblem]) -> None:
+    """Three loops in a row on one controller equal a fresh controller's loop exactly (one of
+    the file loaded again: no transcription or built solver shared with the reused one)."""
     half = np.array([0.0, 0.02, 0.0, 0.02])  # inside the tube example's D
 
     def loop(ctrl: Controller) -> np.ndarray:
@@ -216,7 +239,7 @@ def test_reused_controller_repeats_a_fresh_one_bit_for_bit(tube: BuiltProblem, b
     # a loop with other disturbances in between leaves warm starts behind unless reset clears them
     _stressed_loop(reused, tube, 2 * half, seed=11, steps=7)
     again = loop(reused)
-    ref = loop(tube.controller(backend, **opts))
+    ref = loop(_fresh(fresh, "robot_tube_first.toml").controller(backend, **opts))
     for u in [*other, again]:
         np.testing.assert_array_equal(u, ref)
 
