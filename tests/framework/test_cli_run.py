@@ -1,25 +1,30 @@
-"""`mgmpc run`: table, JSON and figures, through the real console script (one subprocess: the
-installed script is the point of ``run_out``; the other tests call its ``main`` in process)."""
+"""`mgmpc run`: table, JSON and figures, in this process (the installed console script as a real
+process, with its exit statuses, is exercised by the SIGINT tests of test_problem_file_safety)."""
 
 from __future__ import annotations
 
 import json
 import subprocess
-import sys
-from pathlib import Path
+import traceback
 
 import pytest
+from typer.testing import CliRunner
 
-EXE = str(Path(sys.executable).with_name("mgmpc"))
+from mgmpc.cli import app
 
 
 @pytest.fixture(scope="module")
 def run_out(tmp_path_factory, examples_dir):
+    """One ``mgmpc run`` of the robot with ``--json`` and ``--plot`` for the module's tests (a
+    module's fixture: ``mgmpc_cli`` of tests/conftest.py is per test)."""
     out = tmp_path_factory.mktemp("run")
-    r = subprocess.run([EXE, "run", str(examples_dir / "robot.toml"), "--json", str(out / "r.json"),
-                        "--plot", str(out)], capture_output=True, text=True, timeout=300,
-                       env={"COLUMNS": "160", "PATH": "/usr/bin:/bin"})
-    return r, out
+    args = ["run", str(examples_dir / "robot.toml"), "--json", str(out / "r.json"), "--plot",
+            str(out)]
+    res = CliRunner().invoke(app, args, env={"COLUMNS": "160"})
+    err = res.stderr
+    if res.exc_info is not None and not isinstance(res.exception, SystemExit):
+        err += "".join(traceback.format_exception(*res.exc_info))
+    return subprocess.CompletedProcess(["mgmpc", *args], res.exit_code, res.stdout, err), out
 
 
 @pytest.mark.slow

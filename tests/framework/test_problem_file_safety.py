@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import select
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -521,37 +524,39 @@ def test_ctrl_c_inside_a_solve_keeps_the_steps_before(robot, monkeypatch) -> Non
     assert res.interrupted and len(res.steps) == 2 and res.states.shape[1] == 3
 
 
-def _cpu_seconds(pid: int) -> float | None:
-    """User + system CPU time of process ``pid`` so far (Linux ``/proc``), or None without it."""
+#: The progress bars drawn as on a terminal (rich), so that the subprocess shows when its work
+#: has started: the SIGINT tests wait for that instead of for a time.
+TTY_ENV = {**ENV, "TTY_COMPATIBLE": "1", "TTY_INTERACTIVE": "1"}
+
+
+def _wait_for_output(p: subprocess.Popen, ready: Callable[[bytes], bool],
+                     timeout: float = 300.0) -> bytes:
+    """What ``p`` wrote to stdout until ``ready`` of it holds, ``p`` closed it, or ``timeout``
+    seconds passed (waiting on the pipe, no polling)."""
+    assert p.stdout is not None
+    fd = p.stdout.fileno()
+    poller = select.poll()
+    poller.register(fd, select.POLLIN)
+    deadline = time.monotonic() + timeout
+    seen = b""
+    while not ready(seen):
+        left = deadline - time.monotonic()
+        if left <= 0 or not poller.poll(left * 1000):
+            break
+        chunk = os.read(fd, 65536)
+        if not chunk:  # the process closed its stdout (ended)
+            break
+        seen += chunk
+    return seen
+
+
+def _sigint_json(args: list[str], out: Path,
+                 ready: Callable[[bytes], bool]) -> tuple[int, dict | None, str, bytes]:
+    """Run ``args``, SIGINT once its stdout shows ``ready``; the exit status, the JSON written
+    (or None), stderr, and the stdout seen before the signal."""
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=TTY_ENV)
     try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except (OSError, IndexError):
-        return None
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _wait_for_work(p: subprocess.Popen, cpu_s: float) -> None:
-    """Until ``p`` has used ``cpu_s`` CPU seconds, or 3 * ``cpu_s`` seconds have passed, or it
-    has ended: on a quiet machine the CPU time is reached first (about 1.1 s for 1 CPU s), on a
-    busy one the wall time (the process gets a fraction of a core). Without ``/proc``: the wall
-    time only."""
-    deadline = time.monotonic() + 3 * cpu_s
-    while p.poll() is None and time.monotonic() < deadline:
-        used = _cpu_seconds(p.pid)
-        if used is None:
-            time.sleep(max(0.0, deadline - time.monotonic()))
-            return
-        if used >= cpu_s:
-            return
-        time.sleep(0.02)
-
-
-def _sigint_json(args: list[str], out: Path, cpu_s: float) -> tuple[int, dict | None, str]:
-    """Run ``args``, SIGINT once it has used ``cpu_s`` CPU seconds (at most 3 * ``cpu_s`` s);
-    the exit status, the JSON written (or None), stderr."""
-    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
-    try:
-        _wait_for_work(p, cpu_s)
+        seen = _wait_for_output(p, ready)
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=300)
     finally:
@@ -563,7 +568,12 @@ def _sigint_json(args: list[str], out: Path, cpu_s: float) -> tuple[int, dict | 
         raise AssertionError(f"bare {c} in the JSON")
 
     data = json.loads(out.read_text(), parse_constant=refuse) if out.exists() else None
-    return p.returncode, data, err
+    return p.returncode, data, err.decode(), seen
+
+
+def _steps_done(seen: bytes) -> int:
+    """The largest step count the run's progress bar has drawn (``12/100000``), 0 before any."""
+    return max((int(n) for n in re.findall(rb"(\d+)/%d" % MAX_SIMULATION_STEPS, seen)), default=0)
 
 
 @pytest.mark.slow
@@ -573,17 +583,14 @@ def test_sigint_leaves_valid_json_marked_interrupted(tmp_path, examples_dir, com
     args = ([EXE, "run", str(examples_dir / "robot.toml"), "--steps", str(MAX_SIMULATION_STEPS)]
             if command == "run" else
             [EXE, "check", str(examples_dir / "robot.toml"), "--examples", "100000"])
-    data = None
-    # until the signal lands after the work has started (at 0.8 CPU seconds the run had made 48
-    # steps and the check 2 verdicts): a signal that lands earlier must also be exit 130 without
-    # a traceback (asserted each time), then the next try waits twice as long (1 CPU s or 3 s,
-    # then 2 CPU s or 6 s, ...)
-    for cpu_s in (1.0, 2.0, 4.0, 8.0, 16.0):
-        code, data, err = _sigint_json([*args, "--json", str(out)], out, cpu_s)
-        assert code == 130, err
-        assert "Traceback" not in err
-        if data is not None:
-            break
+    # the signal once the work has started: the run's bar has counted a step; the check's bars
+    # are on (rich hides the cursor), which is after the check defers Ctrl-C to its next example
+    ready = ((lambda seen: _steps_done(seen) >= 1) if command == "run" else
+             (lambda seen: b"\x1b[?25l" in seen))
+    code, data, err, seen = _sigint_json([*args, "--json", str(out)], out, ready)
+    assert ready(seen), (seen[-500:], err)  # the signal came after the work had started
+    assert code == 130, err
+    assert "Traceback" not in err
     assert data is not None and data["interrupted"] is True
     if command == "run":
         n = len(data["steps"])
