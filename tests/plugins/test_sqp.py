@@ -98,9 +98,12 @@ STATE_TOL = 1e-4
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["robot_drag", "vehicle", "quadrotor"])
-def test_full_sqp_follows_ipopts_closed_loop_and_rti_reaches_the_goal(name: str) -> None:
+def test_full_sqp_follows_ipopts_closed_loop_and_rti_reaches_the_goal(name: str,
+                                                                      closed_loop) -> None:  # noqa: ANN001
     built = mgmpc.load(EXAMPLES / f"{name}.toml")
-    ref, ref_out, _, _ = _loop(built, "casadi")
+    # IPOPT's closed loop: the file's, shared by the worker's tests (tests/conftest.py); the
+    # file's back end is plain "casadi", no disturbance, so it is _loop(built, "casadi") bit for bit
+    ref = closed_loop(f"{name}.toml").states.T
     xs, outcomes, viol, results = _loop(built, "sqp:daqp:sqp")
     np.testing.assert_allclose(xs, ref, atol=STATE_TOL)
     assert viol <= 1e-9  # restored: the equalities hold to 1e-11, not O(|dw|^2)
@@ -135,7 +138,7 @@ def test_restoration_makes_the_rti_answer_feasible() -> None:
     assert r.success and r.extra["restoration_projections"] >= 1
     assert r.extra["restoration_residual"] <= 1e-11 and r.extra["restoration_shift"] > 0
     bare = built.controller("sqp:daqp:rti", restore=0).backend.solve(x1, 0.1, w)
-    assert np.max(built.controller("sqp").transcription.violation(bare.w, x1, 0.1)) > 1e-6
+    assert np.max(be.transcription.violation(bare.w, x1, 0.1)) > 1e-6  # one OCP for all three
     assert np.max(be.transcription.violation(r.w, x1, 0.1)) <= 1e-9
 
 
