@@ -27,6 +27,7 @@ O(|dw|^2) away from it. :meth:`SQPBackend.fallback_solve` is full SQP from the l
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -172,32 +173,68 @@ class SQPBackend(Backend):
         self._screen = True  # condensed QP: the likely active rows first (False: all)
 
     # ------------------------------------------------------------------ built once
-    def _build(self, tr: Transcription) -> None:
-        """The CasADi Functions, the fixed sparsity of ``A`` and of the Hessian."""
-        import scipy.sparse as sp  # local: not at plugin load (mgmpc start-up)
+    def _symbolic(self, tr: Transcription) -> dict[str, Any]:
+        """What :meth:`_build` derives from the OCP symbolically: the rows, the sparsity of
+        ``A``, the CasADi Functions and which nonzeros of ``dr/dw`` are constant. Built once per
+        transcription, Hessian, QP solver and thread (kept in ``transcription.derived()``): they
+        are functions of the OCP alone (the buffered Functions return copies), so every SQP back
+        end on it shares them; what a back end changes (``A``, ``P``, ``J``, its elimination) is
+        built from them for each."""
+        key = (self.hessian, self.solver_name, threading.get_ident())
+        cache: dict[tuple[Any, ...], dict[str, Any]] = tr.derived().setdefault("sqp symbolic", {})
+        if key in cache:
+            return cache[key]
         vb = tr.variable_bounds()
         w, p, nw = tr.w, tr.p, tr.nw
         r = tr.g[vb.rest_rows.tolist()]
         if np.any(vb.rest_scale != 1.0):
             r = r / ca.DM(vb.rest_scale)
-        self.nr = int(r.shape[0])
+        nr = int(r.shape[0])
         Jr = ca.jacobian(r, w)
         A = ca.vertcat(ca.SX.eye(nw), Jr)
         colind, row = A.sparsity().get_ccs()
-        self._A = sp.csc_matrix((np.ones(len(row)), np.asarray(row), np.asarray(colind)),
-                                shape=(nw + self.nr, nw))
         grad = ca.gradient(tr.f, w)
-        lam = ca.SX.sym("lam", self.nr)
+        lam = ca.SX.sym("lam", nr)
         Hf = ca.hessian(tr.f, w)[0]
-        self._H_const = self.hessian == "gauss-newton" and not ca.depends_on(Hf, ca.vertcat(w, p))
         outs = [tr.f, grad, r, ca.vertcat(*A.nonzeros()) if A.nnz() else ca.SX(0, 1)]
-        # evaluated into preallocated buffers (mgmpc.casadi_buffer): flat arrays out
-        self._lin = BufferedFunction(ca.Function("sqp_lin", [w, p], [ca.densify(o) for o in outs]))
-        self._merit_fn = BufferedFunction(ca.Function("sqp_merit", [w, p],
-                                                      [ca.densify(tr.f), ca.densify(r)]))
-        self._jac_fn = BufferedFunction(ca.Function("sqp_jac", [w, p], [ca.densify(outs[3])]))
         Hexpr = ca.hessian(tr.f + ca.dot(lam, r), w)[0] if self.hessian == "exact" else Hf
-        self._hess = ca.Function("sqp_hess", [w, p, lam], [ca.densify(Hexpr)])
+        sym: dict[str, Any] = {
+            "r": r, "nr": nr, "colind": np.asarray(colind), "row": np.asarray(row),
+            "H_const": self.hessian == "gauss-newton" and not ca.depends_on(Hf, ca.vertcat(w, p)),
+            # evaluated into preallocated buffers (mgmpc.casadi_buffer): flat arrays out
+            "lin": BufferedFunction(ca.Function("sqp_lin", [w, p], [ca.densify(o) for o in outs])),
+            "merit": BufferedFunction(ca.Function("sqp_merit", [w, p],
+                                                  [ca.densify(tr.f), ca.densify(r)])),
+            "jac": BufferedFunction(ca.Function("sqp_jac", [w, p], [ca.densify(outs[3])])),
+            "hess": ca.Function("sqp_hess", [w, p, lam], [ca.densify(Hexpr)]),
+            "constant": None, "rollouts": {},
+        }
+        if self.solver_name == "daqp":
+            # which nonzeros of dr/dw are constant: the pivots of the equality rows
+            # (sqp_condensing)
+            nz = outs[3]
+            dep = ca.jacobian(nz, ca.vertcat(w, p)).sparsity().get_triplet()[0] if nz.numel() \
+                else []
+            constant = np.ones(len(row), bool)
+            constant[np.asarray(dep, int)] = False
+            sym["constant"] = constant
+        cache[key] = sym
+        return sym
+
+    def _build(self, tr: Transcription) -> None:
+        """The CasADi Functions (:meth:`_symbolic`), the fixed sparsity of ``A`` and of the
+        Hessian."""
+        import scipy.sparse as sp  # local: not at plugin load (mgmpc start-up)
+        sym = self._symbolic(tr)
+        vb = tr.variable_bounds()
+        w, p, nw = tr.w, tr.p, tr.nw
+        self.nr = sym["nr"]
+        colind, row = sym["colind"], sym["row"]
+        self._A = sp.csc_matrix((np.ones(len(row)), row.copy(), colind.copy()),
+                                shape=(nw + self.nr, nw))
+        self._H_const = sym["H_const"]
+        self._lin, self._merit_fn, self._jac_fn = sym["lin"], sym["merit"], sym["jac"]
+        self._hess = sym["hess"]
         self._Hdense = np.zeros((nw, nw))
         if self._H_const:
             self._Hdense = self._hessian(np.zeros(nw), np.zeros(tr.nx0), np.zeros(self.nr))
@@ -227,19 +264,20 @@ class SQPBackend(Backend):
         self._daqp_last: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         self._daqp_eye: np.ndarray | None = None  # DAQP's Hessian in u = R dI
         if self.solver_name == "daqp":
-            # which nonzeros of dr/dw are constant, and their values: the pivots of the
-            # equality rows (sqp_condensing)
-            nz = outs[3]
-            dep = ca.jacobian(nz, ca.vertcat(w, p)).sparsity().get_triplet()[0] if nz.numel() \
-                else []
-            constant = np.ones(len(row), bool)
-            constant[np.asarray(dep, int)] = False
+            # the constant nonzeros of dr/dw and their values: the pivots of the equality rows
+            # (sqp_condensing)
+            constant = sym["constant"]
             values = self._jac_fn(np.zeros(nw), np.zeros(tr.nx0))[0]
             self._elim = Elimination.find(nw, self.nr, self._jr, self._jc, self._jk,
                                           constant[self._jk], values[self._jk], self._eq_r)
         #: the equality rows solved for their pivots exactly, in their order (_restore_pivots)
-        self._rollout = (None if self._elim is None else
-                         self._rollout_function(r, w, p, self._elim.rows, self._elim.D))
+        self._rollout = None
+        if self._elim is not None:
+            rows, pivots = self._elim.rows, self._elim.D
+            key = (rows.tobytes(), pivots.tobytes())
+            if key not in sym["rollouts"]:
+                sym["rollouts"][key] = self._rollout_function(sym["r"], w, p, rows, pivots)
+            self._rollout = sym["rollouts"][key]
         self.rollouts = 0  # restorations the roll-out alone did (the rest: Newton steps)
 
     @staticmethod

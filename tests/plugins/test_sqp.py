@@ -20,6 +20,13 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 QUADROTOR_3S = Path(__file__).resolve().parents[1] / "fixtures" / "quadrotor_3s.toml"
 
 
+@pytest.fixture(scope="module")
+def quadrotor_3s() -> mgmpc.build.BuiltProblem:
+    """The 3 s quadrotor, loaded once for the module (its tests build controllers on it and
+    change nothing of it)."""
+    return mgmpc.load(QUADROTOR_3S)
+
+
 def _loop(built: mgmpc.build.BuiltProblem, backend: str, steps: int | None = None,
           **options: object) -> tuple[np.ndarray, Counter[str], float, list[object]]:
     """Closed loop: ``(states, outcomes, largest verified violation, step results)``."""
@@ -52,8 +59,8 @@ def test_registered_through_the_entry_point() -> None:
 
 # --------------------------------------------------------------------------- linear problem
 @pytest.mark.parametrize("solver", ["daqp", "osqp"])
-def test_one_sqp_iteration_is_the_qp_back_ends_solution_on_a_linear_problem(solver: str) -> None:
-    built = mgmpc.load(EXAMPLES / "robot.toml")
+def test_one_sqp_iteration_is_the_qp_back_ends_solution_on_a_linear_problem(solver: str, example_problem) -> None:
+    built = example_problem("robot.toml")
     qp = built.controller(f"qp:{solver}").backend
     # the QP back end's OSQP tolerances (the SQP back end's own default is 1e-5, polished)
     same = {"options": {"eps_abs": 1e-7, "eps_rel": 1e-7}} if solver == "osqp" else {}
@@ -78,8 +85,8 @@ def test_one_sqp_iteration_is_the_qp_back_ends_solution_on_a_linear_problem(solv
     assert got.objective == pytest.approx(ref.objective, rel=1e-8, abs=1e-8)
 
 
-def test_closed_loops_match_the_qp_back_end_on_a_linear_problem() -> None:
-    built = mgmpc.load(EXAMPLES / "robot.toml")
+def test_closed_loops_match_the_qp_back_end_on_a_linear_problem(example_problem) -> None:
+    built = example_problem("robot.toml")
     refs = {s: _loop(built, f"qp:{s}", steps=25)[0] for s in ("daqp", "osqp")}
     same = {"options": {"eps_abs": 1e-7, "eps_rel": 1e-7}}  # the QP back end's OSQP tolerances
     for backend, opts in (("sqp:daqp:rti", {}), ("sqp:daqp:sqp", {}), ("sqp:osqp:rti", same)):
@@ -99,8 +106,8 @@ STATE_TOL = 1e-4
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["robot_drag", "vehicle", "quadrotor"])
 def test_full_sqp_follows_ipopts_closed_loop_and_rti_reaches_the_goal(name: str,
-                                                                      closed_loop) -> None:  # noqa: ANN001
-    built = mgmpc.load(EXAMPLES / f"{name}.toml")
+                                                                      closed_loop, example_problem) -> None:  # noqa: ANN001
+    built = example_problem(f"{name}.toml")
     # IPOPT's closed loop: the file's, shared by the worker's tests (tests/conftest.py); the
     # file's back end is plain "casadi", no disturbance, so it is _loop(built, "casadi") bit for bit
     ref = closed_loop(f"{name}.toml").states.T
@@ -119,10 +126,10 @@ def test_full_sqp_follows_ipopts_closed_loop_and_rti_reaches_the_goal(name: str,
     assert np.max(np.abs(xs_rti - ref)) <= 0.05
 
 
-def test_restoration_makes_the_rti_answer_feasible() -> None:
+def test_restoration_makes_the_rti_answer_feasible(quadrotor_3s) -> None:
     """Without the restoration an RTI answer leaves O(|dw|^2) in the nonlinear dynamics, which the
     controller's verification rejects; with it the rows hold to 1e-9."""
-    built = mgmpc.load(QUADROTOR_3S)
+    built = quadrotor_3s
     _, out_raw, _, res_raw = _loop(built, "sqp:daqp:rti", steps=12, restore=0)
     rejected = [s for r in res_raw for s in r.rejected]  # type: ignore[attr-defined]
     assert rejected and all("violated" in s for s in rejected)
@@ -147,8 +154,8 @@ def test_restoration_makes_the_rti_answer_feasible() -> None:
 FAR = np.array([0.0, 3.5, -0.4, -2.0, 2.0, -2.0])
 
 
-def test_line_search_decreases_the_merit_and_converges_where_full_steps_do_not() -> None:
-    built = mgmpc.load(QUADROTOR_3S)
+def test_line_search_decreases_the_merit_and_converges_where_full_steps_do_not(quadrotor_3s) -> None:
+    built = quadrotor_3s
     damped = built.controller("sqp:daqp:sqp", max_iter=60).backend
     undamped = built.controller("sqp:daqp:sqp", max_iter=60, globalisation="none").backend
     r = damped.solve(FAR, 0.0)
@@ -163,8 +170,8 @@ def test_line_search_decreases_the_merit_and_converges_where_full_steps_do_not()
     assert u.iterations == 60
 
 
-def test_exact_hessian_reaches_the_gauss_newton_solution() -> None:
-    built = mgmpc.load(EXAMPLES / "robot_drag.toml")
+def test_exact_hessian_reaches_the_gauss_newton_solution(example_problem) -> None:
+    built = example_problem("robot_drag.toml")
     x0 = np.array(built.x0, float)
     gn = built.controller("sqp:daqp:sqp").backend.solve(x0, 0.0)
     ex = built.controller("sqp:daqp:sqp", hessian="exact").backend.solve(x0, 0.0)
@@ -173,8 +180,8 @@ def test_exact_hessian_reaches_the_gauss_newton_solution() -> None:
     assert ex.objective == pytest.approx(gn.objective, rel=1e-8)
 
 
-def test_statuses_are_normalised_and_the_fallback_is_full_sqp() -> None:
-    built = mgmpc.load(EXAMPLES / "quadrotor.toml")
+def test_statuses_are_normalised_and_the_fallback_is_full_sqp(example_problem) -> None:
+    built = example_problem("quadrotor.toml")
     be = built.controller("sqp:daqp", max_iter=2).backend
     x0 = np.array(built.x0, float)
     r = be.solve(x0, 0.0)  # a cold solve is full SQP: two iterations are not enough
@@ -209,18 +216,18 @@ def test_statuses_are_normalised_and_the_fallback_is_full_sqp() -> None:
     ({"step": 1}, ["unknown option", "step", "accepted"]),
 ])
 def test_bad_options_are_refused_naming_the_option(options: dict[str, object],
-                                                   words: list[str]) -> None:
-    built = mgmpc.load(EXAMPLES / "robot_drag.toml")
+                                                   words: list[str], example_problem) -> None:
+    built = example_problem("robot_drag.toml")
     with pytest.raises(ConfigError) as exc:
         built.controller("sqp", **options)
     for w in words:
         assert w in str(exc.value), (w, str(exc.value))
 
 
-def test_scenario_trees_are_refused() -> None:
+def test_scenario_trees_are_refused(example_problem) -> None:
     from mgmpc.errors import UnsupportedProblemError
 
-    built = mgmpc.load(EXAMPLES / "robot_scenario.toml")
+    built = example_problem("robot_scenario.toml")
     with pytest.raises(UnsupportedProblemError, match="chains of stages"):
         built.controller("sqp")
 
@@ -252,13 +259,13 @@ def test_a_problem_files_bad_option_names_the_file_and_the_option(tmp_path: Path
 
 
 @pytest.mark.parametrize("condensed", [False, True])
-def test_full_sqp_on_a_linear_problem_stops_after_the_confirming_qp(condensed: bool) -> None:
+def test_full_sqp_on_a_linear_problem_stops_after_the_confirming_qp(condensed: bool, example_problem) -> None:
     """The second QP sits at the first one's solution, a degenerate QP (many active rows) that
     DAQP on the regularised uncondensed QP calls infeasible; the retry with its proximal
     iterations (kept from then on, until reset) solves it, so the linear full problem converges
     in two QPs, not in the elastic QP. The condensed QP (the equalities eliminated) is solved
     at once, without the proximal iterations."""
-    built = mgmpc.load(EXAMPLES / "robot_full.toml")
+    built = example_problem("robot_full.toml")
     be = built.controller("sqp:daqp:sqp").backend
     assert be._elim is not None
     if not condensed:
@@ -278,11 +285,10 @@ def test_full_sqp_on_a_linear_problem_stops_after_the_confirming_qp(condensed: b
     ("robot_soft.toml", "soft constraints"),
     ("robot_norm.toml", "Euclidean norm bounds"),
 ])
-def test_features_the_sqp_iteration_does_not_take_are_refused(example: str, what: str) -> None:
+def test_features_the_sqp_iteration_does_not_take_are_refused(example: str, what: str, example_problem) -> None:
     """Never solved without them: a reference ignored would track the wrong target silently."""
-    from mgmpc.build import load
     from mgmpc.errors import ConfigError
 
-    built = load(Path(__file__).resolve().parents[2] / "examples" / example)
+    built = example_problem(example)
     with pytest.raises(ConfigError, match=rf"back end 'sqp' cannot take {what}"):
         built.controller("sqp")

@@ -5,8 +5,6 @@ elimination where the structure is absent; buffered outputs equal the Function's
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -15,12 +13,11 @@ import mgmpc
 from mgmpc.casadi_buffer import BufferedFunction
 from mgmpc.plugins.backends.sqp_condensing import Elimination
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
-
-def _warm_point(name: str, steps: int) -> tuple[object, np.ndarray, np.ndarray, tuple]:
-    """The back end and a warm start of its closed loop after ``steps`` steps."""
-    built = mgmpc.load(EXAMPLES / name)
+def _warm_point(built: mgmpc.build.BuiltProblem, steps: int
+                ) -> tuple[object, np.ndarray, np.ndarray, tuple]:
+    """The back end of a new controller of ``built`` (an example as the worker's tests share it,
+    tests/conftest.py) and a warm start of its closed loop after ``steps`` steps."""
     c = built.controller("sqp:daqp:rti")
     m = built.problem.first_model
     x = np.array(built.x0, float)
@@ -32,9 +29,9 @@ def _warm_point(name: str, steps: int) -> tuple[object, np.ndarray, np.ndarray, 
 
 
 @pytest.mark.parametrize("name, steps", [("vehicle.toml", 12), ("quadrotor.toml", 8)])
-def test_the_condensed_qp_gives_the_uncondensed_step_and_multipliers(name: str, steps: int
-                                                                    ) -> None:
-    be, w0, x, bnd = _warm_point(name, steps)
+def test_the_condensed_qp_gives_the_uncondensed_step_and_multipliers(name: str, steps: int,
+                                                                    example_problem) -> None:  # noqa: ANN001
+    be, w0, x, bnd = _warm_point(example_problem(name), steps)
     el = be._elim
     assert el is not None and el.D.size == int(be._eq_r.sum())
     got = be._qp(w0, x, bnd, None)[0]
@@ -72,17 +69,18 @@ def test_the_condensed_qp_gives_the_uncondensed_step_and_multipliers(name: str, 
     assert np.max(np.abs(got.y[inactive]), initial=0.0) <= 1e-7 * (1 + np.max(np.abs(got.y)))
 
 
-def test_no_elimination_when_exact_shift_rows_define_a_node_twice() -> None:
+def test_no_elimination_when_exact_shift_rows_define_a_node_twice(example_problem) -> None:  # noqa: ANN001
     # robot_drag's exact-shift rows fix the coarse stage's node 1, which its dynamics also
     # defines: no matching gives every equality row its own constant pivot, so its QPs are
     # solved uncondensed (test_sqp.py runs its closed loops)
-    built = mgmpc.load(EXAMPLES / "robot_drag.toml")
+    built = example_problem("robot_drag.toml")
     assert built.controller("sqp:daqp:rti").backend._elim is None
 
 
 @pytest.mark.parametrize("name", ["vehicle.toml", "quadrotor.toml"])
-def test_the_pivots_make_the_equality_jacobian_triangular_at_any_point(name: str) -> None:
-    built = mgmpc.load(EXAMPLES / name)
+def test_the_pivots_make_the_equality_jacobian_triangular_at_any_point(name: str,
+        example_problem) -> None:  # noqa: ANN001
+    built = example_problem(name)
     be = built.controller("sqp:daqp:rti").backend
     el = be._elim
     assert el is not None
@@ -153,9 +151,9 @@ def test_buffered_arguments_of_another_size_go_to_the_function_and_it_pickles() 
 
 
 @pytest.mark.parametrize("name, steps", [("vehicle.toml", 12), ("quadrotor.toml", 8)])
-def test_the_pivot_correction_removes_the_equality_residual_to_first_order(name: str, steps: int
-                                                                          ) -> None:
-    be, w0, x, bnd = _warm_point(name, steps)
+def test_the_pivot_correction_removes_the_equality_residual_to_first_order(name: str, steps: int,
+                                                                          example_problem) -> None:  # noqa: ANN001
+    be, w0, x, bnd = _warm_point(example_problem(name), steps)
     el = be._elim
     eq = el.rows
     step = be._qp(w0, x, bnd, None)[0]
@@ -190,9 +188,9 @@ def test_the_pivot_correction_removes_the_equality_residual_to_first_order(name:
         assert not keep.any() or float(np.max(np.abs(got[1]))) > 0.0
 
 
-def test_the_pivot_restoration_meets_the_projections_test_or_hands_over() -> None:
+def test_the_pivot_restoration_meets_the_projections_test_or_hands_over(example_problem) -> None:  # noqa: ANN001
     # (at step 31 of the closed loop no pivot variable is at a bound and no row is active)
-    be, w0, x, bnd = _warm_point("vehicle.toml", 31)
+    be, w0, x, bnd = _warm_point(example_problem("vehicle.toml"), 31)
     el = be._elim
     step = be._qp(w0, x, bnd, None)[0]
     w = np.clip(w0 + step.dw, bnd[0], bnd[1])
@@ -225,15 +223,15 @@ def test_the_pivot_restoration_meets_the_projections_test_or_hands_over() -> Non
 
 @pytest.mark.parametrize("name, steps", [("vehicle.toml", 12), ("vehicle.toml", 40),
                                          ("vehicle.toml", 50), ("quadrotor.toml", 8)])
-def test_the_constraints_left_out_of_the_condensed_qp_change_nothing(name: str, steps: int
-                                                                     ) -> None:
+def test_the_constraints_left_out_of_the_condensed_qp_change_nothing(name: str, steps: int,
+                                                                     example_problem) -> None:  # noqa: ANN001
     # the condensed QP in u = R dI with the likely active constraints only (added while the
     # answer violates one) gives DAQP's answer on the whole QP in dI: the same step, the
     # same multipliers (0 on the ones left out); from the closed loop's hint, from no hint,
     # from hints of the wrong length and from nothing kept
     import daqp
 
-    be, w0, x, bnd = _warm_point(name, steps)
+    be, w0, x, bnd = _warm_point(example_problem(name), steps)
     el = be._elim
     H = be._H_daqp
     _, grad, g, Anz = be._lin(w0, x)
@@ -293,12 +291,12 @@ def test_the_constraints_left_out_of_the_condensed_qp_change_nothing(name: str, 
 
 
 @pytest.mark.parametrize("name, varying", [("vehicle.toml", 25), ("quadrotor.toml", 22)])
-def test_the_constant_columns_of_the_condensing_are_those_of_a_fresh_one(name: str, varying: int
-                                                                        ) -> None:
+def test_the_constant_columns_of_the_condensing_are_those_of_a_fresh_one(name: str, varying: int,
+                                                                        example_problem) -> None:  # noqa: ANN001
     # the inputs of the linear stages (and the quadrotor's after its nonlinear part) have
     # columns of T made of constant Jacobian entries only: computed once, the same at every
     # point as an elimination that computes every column each time
-    built = mgmpc.load(EXAMPLES / name)
+    built = example_problem(name)
     be = built.controller("sqp:daqp:rti").backend
     el = be._elim
     assert el is not None and el.n_varying == varying < el.I.size
@@ -327,10 +325,11 @@ def test_the_constant_columns_of_the_condensing_are_those_of_a_fresh_one(name: s
 
 
 @pytest.mark.parametrize("name, steps", [("vehicle.toml", 31), ("quadrotor.toml", 20)])
-def test_the_rollout_gives_the_newton_steps_limit(name: str, steps: int) -> None:
+def test_the_rollout_gives_the_newton_steps_limit(name: str, steps: int,
+                                               example_problem) -> None:  # noqa: ANN001
     # with no pivot variable at a bound the Newton steps keep dI = 0 and converge to the
     # pivots that solve the equality rows: the roll-out gives that point in one evaluation
-    be, w0, x, bnd = _warm_point(name, steps)
+    be, w0, x, bnd = _warm_point(example_problem(name), steps)
     el = be._elim
     step = be._qp(w0, x, bnd, None)[0]
     w = np.clip(w0 + step.dw, bnd[0], bnd[1])
