@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -134,25 +135,49 @@ def test_rows_of_another_campaign_are_refused(client, tmp_path):
         run_campaign(spec(runs=1, seed=9), out, client=client, resume=True)
 
 
+@contextlib.contextmanager
+def _forked_workers():
+    """Worker processes forked from a server process that imported the campaign's modules once
+    (multiprocessing's forkserver), instead of each spawned interpreter importing them itself:
+    the same separate processes to kill and restart, at a third of the start-up. The server is
+    stopped afterwards."""
+    import multiprocessing.forkserver as forkserver
+
+    import dask
+    from distributed.utils import get_mp_context
+
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+        get_mp_context().set_forkserver_preload(
+            ["distributed", "mgmpc.campaign", "mgmpc.build", "mgmpc.simulation",
+             "mgmpc.disturbances"])
+        try:
+            yield
+        finally:
+            stop = getattr(forkserver._forkserver, "_stop", None)  # noqa: SLF001
+            if stop is not None:
+                stop()
+
+
 @pytest.mark.slow
 def test_killed_worker_loses_and_doubles_nothing(tmp_path):
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0")
-    c = distributed.Client(cluster)
-    try:
-        pids = list(c.run(os.getpid).values())
-        killed = []
+    killed = []
+    out = tmp_path / "k"
+    with _forked_workers():
+        cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                           dashboard_address=":0")
+        c = distributed.Client(cluster)
+        try:
+            pids = list(c.run(os.getpid).values())
 
-        def kill_once(row):
-            if not killed:
-                killed.append(pids[0])
-                os.kill(pids[0], signal.SIGKILL)
+            def kill_once(row):
+                if not killed:
+                    killed.append(pids[0])
+                    os.kill(pids[0], signal.SIGKILL)
 
-        out = tmp_path / "k"
-        run_campaign(spec(runs=6), out, client=c, on_row=kill_once)
-    finally:
-        c.close()
-        cluster.close()
+            run_campaign(spec(runs=6), out, client=c, on_row=kill_once)
+        finally:
+            c.close()
+            cluster.close()
     assert killed
     rows = read_rows(out)
     assert [r["run"] for r in rows] == list(range(6))
