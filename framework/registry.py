@@ -34,6 +34,7 @@ from __future__ import annotations
 import difflib
 import inspect
 import os
+import threading
 import warnings
 from dataclasses import dataclass
 from importlib import metadata
@@ -160,6 +161,10 @@ class Registry:
         # discovered but not imported yet: (kind, name) -> (entry point, dist, version, where)
         self._pending: dict[tuple[str, str], tuple[Any, str, str, str]] = {}
         self._loaded = False
+        # discovery and a plugin's import are one step each for every thread: a campaign's
+        # worker threads ask for plugins at once (without it one of them found a plugin
+        # neither pending nor registered yet: "no model plugin named 'robot-detailed'")
+        self._lock = threading.RLock()
 
     def load(self, *, force: bool = False) -> None:
         """Discover entry points (once); a plugin's module is imported when it is first asked for.
@@ -171,7 +176,13 @@ class Registry:
         """
         if self._loaded and not force:
             return
-        self._loaded = True
+        with self._lock:
+            if not self._loaded or force:
+                self._discover()
+                self._loaded = True
+
+    def _discover(self) -> None:
+        """Read the entry points into the pending plugins (:meth:`load`)."""
         only_builtin = os.environ.get(AUTOLOAD_ENV, "") not in ("", "0")
         dists: dict[int, tuple[str, str]] = {}  # name and version parse the metadata: once each
         for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
@@ -206,24 +217,26 @@ class Registry:
         ``warn=False`` when the caller raises the failure itself (a plugin asked for by name):
         the error says it once, without a warning repeating it.
         """
-        pending = self._pending.pop(key, None)
-        if pending is None:
-            return
-        ep, dist, version, where = pending
-        kind, name = key
-        try:
-            obj = ep.load()
-            validate_plugin(kind, name, obj, where)
-        except Exception as exc:  # a broken third-party plugin must not break the rest
-            self._skip(ep.name, dist, exc, warn)
-            return
-        self._plugins.setdefault(key, PluginInfo(kind, name, obj, dist, version, ep.value))
+        with self._lock:  # a thread resolving key makes the others wait for its result
+            pending = self._pending.pop(key, None)
+            if pending is None:
+                return
+            ep, dist, version, where = pending
+            kind, name = key
+            try:
+                obj = ep.load()
+                validate_plugin(kind, name, obj, where)
+            except Exception as exc:  # a broken third-party plugin must not break the rest
+                self._skip(ep.name, dist, exc, warn)
+                return
+            self._plugins.setdefault(key, PluginInfo(kind, name, obj, dist, version, ep.value))
 
     def _resolve_all(self, kind: str | None = None) -> None:
         """Import and validate every pending plugin (of one kind)."""
         self.load()
-        for key in sorted(k for k in self._pending if kind is None or k[0] == kind):
-            self._resolve(key)
+        with self._lock:
+            for key in sorted(k for k in self._pending if kind is None or k[0] == kind):
+                self._resolve(key)
 
     def register(self, kind: str, name: str, obj: Any, *, distribution: str = "local") -> None:
         """Register a plugin programmatically (validated like an entry point)."""
