@@ -205,12 +205,18 @@ class CasadiBackend(Backend):
             cache["casadi nlp"] = {"x": tr.w, "p": p, "f": f, "g": g}
         return cache["casadi nlp"]  # type: ignore[no-any-return]
 
-    def _build(self, name: str, opts: dict[str, Any]) -> ca.Function:
+    def _build(self, name: str, opts: dict[str, Any],
+               derivatives: ca.Function | None = None) -> ca.Function:
         """``nlpsol`` on the OCP (:attr:`_nlp`), built once per transcription, solver, options
         and thread (kept in ``transcription.derived()``): a built solver is a pure function of
         the NLP and its options (each call starts from the arguments it is given), so every back
         end on the same transcription shares it, and a new controller of the same problem builds
-        nothing. Per thread, because ``stats()`` is read after the call."""
+        nothing. Per thread, because ``stats()`` is read after the call.
+
+        ``derivatives``: an IPOPT solver of the same NLP whose options differ only in the
+        warm-start ones (the cold solver, for the warm one): its gradient, constraint Jacobian
+        and Lagrangian Hessian Functions are handed to the new one instead of being derived
+        again (the same expressions, so the same numbers; a quarter of the build time)."""
         solver = self.solver_name
         if "record_time" not in opts:
             opts = {**opts, "record_time": True}  # the solver's own time in stats()
@@ -218,6 +224,10 @@ class CasadiBackend(Backend):
         built: dict[tuple[Any, ...], ca.Function] = self.transcription.derived().setdefault(
             "casadi solvers", {})
         if key not in built:
+            if derivatives is not None and solver == "ipopt":
+                opts = {**opts, **{opt: derivatives.get_function(fn) for opt, fn in
+                                   (("grad_f", "nlp_grad_f"), ("jac_g", "nlp_jac_g"),
+                                    ("hess_lag", "nlp_hess_l")) if derivatives.has_function(fn)}}
             built[key] = self._nlpsol(name, opts)
         return built[key]
 
@@ -270,7 +280,7 @@ class CasadiBackend(Backend):
         solver = self._solver
         if lam_g0 is not None and lam_g0.shape == (nr + tr.nw,):
             if self._warm is None:
-                self._warm = self._build("mgmpc_ocp_warm", self._options)
+                self._warm = self._build("mgmpc_ocp_warm", self._options, derivatives=solver)
             solver = self._warm
             args["lam_g0"], args["lam_x0"] = lam_g0[:nr], lam_g0[nr:]
         t0 = time.perf_counter()
