@@ -12,10 +12,22 @@ from mgmpc.errors import ConfigError, UnknownPluginError
 runner = CliRunner()
 
 
+@pytest.fixture(scope="module")
+def scheduler():
+    """The address of a one-thread cluster in this process: the command's work as tasks without
+    starting a worker process (worker processes: test_campaign's killed-worker test; the
+    --workers LocalCluster of mgmpc.cluster: test_check_distributed's `mgmpc check --workers`)."""
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                       dashboard_address=":0")
+    yield cluster.scheduler_address
+    cluster.close()
+
+
 @pytest.mark.slow
-def test_campaign_runs_and_prints_the_summary(tmp_path):
+def test_campaign_runs_and_prints_the_summary(tmp_path, scheduler):
     out = tmp_path / "out"
-    args = ["campaign", "robot_tube_first", "--runs", "2", "--steps", "3", "--workers", "1",
+    args = ["campaign", "robot_tube_first", "--runs", "2", "--steps", "3", "--scheduler", scheduler,
             "--disturbance", "vertices", "--out", str(out)]
     r = runner.invoke(app, args, env={"COLUMNS": "160"})
     assert r.exit_code == 0, r.output
