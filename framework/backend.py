@@ -128,6 +128,11 @@ class Backend:
         The back end warm-starts itself from its previous solve, so the controller passes
         ``w0=None`` instead of building the shifted previous solution (a back end may set it per
         instance, e.g. per solver).
+    stateless : bool
+        A solve's result depends on its arguments only (nothing is kept from one solve to the
+        next), so a caller may skip a solve, or reuse the result of an equal back end's solve at
+        the same arguments, without changing any later result. False by default (e.g. OSQP
+        starts from its own previous solution).
     solvers : tuple of str
         The solver names the back end accepts (a plain registered name only; the name decides
         which library is loaded).
@@ -154,6 +159,7 @@ class Backend:
     allowed_options: ClassVar[Mapping[str, Mapping[str, Opt]]] = {}
     unsafe_options: ClassVar[Mapping[str, str]] = {}
     self_warm_start: bool = False
+    stateless: ClassVar[bool] = False
 
     def __init__(self, transcription: Transcription, *, allow_unsafe: bool = False,
                  **options: object) -> None:

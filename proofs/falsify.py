@@ -265,15 +265,22 @@ def draws(times: Sequence[float | None], sets_at: Callable[[float | None], Seque
     times : sequence of float or None
         The times to draw from (one per window pattern; None: time-invariant sets).
     sets_at : callable
-        ``sets_at(t)``: the bounded polytopes the parts lie in at ``t``.
+        ``sets_at(t)``: the bounded polytopes the parts lie in at ``t`` (a function of ``t``:
+        called once per time).
 
     Returns
     -------
     SearchStrategy of (t, parts)
     """
     ts = list(times)
-    return st.sampled_from(ts).flatmap(
-        lambda t: st.tuples(st.just(t), st.tuples(*(points_in(S) for S in sets_at(t)))))
+    per_t: dict[float | None, SearchStrategy[tuple[float | None, Parts]]] = {}
+
+    def at(t: float | None) -> SearchStrategy[tuple[float | None, Parts]]:
+        if t not in per_t:  # built once per time: the same draws as a new strategy each time
+            per_t[t] = st.tuples(st.just(t), st.tuples(*(points_in(S) for S in sets_at(t))))
+        return per_t[t]
+
+    return st.sampled_from(ts).flatmap(at)
 
 
 class _Box:

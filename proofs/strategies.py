@@ -13,6 +13,7 @@ True
 
 from __future__ import annotations
 
+import weakref
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -56,7 +57,20 @@ def _check_float(func: str, name: str, value: Any) -> None:
         raise _bad(func, name, value, "a finite number (or a strategy of numbers)")
 
 
+#: ``_points(S, width)`` per set and width: a strategy built once per set (its bounding box,
+#: vertices and the strategy objects), dropped with the set; the draws are those of a new one
+_POINTS: weakref.WeakKeyDictionary[Polytope, dict[int, SearchStrategy[np.ndarray]]] = \
+    weakref.WeakKeyDictionary()
+
+
 def _points(S: Polytope, width: int) -> SearchStrategy[np.ndarray]:
+    per = _POINTS.setdefault(S, {})
+    if width not in per:
+        per[width] = _new_points(S, width)
+    return per[width]
+
+
+def _new_points(S: Polytope, width: int) -> SearchStrategy[np.ndarray]:
     box = S.bounding_box()
     lb, ub = np.asarray(box.lb, float), np.asarray(box.ub, float)
     if not (np.all(np.isfinite(lb)) and np.all(np.isfinite(ub))):
@@ -215,6 +229,9 @@ def first_ocp_feasible(problem: Any, x0: np.ndarray, t: float, *, backend: Any =
                        tol: float = TOLERANCES.feasibility) -> bool:
     """Whether the first OCP of ``problem`` is feasible at ``(x0, t)`` (cold-started solve).
 
+    On a stateless back end (:attr:`~mgmpc.backend.Backend.stateless`) a linear OCP that LP
+    phase 1 certifies infeasible by more than ``tol`` is not solved: the answer is the same.
+
     Parameters
     ----------
     problem : Problem or BuiltProblem
@@ -236,10 +253,31 @@ def first_ocp_feasible(problem: Any, x0: np.ndarray, t: float, *, backend: Any =
         prob.check_initial_state(np.asarray(x0, float), t)
     except ValueError:
         return False
-    res = ctrl.backend_at(float(t)).solve(np.asarray(x0, float), float(t))
+    solver = ctrl.backend_at(float(t))
+    if solver.stateless and _lp_infeasible(ctrl.transcription_at(float(t)), x0, float(t), tol):
+        return False  # no point within tol exists: the solve could only fail (and changes nothing)
+    res = solver.solve(np.asarray(x0, float), float(t))
     if not res.success:
         return False
     return float(ctrl.transcription_at(float(t)).violation(res.w, x0, t).max(initial=0.0)) <= tol
+
+
+#: LP phase 1 certifies "no point violates every row by at most tol" when its smallest uniform
+#: slack exceeds ``_LP_MARGIN * (tol + TOLERANCES.feasibility)`` (far above HiGHS's tolerances).
+#: An integer, as are the other literals here: hypothesis draws floats partly from the float
+#: literals of the modules loaded (its "local constants"), so a new one would change the draws.
+_LP_MARGIN = 10
+
+
+def _lp_infeasible(tr: Any, x0: np.ndarray, t: float, tol: float) -> bool:
+    """Whether LP phase 1 (:func:`mgmpc.proofs.feasibility.lp_phase1`) certifies that no point
+    of the OCP ``tr`` at ``(x0, t)`` has a largest violation within ``tol``: then the filter's
+    solve cannot pass, whatever the solver returns. False for a nonlinear OCP (no LP) and when
+    in doubt."""
+    from mgmpc.proofs.feasibility import lp_phase1
+
+    p1 = lp_phase1(tr, np.asarray(x0, float), t)
+    return p1 is not None and p1[0] > _LP_MARGIN * (tol + TOLERANCES.feasibility)
 
 
 def _resolve(problem: Any, backend: Any, options: dict[str, Any] | None
@@ -297,15 +335,24 @@ def feasible_initial_states(problem: Any, *, t: Any = 0.0, backend: Any = None,
     if within is not None and not isinstance(within, (SearchStrategy, Polytope)):
         raise _bad("feasible_initial_states", "within", within, "a Polytope or None")
     X = prob.stages[0].state_set
+    # the strategy of one (t, within) pair, built once: (within, strategy) by (t, id(within))
+    built: dict[tuple[float, int], tuple[Any, SearchStrategy[InitialState]]] = {}
 
     def draw(pair: tuple[Any, Any]) -> SearchStrategy[InitialState]:
         tt, W = pair
         _check_float("feasible_initial_states", "t", tt)
+        key = (float(tt), id(W))
+        if key in built and built[key][0] is W:
+            return built[key][1]
         S = X.at(float(tt))
         if W is not None:
             S = S.intersect(W)
-        return _points(S, 64).filter(
+        out = _points(S, 64).filter(
             lambda x: first_ocp_feasible(prob, x, float(tt), backend=be, backend_options=opts)
         ).map(lambda x: InitialState(x, float(tt)))
+        if len(built) >= 64:  # a strategy of ``within`` sets: keep only the recent ones
+            built.clear()
+        built[key] = (W, out)
+        return out
 
     return st.tuples(_as_strategy(t), _as_strategy(within)).flatmap(draw)

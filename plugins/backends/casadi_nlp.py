@@ -137,6 +137,7 @@ class CasadiBackend(Backend):
     """
 
     name: ClassVar[str] = "casadi"
+    stateless: ClassVar[bool] = True  # each nlpsol call starts from its arguments only
     solvers: ClassVar[tuple[str, ...]] = (
         "ipopt", "sqpmethod", "feasiblesqpmethod", "blocksqp", "bonmin", "knitro", "snopt",
         "worhp", "fatrop", "madnlp")

@@ -123,3 +123,43 @@ def test_properties_raise_check_error_with_counterexample(robot: BuiltProblem) -
         properties.assert_obligation(robot, "nope")
     with pytest.raises(CheckError, match="expected problem to be a Problem"):
         properties.assert_tube_feasible(42)
+
+
+def test_the_lp_certificate_skips_only_solves_that_cannot_pass(robot: BuiltProblem,
+                                                              monkeypatch) -> None:  # noqa: ANN001
+    """first_ocp_feasible gives the solver's own answer at every state; the solves it skips are
+    those LP phase 1 certifies infeasible by more than the margin (the state far off)."""
+    from mgmpc.proofs._common import shared_controller
+    from mgmpc.proofs.feasibility import lp_phase1
+
+    prob = robot.problem
+    ctrl = shared_controller(prob, robot.backend, dict(robot.backend_options), 1e-6,
+                             role="strategies")
+    solver = ctrl.backend_at(0.0)
+    assert solver.stateless
+    solves: list[np.ndarray] = []
+    real = type(solver).solve
+    monkeypatch.setattr(solver, "solve", lambda x0, t, *a: (solves.append(x0), real(
+        solver, x0, t, *a))[1])
+    X = prob.stages[0].state_set.at(0.0)
+    lb, ub = X.bounding_box().lb, X.bounding_box().ub
+    grid = [lb + f * (ub - lb) for f in np.linspace(0.02, 0.98, 7)]
+    kinds = []
+    for x0 in grid:
+        before = len(solves)
+        got = strategies.first_ocp_feasible(robot, x0, 0.0)
+        res = real(solver, x0, 0.0)  # the solver's answer, as without the certificate
+        want = bool(res.success) and float(ctrl.transcription.violation(
+            res.w, x0, 0.0).max(initial=0.0)) <= 1e-6
+        assert got == want, x0
+        s, _ = lp_phase1(ctrl.transcription, x0, 0.0)
+        skipped = len(solves) == before
+        assert skipped == (s > strategies._LP_MARGIN * 2e-6), (x0, s)
+        kinds.append((got, skipped))
+    assert {(True, False), (False, True)} <= set(kinds), kinds  # both cases were met
+
+
+def test_points_in_is_built_once_per_set() -> None:
+    from mgmpc.proofs.strategies import _points
+
+    assert _points(TRI, 64) is _points(TRI, 64) and _points(TRI, 64) is not _points(TRI, 32)
