@@ -6,12 +6,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from mgmpc.backend import Backend
+from mgmpc.backend import Backend, SolveResult
 from mgmpc.build import BuiltProblem
 from mgmpc.controller import Controller
 from mgmpc.errors import CheckError, SetError
@@ -29,7 +29,7 @@ __all__ = ["CheckContext", "ObligationRun", "Link", "links", "chain_links", "fea
            "argmax", "product", "signature_times", "finite_rows", "located", "link_sets",
            "Tolerances",
            "TOLERANCES", "DEFAULT_EXAMPLES", "DEFAULT_SEED", "TOL",
-           "shared_controller"]
+           "shared_controller", "cold_solve"]
 
 #: Default number of sampled examples per sampled obligation.
 DEFAULT_EXAMPLES = 40
@@ -297,6 +297,62 @@ def shared_controller(problem: Problem, backend: type[Backend], options: dict[st
     ctrl = Controller(problem, backend, options, tol, allow_unsafe=allow_unsafe)
     entries.append((backend, dict(options), tol, allow_unsafe, role, ctrl))
     return ctrl
+
+
+def cold_solve(ctrl: Controller, x0: np.ndarray, t: float) -> SolveResult:
+    """``ctrl.backend_at(t).solve(x0, t)``: the OCP at ``(x0, t)`` solved cold.
+
+    On a stateless back end (:attr:`~mgmpc.backend.Backend.stateless`) the result is shared by
+    the problem's controllers of :func:`shared_controller` on the same back end and options
+    (whatever their role): they solve the same NLP, so the second solve at the same ``(x0, t)``
+    would return the same answer (the sampled recursive-feasibility check solves the state that
+    the feasibility filter has just solved).
+
+    Parameters
+    ----------
+    ctrl : Controller
+        The controller whose back end (of the phase of ``t``) solves.
+    x0 : numpy.ndarray
+        State.
+    t : float
+        Absolute time.
+
+    Returns
+    -------
+    SolveResult
+        Its own copy of the decision vector.
+    """
+    x0, t = np.asarray(x0, float), float(t)
+    be = ctrl.backend_at(t)
+    memo = _cold_solves(ctrl) if be.stateless else None
+    if memo is None:
+        return be.solve(x0, t)
+    key = (ctrl.phase_at(t), x0.tobytes(), t)
+    if key not in memo:
+        if len(memo) >= 64:  # the repeat comes right after the first solve: keep a few
+            memo.clear()
+        memo[key] = be.solve(x0, t)
+    res = memo[key]
+    return replace(res, w=np.array(res.w, float))
+
+
+def _cold_solves(ctrl: Controller) -> dict[Any, SolveResult] | None:
+    """The cold solves of the controllers equal to ``ctrl`` (one dict per back end, options and
+    ``allow_unsafe``, kept in ``problem.derived()``), or None when ``ctrl`` is not one of
+    :func:`shared_controller`'s."""
+    derived = ctrl.problem.derived()
+    found = [(be, opts, unsafe) for be, opts, _, unsafe, _, c in derived.get("controllers", [])
+             if c is ctrl]
+    if not found:
+        return None
+    be, opts, unsafe = found[0]
+    groups = derived.setdefault("cold solves", [])
+    for be2, opts2, unsafe2, memo in groups:
+        if be2 is be and unsafe2 == unsafe and _same_options(opts2, opts):
+            return memo  # type: ignore[no-any-return]
+    memo = {}
+    groups.append((be, dict(opts), unsafe, memo))
+    return memo
 
 
 def _same_options(a: dict[str, Any], b: dict[str, Any]) -> bool:

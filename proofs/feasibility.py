@@ -22,7 +22,7 @@ from hypothesis import Phase
 from mgmpc.controller import Controller
 from mgmpc.errors import ControlStepError, InfeasibleError, InitialStateError, SolverError
 from mgmpc.lp import feasibility_lp
-from mgmpc.proofs._common import CheckContext, ObligationRun, located, round_list
+from mgmpc.proofs._common import CheckContext, ObligationRun, cold_solve, located, round_list
 from mgmpc.proofs.strategies import feasible_initial_states, times
 from mgmpc.proofs.verdict import Verdict
 from mgmpc.shift import shifted_candidate
@@ -54,7 +54,7 @@ def affine_rows(tr: Any, cones_as_zero: bool = False
     (G, P, g0) or None
         Dense Jacobians and the constant term; None when some row is nonlinear.
     """
-    key = bool(cones_as_zero)
+    key = bool(cones_as_zero) and len(getattr(tr, "cones", ())) > 0  # no cones: the same rows
     done = _AFFINE_ROWS.setdefault(tr, {})
     if key not in done:
         done[key] = _affine_rows(tr, key)
@@ -286,7 +286,7 @@ def shift_outcome(ctrl: Controller, x0: np.ndarray, t: float, *, w: np.ndarray |
     tr1, be1 = ctrl.transcription_at(t1), ctrl.backend_at(t1)  # the next phase (multi-rate)
     x0 = np.asarray(x0, float)
     if w is None:
-        res = ctrl.backend_at(t).solve(x0, t)
+        res = cold_solve(ctrl, x0, t)  # the feasibility filter's solve, when it just ran
         if not res.success or tr.violation(res.w, x0, t).max(initial=0.0) > tol:
             return ShiftOutcome(x0, t, feasible=False, tol=tol)
         w = res.w

@@ -217,11 +217,13 @@ def disturbance_sequences(D: Any, length: Any, *, width: int = 64
 
 
 def _controller(prob: Any, be: Any, opts: dict[str, Any], tol: float) -> Any:
-    """One controller per (problem, back end, options, tolerance), apart from the checks' own
-    (its solves do not touch their warm starts), dropped with the problem."""
+    """One controller per (problem, back end, options, tolerance), dropped with the problem:
+    the checks' own on a stateless back end (its cold solves change nothing there, and the
+    problem's OCPs are built once), apart from theirs otherwise (so that its solves do not touch
+    their warm starts)."""
     from mgmpc.proofs._common import shared_controller
 
-    return shared_controller(prob, be, opts, tol, role="strategies")
+    return shared_controller(prob, be, opts, tol, role="check" if be.stateless else "strategies")
 
 
 def first_ocp_feasible(problem: Any, x0: np.ndarray, t: float, *, backend: Any = None,
@@ -229,8 +231,9 @@ def first_ocp_feasible(problem: Any, x0: np.ndarray, t: float, *, backend: Any =
                        tol: float = TOLERANCES.feasibility) -> bool:
     """Whether the first OCP of ``problem`` is feasible at ``(x0, t)`` (cold-started solve).
 
-    On a stateless back end (:attr:`~mgmpc.backend.Backend.stateless`) a linear OCP that LP
-    phase 1 certifies infeasible by more than ``tol`` is not solved: the answer is the same.
+    On a stateless back end (:attr:`~mgmpc.backend.Backend.stateless`) a linear chain's OCP
+    that LP phase 1 certifies infeasible by more than ``tol`` is not solved: the answer is the
+    same. (A scenario tree's dense LP costs more than the solve.)
 
     Parameters
     ----------
@@ -253,10 +256,12 @@ def first_ocp_feasible(problem: Any, x0: np.ndarray, t: float, *, backend: Any =
         prob.check_initial_state(np.asarray(x0, float), t)
     except ValueError:
         return False
-    solver = ctrl.backend_at(float(t))
-    if solver.stateless and _lp_infeasible(ctrl.transcription_at(float(t)), x0, float(t), tol):
+    solver, tr = ctrl.backend_at(float(t)), ctrl.transcription_at(float(t))
+    if solver.stateless and tr.graph.is_path and _lp_infeasible(tr, x0, float(t), tol):
         return False  # no point within tol exists: the solve could only fail (and changes nothing)
-    res = solver.solve(np.asarray(x0, float), float(t))
+    from mgmpc.proofs._common import cold_solve
+
+    res = cold_solve(ctrl, np.asarray(x0, float), float(t))  # shared with the check's solve
     if not res.success:
         return False
     return float(ctrl.transcription_at(float(t)).violation(res.w, x0, t).max(initial=0.0)) <= tol

@@ -129,12 +129,10 @@ def test_the_lp_certificate_skips_only_solves_that_cannot_pass(robot: BuiltProbl
                                                               monkeypatch) -> None:  # noqa: ANN001
     """first_ocp_feasible gives the solver's own answer at every state; the solves it skips are
     those LP phase 1 certifies infeasible by more than the margin (the state far off)."""
-    from mgmpc.proofs._common import shared_controller
     from mgmpc.proofs.feasibility import lp_phase1
 
     prob = robot.problem
-    ctrl = shared_controller(prob, robot.backend, dict(robot.backend_options), 1e-6,
-                             role="strategies")
+    ctrl = strategies._controller(prob, robot.backend, dict(robot.backend_options), 1e-6)
     solver = ctrl.backend_at(0.0)
     assert solver.stateless
     solves: list[np.ndarray] = []
