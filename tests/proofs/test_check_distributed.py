@@ -18,8 +18,10 @@ ONLY = ["projection-surjective", "model-consistency", "terminal-invariance",
 
 @pytest.fixture(scope="module")
 def client():  # noqa: ANN201
+    """One worker process for the module's tests (the tasks still leave this process, pickled
+    both ways; a second worker would only import mgmpc once more), one cluster for all of them."""
     distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                        dashboard_address=":0")
     c = distributed.Client(cluster)
     yield c
@@ -66,15 +68,47 @@ def test_a_task_that_fails_is_an_error_verdict(client, monkeypatch) -> None:  # 
 
 
 @pytest.mark.slow
-def test_cli_check_on_a_local_cluster(tmp_path) -> None:  # noqa: ANN001
+def test_cli_check_on_a_cluster(client, tmp_path) -> None:  # noqa: ANN001
+    """``--scheduler``: the module's cluster (the LocalCluster of ``--workers`` is the same
+    :func:`mgmpc.cluster.dask_client` that ``mgmpc campaign --workers 1`` starts in
+    tests/framework/test_cli_campaign.py)."""
     from typer.testing import CliRunner
 
     from mgmpc.cli import app
 
     out = tmp_path / "c.json"
     r = CliRunner().invoke(app, ["check", str(EXAMPLES / "robot.toml"), "--only",
-                                 "terminal-invariance", "--workers", "1", "--json", str(out)])
+                                 "terminal-invariance", "--scheduler", client.scheduler.address,
+                                 "--json", str(out)])
     assert r.exit_code == 0, r.stdout
+    (v,) = json.loads(out.read_text())["verdicts"]
+    assert v["obligation"] == "terminal-invariance" and v["status"] == "holds"
+
+
+def test_cli_workers_reach_the_distributed_check(monkeypatch, tmp_path) -> None:  # noqa: ANN001
+    """``--workers N``: the obligations go to :func:`check_file_distributed` with N workers and
+    no scheduler (which starts the LocalCluster); its verdicts make the table and the exit."""
+    from typer.testing import CliRunner
+
+    import mgmpc.proofs.distributed as dist
+    from mgmpc.cli import app
+
+    calls: list[dict] = []
+
+    def fake(path, **kw):  # noqa: ANN001, ANN003, ANN202
+        calls.append({"path": str(path), **kw})
+        (v,) = check_problem(load(path), only=kw["only"])
+        kw["on_verdict"](v)
+        return [v]
+
+    monkeypatch.setattr(dist, "check_file_distributed", fake)
+    out = tmp_path / "c.json"
+    r = CliRunner().invoke(app, ["check", str(EXAMPLES / "robot.toml"), "--only",
+                                 "terminal-invariance", "--workers", "3", "--json", str(out)])
+    assert r.exit_code == 0, r.stdout
+    (c,) = calls
+    assert c["workers"] == 3 and c["scheduler"] is None and c["only"] == ["terminal-invariance"]
+    assert Path(c["path"]) == (EXAMPLES / "robot.toml").resolve()
     (v,) = json.loads(out.read_text())["verdicts"]
     assert v["obligation"] == "terminal-invariance" and v["status"] == "holds"
 
