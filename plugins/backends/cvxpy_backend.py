@@ -23,6 +23,7 @@ The conic solver is chosen from those installed (:data:`SOLVERS`), Clarabel by d
 
 from __future__ import annotations
 
+import functools
 import time
 import warnings
 from typing import Any, ClassVar
@@ -87,6 +88,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
 _LIMIT_KEY = {"clarabel": "max_iter", "scs": "max_iters", "ecos": "max_iters"}
 
 
+@functools.cache  # cvxpy probes every solver's import (about 0.14 s): once per process
 def installed_solvers() -> tuple[str, ...]:
     """The solvers of :data:`SOLVERS` that cvxpy finds installed."""
     import cvxpy as cp
@@ -129,6 +131,7 @@ class CvxpyBackend(Backend):
     """
 
     name: ClassVar[str] = "cvxpy"
+    stateless: ClassVar[bool] = True  # every solve sets all parameters, warm_start=False
     linear_only: ClassVar[bool] = True
     supports_trees: ClassVar[bool] = True
     solvers: ClassVar[tuple[str, ...]] = tuple(SOLVERS)
