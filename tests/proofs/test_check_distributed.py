@@ -36,13 +36,15 @@ def _essentials(v) -> dict:  # noqa: ANN001
 
 
 @pytest.mark.slow
-def test_distributed_verdicts_equal_local_ones(client, monkeypatch) -> None:  # noqa: ANN001
+def test_distributed_verdicts_equal_local_ones(client, monkeypatch, robot) -> None:  # noqa: ANN001
     """Obligations as tasks, and recursive feasibility's exact LPs spread over the patterns in
-    chunks (merged into what one loop gives): every verdict equals the local one."""
+    chunks (merged into what one loop gives): every verdict equals the local one (computed on
+    the session's robot.toml, whose exact LPs other tests may have solved already: the answers
+    are the same, see test_checker_reuse.py; the workers load the file anew)."""
     import mgmpc.proofs.feasibility_exact as fe
 
     f = EXAMPLES / "robot.toml"
-    local = check_problem(load(f), only=ONLY, examples=3, seed=5)
+    local = check_problem(robot, only=ONLY, examples=3, seed=5)
     merged: list[int] = []
     real_merge = fe.merge_results
     monkeypatch.setattr(fe, "merge_results", lambda parts: (merged.append(len(parts)),
@@ -115,16 +117,17 @@ def test_cli_workers_reach_the_distributed_check(monkeypatch, tmp_path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("file", ["robot.toml", "robot_paper.toml"])
-def test_chunks_of_patterns_merge_into_the_single_loop(file: str) -> None:
+def test_chunks_of_patterns_merge_into_the_single_loop(file: str, request) -> None:  # noqa: ANN001
     """robot_paper's 'proof' family fails: the worst case and the kept violations must come out
-    of the merge exactly as from one loop."""
+    of the merge exactly as from one loop (the session's problems: each pattern's LPs are
+    solved once per problem, and a chunk's are those of the single loop)."""
     import numpy as np
 
     from mgmpc.proofs import feasibility_exact as fe
     from mgmpc.proofs._common import CheckContext
     from mgmpc.proofs.feasibility import family_check
 
-    ctx = CheckContext.from_built(load(EXAMPLES / file))
+    ctx = CheckContext.from_built(request.getfixturevalue(file.removesuffix(".toml")))
     times = fe.pattern_times(ctx.controller().transcription, ctx.problem.dt, start=0.0)
     whole = family_check(ctx, "proof", times)
     parts = [family_check(ctx, "proof", list(ch)) for ch in np.array_split(times, 3)]

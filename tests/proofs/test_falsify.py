@@ -4,6 +4,7 @@ verdict."""
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -56,6 +57,14 @@ def _surjective(examples: int, seed: int, height: float = HEIGHT):  # noqa: ANN2
     return v
 
 
+@functools.cache
+def _surjective_default(examples: int, seed: int):  # noqa: ANN202
+    """:func:`_surjective` with the default search settings, computed once per module for the
+    tests that only read the verdict (the seed-reproduction test computes its own second one)."""
+    assert falsify.SearchSettings() == falsify.SETTINGS  # not under a test's monkeypatch
+    return _surjective(examples, seed)
+
+
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_blind_sampling_misses_the_narrow_region_with_the_same_budget(monkeypatch, seed) -> None:
     monkeypatch.setattr(falsify, "SETTINGS", falsify.blind())
@@ -68,7 +77,7 @@ def test_blind_sampling_misses_the_narrow_region_with_the_same_budget(monkeypatc
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_target_and_local_search_find_the_narrow_region(seed) -> None:
-    v = _surjective(BUDGET, seed)
+    v = _surjective_default(BUDGET, seed)
     assert v.status == "violated", v.message
     assert v.kind == "sampled" and f"seed {seed}" in v.method
     ce = v.counterexample
@@ -89,13 +98,13 @@ def test_the_local_search_is_what_reaches_the_region(monkeypatch) -> None:
 
 
 def test_report_is_consistent_and_the_seed_reproduces_it() -> None:
-    a, b = _surjective(BUDGET, 1), _surjective(BUDGET, 1)
+    a, b = _surjective_default(BUDGET, 1), _surjective(BUDGET, 1)  # b: computed anew
     assert a.search == b.search and a.counterexample == b.counterexample
     s = a.search
     assert s["examples"] == s["vertices"] + s["drawn"] + s["local"]
     assert s["vertices"] == 4 and s["seed"] == 1 and s["obligation"] == "projection-surjective"
     assert f"sampled: {s['examples']} examples, seed 1" in a.method
-    other = _surjective(BUDGET, 2)
+    other = _surjective_default(BUDGET, 2)
     assert other.search["seed"] == 2 and other.search != s  # the seed matters
 
 
