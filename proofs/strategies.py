@@ -217,13 +217,13 @@ def disturbance_sequences(D: Any, length: Any, *, width: int = 64
 
 
 def _controller(prob: Any, be: Any, opts: dict[str, Any], tol: float) -> Any:
-    """One controller per (problem, back end, options, tolerance), dropped with the problem:
-    the checks' own on a stateless back end (its cold solves change nothing there, and the
-    problem's OCPs are built once), apart from theirs otherwise (so that its solves do not touch
-    their warm starts)."""
+    """One controller per (problem, back end, options, tolerance), apart from the checks' own
+    (its solves do not touch their warm starts), dropped with the problem. On a stateless back
+    end its cold solves are shared with the checks' controller all the same
+    (:func:`mgmpc.proofs._common.cold_solve`)."""
     from mgmpc.proofs._common import shared_controller
 
-    return shared_controller(prob, be, opts, tol, role="check" if be.stateless else "strategies")
+    return shared_controller(prob, be, opts, tol, role="strategies")
 
 
 def first_ocp_feasible(problem: Any, x0: np.ndarray, t: float, *, backend: Any = None,
