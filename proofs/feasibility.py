@@ -543,6 +543,11 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
     """The exact check for linear chains, or None and why it does not apply."""
     from mgmpc.proofs import feasibility_exact as fe
 
+    trs = ctrl.transcriptions
+    tr0, tr01 = trs[0], trs[1 % len(trs)]
+    why = fe.exact_unsupported(tr0, False, None if tr01 is tr0 else tr01)
+    if why is not None and why == fe.exact_unsupported(tr0, True, None if tr01 is tr0 else tr01):
+        return None, why  # a reason whatever the rows (a tree, a nonlinear model): none computed
     ph = _phases(ctrl)
     for tr, rows, tr1, rows1 in ph:
         why = fe.exact_unsupported(tr, rows is not None and rows1 is not None,
