@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 __all__ = ["LPResult", "LPStatus", "solve_lp", "FixedLP", "quiet_highs", "feasibility_lp",
-           "FeasibilityLP"]
+           "FeasibilityLP", "implied_box", "DualBounds"]
 
 LPStatus = Literal["optimal", "infeasible", "unbounded", "error"]
 
@@ -281,9 +281,16 @@ class FixedLP:
         self.solves = 0
         self._hs = highspy
         self._h = quiet_highs()
-        free = np.full(self.n, np.inf)
-        _pass(self._h, highspy, np.zeros(self.n), A, self.lo, self.hi, -free, free, maximize=True)
         self._idx = np.arange(self.n, dtype=np.int32)
+        self.restart()
+
+    def restart(self) -> None:
+        """Pass the polytope again: the next :meth:`maximise` starts from scratch (no basis,
+        presolve on), as the first one of a new instance."""
+        free = np.full(self.n, np.inf)
+        self._h.setOptionValue("presolve", "choose")
+        _pass(self._h, self._hs, np.zeros(self.n), self.A, self.lo, self.hi, -free, free,
+              maximize=True)
 
     def maximise(self, c: ArrayLike) -> LPResult:
         """Maximise ``c^T y`` over the polytope.
@@ -308,6 +315,77 @@ class FixedLP:
             h.run()
             res = _result(h, hs, maximize=True)
         return res
+
+    def row_duals(self) -> np.ndarray:
+        """The row multipliers ``lam`` of the last :meth:`maximise` (optimal): ``c = A^T lam``
+        up to rounding, ``lam_i > 0`` only at an active upper bound, ``< 0`` at a lower one.
+
+        Returns
+        -------
+        numpy.ndarray, shape (m,)
+        """
+        return np.asarray(self._h.getSolution().row_dual, float)
+
+
+def implied_box(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, rounds: int = 50,
+                start: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """A box ``[ylo, yhi]`` containing ``{y : lo <= A y <= hi}`` (``-inf`` / ``inf`` where the
+    rows imply no bound), by interval propagation: each row bounds each of its variables by its
+    own bounds and the box of the others, repeated until nothing tightens (at most ``rounds``
+    times). Sound but not tight: an LP-free bound on ``|y|`` over the polytope.
+
+    Parameters
+    ----------
+    A : numpy.ndarray, shape (m, n)
+        The rows.
+    lo, hi : numpy.ndarray, shape (m,)
+        Their bounds (``-inf`` / ``inf`` for one-sided rows).
+    rounds : int
+        Largest number of passes over the rows.
+    start : (numpy.ndarray, numpy.ndarray), optional
+        A box already known to contain the polytope (default: no bound).
+
+    Returns
+    -------
+    ylo, yhi : numpy.ndarray, shape (n,)
+    """
+    A = np.asarray(A, float)
+    n = A.shape[1]
+    ylo, yhi = ((np.full(n, -np.inf), np.full(n, np.inf)) if start is None else
+                (np.array(start[0], float), np.array(start[1], float)))
+    nz = A != 0.0
+    pos, neg = A > 0.0, A < 0.0
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    for _ in range(rounds):
+        with np.errstate(invalid="ignore"):
+            # the smallest and largest value of each term a_ij y_j (0 where a_ij = 0)
+            t_min = np.where(pos, A * ylo, np.where(neg, A * yhi, 0.0))
+            t_max = np.where(pos, A * yhi, np.where(neg, A * ylo, 0.0))
+        new_lo, new_hi = ylo.copy(), yhi.copy()
+        for t_lo_, b, upper in ((t_min, hi, True), (t_max, lo, False)):
+            # row i bounds a_ik y_k by b_i minus the other terms' extreme (upper: their minimum)
+            fin = np.isfinite(t_lo_)
+            n_inf = np.sum(~fin, axis=1)
+            s = np.sum(np.where(fin, t_lo_, 0.0), axis=1)
+            rest = np.where(fin, s[:, None] - np.where(fin, t_lo_, 0.0), s[:, None])
+            ok = nz & np.isfinite(b)[:, None] & ((n_inf[:, None] == 0)
+                                                   | ((n_inf[:, None] == 1) & ~fin))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                q = np.where(ok, (np.where(np.isfinite(b), b, 0.0)[:, None] - rest)
+                             / np.where(nz, A, 1.0), np.nan)
+            # a_ik > 0: y_k <= q (upper) or y_k >= q (lower); a_ik < 0 the other way
+            ub = np.where(ok & (pos if upper else neg), q, np.inf)
+            lb = np.where(ok & (neg if upper else pos), q, -np.inf)
+            new_hi = np.minimum(new_hi, ub.min(axis=0, initial=np.inf))
+            new_lo = np.maximum(new_lo, lb.max(axis=0, initial=-np.inf))
+        with np.errstate(invalid="ignore"):
+            tighter = np.any(new_lo > ylo + 1e-9 * (1 + np.abs(ylo))) or np.any(
+                new_hi < yhi - 1e-9 * (1 + np.abs(yhi)))
+        ylo, yhi = new_lo, new_hi
+        if not tighter:
+            break
+    return ylo, yhi
 
 
 class FeasibilityLP:
@@ -411,3 +489,73 @@ def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray,
         ``s`` at the optimum (``inf`` when infeasible).
     """
     return FeasibilityLP(n, E, soft, hard).solve(e)
+
+
+class DualBounds:
+    """Upper bounds of ``max c_k^T y`` over ``{lo <= A y <= hi}`` for fixed objectives ``c_k``
+    and any row bounds, from row multipliers found once (weak duality, no LP).
+
+    For ``lam`` with ``c = A^T lam + mu``: ``c^T y = lam^T A y + mu^T y <= sum_i lam_i b_i +
+    |mu|^T |y|`` with ``b_i = hi_i`` where ``lam_i > 0`` and ``lo_i`` where ``lam_i < 0``, for
+    every ``y`` of the polytope. The multipliers of an optimal solution at some bounds are dual
+    feasible at every bound (dual feasibility does not involve ``lo``, ``hi``), so the bound is
+    the exact maximum where that basis stays optimal, and an upper bound everywhere. The dual
+    residual ``mu`` (rounding) is paid for through ``box``, a box containing every polytope the
+    bounds are asked for (:func:`implied_box` of a polytope containing them all), and the
+    rounding of the sum by a relative ``1e-12``; :meth:`upper` takes a tighter box for the
+    bounds at hand where that one leaves a residual's variable unbounded.
+
+    Parameters
+    ----------
+    A : numpy.ndarray, shape (m, n)
+        The rows.
+    C : numpy.ndarray, shape (K, n)
+        The objectives.
+    L : numpy.ndarray, shape (K, m)
+        Their row multipliers (:meth:`FixedLP.row_duals` of the optimal solutions).
+    box : (numpy.ndarray, numpy.ndarray)
+        ``(ylo, yhi)`` of shape (n,).
+    """
+
+    def __init__(self, A: np.ndarray, C: np.ndarray, L: np.ndarray,
+                 box: tuple[np.ndarray, np.ndarray]) -> None:
+        A, C, L = (np.asarray(M, float) for M in (A, C, L))
+        self._mu = np.abs(C - L @ A)
+        self.allow = self._allowance(box)
+        self.Lp, self.Ln = np.maximum(L, 0.0), np.minimum(L, 0.0)
+        self._up, self._dn = (self.Lp > 0).astype(float), (self.Ln < 0).astype(float)
+
+    def _allowance(self, box: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """``|mu|^T |y|`` over the box, per objective (``inf`` where a residual meets an
+        unbounded variable)."""
+        yabs = np.maximum(np.abs(box[0]), np.abs(box[1])) * (1.0 + 1e-9)
+        with np.errstate(invalid="ignore"):
+            return np.where(self._mu != 0.0, self._mu * yabs, 0.0).sum(axis=1)
+
+    def upper(self, lo: np.ndarray, hi: np.ndarray,
+              box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Per objective an upper bound of its maximum over ``{lo <= A y <= hi}`` (``inf``
+        where a multiplier meets an infinite bound, or the residual an unbounded variable).
+
+        Parameters
+        ----------
+        lo, hi : numpy.ndarray, shape (m,)
+            Row bounds (their polytope inside the box given at construction).
+        box : (numpy.ndarray, numpy.ndarray), optional
+            A box containing this polytope, used where the construction's box leaves the
+            allowance infinite.
+
+        Returns
+        -------
+        numpy.ndarray, shape (K,)
+        """
+        lo_inf, hi_inf = ~np.isfinite(lo), ~np.isfinite(hi)
+        lo_f, hi_f = np.where(lo_inf, 0.0, lo), np.where(hi_inf, 0.0, hi)
+        val = self.Lp @ hi_f + self.Ln @ lo_f
+        mag = self.Lp @ np.abs(hi_f) - self.Ln @ np.abs(lo_f)
+        allow = self.allow
+        if box is not None and not np.all(np.isfinite(allow)):
+            allow = np.minimum(allow, self._allowance(box))
+        out = val + allow + 1e-12 * mag
+        bad = (self._up @ hi_inf.astype(float) + self._dn @ lo_inf.astype(float)) > 0
+        return np.where(bad | ~np.isfinite(out), np.inf, out)

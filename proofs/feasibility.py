@@ -413,6 +413,7 @@ class ExactOutcome:
     infeasible: dict[str, Any] | None = None  # a state whose next OCP is infeasible
     grid: tuple[str, list[float]] | None = None  # (family, times): certified on the grid only
     phases: int = 1  # phases of an aligned multi-rate chain (one LP family per phase transition)
+    rows_dual: int = 0  # rows decided by dual certificates instead of LPs
 
 
 def _plant_set(ctx: CheckContext) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
@@ -574,7 +575,7 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
             certified = fam
             break
     out = ExactOutcome(times, results, sum(r.lps for r in results), certified, d_set,
-                       phases=n_ph)
+                       phases=n_ph, rows_dual=sum(r.rows_dual for r in results))
     if certified is not None:
         return out, ""
     # not for every real t: the OCPs are solved on the grid t0 + k dt only, whose patterns are
@@ -591,6 +592,7 @@ def _exact(ctx: CheckContext, ctrl: Controller) -> tuple[ExactOutcome | None, st
             res = (ctx.pattern_map(fam, grid) if ctx.pattern_map is not None else
                    fams.check(fam, grid, tol))
         out.lps += res.lps
+        out.rows_dual += res.rows_dual
         if res.holds(tol):
             out.grid = (fam, grid)
             return out, ""
@@ -674,7 +676,8 @@ def _exact_verdict(run: ObligationRun, ctx: CheckContext, ex: ExactOutcome, seco
                  "per phase transition p -> p + 1)")
     scope = f"for every feasible state and every t >= {min(0.0, ctx.t0):g} ({pats}; {ex.d_set})"
     fams = ", ".join(f"'{r.family}'" for r in ex.results)
-    method = (f"exact: LP per row of the next OCP over the feasible set P(t) ({ex.lps} LPs, "
+    duals = f" and {ex.rows_dual} rows by dual certificates" if ex.rows_dual else ""
+    method = (f"exact: LP per row of the next OCP over the feasible set P(t) ({ex.lps} LPs{duals}, "
               f"{n_t} patterns, candidate families {fams}); second opinion {second}")
     proof = ex.results[0]
     proof_note = _conic_note(ctx.controller().transcription, ex)

@@ -31,13 +31,13 @@ Candidate families (docs/proof.md says where each is the proof's construction):
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from mgmpc.graph import Segment
-from mgmpc.lp import FixedLP, LPResult, solve_lp
+from mgmpc.lp import DualBounds, FixedLP, LPResult, implied_box, solve_lp
 from mgmpc.multirate import stage_moves
 from mgmpc.projection import LinearProjection
 from mgmpc.shift import held_disturbance
@@ -352,12 +352,7 @@ def pattern_times(tr: Transcription, dt: float, start: float = 0.0,
     from mgmpc.multirate import phase_of
 
     nxt = tr if tr_next is None else tr_next
-
-    def ends(tv: Any, lag: float) -> np.ndarray:
-        lo, hi = np.isfinite(tv.t_lo), np.isfinite(tv.t_hi)
-        return np.concatenate([tv.t_lo[lo] - tv.offset[lo], tv.t_hi[hi] - tv.offset[hi]]) - lag
-
-    br = np.unique(np.concatenate([ends(tr.tv, 0.0), ends(nxt.tv, dt)]))
+    br = _breakpoints(tr, dt, nxt)
     br = br[br >= start]
     if phases is not None:
         p, period = phases
@@ -370,6 +365,17 @@ def pattern_times(tr: Transcription, dt: float, start: float = 0.0,
     if phases is not None:
         cand = np.array([t for t in cand if phase_of(float(t), dt, phases[1]) == phases[0]])
     return distinct_patterns(tr, dt, cand, nxt)
+
+
+def _breakpoints(tr: Transcription, dt: float, nxt: Transcription) -> np.ndarray:
+    """The times where a window of the OCP at ``t`` or of ``nxt`` at ``t + dt`` starts or ends
+    (sorted, distinct)."""
+
+    def ends(tv: Any, lag: float) -> np.ndarray:
+        lo, hi = np.isfinite(tv.t_lo), np.isfinite(tv.t_hi)
+        return np.concatenate([tv.t_lo[lo] - tv.offset[lo], tv.t_hi[hi] - tv.offset[hi]]) - lag
+
+    return np.unique(np.concatenate([ends(tr.tv, 0.0), ends(nxt.tv, dt)]))
 
 
 def distinct_patterns(tr: Transcription, dt: float, candidates: Any,
@@ -501,6 +507,7 @@ class ExactResult:
     times: list[float]
     lps: int = 0
     rows_implied: int = 0
+    rows_dual: int = 0  # rows decided by a dual certificate (:class:`FamilyLPs`), no LP
     worst: RowCheck | None = None  # the largest excess over all rows and patterns
     violations: list[RowCheck] = field(default_factory=list)  # per pattern the KEEP largest > tol
     empty: list[float] = field(default_factory=list)  # pattern times with P(t) empty
@@ -585,6 +592,9 @@ class FamilyLPs:
         self.skip = np.zeros(C.shape[0], bool)
         self.skip[sorted(self.soft | {c.row for c in getattr(tr1, "cones", ())})] = True
         self._memo: dict[tuple[float, float, float], _Pattern] = {}
+        self._lo = np.concatenate([tr.lbg - g0, self.d_lo])
+        self._refs: dict[tuple[float, float], _Reference] = {}
+        self._qbox: tuple[np.ndarray, np.ndarray] | None = None
 
     def _implied(self, sgn: float, bound: np.ndarray, lo: np.ndarray, hi: np.ndarray
                  ) -> np.ndarray:
@@ -636,6 +646,7 @@ class FamilyLPs:
                 continue
             out.lps += pat.lps
             out.rows_implied += pat.rows_implied
+            out.rows_dual += pat.rows_dual
             out.socps += pat.socps
             local: list[RowCheck] = []
             for rc in pat.records:
@@ -647,18 +658,80 @@ class FamilyLPs:
         out.violations.sort(key=lambda r: -r.excess)
         return out
 
+    def _bounds_at(self, t: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``hi`` of ``P(t) x D`` (its ``lo`` is fixed) and ``ubg`` of the OCP at ``t + dt``."""
+        _, ub0 = self.tr.bounds(t)
+        _, ub1 = self.tr1.bounds(t + dt)
+        return np.concatenate([ub0 - self.g0, self.d_hi]), ub1
+
+    def _box(self) -> tuple[np.ndarray, np.ndarray]:
+        """A box containing ``P(t) x D`` at every ``t``: :func:`mgmpc.lp.implied_box` of the
+        polytope whose window rows are dropped unless always active (``P(t)`` is inside it)."""
+        if self._qbox is None:
+            tr, tv = self.tr, self.tr.tv
+            ub = np.array(tr.ubg, float)
+            always = (tv.t_lo == -np.inf) & (tv.t_hi == np.inf)
+            ub[tv.rows] = np.where(always, tv.h, np.inf)  # as Transcription.bounds assigns
+            self._qbox = implied_box(self.Ay, self._lo, np.concatenate([ub - self.g0, self.d_hi]))
+        return self._qbox
+
+    def _reference(self, dt: float, tol: float) -> _Reference:
+        """The pattern after every window has ended, solved in full (every row an LP), and the
+        dual certificates of its LPs (:class:`mgmpc.lp.DualBounds`) for the other patterns.
+
+        The reference depends on the OCPs and ``dt`` only, never on the times of a run: each
+        pattern's LPs are the same in one loop, in chunks, or one time at a time. Its LPs are
+        those of the last pattern of :func:`pattern_times` (that pattern is this one, see
+        :meth:`_pattern`)."""
+        key = (float(dt), float(tol))
+        ref = self._refs.get(key)
+        if ref is None:
+            t_ref = max(float(_breakpoints(self.tr, dt, self.tr1).max(initial=0.0)), 0.0) + 1.0
+            hi, ub1 = self._bounds_at(t_ref, dt)
+            got: list[tuple[int, int, np.ndarray]] = []
+            pat = self._solve(t_ref, hi, ub1, tol, None, got)
+            duals = None
+            if got:
+                rows = np.array([g[0] for g in got], int)
+                sides = np.array([g[1] for g in got], int)
+                sgn = np.where(sides == 0, 1.0, -1.0)
+                duals = _Duals(DualBounds(self.Ay, sgn[:, None] * self.C[rows],
+                                          np.vstack([g[2] for g in got]), self._box()),
+                               rows, sides)
+            ref = self._refs[key] = _Reference(hi, ub1, pat, duals)
+        return ref
+
     def _pattern(self, t: float, dt: float, tol: float) -> _Pattern:
-        """The LPs of one pattern time: every row's worst case, in the order rows, then upper
-        before lower (constant rows recorded, implied ones counted, the others one LP each)."""
-        tr, tr1, cand, C, k = self.tr, self.tr1, self.cand, self.C, self.k
-        ny, nx0 = self.ny, tr.nx0
+        """The LPs of one pattern time: the reference pattern's (:meth:`_reference`) when ``t``
+        has its bounds, else :meth:`_solve` with the reference's dual certificates."""
+        ref = self._reference(dt, tol)
+        hi, ub1 = self._bounds_at(t, dt)
+        if np.array_equal(hi, ref.hi) and np.array_equal(ub1, ref.ub1):
+            p = ref.pattern  # the same LPs in the same order: the same answers, stamped with t
+            return replace(p, records=[replace(rc, t=t) for rc in p.records])
+        return self._solve(t, hi, ub1, tol, ref.duals)
+
+    def _solve(self, t: float, hi: np.ndarray, ub1: np.ndarray, tol: float,
+               duals: _Duals | None, got: list[tuple[int, int, np.ndarray]] | None = None,
+               lp: FixedLP | None = None) -> _Pattern:
+        """Every row's worst case over ``P(t)``, in the order rows, then upper before lower:
+        constant rows recorded, implied ones counted, rows whose dual certificate (``duals``)
+        bounds their excess by ``tol`` counted (``rows_dual``), the others one LP each (their
+        row multipliers appended to ``got`` when given). A row decided without an LP has no
+        record: its excess is at most ``tol`` (it holds), so it is neither a violation nor the
+        worst case of a family that fails. A pattern where some row fails is solved again without
+        certificates, every row an LP as before (the warm starts from row to row, and with them
+        the worst-case points that the verdict reports, are those of the full sequence; ``lp``:
+        the model of ``P(t)`` to start again)."""
+        tr1, cand, C, k = self.tr1, self.cand, self.C, self.k
+        ny, nx0 = self.ny, self.tr.nx0
         lbg1 = tr1.lbg
         cones, const = self.cones, self.const
-        lo = np.concatenate([tr.lbg - self.g0, self.d_lo])
-        _, ub0 = tr.bounds(t)
-        _, ub1 = tr1.bounds(t + dt)
-        hi = np.concatenate([ub0 - self.g0, self.d_hi])
-        lp = FixedLP(self.Ay, lo, hi)
+        lo = self._lo
+        if lp is None:
+            lp = FixedLP(self.Ay, lo, hi)
+        else:
+            lp.restart()
         if lp.maximise(np.zeros(ny)).status == "infeasible":
             return _Pattern(empty=True)
         pat = _Pattern(empty=False)
@@ -668,16 +741,33 @@ class FamilyLPs:
                                    self._implied(-1.0, lbg1, lo, hi)])
         implied &= todo & ~const[:, None]
         pat.rows_implied = int(implied.sum())
-        for i, s in zip(*np.nonzero(todo & ~implied), strict=True):
+        by_dual = np.zeros_like(todo)
+        if duals is not None:
+            di, ds = duals.rows, duals.sides
+            dsgn = np.where(ds == 0, 1.0, -1.0)
+            dbound = np.where(ds == 0, ub1[di], lbg1[di])
+            box = None
+            if not np.all(np.isfinite(duals.bounds.allow)):  # a residual meets a variable
+                box = implied_box(self.Ay, lo, hi, start=self._box())  # unbounded in the box
+            with np.errstate(invalid="ignore"):
+                ok = duals.bounds.upper(lo, hi, box) + dsgn * k[di] - dsgn * dbound <= tol
+            by_dual[di[ok], ds[ok]] = True
+            by_dual &= todo & ~implied & ~const[:, None]
+        pat.rows_dual = int(by_dual.sum())
+        for i, s in zip(*np.nonzero(todo & ~implied & ~by_dual), strict=True):
             side, bound, sgn = ("upper", ub1[i], 1.0) if s == 0 else ("lower", lbg1[i], -1.0)
             if const[i]:
                 ex = sgn * (k[i] - bound)
+                if duals is not None and ex > tol:
+                    return self._solve(t, hi, ub1, tol, None, got, lp)
                 pat.records.append(RowCheck(int(i), side, t, float(ex), None))
                 continue
             r = lp.maximise(sgn * C[i])
             pat.lps += 1
             if r.status not in ("optimal", "unbounded"):
                 raise ArithmeticError(f"LP over P(t={t:g}) ended '{r.status}' for row {i}")
+            if got is not None and r.status == "optimal":
+                got.append((int(i), int(s), lp.row_duals()))
             ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
             if soc is not None and ex > tol:  # the LP relaxes the cones: decide exactly
                 r = soc.maximise(sgn * C[i])
@@ -685,6 +775,8 @@ class FamilyLPs:
                     raise ArithmeticError(f"SOCP over P(t={t:g}) ended '{r.raw_status}' for "
                                           f"row {i}")
                 ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
+            if duals is not None and ex > tol:  # a violation: its point from the full sequence
+                return self._solve(t, hi, ub1, tol, None, got, lp)
             pat.records.append(RowCheck(int(i), side, t, float(ex), r.x))
         if soc is not None:
             for cone in cones:
@@ -702,7 +794,28 @@ class _Pattern:
     records: list[RowCheck] = field(default_factory=list)  # every row's worst case, in order
     lps: int = 0
     rows_implied: int = 0
+    rows_dual: int = 0
     socps: int = 0
+
+
+@dataclass
+class _Duals:
+    """Dual certificates of the reference pattern's LPs: row ``rows[j]``, side ``sides[j]``
+    (0 upper, 1 lower) is bounded by ``bounds.upper(lo, hi)[j]``."""
+
+    bounds: DualBounds
+    rows: np.ndarray
+    sides: np.ndarray
+
+
+@dataclass
+class _Reference:
+    """The reference pattern of :meth:`FamilyLPs._reference`: its bounds, answers and duals."""
+
+    hi: np.ndarray
+    ub1: np.ndarray
+    pattern: _Pattern
+    duals: _Duals | None
 
 
 def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarray],
@@ -754,6 +867,7 @@ def merge_results(parts: list[ExactResult]) -> ExactResult:
         out.socps += p.socps
         out.soft_skipped += p.soft_skipped
         out.rows_implied += p.rows_implied
+        out.rows_dual += p.rows_dual
         if p.worst is not None and (out.worst is None or p.worst.excess > out.worst.excess):
             out.worst = p.worst
         out.violations += p.violations

@@ -94,10 +94,13 @@ def test_the_exact_set_up_is_reused_with_the_same_answers(robot_paper: BuiltProb
     one_by_one = fe.merge_results([fams.check("proof", [t], ctx.tol.lp) for t in times])
     assert models["n"] == 0  # every pattern time's LPs were kept, none is solved again
     fams.check("proof", times, 10 * ctx.tol.lp)  # another tolerance: solved anew
-    assert models["n"] == len(times) == 29 and whole.lps == 708  # of the 1300 in docs/proof.md
+    # 708 LPs of the 1300 rows in docs/proof.md; the family fails at every pattern, so every
+    # pattern is solved in full (no row decided by a dual certificate)
+    assert models["n"] == len(times) == 29 and (whole.lps, whole.rows_dual) == (708, 0)
     key = lambda r: (r.row, r.side, r.t, r.excess)  # noqa: E731
     for other in (again, one_by_one):
-        assert (other.lps, other.rows_implied) == (whole.lps, whole.rows_implied)
+        assert (other.lps, other.rows_implied, other.rows_dual) == (
+            whole.lps, whole.rows_implied, whole.rows_dual)
         assert key(other.worst) == key(whole.worst)
         assert [key(r) for r in other.violations] == [key(r) for r in whole.violations]
     assert not whole.holds(ctx.tol.lp)  # robot_paper's proof candidate fails: a real worst case

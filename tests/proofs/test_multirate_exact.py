@@ -55,7 +55,9 @@ def test_the_multirate_example_is_certified_exactly() -> None:
     msg = rf.message  # type: ignore[attr-defined]
     assert "for every feasible state and every t >= 0" in msg
     assert "2 phases of the aligned multi-rate chain" in msg and "family 'proof'" in msg
-    assert "(1198 LPs, 44 patterns" in rf.method  # type: ignore[attr-defined]
+    # 1198 rows need a bound: 64 by an LP, 1134 by the dual certificates of the pattern after
+    # every window
+    assert "(64 LPs and 1134 rows by dual certificates, 44 patterns" in rf.method  # type: ignore[attr-defined]
 
 
 @pytest.mark.slow
