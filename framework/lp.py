@@ -333,7 +333,11 @@ def implied_box(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, rounds: int = 50,
     """A box ``[ylo, yhi]`` containing ``{y : lo <= A y <= hi}`` (``-inf`` / ``inf`` where the
     rows imply no bound), by interval propagation: each row bounds each of its variables by its
     own bounds and the box of the others, repeated until nothing tightens (at most ``rounds``
-    times). Sound but not tight: an LP-free bound on ``|y|`` over the polytope.
+    times). Variables that no single row bounds (a state fixed only by a coupled system of
+    equalities) are then bounded together: with ``S`` those variables and ``R`` the two-sided
+    rows that meet them, ``A_RS y_S`` lies in a box (the other terms are bounded), and where
+    ``A_RS`` has full column rank ``|y_S| <= |pinv(A_RS)| |A_RS y_S|``; propagation goes on from
+    there. Sound but not tight: an LP-free bound on ``|y|`` over the polytope.
 
     Parameters
     ----------
@@ -354,9 +358,42 @@ def implied_box(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, rounds: int = 50,
     n = A.shape[1]
     ylo, yhi = ((np.full(n, -np.inf), np.full(n, np.inf)) if start is None else
                 (np.array(start[0], float), np.array(start[1], float)))
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    ylo, yhi = _propagate(A, lo, hi, ylo, yhi, rounds)
+    free = ~(np.isfinite(ylo) & np.isfinite(yhi))
+    if free.any():
+        bound = _coupled_bound(A, lo, hi, ylo, yhi, free)
+        if bound is not None:
+            ylo[free], yhi[free] = np.maximum(ylo[free], -bound), np.minimum(yhi[free], bound)
+            ylo, yhi = _propagate(A, lo, hi, ylo, yhi, rounds)
+    return ylo, yhi
+
+
+def _coupled_bound(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, ylo: np.ndarray,
+                   yhi: np.ndarray, free: np.ndarray) -> np.ndarray | None:
+    """``|y_S|`` bounded through the two-sided rows that meet the unbounded variables ``S``
+    (``free``), or None when those rows do not determine ``y_S`` (see :func:`implied_box`)."""
+    AS, AR = A[:, free], A[:, ~free]
+    rows = np.any(AS != 0.0, axis=1) & np.isfinite(lo) & np.isfinite(hi)
+    if not rows.any():
+        return None
+    AS, AR = AS[rows], AR[rows]
+    bl, bh = ylo[~free], yhi[~free]
+    # the other terms: sum_j a_ij y_j over the box of the bounded variables
+    smin = np.where(AR > 0, AR * bl, AR * bh).sum(axis=1)
+    smax = np.where(AR > 0, AR * bh, AR * bl).sum(axis=1)
+    r = np.maximum(np.abs(lo[rows] - smax), np.abs(hi[rows] - smin))
+    if not np.all(np.isfinite(r)) or np.linalg.matrix_rank(AS) < AS.shape[1]:
+        return None
+    bound = np.abs(np.linalg.pinv(AS)) @ r
+    return np.asarray(bound * (1.0 + 1e-6) + 1e-9, float)
+
+
+def _propagate(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, ylo: np.ndarray, yhi: np.ndarray,
+               rounds: int) -> tuple[np.ndarray, np.ndarray]:
+    """Interval propagation of :func:`implied_box` from the box ``[ylo, yhi]``."""
     nz = A != 0.0
     pos, neg = A > 0.0, A < 0.0
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     for _ in range(rounds):
         with np.errstate(invalid="ignore"):
             # the smallest and largest value of each term a_ij y_j (0 where a_ij = 0)
