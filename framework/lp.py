@@ -391,31 +391,33 @@ def _coupled_bound(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, ylo: np.ndarra
 
 def _propagate(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, ylo: np.ndarray, yhi: np.ndarray,
                rounds: int) -> tuple[np.ndarray, np.ndarray]:
-    """Interval propagation of :func:`implied_box` from the box ``[ylo, yhi]``."""
-    nz = A != 0.0
-    pos, neg = A > 0.0, A < 0.0
+    """Interval propagation of :func:`implied_box` from the box ``[ylo, yhi]`` (over the
+    nonzeros of ``A`` only)."""
+    m = A.shape[0]
+    r, c = np.nonzero(A)
+    a = A[r, c]
+    pos = a > 0.0
+    b_fin = {True: np.isfinite(hi)[r], False: np.isfinite(lo)[r]}
+    b_val = {True: np.where(np.isfinite(hi), hi, 0.0)[r], False: np.where(np.isfinite(lo), lo, 0.0)[r]}
+    ylo, yhi = ylo.copy(), yhi.copy()
     for _ in range(rounds):
-        with np.errstate(invalid="ignore"):
-            # the smallest and largest value of each term a_ij y_j (0 where a_ij = 0)
-            t_min = np.where(pos, A * ylo, np.where(neg, A * yhi, 0.0))
-            t_max = np.where(pos, A * yhi, np.where(neg, A * ylo, 0.0))
+        # the smallest and largest value of each term a_ij y_j
+        t_min = np.where(pos, a * ylo[c], a * yhi[c])
+        t_max = np.where(pos, a * yhi[c], a * ylo[c])
         new_lo, new_hi = ylo.copy(), yhi.copy()
-        for t_lo_, b, upper in ((t_min, hi, True), (t_max, lo, False)):
+        for t_, upper in ((t_min, True), (t_max, False)):
             # row i bounds a_ik y_k by b_i minus the other terms' extreme (upper: their minimum)
-            fin = np.isfinite(t_lo_)
-            n_inf = np.sum(~fin, axis=1)
-            s = np.sum(np.where(fin, t_lo_, 0.0), axis=1)
-            rest = np.where(fin, s[:, None] - np.where(fin, t_lo_, 0.0), s[:, None])
-            ok = nz & np.isfinite(b)[:, None] & ((n_inf[:, None] == 0)
-                                                   | ((n_inf[:, None] == 1) & ~fin))
-            with np.errstate(invalid="ignore", divide="ignore"):
-                q = np.where(ok, (np.where(np.isfinite(b), b, 0.0)[:, None] - rest)
-                             / np.where(nz, A, 1.0), np.nan)
+            fin = np.isfinite(t_)
+            n_inf = np.bincount(r, weights=~fin, minlength=m)[r]
+            s = np.bincount(r, weights=np.where(fin, t_, 0.0), minlength=m)[r]
+            rest = np.where(fin, s - np.where(fin, t_, 0.0), s)
+            ok = b_fin[upper] & ((n_inf == 0) | ((n_inf == 1) & ~fin))
+            q = (b_val[upper] - rest) / a
             # a_ik > 0: y_k <= q (upper) or y_k >= q (lower); a_ik < 0 the other way
-            ub = np.where(ok & (pos if upper else neg), q, np.inf)
-            lb = np.where(ok & (neg if upper else pos), q, -np.inf)
-            new_hi = np.minimum(new_hi, ub.min(axis=0, initial=np.inf))
-            new_lo = np.maximum(new_lo, lb.max(axis=0, initial=-np.inf))
+            to_hi = ok & (pos if upper else ~pos)
+            to_lo = ok & (~pos if upper else pos)
+            np.minimum.at(new_hi, c[to_hi], q[to_hi])
+            np.maximum.at(new_lo, c[to_lo], q[to_lo])
         with np.errstate(invalid="ignore"):
             tighter = np.any(new_lo > ylo + 1e-9 * (1 + np.abs(ylo))) or np.any(
                 new_hi < yhi - 1e-9 * (1 + np.abs(yhi)))
@@ -557,7 +559,7 @@ class DualBounds:
     def __init__(self, A: np.ndarray, C: np.ndarray, L: np.ndarray,
                  box: tuple[np.ndarray, np.ndarray]) -> None:
         A, C, L = (np.asarray(M, float) for M in (A, C, L))
-        self._mu = np.abs(C - L @ A)
+        self.residual = np.abs(C - L @ A)  # |mu| per objective and variable
         self.allow = self._allowance(box)
         self.Lp, self.Ln = np.maximum(L, 0.0), np.minimum(L, 0.0)
         self._up, self._dn = (self.Lp > 0).astype(float), (self.Ln < 0).astype(float)
@@ -567,7 +569,7 @@ class DualBounds:
         unbounded variable)."""
         yabs = np.maximum(np.abs(box[0]), np.abs(box[1])) * (1.0 + 1e-9)
         with np.errstate(invalid="ignore"):
-            return np.where(self._mu != 0.0, self._mu * yabs, 0.0).sum(axis=1)
+            return np.where(self.residual != 0.0, self.residual * yabs, 0.0).sum(axis=1)
 
     def upper(self, lo: np.ndarray, hi: np.ndarray,
               box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:

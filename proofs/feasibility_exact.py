@@ -591,7 +591,7 @@ class FamilyLPs:
         self.soft = set(getattr(tr1, "soft_rows", ()))
         self.skip = np.zeros(C.shape[0], bool)
         self.skip[sorted(self.soft | {c.row for c in getattr(tr1, "cones", ())})] = True
-        self._memo: dict[tuple[float, float, float], _Pattern] = {}
+        self._memo: dict[tuple[bytes, bytes, float, float], _Pattern] = {}
         self._lo = np.concatenate([tr.lbg - g0, self.d_lo])
         self._refs: dict[tuple[float, float], _Reference] = {}
         self._qbox: tuple[np.ndarray, np.ndarray] | None = None
@@ -615,9 +615,11 @@ class FamilyLPs:
         """Every row of the next OCP against the candidate at each of ``times``.
 
         The LPs of one pattern time are independent of the other times (a new model ``P(t)``
-        each, warm-started from row to row within it), so their answers are kept: a time already
-        checked (with the same ``dt`` and ``tol``) is not solved again, and the result is the one
-        a single loop over ``times`` gives.
+        each, warm-started from row to row within it; the dual certificates from a reference
+        that does not depend on ``times``), so their answers are kept per pattern: a time whose
+        bounds were already checked (with the same ``dt`` and ``tol``, e.g. a time of the grid
+        ``t0 + k dt`` after the patterns of every real ``t``) is not solved again, its LPs are
+        counted again, and the result is the one a single loop over ``times`` gives.
 
         Parameters
         ----------
@@ -637,10 +639,7 @@ class FamilyLPs:
         out = ExactResult(self.cand.family, list(times))
         out.soft_skipped = len(self.soft) * len(times)
         for n_t, t in enumerate(times):
-            key = (float(t), float(dt), float(tol))
-            pat = self._memo.get(key)
-            if pat is None:
-                pat = self._memo[key] = self._pattern(t, dt, tol)
+            pat = self._pattern(t, dt, tol)
             if pat.empty:
                 out.empty.append(t)  # no feasible state at this pattern: nothing to carry over
                 continue
@@ -664,25 +663,53 @@ class FamilyLPs:
         _, ub1 = self.tr1.bounds(t + dt)
         return np.concatenate([ub0 - self.g0, self.d_hi]), ub1
 
+    def _q_hi(self) -> np.ndarray:
+        """``hi`` of the polytope ``Q`` whose window rows are dropped unless always active:
+        ``P(t) x D`` is inside it at every ``t``."""
+        tr, tv = self.tr, self.tr.tv
+        ub = np.array(tr.ubg, float)
+        always = (tv.t_lo == -np.inf) & (tv.t_hi == np.inf)
+        ub[tv.rows] = np.where(always, tv.h, np.inf)  # as Transcription.bounds assigns
+        return np.concatenate([ub - self.g0, self.d_hi])
+
     def _box(self) -> tuple[np.ndarray, np.ndarray]:
-        """A box containing ``P(t) x D`` at every ``t``: :func:`mgmpc.lp.implied_box` of the
-        polytope whose window rows are dropped unless always active (``P(t)`` is inside it)."""
+        """A box containing ``P(t) x D`` at every ``t``: :func:`mgmpc.lp.implied_box` of ``Q``
+        (:meth:`_q_hi`), and what :meth:`_box_by_lps` added."""
         if self._qbox is None:
-            tr, tv = self.tr, self.tr.tv
-            ub = np.array(tr.ubg, float)
-            always = (tv.t_lo == -np.inf) & (tv.t_hi == np.inf)
-            ub[tv.rows] = np.where(always, tv.h, np.inf)  # as Transcription.bounds assigns
-            self._qbox = implied_box(self.Ay, self._lo, np.concatenate([ub - self.g0, self.d_hi]))
+            self._qbox = implied_box(self.Ay, self._lo, self._q_hi())
         return self._qbox
+
+    def _box_by_lps(self, need: np.ndarray) -> int:
+        """Bound the variables ``need`` that :meth:`_box` leaves unbounded by two LPs each over
+        ``Q`` (a variable that only a polytope of several of them bounds, e.g. a tube's initial
+        set), then propagate again; returns the number of LPs."""
+        ylo, yhi = self._box()
+        todo = np.nonzero(need & ~(np.isfinite(ylo) & np.isfinite(yhi)))[0]
+        if todo.size == 0:
+            return 0
+        q_hi = self._q_hi()
+        lp = FixedLP(self.Ay, self._lo, q_hi)
+        ylo, yhi = ylo.copy(), yhi.copy()
+        for j in todo:
+            e = np.zeros(self.ny)
+            e[j] = 1.0
+            up, dn = lp.maximise(e), lp.maximise(-e)
+            if up.status == "optimal":
+                yhi[j] = min(yhi[j], up.fun)
+            if dn.status == "optimal":
+                ylo[j] = max(ylo[j], -dn.fun)
+        self._qbox = implied_box(self.Ay, self._lo, q_hi, start=(ylo, yhi))
+        return 2 * int(todo.size)
 
     def _reference(self, dt: float, tol: float) -> _Reference:
         """The pattern after every window has ended, solved in full (every row an LP), and the
         dual certificates of its LPs (:class:`mgmpc.lp.DualBounds`) for the other patterns.
 
         The reference depends on the OCPs and ``dt`` only, never on the times of a run: each
-        pattern's LPs are the same in one loop, in chunks, or one time at a time. Its LPs are
-        those of the last pattern of :func:`pattern_times` (that pattern is this one, see
-        :meth:`_pattern`)."""
+        pattern's LPs are the same in one loop, in chunks, or one time at a time. Its LPs, and
+        those that bound the box of the certificates (:meth:`_box_by_lps`, when a residual
+        meets a variable that no row bounds), are counted as those of the last pattern of
+        :func:`pattern_times` (that pattern is this one, see :meth:`_pattern`)."""
         key = (float(dt), float(tol))
         ref = self._refs.get(key)
         if ref is None:
@@ -695,44 +722,61 @@ class FamilyLPs:
                 rows = np.array([g[0] for g in got], int)
                 sides = np.array([g[1] for g in got], int)
                 sgn = np.where(sides == 0, 1.0, -1.0)
-                duals = _Duals(DualBounds(self.Ay, sgn[:, None] * self.C[rows],
-                                          np.vstack([g[2] for g in got]), self._box()),
-                               rows, sides)
+                bad = sorted((rc for rc in pat.records if rc.excess > tol),
+                             key=lambda rc: -rc.excess)
+                Cs, L = sgn[:, None] * self.C[rows], np.vstack([g[2] for g in got])
+                db = DualBounds(self.Ay, Cs, L, self._box())
+                if not np.all(np.isfinite(db.allow)):  # a residual on an unbounded variable
+                    # (the box's LPs are counted with the reference pattern's)
+                    pat.lps += self._box_by_lps(np.any(db.residual[~np.isfinite(db.allow)] > 0,
+                                                       axis=0))
+                    db = DualBounds(self.Ay, Cs, L, self._box())
+                duals = _Duals(db, rows, sides,
+                               [(rc.row, 0 if rc.side == "upper" else 1) for rc in bad])
             ref = self._refs[key] = _Reference(hi, ub1, pat, duals)
+            self._memo[hi.tobytes(), ub1.tobytes(), key[0], key[1]] = pat
         return ref
 
     def _pattern(self, t: float, dt: float, tol: float) -> _Pattern:
-        """The LPs of one pattern time: the reference pattern's (:meth:`_reference`) when ``t``
-        has its bounds, else :meth:`_solve` with the reference's dual certificates."""
+        """The LPs of one pattern time: those kept for its bounds (the reference pattern's,
+        :meth:`_reference`, among them), else :meth:`_solve` with the reference's dual
+        certificates; the records stamped with ``t``."""
         ref = self._reference(dt, tol)
         hi, ub1 = self._bounds_at(t, dt)
-        if np.array_equal(hi, ref.hi) and np.array_equal(ub1, ref.ub1):
-            p = ref.pattern  # the same LPs in the same order: the same answers, stamped with t
-            return replace(p, records=[replace(rc, t=t) for rc in p.records])
-        return self._solve(t, hi, ub1, tol, ref.duals)
+        key = (hi.tobytes(), ub1.tobytes(), float(dt), float(tol))
+        p = self._memo.get(key)
+        if p is None:
+            p = self._memo[key] = self._solve(t, hi, ub1, tol, ref.duals)
+        # the same LPs in the same order give the same answers: only the time differs
+        return replace(p, records=[replace(rc, t=t) for rc in p.records])
 
     def _solve(self, t: float, hi: np.ndarray, ub1: np.ndarray, tol: float,
                duals: _Duals | None, got: list[tuple[int, int, np.ndarray]] | None = None,
-               lp: FixedLP | None = None) -> _Pattern:
+               lp: FixedLP | None = None, replay: bool = False) -> _Pattern:
         """Every row's worst case over ``P(t)``, in the order rows, then upper before lower:
         constant rows recorded, implied ones counted, rows whose dual certificate (``duals``)
         bounds their excess by ``tol`` counted (``rows_dual``), the others one LP each (their
         row multipliers appended to ``got`` when given). A row decided without an LP has no
         record: its excess is at most ``tol`` (it holds), so it is neither a violation nor the
-        worst case of a family that fails. A pattern where some row fails is solved again without
-        certificates, every row an LP as before (the warm starts from row to row, and with them
-        the worst-case points that the verdict reports, are those of the full sequence; ``lp``:
-        the model of ``P(t)`` to start again)."""
+        worst case of a family that fails.
+
+        A pattern where some row fails is solved again (``replay``, on the same ``lp``) as
+        without certificates: one LP for every row in order, warm-started from row to row, so
+        the worst-case points that the verdict reports are those of that sequence; only the
+        certified rows after the last uncertified one are left out (they change no earlier
+        LP). Without ``replay`` the rows go in any order (those failing at the reference
+        first) and the first failure stops them."""
         tr1, cand, C, k = self.tr1, self.cand, self.C, self.k
         ny, nx0 = self.ny, self.tr.nx0
         lbg1 = tr1.lbg
         cones, const = self.cones, self.const
         lo = self._lo
+        probe = duals is not None and not replay
         if lp is None:
             lp = FixedLP(self.Ay, lo, hi)
         else:
             lp.restart()
-        if lp.maximise(np.zeros(ny)).status == "infeasible":
+        if not probe and lp.maximise(np.zeros(ny)).status == "infeasible":
             return _Pattern(empty=True)
         pat = _Pattern(empty=False)
         soc = _SOCP(self.Ay, lo, hi, cones, nx0) if cones else None
@@ -753,21 +797,34 @@ class FamilyLPs:
                 ok = duals.bounds.upper(lo, hi, box) + dsgn * k[di] - dsgn * dbound <= tol
             by_dual[di[ok], ds[ok]] = True
             by_dual &= todo & ~implied & ~const[:, None]
-        pat.rows_dual = int(by_dual.sum())
-        for i, s in zip(*np.nonzero(todo & ~implied & ~by_dual), strict=True):
+        rows = todo & ~implied
+        order = [(int(i), int(s)) for i, s in zip(*np.nonzero(rows), strict=True)]
+        if replay:
+            last = max((n for n, o in enumerate(order) if not by_dual[o]), default=-1)
+            order = order[:last + 1]  # the certified rows after it need no LP
+            pat.rows_dual = int(by_dual.sum()) - sum(int(by_dual[o]) for o in order)
+        elif probe:
+            order = [o for o in order if not by_dual[o]]
+            pat.rows_dual = int(by_dual.sum())
+            left = set(order)
+            first = [f for f in duals.first if f in left]  # type: ignore[union-attr]
+            order = first + [o for o in order if o not in set(first)]
+        for i, s in order:
             side, bound, sgn = ("upper", ub1[i], 1.0) if s == 0 else ("lower", lbg1[i], -1.0)
             if const[i]:
                 ex = sgn * (k[i] - bound)
-                if duals is not None and ex > tol:
-                    return self._solve(t, hi, ub1, tol, None, got, lp)
-                pat.records.append(RowCheck(int(i), side, t, float(ex), None))
+                if probe and ex > tol:
+                    return self._solve(t, hi, ub1, tol, duals, got, lp, replay=True)
+                pat.records.append(RowCheck(i, side, t, float(ex), None))
                 continue
             r = lp.maximise(sgn * C[i])
             pat.lps += 1
+            if probe and r.status not in ("optimal", "unbounded"):  # e.g. P(t) is empty
+                return self._solve(t, hi, ub1, tol, duals, got, lp, replay=True)
             if r.status not in ("optimal", "unbounded"):
                 raise ArithmeticError(f"LP over P(t={t:g}) ended '{r.status}' for row {i}")
             if got is not None and r.status == "optimal":
-                got.append((int(i), int(s), lp.row_duals()))
+                got.append((i, s, lp.row_duals()))
             ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
             if soc is not None and ex > tol:  # the LP relaxes the cones: decide exactly
                 r = soc.maximise(sgn * C[i])
@@ -775,9 +832,13 @@ class FamilyLPs:
                     raise ArithmeticError(f"SOCP over P(t={t:g}) ended '{r.raw_status}' for "
                                           f"row {i}")
                 ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
-            if duals is not None and ex > tol:  # a violation: its point from the full sequence
-                return self._solve(t, hi, ub1, tol, None, got, lp)
-            pat.records.append(RowCheck(int(i), side, t, float(ex), r.x))
+            if probe and ex > tol:  # a violation: its point from the sequence of every row
+                return self._solve(t, hi, ub1, tol, duals, got, lp, replay=True)
+            pat.records.append(RowCheck(i, side, t, float(ex), r.x))
+        if probe:
+            if pat.lps == 0 and lp.maximise(np.zeros(ny)).status == "infeasible":
+                return _Pattern(empty=True)  # no LP told whether P(t) has a point
+            pat.records.sort(key=lambda rc: (rc.row, rc.side != "upper"))  # in row order
         if soc is not None:
             for cone in cones:
                 ex, y = _cone_excess(cone, cand, cones, soc, nx0, ny)
@@ -806,6 +867,7 @@ class _Duals:
     bounds: DualBounds
     rows: np.ndarray
     sides: np.ndarray
+    first: list[tuple[int, int]]  # (row, side) failing at the reference, worst first
 
 
 @dataclass
