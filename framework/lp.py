@@ -468,7 +468,7 @@ class FeasibilityLP:
         self._lo, self._hi = _bounds([(None, None)] * n + [(0, None)], n + 1)
         self._eq_rows = np.arange(2 * self.m_eq, dtype=np.int32)
 
-    def solve(self, e: ArrayLike) -> tuple[np.ndarray | None, float]:
+    def solve(self, e: ArrayLike, warm: bool = False) -> tuple[np.ndarray | None, float]:
         """The best ``y`` and its residual for the right-hand sides ``e`` (see
         :func:`feasibility_lp`).
 
@@ -476,6 +476,10 @@ class FeasibilityLP:
         ----------
         e : array_like, shape (m,)
             Right-hand sides of ``E y = e``.
+        warm : bool
+            Start from the basis of this family's previous solve (when it was the thread's last
+            LP): the same optimal residual, several times faster for a family of small LPs, but
+            ``y`` may be another optimal point than a new LP's.
         """
         import highspy
 
@@ -487,7 +491,8 @@ class FeasibilityLP:
             hi_eq = b[:2 * self.m_eq]
             h.changeRowsBounds(2 * self.m_eq, self._eq_rows, np.full(2 * self.m_eq, -inf),
                                np.where(np.isfinite(hi_eq), hi_eq, inf))
-            h.clearSolver()  # no warm start: solved as a new LP
+            if not warm:
+                h.clearSolver()  # no warm start: solved as a new LP
         else:
             _LOCAL.owner = None  # before the model is replaced, also if passing it fails
             _pass(h, highspy, self._c, self._A, np.full(b.shape, -np.inf), b, self._lo, self._hi,

@@ -111,8 +111,8 @@ class PairLP:
             hard.append((np.hstack([np.zeros((HU.shape[0], nx + nu)), HU]), hU))
         self.lp = FeasibilityLP(nx + 2 * nu, E, soft=soft, hard=hard)
 
-    def solve(self, z: np.ndarray, v: np.ndarray, v_next: np.ndarray | None
-              ) -> tuple[float, dict[str, Any]]:
+    def solve(self, z: np.ndarray, v: np.ndarray, v_next: np.ndarray | None,
+              warm: bool = False) -> tuple[float, dict[str, Any]]:
         """Residual and witness of one triple (see :func:`consistent_pair`).
 
         Parameters
@@ -121,6 +121,9 @@ class PairLP:
             Coarse state and input.
         v_next : numpy.ndarray or None
             Next coarse input (given exactly when ``with_next``).
+        warm : bool
+            Warm-start from the previous triple's LP (:meth:`mgmpc.lp.FeasibilityLP.solve`):
+            the same residual, the witness possibly another closest pair.
         """
         A, B, c, P, nx, nu = self.A, self.B, self.c, self.P, self.nx, self.nu
         e = np.concatenate([z, v]) - P.offset
@@ -128,7 +131,7 @@ class PairLP:
             Ag, Bg, cg = self.g
             z1 = Ag @ z + Bg @ v + cg
             e = np.concatenate([e, np.concatenate([z1, v_next]) - P.offset - self.Px @ c])
-        y, r = self.lp.solve(e)
+        y, r = self.lp.solve(e, warm)
         wit: dict[str, Any] = {}
         if y is not None:
             wit = {"x": round_list(y[:nx]), "u": round_list(y[nx:nx + nu])}
@@ -214,7 +217,9 @@ def check_model_consistency(ctx: CheckContext) -> Verdict:
                              f"triple (stage {lk.parent.stage + 1}'s model, state set X and input "
                              "set U)", link_sets(lk)):
                     pair = PairLP(lk, t, with_next) if pair is None else pair
-                    r, wit = pair.solve(z, v, vn)
+                    r, wit = pair.solve(z, v, vn, warm=True)
+                    if r > ctx.tol.lp:  # the reported residual and witness: from a new LP
+                        r, wit = pair.solve(z, v, vn)
                 n_lp += 1
                 count += 1
                 if r > ctx.tol.lp:

@@ -115,3 +115,25 @@ def test_a_family_with_contradicting_hard_rows_has_no_point() -> None:
     fam = FeasibilityLP(1, np.array([[1.0]]), hard=[(np.array([[1.0], [-1.0]]), np.array([-1.0, -1.0]))])
     for e in (0.0, 3.0):
         assert fam.solve(np.array([e])) == (None, float("inf"))
+
+
+def test_a_warm_started_feasibility_family_gives_the_same_residuals() -> None:
+    """warm=True starts from the previous solve's basis: the optimal residual is that of a new
+    LP (the point may be another optimal one, but it has that residual)."""
+    rng = np.random.default_rng(4)
+    n = 4
+    E = rng.standard_normal((2, n))
+    soft = [(rng.standard_normal((5, n)), rng.uniform(0.5, 1.0, 5))]
+    hard = [(np.vstack([np.eye(n), -np.eye(n)]), np.ones(2 * n))]
+    fam = FeasibilityLP(n, E, soft=soft, hard=hard)
+    residuals = []
+    for k in range(12):
+        e = rng.standard_normal(2) * (0.1 if k % 3 else 10.0)
+        y, r = fam.solve(e, warm=True)
+        _, r_ref = feasibility_lp(n, E, e, soft=soft, hard=hard)
+        assert r == pytest.approx(r_ref, abs=1e-9) and y is not None
+        resid = max(np.max(np.abs(E @ y - e)), np.max(soft[0][0] @ y - soft[0][1]), 0.0)
+        assert resid == pytest.approx(r, abs=1e-9)  # y attains the residual
+        assert np.all(hard[0][0] @ y <= hard[0][1] + 1e-9)
+        residuals.append(r)
+    assert min(residuals) == 0.0 and max(residuals) > 0.1
