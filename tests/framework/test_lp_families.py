@@ -3,6 +3,8 @@ status, value and point, bit for bit."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import highspy
 import numpy as np
 import pytest
@@ -91,14 +93,19 @@ def test_after_the_retry_without_presolve_the_next_lp_is_solved_with_presolve(mo
                  _fresh(c2, A2, b2, lo2, hi2))
 
 
-@pytest.mark.parametrize("interleave", [False, True])
-def test_a_feasibility_family_gives_the_single_lps_answers(interleave: bool) -> None:
-    rng = np.random.default_rng(3)
+def _feasibility_family(seed: int) -> tuple[Any, ...]:
+    """A random FeasibilityLP with its rows, and the generator for its right-hand sides."""
+    rng = np.random.default_rng(seed)
     n = 4
     E = rng.standard_normal((2, n))
     soft = [(rng.standard_normal((5, n)), rng.uniform(0.5, 1.0, 5))]
     hard = [(np.vstack([np.eye(n), -np.eye(n)]), np.ones(2 * n))]
-    fam = FeasibilityLP(n, E, soft=soft, hard=hard)
+    return rng, n, E, soft, hard, FeasibilityLP(n, E, soft=soft, hard=hard)
+
+
+@pytest.mark.parametrize("interleave", [False, True])
+def test_a_feasibility_family_gives_the_single_lps_answers(interleave: bool) -> None:
+    rng, n, E, soft, hard, fam = _feasibility_family(3)
     residuals = []
     for k in range(12):
         e = rng.standard_normal(2) * (0.1 if k % 3 else 10.0)
@@ -120,12 +127,7 @@ def test_a_family_with_contradicting_hard_rows_has_no_point() -> None:
 def test_a_warm_started_feasibility_family_gives_the_same_residuals() -> None:
     """warm=True starts from the previous solve's basis: the optimal residual is that of a new
     LP (the point may be another optimal one, but it has that residual)."""
-    rng = np.random.default_rng(4)
-    n = 4
-    E = rng.standard_normal((2, n))
-    soft = [(rng.standard_normal((5, n)), rng.uniform(0.5, 1.0, 5))]
-    hard = [(np.vstack([np.eye(n), -np.eye(n)]), np.ones(2 * n))]
-    fam = FeasibilityLP(n, E, soft=soft, hard=hard)
+    rng, n, E, soft, hard, fam = _feasibility_family(4)
     residuals = []
     for k in range(12):
         e = rng.standard_normal(2) * (0.1 if k % 3 else 10.0)
