@@ -14,6 +14,14 @@ one LP (HiGHS), both ways for equality rows. The maximiser is the worst-case cou
 distinct activity pattern of ``(t, t + dt)`` covers every real ``t >= 0``
 (:func:`pattern_times`; docs/proof.md, "Exact recursive feasibility").
 
+Only the bounds of ``P(t)`` change with ``t``, so the row multipliers of a row's LP at one
+pattern are dual feasible at every other, and weak duality bounds that row's maximum there by a
+dot product (:class:`mgmpc.lp.DualBounds`, with an allowance for the dual residual). The pattern
+after every window has ended is solved in full; at the other patterns a row whose certificate
+bounds its excess by the tolerance holds without an LP (``rows_dual``, named in the verdict
+beside the LPs). A pattern where a row fails is solved again row by row as without
+certificates, so every number the verdict reports is that of the full sequence of LPs.
+
 Candidate families (docs/proof.md says where each is the proof's construction):
 
 ``proof``

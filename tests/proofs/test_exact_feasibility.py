@@ -293,3 +293,53 @@ def test_a_solver_failure_on_a_feasible_next_ocp_is_no_violation(
     assert v.status == "holds" and v.kind == "exact", v.message
     assert "a solver failure on a feasible OCP" in v.message
     assert "osqp: maximum iterations reached" in v.message and "infeasible at x0" not in v.message
+
+
+# ---------------------------------------------------------------------------- dual certificates
+def _with_and_without_duals(ctx: CheckContext, family: str, monkeypatch: pytest.MonkeyPatch
+                            ) -> tuple[fe.ExactResult, fe.ExactResult]:
+    """One family over every pattern: with the reference's dual certificates, and with every
+    certificate void (every row an LP)."""
+    from mgmpc.proofs.feasibility import _families, _plant_set
+
+    ctrl = ctx.controller()
+    D, _ = _plant_set(ctx)
+    tr = ctrl.transcription
+    rows = affine_rows(tr)
+    times = fe.pattern_times(tr, ctx.problem.dt, start=0.0)
+    cand = _families(ctrl, D).candidate(0, family)
+    with_duals = fe.FamilyLPs(tr, rows, cand, D).run(ctx.problem.dt, times, ctx.tol.lp)
+    with monkeypatch.context() as m:
+        m.setattr(fe.DualBounds, "upper", lambda self, lo, hi, box=None:
+                  np.full(self.Lp.shape[0], np.inf))
+        every_lp = fe.FamilyLPs(tr, rows, cand, D).run(ctx.problem.dt, times, ctx.tol.lp)
+    assert every_lp.rows_dual == 0
+    # the LPs saved are the rows counted by certificate; the rest is the same
+    assert with_duals.lps + with_duals.rows_dual == every_lp.lps
+    assert with_duals.rows_implied == every_lp.rows_implied
+    assert with_duals.empty == every_lp.empty
+    assert with_duals.holds(ctx.tol.lp) == every_lp.holds(ctx.tol.lp)
+    if not every_lp.holds(ctx.tol.lp):  # the worst case and the violations of every LP
+        key = lambda r: (r.row, r.side, r.t, r.excess, r.y.tobytes())  # noqa: E731
+        assert key(with_duals.worst) == key(every_lp.worst)
+        assert [key(r) for r in with_duals.violations] == [key(r) for r in every_lp.violations]
+    return with_duals, every_lp
+
+
+def test_dual_certificates_change_no_answer(robot_paper: BuiltProblem,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """The rows the reference's dual certificates decide are rows an LP finds holding: the
+    family that holds keeps holding, with most rows decided without an LP."""
+    ctx = CheckContext.from_built(robot_paper)
+    with_duals, _ = _with_and_without_duals(ctx, "re-chosen switch input", monkeypatch)
+    assert with_duals.holds(ctx.tol.lp) and with_duals.rows_dual > with_duals.lps
+
+
+def test_dual_certificates_keep_the_worst_cases_of_a_family_that_fails_at_some_patterns(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A window after the simulated span: the family fails at the patterns around it and holds
+    at the others, where the certificates save LPs; a failing pattern is solved row by row."""
+    ctx = _with_window(tmp_path, "late wall", "[60.0, 60.5]", "{ px = [0.0, 5.0] }")
+    with_duals, every_lp = _with_and_without_duals(ctx, "proof", monkeypatch)
+    assert not every_lp.holds(ctx.tol.lp) and with_duals.rows_dual > 0
+    assert len(with_duals.violations) == len(every_lp.violations) > 0
