@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 __all__ = ["LPResult", "LPStatus", "solve_lp", "FixedLP", "quiet_highs", "feasibility_lp",
-           "FeasibilityLP", "implied_box", "DualBounds"]
+           "FeasibilityLP", "implied_box", "DualBounds", "compressed_columns"]
 
 LPStatus = Literal["optimal", "infeasible", "unbounded", "error"]
 
@@ -108,6 +108,23 @@ def _colwise(A: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     cols, rows = np.nonzero(A.T)  # sorted by column, then row
     start = np.searchsorted(cols, np.arange(A.shape[1] + 1)).astype(np.int32)
     return start, rows.astype(np.int32), A[rows, cols]
+
+
+def compressed_columns(A: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``A`` in the compressed-column form HiGHS takes (:class:`FixedLP`'s ``cols``).
+
+    Parameters
+    ----------
+    A : array_like or scipy.sparse matrix, shape (m, n)
+        The rows.
+
+    Returns
+    -------
+    (start, index, value) : tuple of numpy.ndarray
+    """
+    if A.shape[0] == 0:
+        return np.zeros(int(A.shape[1]) + 1, np.int32), np.zeros(0, np.int32), np.zeros(0)
+    return _colwise(A)
 
 
 def _bounds(bounds: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -270,12 +287,17 @@ class FixedLP:
         The rows.
     lo, hi : array_like, shape (m,)
         Row bounds (``-inf`` / ``inf`` for one-sided rows).
+    cols : tuple, optional
+        ``A`` in compressed-column form (:func:`compressed_columns`), when already computed: polytopes
+        that share their rows pass it once.
     """
 
-    def __init__(self, A: Any, lo: ArrayLike, hi: ArrayLike) -> None:
+    def __init__(self, A: Any, lo: ArrayLike, hi: ArrayLike,
+                 cols: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         import highspy
 
         self.A = A
+        self._cols = compressed_columns(A) if cols is None else cols
         self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
         self.n = int(A.shape[1])
         self.solves = 0
@@ -290,7 +312,7 @@ class FixedLP:
         free = np.full(self.n, np.inf)
         self._h.setOptionValue("presolve", "choose")
         _pass(self._h, self._hs, np.zeros(self.n), self.A, self.lo, self.hi, -free, free,
-              maximize=True)
+              maximize=True, cols=self._cols)
 
     def maximise(self, c: ArrayLike) -> LPResult:
         """Maximise ``c^T y`` over the polytope.

@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from mgmpc.graph import Segment
-from mgmpc.lp import DualBounds, FixedLP, LPResult, implied_box, solve_lp
+from mgmpc.lp import DualBounds, FixedLP, LPResult, compressed_columns, implied_box, solve_lp
 from mgmpc.multirate import stage_moves
 from mgmpc.projection import LinearProjection
 from mgmpc.shift import held_disturbance
@@ -603,6 +603,7 @@ class FamilyLPs:
         self._lo = np.concatenate([tr.lbg - g0, self.d_lo])
         self._refs: dict[tuple[float, float], _Reference] = {}
         self._qbox: tuple[np.ndarray, np.ndarray] | None = None
+        self._cols = compressed_columns(self.Ay)  # every P(t) has these rows
 
     def _implied(self, sgn: float, bound: np.ndarray, lo: np.ndarray, hi: np.ndarray
                  ) -> np.ndarray:
@@ -781,7 +782,7 @@ class FamilyLPs:
         lo = self._lo
         probe = duals is not None and not replay
         if lp is None:
-            lp = FixedLP(self.Ay, lo, hi)
+            lp = FixedLP(self.Ay, lo, hi, self._cols)
         else:
             lp.restart()
         if not probe and lp.maximise(np.zeros(ny)).status == "infeasible":
