@@ -515,7 +515,7 @@ class ExactResult:
     times: list[float]
     lps: int = 0
     rows_implied: int = 0
-    rows_dual: int = 0  # rows decided by a dual certificate (:class:`FamilyLPs`), no LP
+    rows_dual: int = 0  # rows bounded by a dual certificate (:class:`FamilyLPs`), no LP
     worst: RowCheck | None = None  # the largest excess over all rows and patterns
     violations: list[RowCheck] = field(default_factory=list)  # per pattern the KEEP largest > tol
     empty: list[float] = field(default_factory=list)  # pattern times with P(t) empty
@@ -773,8 +773,11 @@ class FamilyLPs:
         without certificates: one LP for every row in order, warm-started from row to row, so
         the worst-case points that the verdict reports are those of that sequence; only the
         certified rows after the last uncertified one are left out (they change no earlier
-        LP). Without ``replay`` the rows go in any order (those failing at the reference
-        first) and the first failure stops them."""
+        LP), and, once :data:`KEEP` failing rows are found, the rows after the point from which
+        every certificate bounds its row below the KEEP-th largest excess (none of them can be
+        a kept violation or the worst case; counted in ``rows_dual``). Without ``replay`` the
+        rows go in any order (those failing at the reference first) and the first failure stops
+        them."""
         tr1, cand, C, k = self.tr1, self.cand, self.C, self.k
         ny, nx0 = self.ny, self.tr.nx0
         lbg1 = tr1.lbg
@@ -795,6 +798,7 @@ class FamilyLPs:
         implied &= todo & ~const[:, None]
         pat.rows_implied = int(implied.sum())
         by_dual = np.zeros_like(todo)
+        cert = np.full(todo.shape, np.inf)  # per row and side: an upper bound of its excess
         if duals is not None:
             di, ds = duals.rows, duals.sides
             dsgn = np.where(ds == 0, 1.0, -1.0)
@@ -803,22 +807,32 @@ class FamilyLPs:
             if not np.all(np.isfinite(duals.bounds.allow)):  # a residual meets a variable
                 box = implied_box(self.Ay, lo, hi, start=self._box())  # unbounded in the box
             with np.errstate(invalid="ignore"):
-                ok = duals.bounds.upper(lo, hi, box) + dsgn * k[di] - dsgn * dbound <= tol
-            by_dual[di[ok], ds[ok]] = True
-            by_dual &= todo & ~implied & ~const[:, None]
+                ub = duals.bounds.upper(lo, hi, box) + dsgn * k[di] - dsgn * dbound
+            np.minimum.at(cert, (di, ds), np.where(np.isnan(ub), np.inf, ub))
+            by_dual = (cert <= tol) & todo & ~implied & ~const[:, None]
+            cert[const] = np.column_stack([k - ub1, lbg1 - k])[const]  # exact, no LP
         rows = todo & ~implied
         order = [(int(i), int(s)) for i, s in zip(*np.nonzero(rows), strict=True)]
+        tail = np.zeros(len(order) + 1)  # the largest certificate bound from each position on
         if replay:
             last = max((n for n, o in enumerate(order) if not by_dual[o]), default=-1)
             order = order[:last + 1]  # the certified rows after it need no LP
             pat.rows_dual = int(by_dual.sum()) - sum(int(by_dual[o]) for o in order)
+            tail = np.maximum.accumulate(
+                np.array([cert[o] for o in order] + [-np.inf])[::-1])[::-1]
         elif probe:
             order = [o for o in order if not by_dual[o]]
             pat.rows_dual = int(by_dual.sum())
             left = set(order)
             first = [f for f in duals.first if f in left]  # type: ignore[union-attr]
             order = first + [o for o in order if o not in set(first)]
-        for i, s in order:
+        top: list[float] = []  # the KEEP largest excesses above tol so far (replay)
+        for n, (i, s) in enumerate(order):
+            if replay and len(top) == KEEP and tail[n] < top[-1] - 1e-6 * (1.0 + abs(top[-1])):
+                # no row from here on can be among the pattern's KEEP largest excesses (its
+                # certificate bounds it below the KEEP-th found), nor the worst: they need no LP
+                pat.rows_dual += sum(1 for o in order[n:] if not const[o[0]])
+                break
             side, bound, sgn = ("upper", ub1[i], 1.0) if s == 0 else ("lower", lbg1[i], -1.0)
             if const[i]:
                 ex = sgn * (k[i] - bound)
@@ -843,6 +857,8 @@ class FamilyLPs:
                 ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
             if probe and ex > tol:  # a violation: its point from the sequence of every row
                 return self._solve(t, hi, ub1, tol, duals, got, lp, replay=True)
+            if replay and ex > tol and r.x is not None:
+                top = sorted(top + [float(ex)], reverse=True)[:KEEP]
             pat.records.append(RowCheck(i, side, t, float(ex), r.x))
         if probe:
             if pat.lps == 0 and lp.maximise(np.zeros(ny)).status == "infeasible":

@@ -296,17 +296,17 @@ def test_a_solver_failure_on_a_feasible_next_ocp_is_no_violation(
 
 
 # ---------------------------------------------------------------------------- dual certificates
-def _with_and_without_duals(ctx: CheckContext, family: str, monkeypatch: pytest.MonkeyPatch
-                            ) -> tuple[fe.ExactResult, fe.ExactResult]:
-    """One family over every pattern: with the reference's dual certificates, and with every
-    certificate void (every row an LP)."""
+def _with_and_without_duals(ctx: CheckContext, family: str, monkeypatch: pytest.MonkeyPatch,
+                            first: int | None = None) -> tuple[fe.ExactResult, fe.ExactResult]:
+    """One family over every pattern (the ``first`` ones): with the reference's dual
+    certificates, and with every certificate void (every row an LP)."""
     from mgmpc.proofs.feasibility import _families, _plant_set
 
     ctrl = ctx.controller()
     D, _ = _plant_set(ctx)
     tr = ctrl.transcription
     rows = affine_rows(tr)
-    times = fe.pattern_times(tr, ctx.problem.dt, start=0.0)
+    times = fe.pattern_times(tr, ctx.problem.dt, start=0.0)[:first]
     cand = _families(ctrl, D).candidate(0, family)
     with_duals = fe.FamilyLPs(tr, rows, cand, D).run(ctx.problem.dt, times, ctx.tol.lp)
     with monkeypatch.context() as m:
@@ -343,3 +343,15 @@ def test_dual_certificates_keep_the_worst_cases_of_a_family_that_fails_at_some_p
     with_duals, every_lp = _with_and_without_duals(ctx, "proof", monkeypatch)
     assert not every_lp.holds(ctx.tol.lp) and with_duals.rows_dual > 0
     assert len(with_duals.violations) == len(every_lp.violations) > 0
+
+
+def test_a_failing_pattern_stops_where_no_row_can_reach_its_largest_excesses(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Three times the tube's D: every pattern fails by several rows; once KEEP of them are
+    found, the rows whose certificates bound them below the KEEP-th need no LP, and the worst
+    case and the kept violations are still those of every LP."""
+    text = TUBE.read_text()
+    ctx = _variant(tmp_path, "tube_3d", text.replace(_PLANT, _PLANT.replace("0.02", "0.06")))
+    with_duals, every_lp = _with_and_without_duals(ctx, "proof", monkeypatch, first=4)
+    assert not every_lp.holds(ctx.tol.lp)
+    assert with_duals.rows_dual > 0 and len(with_duals.violations) == 4 * fe.KEEP
