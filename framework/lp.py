@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 __all__ = ["LPResult", "LPStatus", "solve_lp", "FixedLP", "quiet_highs", "feasibility_lp",
-           "FeasibilityLP"]
+           "FeasibilityLP", "implied_box", "DualBounds", "compressed_columns"]
 
 LPStatus = Literal["optimal", "infeasible", "unbounded", "error"]
 
@@ -108,6 +108,23 @@ def _colwise(A: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     cols, rows = np.nonzero(A.T)  # sorted by column, then row
     start = np.searchsorted(cols, np.arange(A.shape[1] + 1)).astype(np.int32)
     return start, rows.astype(np.int32), A[rows, cols]
+
+
+def compressed_columns(A: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``A`` in the compressed-column form HiGHS takes (:class:`FixedLP`'s ``cols``).
+
+    Parameters
+    ----------
+    A : array_like or scipy.sparse matrix, shape (m, n)
+        The rows.
+
+    Returns
+    -------
+    (start, index, value) : tuple of numpy.ndarray
+    """
+    if A.shape[0] == 0:
+        return np.zeros(int(A.shape[1]) + 1, np.int32), np.zeros(0, np.int32), np.zeros(0)
+    return _colwise(A)
 
 
 def _bounds(bounds: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -270,20 +287,32 @@ class FixedLP:
         The rows.
     lo, hi : array_like, shape (m,)
         Row bounds (``-inf`` / ``inf`` for one-sided rows).
+    cols : tuple, optional
+        ``A`` in compressed-column form (:func:`compressed_columns`), when already computed: polytopes
+        that share their rows pass it once.
     """
 
-    def __init__(self, A: Any, lo: ArrayLike, hi: ArrayLike) -> None:
+    def __init__(self, A: Any, lo: ArrayLike, hi: ArrayLike,
+                 cols: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         import highspy
 
         self.A = A
+        self._cols = compressed_columns(A) if cols is None else cols
         self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
         self.n = int(A.shape[1])
         self.solves = 0
         self._hs = highspy
         self._h = quiet_highs()
-        free = np.full(self.n, np.inf)
-        _pass(self._h, highspy, np.zeros(self.n), A, self.lo, self.hi, -free, free, maximize=True)
         self._idx = np.arange(self.n, dtype=np.int32)
+        self.restart()
+
+    def restart(self) -> None:
+        """Pass the polytope again: the next :meth:`maximise` starts from scratch (no basis,
+        presolve on), as the first one of a new instance."""
+        free = np.full(self.n, np.inf)
+        self._h.setOptionValue("presolve", "choose")
+        _pass(self._h, self._hs, np.zeros(self.n), self.A, self.lo, self.hi, -free, free,
+              maximize=True, cols=self._cols)
 
     def maximise(self, c: ArrayLike) -> LPResult:
         """Maximise ``c^T y`` over the polytope.
@@ -308,6 +337,116 @@ class FixedLP:
             h.run()
             res = _result(h, hs, maximize=True)
         return res
+
+    def row_duals(self) -> np.ndarray:
+        """The row multipliers ``lam`` of the last :meth:`maximise` (optimal): ``c = A^T lam``
+        up to rounding, ``lam_i > 0`` only at an active upper bound, ``< 0`` at a lower one.
+
+        Returns
+        -------
+        numpy.ndarray, shape (m,)
+        """
+        return np.asarray(self._h.getSolution().row_dual, float)
+
+
+def implied_box(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, rounds: int = 50,
+                start: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """A box ``[ylo, yhi]`` containing ``{y : lo <= A y <= hi}`` (``-inf`` / ``inf`` where the
+    rows imply no bound), by interval propagation: each row bounds each of its variables by its
+    own bounds and the box of the others, repeated until nothing tightens (at most ``rounds``
+    times). Variables that no single row bounds (a state fixed only by a coupled system of
+    equalities) are then bounded together: with ``S`` those variables and ``R`` the two-sided
+    rows that meet them, ``A_RS y_S`` lies in a box (the other terms are bounded), and where
+    ``A_RS`` has full column rank ``|y_S| <= |pinv(A_RS)| |A_RS y_S|``; propagation goes on from
+    there. Sound but not tight: an LP-free bound on ``|y|`` over the polytope.
+
+    Parameters
+    ----------
+    A : numpy.ndarray, shape (m, n)
+        The rows.
+    lo, hi : numpy.ndarray, shape (m,)
+        Their bounds (``-inf`` / ``inf`` for one-sided rows).
+    rounds : int
+        Largest number of passes over the rows.
+    start : (numpy.ndarray, numpy.ndarray), optional
+        A box already known to contain the polytope (default: no bound).
+
+    Returns
+    -------
+    ylo, yhi : numpy.ndarray, shape (n,)
+    """
+    A = np.asarray(A, float)
+    n = A.shape[1]
+    ylo, yhi = ((np.full(n, -np.inf), np.full(n, np.inf)) if start is None else
+                (np.array(start[0], float), np.array(start[1], float)))
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    ylo, yhi = _propagate(A, lo, hi, ylo, yhi, rounds)
+    free = ~(np.isfinite(ylo) & np.isfinite(yhi))
+    if free.any():
+        bound = _coupled_bound(A, lo, hi, ylo, yhi, free)
+        if bound is not None:
+            ylo[free], yhi[free] = np.maximum(ylo[free], -bound), np.minimum(yhi[free], bound)
+            ylo, yhi = _propagate(A, lo, hi, ylo, yhi, rounds)
+    return ylo, yhi
+
+
+def _coupled_bound(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, ylo: np.ndarray,
+                   yhi: np.ndarray, free: np.ndarray) -> np.ndarray | None:
+    """``|y_S|`` bounded through the two-sided rows that meet the unbounded variables ``S``
+    (``free``), or None when those rows do not determine ``y_S`` (see :func:`implied_box`)."""
+    AS, AR = A[:, free], A[:, ~free]
+    rows = np.any(AS != 0.0, axis=1) & np.isfinite(lo) & np.isfinite(hi)
+    if not rows.any():
+        return None
+    AS, AR = AS[rows], AR[rows]
+    bl, bh = ylo[~free], yhi[~free]
+    # the other terms: sum_j a_ij y_j over the box of the bounded variables
+    smin = np.where(AR > 0, AR * bl, AR * bh).sum(axis=1)
+    smax = np.where(AR > 0, AR * bh, AR * bl).sum(axis=1)
+    r = np.maximum(np.abs(lo[rows] - smax), np.abs(hi[rows] - smin))
+    if not np.all(np.isfinite(r)) or np.linalg.matrix_rank(AS) < AS.shape[1]:
+        return None
+    bound = np.abs(np.linalg.pinv(AS)) @ r
+    return np.asarray(bound * (1.0 + 1e-6) + 1e-9, float)
+
+
+def _propagate(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, ylo: np.ndarray, yhi: np.ndarray,
+               rounds: int) -> tuple[np.ndarray, np.ndarray]:
+    """Interval propagation of :func:`implied_box` from the box ``[ylo, yhi]`` (over the
+    nonzeros of ``A`` only)."""
+    m = A.shape[0]
+    r, c = np.nonzero(A)
+    a = A[r, c]
+    pos = a > 0.0
+    b_fin = {True: np.isfinite(hi)[r], False: np.isfinite(lo)[r]}
+    b_val = {True: np.where(np.isfinite(hi), hi, 0.0)[r], False: np.where(np.isfinite(lo), lo, 0.0)[r]}
+    ylo, yhi = ylo.copy(), yhi.copy()
+    for _ in range(rounds):
+        # the smallest and largest value of each term a_ij y_j
+        t_min = np.where(pos, a * ylo[c], a * yhi[c])
+        t_max = np.where(pos, a * yhi[c], a * ylo[c])
+        new_lo, new_hi = ylo.copy(), yhi.copy()
+        for t_, upper in ((t_min, True), (t_max, False)):
+            # row i bounds a_ik y_k by b_i minus the other terms' extreme (upper: their minimum)
+            fin = np.isfinite(t_)
+            n_inf = np.bincount(r, weights=~fin, minlength=m)[r]
+            s = np.bincount(r, weights=np.where(fin, t_, 0.0), minlength=m)[r]
+            rest = np.where(fin, s - np.where(fin, t_, 0.0), s)
+            ok = b_fin[upper] & ((n_inf == 0) | ((n_inf == 1) & ~fin))
+            q = (b_val[upper] - rest) / a
+            # a_ik > 0: y_k <= q (upper) or y_k >= q (lower); a_ik < 0 the other way
+            to_hi = ok & (pos if upper else ~pos)
+            to_lo = ok & (~pos if upper else pos)
+            np.minimum.at(new_hi, c[to_hi], q[to_hi])
+            np.maximum.at(new_lo, c[to_lo], q[to_lo])
+        with np.errstate(invalid="ignore"):
+            tighter = np.any(new_lo > ylo + 1e-9 * (1 + np.abs(ylo))) or np.any(
+                new_hi < yhi - 1e-9 * (1 + np.abs(yhi)))
+        ylo, yhi = new_lo, new_hi
+        if not tighter:
+            break
+    return ylo, yhi
 
 
 class FeasibilityLP:
@@ -351,7 +490,7 @@ class FeasibilityLP:
         self._lo, self._hi = _bounds([(None, None)] * n + [(0, None)], n + 1)
         self._eq_rows = np.arange(2 * self.m_eq, dtype=np.int32)
 
-    def solve(self, e: ArrayLike) -> tuple[np.ndarray | None, float]:
+    def solve(self, e: ArrayLike, warm: bool = False) -> tuple[np.ndarray | None, float]:
         """The best ``y`` and its residual for the right-hand sides ``e`` (see
         :func:`feasibility_lp`).
 
@@ -359,6 +498,10 @@ class FeasibilityLP:
         ----------
         e : array_like, shape (m,)
             Right-hand sides of ``E y = e``.
+        warm : bool
+            Start from the basis of this family's previous solve (when it was the thread's last
+            LP): the same optimal residual, several times faster for a family of small LPs, but
+            ``y`` may be another optimal point than a new LP's.
         """
         import highspy
 
@@ -370,7 +513,8 @@ class FeasibilityLP:
             hi_eq = b[:2 * self.m_eq]
             h.changeRowsBounds(2 * self.m_eq, self._eq_rows, np.full(2 * self.m_eq, -inf),
                                np.where(np.isfinite(hi_eq), hi_eq, inf))
-            h.clearSolver()  # no warm start: solved as a new LP
+            if not warm:
+                h.clearSolver()  # no warm start: solved as a new LP
         else:
             _LOCAL.owner = None  # before the model is replaced, also if passing it fails
             _pass(h, highspy, self._c, self._A, np.full(b.shape, -np.inf), b, self._lo, self._hi,
@@ -411,3 +555,73 @@ def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray,
         ``s`` at the optimum (``inf`` when infeasible).
     """
     return FeasibilityLP(n, E, soft, hard).solve(e)
+
+
+class DualBounds:
+    """Upper bounds of ``max c_k^T y`` over ``{lo <= A y <= hi}`` for fixed objectives ``c_k``
+    and any row bounds, from row multipliers found once (weak duality, no LP).
+
+    For ``lam`` with ``c = A^T lam + mu``: ``c^T y = lam^T A y + mu^T y <= sum_i lam_i b_i +
+    |mu|^T |y|`` with ``b_i = hi_i`` where ``lam_i > 0`` and ``lo_i`` where ``lam_i < 0``, for
+    every ``y`` of the polytope. The multipliers of an optimal solution at some bounds are dual
+    feasible at every bound (dual feasibility does not involve ``lo``, ``hi``), so the bound is
+    the exact maximum where that basis stays optimal, and an upper bound everywhere. The dual
+    residual ``mu`` (rounding) is paid for through ``box``, a box containing every polytope the
+    bounds are asked for (:func:`implied_box` of a polytope containing them all), and the
+    rounding of the sum by a relative ``1e-12``; :meth:`upper` takes a tighter box for the
+    bounds at hand where that one leaves a residual's variable unbounded.
+
+    Parameters
+    ----------
+    A : numpy.ndarray, shape (m, n)
+        The rows.
+    C : numpy.ndarray, shape (K, n)
+        The objectives.
+    L : numpy.ndarray, shape (K, m)
+        Their row multipliers (:meth:`FixedLP.row_duals` of the optimal solutions).
+    box : (numpy.ndarray, numpy.ndarray)
+        ``(ylo, yhi)`` of shape (n,).
+    """
+
+    def __init__(self, A: np.ndarray, C: np.ndarray, L: np.ndarray,
+                 box: tuple[np.ndarray, np.ndarray]) -> None:
+        A, C, L = (np.asarray(M, float) for M in (A, C, L))
+        self.residual = np.abs(C - L @ A)  # |mu| per objective and variable
+        self.allow = self._allowance(box)
+        self.Lp, self.Ln = np.maximum(L, 0.0), np.minimum(L, 0.0)
+        self._up, self._dn = (self.Lp > 0).astype(float), (self.Ln < 0).astype(float)
+
+    def _allowance(self, box: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """``|mu|^T |y|`` over the box, per objective (``inf`` where a residual meets an
+        unbounded variable)."""
+        yabs = np.maximum(np.abs(box[0]), np.abs(box[1])) * (1.0 + 1e-9)
+        with np.errstate(invalid="ignore"):
+            return np.where(self.residual != 0.0, self.residual * yabs, 0.0).sum(axis=1)
+
+    def upper(self, lo: np.ndarray, hi: np.ndarray,
+              box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Per objective an upper bound of its maximum over ``{lo <= A y <= hi}`` (``inf``
+        where a multiplier meets an infinite bound, or the residual an unbounded variable).
+
+        Parameters
+        ----------
+        lo, hi : numpy.ndarray, shape (m,)
+            Row bounds (their polytope inside the box given at construction).
+        box : (numpy.ndarray, numpy.ndarray), optional
+            A box containing this polytope, used where the construction's box leaves the
+            allowance infinite.
+
+        Returns
+        -------
+        numpy.ndarray, shape (K,)
+        """
+        lo_inf, hi_inf = ~np.isfinite(lo), ~np.isfinite(hi)
+        lo_f, hi_f = np.where(lo_inf, 0.0, lo), np.where(hi_inf, 0.0, hi)
+        val = self.Lp @ hi_f + self.Ln @ lo_f
+        mag = self.Lp @ np.abs(hi_f) - self.Ln @ np.abs(lo_f)
+        allow = self.allow
+        if box is not None and not np.all(np.isfinite(allow)):
+            allow = np.minimum(allow, self._allowance(box))
+        out = val + allow + 1e-12 * mag
+        bad = (self._up @ hi_inf.astype(float) + self._dn @ lo_inf.astype(float)) > 0
+        return np.where(bad | ~np.isfinite(out), np.inf, out)

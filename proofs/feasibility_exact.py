@@ -14,6 +14,14 @@ one LP (HiGHS), both ways for equality rows. The maximiser is the worst-case cou
 distinct activity pattern of ``(t, t + dt)`` covers every real ``t >= 0``
 (:func:`pattern_times`; docs/proof.md, "Exact recursive feasibility").
 
+Only the bounds of ``P(t)`` change with ``t``, so the row multipliers of a row's LP at one
+pattern are dual feasible at every other, and weak duality bounds that row's maximum there by a
+dot product (:class:`mgmpc.lp.DualBounds`, with an allowance for the dual residual). The pattern
+after every window has ended is solved in full; at the other patterns a row whose certificate
+bounds its excess by the tolerance holds without an LP (``rows_dual``, named in the verdict
+beside the LPs). A pattern where a row fails is solved again row by row as without
+certificates, so every number the verdict reports is that of the full sequence of LPs.
+
 Candidate families (docs/proof.md says where each is the proof's construction):
 
 ``proof``
@@ -31,13 +39,13 @@ Candidate families (docs/proof.md says where each is the proof's construction):
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from mgmpc.graph import Segment
-from mgmpc.lp import FixedLP, LPResult, solve_lp
+from mgmpc.lp import DualBounds, FixedLP, LPResult, compressed_columns, implied_box, solve_lp
 from mgmpc.multirate import stage_moves
 from mgmpc.projection import LinearProjection
 from mgmpc.shift import held_disturbance
@@ -352,12 +360,7 @@ def pattern_times(tr: Transcription, dt: float, start: float = 0.0,
     from mgmpc.multirate import phase_of
 
     nxt = tr if tr_next is None else tr_next
-
-    def ends(tv: Any, lag: float) -> np.ndarray:
-        lo, hi = np.isfinite(tv.t_lo), np.isfinite(tv.t_hi)
-        return np.concatenate([tv.t_lo[lo] - tv.offset[lo], tv.t_hi[hi] - tv.offset[hi]]) - lag
-
-    br = np.unique(np.concatenate([ends(tr.tv, 0.0), ends(nxt.tv, dt)]))
+    br = _breakpoints(tr, dt, nxt)
     br = br[br >= start]
     if phases is not None:
         p, period = phases
@@ -370,6 +373,17 @@ def pattern_times(tr: Transcription, dt: float, start: float = 0.0,
     if phases is not None:
         cand = np.array([t for t in cand if phase_of(float(t), dt, phases[1]) == phases[0]])
     return distinct_patterns(tr, dt, cand, nxt)
+
+
+def _breakpoints(tr: Transcription, dt: float, nxt: Transcription) -> np.ndarray:
+    """The times where a window of the OCP at ``t`` or of ``nxt`` at ``t + dt`` starts or ends
+    (sorted, distinct)."""
+
+    def ends(tv: Any, lag: float) -> np.ndarray:
+        lo, hi = np.isfinite(tv.t_lo), np.isfinite(tv.t_hi)
+        return np.concatenate([tv.t_lo[lo] - tv.offset[lo], tv.t_hi[hi] - tv.offset[hi]]) - lag
+
+    return np.unique(np.concatenate([ends(tr.tv, 0.0), ends(nxt.tv, dt)]))
 
 
 def distinct_patterns(tr: Transcription, dt: float, candidates: Any,
@@ -501,6 +515,7 @@ class ExactResult:
     times: list[float]
     lps: int = 0
     rows_implied: int = 0
+    rows_dual: int = 0  # rows bounded by a dual certificate (:class:`FamilyLPs`), no LP
     worst: RowCheck | None = None  # the largest excess over all rows and patterns
     violations: list[RowCheck] = field(default_factory=list)  # per pattern the KEEP largest > tol
     empty: list[float] = field(default_factory=list)  # pattern times with P(t) empty
@@ -584,7 +599,11 @@ class FamilyLPs:
         self.soft = set(getattr(tr1, "soft_rows", ()))
         self.skip = np.zeros(C.shape[0], bool)
         self.skip[sorted(self.soft | {c.row for c in getattr(tr1, "cones", ())})] = True
-        self._memo: dict[tuple[float, float, float], _Pattern] = {}
+        self._memo: dict[tuple[bytes, bytes, float, float], _Pattern] = {}
+        self._lo = np.concatenate([tr.lbg - g0, self.d_lo])
+        self._refs: dict[tuple[float, float], _Reference] = {}
+        self._qbox: tuple[np.ndarray, np.ndarray] | None = None
+        self._cols = compressed_columns(self.Ay)  # every P(t) has these rows
 
     def _implied(self, sgn: float, bound: np.ndarray, lo: np.ndarray, hi: np.ndarray
                  ) -> np.ndarray:
@@ -605,9 +624,11 @@ class FamilyLPs:
         """Every row of the next OCP against the candidate at each of ``times``.
 
         The LPs of one pattern time are independent of the other times (a new model ``P(t)``
-        each, warm-started from row to row within it), so their answers are kept: a time already
-        checked (with the same ``dt`` and ``tol``) is not solved again, and the result is the one
-        a single loop over ``times`` gives.
+        each, warm-started from row to row within it; the dual certificates from a reference
+        that does not depend on ``times``), so their answers are kept per pattern: a time whose
+        bounds were already checked (with the same ``dt`` and ``tol``, e.g. a time of the grid
+        ``t0 + k dt`` after the patterns of every real ``t``) is not solved again, its LPs are
+        counted again, and the result is the one a single loop over ``times`` gives.
 
         Parameters
         ----------
@@ -627,15 +648,13 @@ class FamilyLPs:
         out = ExactResult(self.cand.family, list(times))
         out.soft_skipped = len(self.soft) * len(times)
         for n_t, t in enumerate(times):
-            key = (float(t), float(dt), float(tol))
-            pat = self._memo.get(key)
-            if pat is None:
-                pat = self._memo[key] = self._pattern(t, dt, tol)
+            pat = self._pattern(t, dt, tol)
             if pat.empty:
                 out.empty.append(t)  # no feasible state at this pattern: nothing to carry over
                 continue
             out.lps += pat.lps
             out.rows_implied += pat.rows_implied
+            out.rows_dual += pat.rows_dual
             out.socps += pat.socps
             local: list[RowCheck] = []
             for rc in pat.records:
@@ -647,19 +666,129 @@ class FamilyLPs:
         out.violations.sort(key=lambda r: -r.excess)
         return out
 
+    def _bounds_at(self, t: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``hi`` of ``P(t) x D`` (its ``lo`` is fixed) and ``ubg`` of the OCP at ``t + dt``."""
+        _, ub0 = self.tr.bounds(t)
+        _, ub1 = self.tr1.bounds(t + dt)
+        return np.concatenate([ub0 - self.g0, self.d_hi]), ub1
+
+    def _q_hi(self) -> np.ndarray:
+        """``hi`` of the polytope ``Q`` whose window rows are dropped unless always active:
+        ``P(t) x D`` is inside it at every ``t``."""
+        tr, tv = self.tr, self.tr.tv
+        ub = np.array(tr.ubg, float)
+        always = (tv.t_lo == -np.inf) & (tv.t_hi == np.inf)
+        ub[tv.rows] = np.where(always, tv.h, np.inf)  # as Transcription.bounds assigns
+        return np.concatenate([ub - self.g0, self.d_hi])
+
+    def _box(self) -> tuple[np.ndarray, np.ndarray]:
+        """A box containing ``P(t) x D`` at every ``t``: :func:`mgmpc.lp.implied_box` of ``Q``
+        (:meth:`_q_hi`), and what :meth:`_box_by_lps` added."""
+        if self._qbox is None:
+            self._qbox = implied_box(self.Ay, self._lo, self._q_hi())
+        return self._qbox
+
+    def _box_by_lps(self, need: np.ndarray) -> int:
+        """Bound the variables ``need`` that :meth:`_box` leaves unbounded by two LPs each over
+        ``Q`` (a variable that only a polytope of several of them bounds, e.g. a tube's initial
+        set), then propagate again; returns the number of LPs."""
+        ylo, yhi = self._box()
+        todo = np.nonzero(need & ~(np.isfinite(ylo) & np.isfinite(yhi)))[0]
+        if todo.size == 0:
+            return 0
+        q_hi = self._q_hi()
+        lp = FixedLP(self.Ay, self._lo, q_hi)
+        ylo, yhi = ylo.copy(), yhi.copy()
+        for j in todo:
+            e = np.zeros(self.ny)
+            e[j] = 1.0
+            up, dn = lp.maximise(e), lp.maximise(-e)
+            if up.status == "optimal":
+                yhi[j] = min(yhi[j], up.fun)
+            if dn.status == "optimal":
+                ylo[j] = max(ylo[j], -dn.fun)
+        self._qbox = implied_box(self.Ay, self._lo, q_hi, start=(ylo, yhi))
+        return 2 * int(todo.size)
+
+    def _reference(self, dt: float, tol: float) -> _Reference:
+        """The pattern after every window has ended, solved in full (every row an LP), and the
+        dual certificates of its LPs (:class:`mgmpc.lp.DualBounds`) for the other patterns.
+
+        The reference depends on the OCPs and ``dt`` only, never on the times of a run: each
+        pattern's LPs are the same in one loop, in chunks, or one time at a time. Its LPs, and
+        those that bound the box of the certificates (:meth:`_box_by_lps`, when a residual
+        meets a variable that no row bounds), are counted as those of the last pattern of
+        :func:`pattern_times` (that pattern is this one, see :meth:`_pattern`)."""
+        key = (float(dt), float(tol))
+        ref = self._refs.get(key)
+        if ref is None:
+            t_ref = max(float(_breakpoints(self.tr, dt, self.tr1).max(initial=0.0)), 0.0) + 1.0
+            hi, ub1 = self._bounds_at(t_ref, dt)
+            got: list[tuple[int, int, np.ndarray]] = []
+            pat = self._solve(t_ref, hi, ub1, tol, None, got)
+            duals = None
+            if got:
+                rows = np.array([g[0] for g in got], int)
+                sides = np.array([g[1] for g in got], int)
+                sgn = np.where(sides == 0, 1.0, -1.0)
+                bad = sorted((rc for rc in pat.records if rc.excess > tol),
+                             key=lambda rc: -rc.excess)
+                Cs, L = sgn[:, None] * self.C[rows], np.vstack([g[2] for g in got])
+                db = DualBounds(self.Ay, Cs, L, self._box())
+                if not np.all(np.isfinite(db.allow)):  # a residual on an unbounded variable
+                    # (the box's LPs are counted with the reference pattern's)
+                    pat.lps += self._box_by_lps(np.any(db.residual[~np.isfinite(db.allow)] > 0,
+                                                       axis=0))
+                    db = DualBounds(self.Ay, Cs, L, self._box())
+                duals = _Duals(db, rows, sides,
+                               [(rc.row, 0 if rc.side == "upper" else 1) for rc in bad])
+            ref = self._refs[key] = _Reference(hi, ub1, pat, duals)
+            self._memo[hi.tobytes(), ub1.tobytes(), key[0], key[1]] = pat
+        return ref
+
     def _pattern(self, t: float, dt: float, tol: float) -> _Pattern:
-        """The LPs of one pattern time: every row's worst case, in the order rows, then upper
-        before lower (constant rows recorded, implied ones counted, the others one LP each)."""
-        tr, tr1, cand, C, k = self.tr, self.tr1, self.cand, self.C, self.k
-        ny, nx0 = self.ny, tr.nx0
+        """The LPs of one pattern time: those kept for its bounds (the reference pattern's,
+        :meth:`_reference`, among them), else :meth:`_solve` with the reference's dual
+        certificates; the records stamped with ``t``."""
+        ref = self._reference(dt, tol)
+        hi, ub1 = self._bounds_at(t, dt)
+        key = (hi.tobytes(), ub1.tobytes(), float(dt), float(tol))
+        p = self._memo.get(key)
+        if p is None:
+            p = self._memo[key] = self._solve(t, hi, ub1, tol, ref.duals)
+        # the same LPs in the same order give the same answers: only the time differs
+        return replace(p, records=[replace(rc, t=t) for rc in p.records])
+
+    def _solve(self, t: float, hi: np.ndarray, ub1: np.ndarray, tol: float,
+               duals: _Duals | None, got: list[tuple[int, int, np.ndarray]] | None = None,
+               lp: FixedLP | None = None, replay: bool = False) -> _Pattern:
+        """Every row's worst case over ``P(t)``, in the order rows, then upper before lower:
+        constant rows recorded, implied ones counted, rows whose dual certificate (``duals``)
+        bounds their excess by ``tol`` counted (``rows_dual``), the others one LP each (their
+        row multipliers appended to ``got`` when given). A row decided without an LP has no
+        record: its excess is at most ``tol`` (it holds), so it is neither a violation nor the
+        worst case of a family that fails.
+
+        A pattern where some row fails is solved again (``replay``, on the same ``lp``) as
+        without certificates: one LP for every row in order, warm-started from row to row, so
+        the worst-case points that the verdict reports are those of that sequence; only the
+        certified rows after the last uncertified one are left out (they change no earlier
+        LP), and, once :data:`KEEP` failing rows are found, the rows after the point from which
+        every certificate bounds its row below the KEEP-th largest excess (none of them can be
+        a kept violation or the worst case; counted in ``rows_dual``). Without ``replay`` the
+        rows go in any order (those failing at the reference first) and the first failure stops
+        them."""
+        tr1, cand, C, k = self.tr1, self.cand, self.C, self.k
+        ny, nx0 = self.ny, self.tr.nx0
         lbg1 = tr1.lbg
         cones, const = self.cones, self.const
-        lo = np.concatenate([tr.lbg - self.g0, self.d_lo])
-        _, ub0 = tr.bounds(t)
-        _, ub1 = tr1.bounds(t + dt)
-        hi = np.concatenate([ub0 - self.g0, self.d_hi])
-        lp = FixedLP(self.Ay, lo, hi)
-        if lp.maximise(np.zeros(ny)).status == "infeasible":
+        lo = self._lo
+        probe = duals is not None and not replay
+        if lp is None:
+            lp = FixedLP(self.Ay, lo, hi, self._cols)
+        else:
+            lp.restart()
+        if not probe and lp.maximise(np.zeros(ny)).status == "infeasible":
             return _Pattern(empty=True)
         pat = _Pattern(empty=False)
         soc = _SOCP(self.Ay, lo, hi, cones, nx0) if cones else None
@@ -668,16 +797,57 @@ class FamilyLPs:
                                    self._implied(-1.0, lbg1, lo, hi)])
         implied &= todo & ~const[:, None]
         pat.rows_implied = int(implied.sum())
-        for i, s in zip(*np.nonzero(todo & ~implied), strict=True):
+        by_dual = np.zeros_like(todo)
+        cert = np.full(todo.shape, np.inf)  # per row and side: an upper bound of its excess
+        if duals is not None:
+            di, ds = duals.rows, duals.sides
+            dsgn = np.where(ds == 0, 1.0, -1.0)
+            dbound = np.where(ds == 0, ub1[di], lbg1[di])
+            box = None
+            if not np.all(np.isfinite(duals.bounds.allow)):  # a residual meets a variable
+                box = implied_box(self.Ay, lo, hi, start=self._box())  # unbounded in the box
+            with np.errstate(invalid="ignore"):
+                ub = duals.bounds.upper(lo, hi, box) + dsgn * k[di] - dsgn * dbound
+            np.minimum.at(cert, (di, ds), np.where(np.isnan(ub), np.inf, ub))
+            by_dual = (cert <= tol) & todo & ~implied & ~const[:, None]
+            cert[const] = np.column_stack([k - ub1, lbg1 - k])[const]  # exact, no LP
+        rows = todo & ~implied
+        order = [(int(i), int(s)) for i, s in zip(*np.nonzero(rows), strict=True)]
+        tail = np.zeros(len(order) + 1)  # the largest certificate bound from each position on
+        if replay:
+            last = max((n for n, o in enumerate(order) if not by_dual[o]), default=-1)
+            order = order[:last + 1]  # the certified rows after it need no LP
+            pat.rows_dual = int(by_dual.sum()) - sum(int(by_dual[o]) for o in order)
+            tail = np.maximum.accumulate(
+                np.array([cert[o] for o in order] + [-np.inf])[::-1])[::-1]
+        elif probe:
+            order = [o for o in order if not by_dual[o]]
+            pat.rows_dual = int(by_dual.sum())
+            left = set(order)
+            first = [f for f in duals.first if f in left]  # type: ignore[union-attr]
+            order = first + [o for o in order if o not in set(first)]
+        top: list[float] = []  # the KEEP largest excesses above tol so far (replay)
+        for n, (i, s) in enumerate(order):
+            if replay and len(top) == KEEP and tail[n] < top[-1] - 1e-6 * (1.0 + abs(top[-1])):
+                # no row from here on can be among the pattern's KEEP largest excesses (its
+                # certificate bounds it below the KEEP-th found), nor the worst: they need no LP
+                pat.rows_dual += sum(1 for o in order[n:] if not const[o[0]])
+                break
             side, bound, sgn = ("upper", ub1[i], 1.0) if s == 0 else ("lower", lbg1[i], -1.0)
             if const[i]:
                 ex = sgn * (k[i] - bound)
-                pat.records.append(RowCheck(int(i), side, t, float(ex), None))
+                if probe and ex > tol:
+                    return self._solve(t, hi, ub1, tol, duals, got, lp, replay=True)
+                pat.records.append(RowCheck(i, side, t, float(ex), None))
                 continue
             r = lp.maximise(sgn * C[i])
             pat.lps += 1
+            if probe and r.status not in ("optimal", "unbounded"):  # e.g. P(t) is empty
+                return self._solve(t, hi, ub1, tol, duals, got, lp, replay=True)
             if r.status not in ("optimal", "unbounded"):
                 raise ArithmeticError(f"LP over P(t={t:g}) ended '{r.status}' for row {i}")
+            if got is not None and r.status == "optimal":
+                got.append((i, s, lp.row_duals()))
             ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
             if soc is not None and ex > tol:  # the LP relaxes the cones: decide exactly
                 r = soc.maximise(sgn * C[i])
@@ -685,7 +855,15 @@ class FamilyLPs:
                     raise ArithmeticError(f"SOCP over P(t={t:g}) ended '{r.raw_status}' for "
                                           f"row {i}")
                 ex = r.fun + sgn * k[i] - sgn * bound if r.status == "optimal" else float("inf")
-            pat.records.append(RowCheck(int(i), side, t, float(ex), r.x))
+            if probe and ex > tol:  # a violation: its point from the sequence of every row
+                return self._solve(t, hi, ub1, tol, duals, got, lp, replay=True)
+            if replay and ex > tol and r.x is not None:
+                top = sorted(top + [float(ex)], reverse=True)[:KEEP]
+            pat.records.append(RowCheck(i, side, t, float(ex), r.x))
+        if probe:
+            if pat.lps == 0 and lp.maximise(np.zeros(ny)).status == "infeasible":
+                return _Pattern(empty=True)  # no LP told whether P(t) has a point
+            pat.records.sort(key=lambda rc: (rc.row, rc.side != "upper"))  # in row order
         if soc is not None:
             for cone in cones:
                 ex, y = _cone_excess(cone, cand, cones, soc, nx0, ny)
@@ -702,7 +880,29 @@ class _Pattern:
     records: list[RowCheck] = field(default_factory=list)  # every row's worst case, in order
     lps: int = 0
     rows_implied: int = 0
+    rows_dual: int = 0
     socps: int = 0
+
+
+@dataclass
+class _Duals:
+    """Dual certificates of the reference pattern's LPs: row ``rows[j]``, side ``sides[j]``
+    (0 upper, 1 lower) is bounded by ``bounds.upper(lo, hi)[j]``."""
+
+    bounds: DualBounds
+    rows: np.ndarray
+    sides: np.ndarray
+    first: list[tuple[int, int]]  # (row, side) failing at the reference, worst first
+
+
+@dataclass
+class _Reference:
+    """The reference pattern of :meth:`FamilyLPs._reference`: its bounds, answers and duals."""
+
+    hi: np.ndarray
+    ub1: np.ndarray
+    pattern: _Pattern
+    duals: _Duals | None
 
 
 def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarray],
@@ -754,6 +954,7 @@ def merge_results(parts: list[ExactResult]) -> ExactResult:
         out.socps += p.socps
         out.soft_skipped += p.soft_skipped
         out.rows_implied += p.rows_implied
+        out.rows_dual += p.rows_dual
         if p.worst is not None and (out.worst is None or p.worst.excess > out.worst.excess):
             out.worst = p.worst
         out.violations += p.violations
