@@ -11,8 +11,6 @@ the checker share it whatever the back end is.
 
 from __future__ import annotations
 
-import weakref
-
 import casadi as ca
 import numpy as np
 
@@ -83,9 +81,6 @@ class ElasticProblem:
         return lines, decided
 
 
-_CACHE: weakref.WeakKeyDictionary[Transcription, ElasticProblem] = weakref.WeakKeyDictionary()
-
-
 def elastic_problem(tr: Transcription) -> ElasticProblem:
     """The phase-1 NLP of ``tr``, built on first use and cached for as long as ``tr`` lives.
 
@@ -94,9 +89,10 @@ def elastic_problem(tr: Transcription) -> ElasticProblem:
     tr : Transcription
         The OCP.
     """
-    hit = _CACHE.get(tr)
+    cache = tr.derived()
+    hit = cache.get("elastic_problem")
     if hit is None:
-        hit = _CACHE[tr] = ElasticProblem(tr)
+        hit = cache["elastic_problem"] = ElasticProblem(tr)
     return hit
 
 

@@ -12,7 +12,6 @@ of the problem file.
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,14 +54,10 @@ def affine_rows(tr: Any, cones_as_zero: bool = False
         Dense Jacobians and the constant term; None when some row is nonlinear.
     """
     key = bool(cones_as_zero) and len(getattr(tr, "cones", ())) > 0  # no cones: the same rows
-    done = _AFFINE_ROWS.setdefault(tr, {})
+    done = tr.derived().setdefault("affine_rows", {})  # dropped with the transcription
     if key not in done:
         done[key] = _affine_rows(tr, key)
     return done[key]
-
-
-#: ``affine_rows`` per transcription (computed once; dropped with the transcription)
-_AFFINE_ROWS: weakref.WeakKeyDictionary[Any, dict[bool, Any]] = weakref.WeakKeyDictionary()
 
 
 def _affine_rows(tr: Any, cones_as_zero: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
