@@ -41,6 +41,7 @@ import numpy as np
 
 from mgmpc.errors import ModelError, SetError
 from mgmpc.lp import solve_lp
+from mgmpc.memo import Memo, exact_key
 from mgmpc.sets import Box, Polytope, TimeVaryingSet
 from mgmpc.sets.polytope import product
 
@@ -801,35 +802,21 @@ def consistent_input_set(tr: LinearTransition, X: TimeVaryingSet | Polytope, U: 
     Xb = X.base if isinstance(X, TimeVaryingSet) else X
     Zb = Z.base if isinstance(Z, TimeVaryingSet) else Z
     key = _key(tr, Xb, U, Zb, V, reach, lookahead, centre, tol, states)
-    if key in _CACHE:  # the same problem built again (a file loaded twice, a sweep's repeats)
-        return _CACHE[key]
-    res = _compute(tr, Xb, U, Zb, V, reach, lookahead, centre, tol, where, states, t0)
-    if len(_CACHE) >= 64:
-        _CACHE.pop(next(iter(_CACHE)))
-    _CACHE[key] = res
-    return res
+    hit = _CACHE.get(key)  # the same problem built again (a file loaded twice, a sweep's repeats)
+    if hit is not None:
+        return hit
+    return _CACHE.put(key, _compute(tr, Xb, U, Zb, V, reach, lookahead, centre, tol, where,
+                                    states, t0))
 
 
-_CACHE: dict[bytes, ConsistencyResult] = {}
+_CACHE: Memo[ConsistencyResult] = Memo(64)
 
 
 def _key(tr: LinearTransition, *args: object) -> bytes:
-    """A digest of everything :func:`consistent_input_set` depends on."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for m in (tr.A, tr.B, tr.c, tr.Ag, tr.Bg, tr.cg, tr.Px, tr.Pu, tr.p0, tr.r):
-        h.update(np.ascontiguousarray(np.asarray(m, float)).tobytes() + b"|")
-    for a in args:
-        if isinstance(a, Polytope):
-            h.update(np.ascontiguousarray(a.H).tobytes() + b"/"
-                     + np.ascontiguousarray(a.h).tobytes())
-        elif isinstance(a, np.ndarray):
-            h.update(np.ascontiguousarray(a, float).tobytes())
-        else:
-            h.update(repr(a).encode())
-        h.update(b"|")
-    return h.digest()
+    """Everything :func:`consistent_input_set` depends on, as exact bytes."""
+    mats = [np.asarray(m, float) for m in (tr.A, tr.B, tr.c, tr.Ag, tr.Bg, tr.cg, tr.Px, tr.Pu,
+                                           tr.p0, tr.r)]
+    return exact_key(*mats, *((a.H, a.h) if isinstance(a, Polytope) else a for a in args))
 
 
 def _compute(tr: LinearTransition, Xb: Polytope, U: Polytope, Zb: Polytope, V: Polytope,

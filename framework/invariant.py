@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike
 
 from mgmpc.errors import DimensionError, SchemeError, SetError
 from mgmpc.gains import coupled_blocks, nonzero, spectral_radius
+from mgmpc.memo import Memo, exact_key
 from mgmpc.progress import report
 from mgmpc.sets import Box, Polytope
 from mgmpc.tolerances import TOLERANCES
@@ -552,8 +553,7 @@ def _blocks(AK: FloatArray, D: Polytope) -> list[np.ndarray]:
 #: The rows of the explicit tubes built last, and their progress reports, by the exact bytes of
 #: their inputs: a problem built again in one process (a file loaded twice, a controller per
 #: back end) reuses its tube's Minkowski sums, the same rows bit for bit
-_TUBES: dict[bytes, tuple[FloatArray, FloatArray, list[tuple[str, int, int]]]] = {}
-_TUBES_KEPT = 16
+_TUBES: Memo[tuple[FloatArray, FloatArray, list[tuple[str, int, int]]]] = Memo(16)
 
 
 def _tube_key(AK: FloatArray, D: Polytope, a: float, s: int, name: str | None, where: str) -> bytes:
@@ -561,16 +561,9 @@ def _tube_key(AK: FloatArray, D: Polytope, a: float, s: int, name: str | None, w
     vertices ``D`` knows already (a hull's are its points, not those enumerated from its rows; none
     are enumerated here: the blockwise sums never need all of a large box's), a box's bounds,
     ``a``, ``s``, the name, the context and :data:`MAX_TUBE_VERTICES` (the size refused)."""
-    known = D._cache.get("vertices")
-    parts = [repr((AK.shape, AK.dtype.str, type(D).__qualname__, D.H.shape, float(a).hex(), s,
-                   name, where, None if known is None else known.shape,
-                   MAX_TUBE_VERTICES)).encode(),
-             np.ascontiguousarray(AK).tobytes(), np.ascontiguousarray(D.H).tobytes(),
-             np.ascontiguousarray(D.h).tobytes(),
-             b"" if known is None else np.ascontiguousarray(known).tobytes()]
-    if isinstance(D, Box):
-        parts += [np.ascontiguousarray(D.lb).tobytes(), np.ascontiguousarray(D.ub).tobytes()]
-    return b"|".join(parts)
+    box = (D.lb, D.ub) if isinstance(D, Box) else None
+    return exact_key(AK, type(D).__qualname__, D.H, D.h, D._cache.get("vertices"), box,
+                     float(a), s, name, where, MAX_TUBE_VERTICES)
 
 
 def _explicit_tube(AK: FloatArray, D: Polytope, a: float, s: int, name: str | None,
@@ -582,9 +575,7 @@ def _explicit_tube(AK: FloatArray, D: Polytope, a: float, s: int, name: str | No
     if hit is None:
         reports: list[tuple[str, int, int]] = []
         Omega = _build_explicit_tube(AK, D, a, s, name, where, reports)
-        if len(_TUBES) >= _TUBES_KEPT:
-            _TUBES.pop(next(iter(_TUBES)))  # the oldest
-        hit = _TUBES[key] = (Omega.H, Omega.h, reports)
+        hit = _TUBES.put(key, (Omega.H, Omega.h, reports))
     else:
         for r in hit[2]:
             report(*r)

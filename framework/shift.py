@@ -29,6 +29,7 @@ from mgmpc.errors import ConfigError
 from mgmpc.features import inner_input_set
 from mgmpc.graph import Segment
 from mgmpc.lp import LPResult
+from mgmpc.memo import Memo, exact_key
 from mgmpc.model import Model
 from mgmpc.projection import LinearProjection, Projection
 from mgmpc.sets import Polytope
@@ -36,41 +37,18 @@ from mgmpc.tolerances import TOLERANCES
 from mgmpc.transcription import Transcription
 
 # ------------------------------------------------------------------ the LPs, each solved once
-#: LP outcomes by the exact bytes of the LP (the last :data:`_LPS_KEPT`): HiGHS solves a model
+#: LP outcomes by the exact bytes of the LP (the last 512): HiGHS solves a model
 #: from scratch and deterministically (:func:`mgmpc.lp.solve_lp`), so an LP met again (the same
 #: terminal step or subtree repair from the measured and the nominal successor, a state seen
 #: twice) has the same solution, bit for bit, without solving it again
-_LPS: dict[bytes, tuple[Any, ...]] = {}
-_LPS_KEPT = 512
-
-
-def _lp_key(*parts: Any) -> bytes:
-    """``parts`` as exact bytes: arrays (dense: shape, dtype, data; scipy sparse: format, shape
-    and stored arrays), sequences (item by item when they hold arrays) and numbers by ``repr``."""
-    out = []
-    for a in parts:
-        if hasattr(a, "indptr"):
-            out += [repr((a.format, a.shape, a.data.dtype.str, a.indices.dtype.str)).encode(),
-                    a.indptr.tobytes(), a.indices.tobytes(), a.data.tobytes()]
-        elif isinstance(a, np.ndarray):
-            out += [repr((a.shape, a.dtype.str)).encode(), np.ascontiguousarray(a).tobytes()]
-        elif isinstance(a, (list, tuple)):
-            r = repr(a)  # numbers and None print exactly; arrays print abridged: item by item
-            out += [b"[", _lp_key(*a), b"]"] if "array(" in r or "..." in r else [r.encode()]
-        else:
-            out.append(repr(a).encode())
-    return b"|".join(out)
+_LPS: Memo[tuple[Any, ...]] = Memo(512)
 
 
 def _once(key: bytes, solve: Callable[[], tuple[Any, ...]]) -> tuple[Any, ...]:
     """``solve()``, or its outcome kept under ``key``; arrays in it are returned as copies."""
     hit = _LPS.get(key)
     if hit is None:
-        hit = solve()
-        hit = tuple(a.copy() if isinstance(a, np.ndarray) else a for a in hit)
-        if len(_LPS) >= _LPS_KEPT:
-            _LPS.pop(next(iter(_LPS)))  # the oldest
-        _LPS[key] = hit
+        hit = _LPS.put(key, tuple(a.copy() if isinstance(a, np.ndarray) else a for a in solve()))
     return tuple(a.copy() if isinstance(a, np.ndarray) else a for a in hit)
 
 
@@ -96,7 +74,7 @@ def solve_lp(c: np.ndarray, A_ub: Any = None, b_ub: Any = None, *, A_eq: Any = N
     def exact(a: Any) -> Any:
         return a if a is None or hasattr(a, "indptr") else np.asarray(a, float)
 
-    key = _lp_key("solve_lp", *(exact(a) for a in (c, A_ub, b_ub, A_eq, b_eq)), bounds)
+    key = exact_key("solve_lp", *(exact(a) for a in (c, A_ub, b_ub, A_eq, b_eq)), bounds)
     r = _once(key, lambda: _fields(_lp.solve_lp(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq,
                                                 bounds=bounds)))
     return LPResult(*r)
@@ -116,7 +94,7 @@ def feasibility_lp(n: int, E: np.ndarray, e: np.ndarray, soft: Sequence[Any] = (
         The number of variables, the equalities, the soft and the hard rows ``(G, g)``.
     """
     arrays = [np.asarray(a, float) for a in (E, e)]
-    key = _lp_key("feasibility_lp", n, *arrays,
+    key = exact_key("feasibility_lp", n, *arrays,
                   tuple(np.asarray(a, float) for G, g in soft for a in (G, g)), len(soft),
                   tuple(np.asarray(a, float) for G, g in hard for a in (G, g)), len(hard))
     y, s = _once(key, lambda: _lp.feasibility_lp(n, E, e, soft=soft, hard=hard))

@@ -12,6 +12,7 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
+from mgmpc.memo import Memo, exact_key
 from mgmpc.qp_form import QPData
 
 __all__ = ["Answer", "QPSolver", "CondensedQPSolver"]
@@ -141,36 +142,11 @@ class QPSolver:
         raise NotImplementedError
 
 
-def _exact_key(*arrays: Any) -> bytes:
-    """The exact entries of ``arrays`` as bytes: a dense array's shape, dtype and data, a scipy
-    sparse matrix's format, shape, dtypes and stored arrays (as stored: the products below sum
-    in that order)."""
-    parts = []
-    for a in arrays:
-        if hasattr(a, "indptr"):
-            parts += [repr((a.format, a.shape, a.data.dtype.str, a.indices.dtype.str,
-                            a.indptr.dtype.str)).encode(),
-                      a.indptr.tobytes(), a.indices.tobytes(), a.data.tobytes()]
-        else:
-            d = np.ascontiguousarray(a)
-            parts += [repr((d.shape, d.dtype.str)).encode(), d.tobytes()]
-    return b"|".join(parts)
-
-
-def _remember(cache: dict[bytes, Any], key: bytes, value: Any, kept: int) -> Any:
-    """``cache[key] = value``, the oldest entry dropped beyond ``kept``; returns ``value``."""
-    if len(cache) >= kept:
-        cache.pop(next(iter(cache)))
-    cache[key] = value
-    return value
-
-
 #: ``(W_p, Z)`` per equality matrix, and the whole condensed form per QP, the last few (by the
-#: exact entries, :func:`_exact_key`): a problem built again (a controller per back end, a file
+#: exact entries, :func:`mgmpc.memo.exact_key`): a problem built again (a controller per back end, a file
 #: loaded twice) reuses its SVD and its products, the same bits (read-only arrays)
-_ELIMINATIONS: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-_CONDENSED: dict[bytes, tuple[np.ndarray, ...]] = {}
-_KEPT = 8
+_ELIMINATIONS: Memo[tuple[np.ndarray, np.ndarray]] = Memo(8)
+_CONDENSED: Memo[tuple[np.ndarray, ...]] = Memo(8)
 
 
 def _readonly(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -193,7 +169,7 @@ def _eliminate(Aeq_sparse: Any, Aeq: np.ndarray, sla: Any) -> tuple[np.ndarray, 
     sla : module
         :mod:`scipy.linalg`.
     """
-    key = _exact_key(Aeq_sparse)
+    key = exact_key(Aeq_sparse)
     hit = _ELIMINATIONS.get(key)
     if hit is not None:
         return hit
@@ -201,7 +177,7 @@ def _eliminate(Aeq_sparse: Any, Aeq: np.ndarray, sla: Any) -> tuple[np.ndarray, 
     r = int(np.sum(sv > max(Aeq.shape) * np.finfo(float).eps * sv[0])) if sv.size else 0
     Wp = (Vh[:r].T / sv[:r]) @ U[:, :r].T
     Z = Vh[r:].T
-    return _remember(_ELIMINATIONS, key, _readonly(Wp, Z), _KEPT)  # type: ignore[no-any-return]
+    return _ELIMINATIONS.put(key, _readonly(Wp, Z))
 
 
 def _condense(qp: QPData) -> tuple[np.ndarray, ...]:
@@ -214,7 +190,7 @@ def _condense(qp: QPData) -> tuple[np.ndarray, ...]:
     qp : QPData
         The QP.
     """
-    key = _exact_key(qp.eq, qp.A, qp.P, qp.q0, qp.G, qp.Gq) + repr(qp.affine).encode()
+    key = exact_key(qp.eq, qp.A, qp.P, qp.q0, qp.G, qp.Gq, qp.affine)
     hit = _CONDENSED.get(key)
     if hit is not None:
         return hit
@@ -245,8 +221,7 @@ def _condense(qp: QPData) -> tuple[np.ndarray, ...]:
         PD = Ps @ D
         R2 = D.T @ PD + D.T @ Gq + Gq.T @ D
         S = np.vstack([F, K, K, D, 0.5 * R2])  # R2 symmetric
-    return _remember(_CONDENSED, key, _readonly(Z, Wp, H, ZPWp, Zq0, C, AinWp, S),  # type: ignore[no-any-return]
-                     _KEPT)
+    return _CONDENSED.put(key, _readonly(Z, Wp, H, ZPWp, Zq0, C, AinWp, S))
 
 
 class CondensedQPSolver(QPSolver):
