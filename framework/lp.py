@@ -151,12 +151,7 @@ def _pass(h: Any, highspy: Any, c: np.ndarray, A: Any, lo_row: np.ndarray, hi_ro
     compressed columns of ``A`` when already computed."""
     inf = highspy.kHighsInf
     n, m = c.shape[0], lo_row.shape[0]
-    if cols is not None:
-        start, index, value = cols
-    elif m:
-        start, index, value = _colwise(A)
-    else:
-        start, index, value = np.zeros(n + 1, np.int32), np.zeros(0, np.int32), np.zeros(0)
+    start, index, value = compressed_columns(A) if cols is None else cols
     sense = highspy.ObjSense.kMaximize if maximize else highspy.ObjSense.kMinimize
     h.passModel(n, m, int(value.shape[0]), int(highspy.MatrixFormat.kColwise), int(sense), 0.0,
                 c, np.where(np.isfinite(lo), lo, -inf), np.where(np.isfinite(hi), hi, inf),
@@ -252,7 +247,7 @@ def solve_lp(c: ArrayLike, A_ub: Any = None, b_ub: ArrayLike | None = None, *,
             A_all = np.vstack(blocks)
         lo_row, hi_row = np.concatenate(lo_rows), np.concatenate(hi_rows)
     else:
-        A_all, lo_row, hi_row = None, np.zeros(0), np.zeros(0)
+        A_all, lo_row, hi_row = np.zeros((0, n)), np.zeros(0), np.zeros(0)
     lo, hi = _bounds(bounds, n)
     h = _shared_highs()
     _LOCAL.owner = None  # before the model is replaced, also if passing it fails
