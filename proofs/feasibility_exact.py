@@ -601,7 +601,7 @@ class FamilyLPs:
         self.skip[sorted(self.soft | {c.row for c in getattr(tr1, "cones", ())})] = True
         self._memo: dict[tuple[bytes, bytes, float, float], _Pattern] = {}
         self._lo = np.concatenate([tr.lbg - g0, self.d_lo])
-        self._refs: dict[tuple[float, float], _Reference] = {}
+        self._refs: dict[tuple[float, float], _Duals | None] = {}  # by (dt, tol)
         self._qbox: tuple[np.ndarray, np.ndarray] | None = None
         self._cols = compressed_columns(self.Ay)  # every P(t) has these rows
 
@@ -710,9 +710,10 @@ class FamilyLPs:
         self._qbox = implied_box(self.Ay, self._lo, q_hi, start=(ylo, yhi))
         return 2 * int(todo.size)
 
-    def _reference(self, dt: float, tol: float) -> _Reference:
-        """The pattern after every window has ended, solved in full (every row an LP), and the
-        dual certificates of its LPs (:class:`mgmpc.lp.DualBounds`) for the other patterns.
+    def _reference(self, dt: float, tol: float) -> _Duals | None:
+        """The dual certificates (:class:`mgmpc.lp.DualBounds`) for the other patterns, from the
+        pattern after every window has ended, solved in full (every row an LP; its answers kept
+        in :attr:`_memo`); None when that pattern needed no LP.
 
         The reference depends on the OCPs and ``dt`` only, never on the times of a run: each
         pattern's LPs are the same in one loop, in chunks, or one time at a time. Its LPs, and
@@ -720,8 +721,7 @@ class FamilyLPs:
         meets a variable that no row bounds), are counted as those of the last pattern of
         :func:`pattern_times` (that pattern is this one, see :meth:`_pattern`)."""
         key = (float(dt), float(tol))
-        ref = self._refs.get(key)
-        if ref is None:
+        if key not in self._refs:
             t_ref = max(float(_breakpoints(self.tr, dt, self.tr1).max(initial=0.0)), 0.0) + 1.0
             hi, ub1 = self._bounds_at(t_ref, dt)
             got: list[tuple[int, int, np.ndarray]] = []
@@ -742,20 +742,20 @@ class FamilyLPs:
                     db = DualBounds(self.Ay, Cs, L, self._box())
                 duals = _Duals(db, rows, sides,
                                [(rc.row, 0 if rc.side == "upper" else 1) for rc in bad])
-            ref = self._refs[key] = _Reference(hi, ub1, pat, duals)
-            self._memo[hi.tobytes(), ub1.tobytes(), key[0], key[1]] = pat
-        return ref
+            self._refs[key] = duals
+            self._memo[_pattern_key(hi, ub1, dt, tol)] = pat
+        return self._refs[key]
 
     def _pattern(self, t: float, dt: float, tol: float) -> _Pattern:
         """The LPs of one pattern time: those kept for its bounds (the reference pattern's,
         :meth:`_reference`, among them), else :meth:`_solve` with the reference's dual
         certificates; the records stamped with ``t``."""
-        ref = self._reference(dt, tol)
+        duals = self._reference(dt, tol)
         hi, ub1 = self._bounds_at(t, dt)
-        key = (hi.tobytes(), ub1.tobytes(), float(dt), float(tol))
+        key = _pattern_key(hi, ub1, dt, tol)
         p = self._memo.get(key)
         if p is None:
-            p = self._memo[key] = self._solve(t, hi, ub1, tol, ref.duals)
+            p = self._memo[key] = self._solve(t, hi, ub1, tol, duals)
         # the same LPs in the same order give the same answers: only the time differs
         return replace(p, records=[replace(rc, t=t) for rc in p.records])
 
@@ -895,14 +895,10 @@ class _Duals:
     first: list[tuple[int, int]]  # (row, side) failing at the reference, worst first
 
 
-@dataclass
-class _Reference:
-    """The reference pattern of :meth:`FamilyLPs._reference`: its bounds, answers and duals."""
-
-    hi: np.ndarray
-    ub1: np.ndarray
-    pattern: _Pattern
-    duals: _Duals | None
+def _pattern_key(hi: np.ndarray, ub1: np.ndarray, dt: float, tol: float
+                 ) -> tuple[bytes, bytes, float, float]:
+    """:attr:`FamilyLPs._memo`'s key: a pattern's bounds, the shift and the tolerance."""
+    return hi.tobytes(), ub1.tobytes(), float(dt), float(tol)
 
 
 def check_family(tr: Transcription, rows: tuple[np.ndarray, np.ndarray, np.ndarray],
