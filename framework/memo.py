@@ -11,6 +11,7 @@ of one process (a campaign's tasks) can share it; the computation itself runs ou
 from __future__ import annotations
 
 import threading
+from collections.abc import Hashable
 from typing import Any, Generic, TypeVar
 
 import numpy as np
@@ -63,27 +64,27 @@ class Memo(Generic[V]):
 
     def __init__(self, kept: int) -> None:
         self.kept = int(kept)
-        self._values: dict[bytes, V] = {}
+        self._values: dict[Hashable, V] = {}
         self._lock = threading.Lock()
 
-    def get(self, key: bytes) -> V | None:
+    def get(self, key: Hashable) -> V | None:
         """The value kept under ``key``, or None.
 
         Parameters
         ----------
-        key : bytes
-            From :func:`exact_key`.
+        key : hashable
+            From :func:`exact_key`, or any key that is equal only for equal inputs.
         """
         with self._lock:
             return self._values.get(key)
 
-    def put(self, key: bytes, value: V) -> V:
+    def put(self, key: Hashable, value: V) -> V:
         """Keep ``value`` under ``key`` (dropping the oldest beyond ``kept``); returns it.
 
         Parameters
         ----------
-        key : bytes
-            From :func:`exact_key`.
+        key : hashable
+            As for :meth:`get`.
         value : object
             What to keep.
         """

@@ -18,6 +18,7 @@ from mgmpc.errors import CheckError, SetError
 from mgmpc.graph import PredictionGraph, Segment
 from mgmpc.lp import feasibility_lp as feasibility_lp  # the one residual LP (re-exported)
 from mgmpc.lp import solve_lp
+from mgmpc.memo import Memo
 from mgmpc.model import Model
 from mgmpc.problem import Problem
 from mgmpc.proofs.verdict import Status, Verdict
@@ -328,15 +329,13 @@ def cold_solve(ctrl: Controller, x0: np.ndarray, t: float) -> SolveResult:
     if memo is None:
         return be.solve(x0, t)
     key = (ctrl.phase_at(t), x0.tobytes(), t)
-    if key not in memo:
-        if len(memo) >= 64:  # the repeat comes right after the first solve: keep a few
-            memo.clear()
-        memo[key] = be.solve(x0, t)
-    res = memo[key]
+    res = memo.get(key)
+    if res is None:
+        res = memo.put(key, be.solve(x0, t))
     return replace(res, w=np.array(res.w, float))
 
 
-def _cold_solves(ctrl: Controller) -> dict[Any, SolveResult] | None:
+def _cold_solves(ctrl: Controller) -> Memo[SolveResult] | None:
     """The cold solves of the controllers equal to ``ctrl`` (one dict per back end, options and
     ``allow_unsafe``, kept in ``problem.derived()``), or None when ``ctrl`` is not one of
     :func:`shared_controller`'s."""
@@ -347,10 +346,10 @@ def _cold_solves(ctrl: Controller) -> dict[Any, SolveResult] | None:
         return None
     be, opts, unsafe = found[0]
     groups = derived.setdefault("cold solves", [])
-    for be2, opts2, unsafe2, memo in groups:
+    for be2, opts2, unsafe2, kept in groups:
         if be2 is be and unsafe2 == unsafe and _same_options(opts2, opts):
-            return memo  # type: ignore[no-any-return]
-    memo = {}
+            return kept  # type: ignore[no-any-return]
+    memo: Memo[SolveResult] = Memo(64)  # the repeat comes right after the first solve
     groups.append((be, dict(opts), unsafe, memo))
     return memo
 

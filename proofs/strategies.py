@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 from hypothesis.errors import InvalidArgument
 from hypothesis.strategies import SearchStrategy
 
+from mgmpc.memo import Memo
 from mgmpc.sets import Polytope, TimeVaryingSet
 from mgmpc.tolerances import TOLERANCES
 
@@ -340,24 +341,23 @@ def feasible_initial_states(problem: Any, *, t: Any = 0.0, backend: Any = None,
     if within is not None and not isinstance(within, (SearchStrategy, Polytope)):
         raise _bad("feasible_initial_states", "within", within, "a Polytope or None")
     X = prob.stages[0].state_set
-    # the strategy of one (t, within) pair, built once: (within, strategy) by (t, id(within))
-    built: dict[tuple[float, int], tuple[Any, SearchStrategy[InitialState]]] = {}
+    # the strategy of one (t, within) pair, built once: (within, strategy) by (t, id(within)),
+    # the recent ones (a strategy of ``within`` sets gives many)
+    built: Memo[tuple[Any, SearchStrategy[InitialState]]] = Memo(64)
 
     def draw(pair: tuple[Any, Any]) -> SearchStrategy[InitialState]:
         tt, W = pair
         _check_float("feasible_initial_states", "t", tt)
         key = (float(tt), id(W))
-        if key in built and built[key][0] is W:
-            return built[key][1]
+        hit = built.get(key)
+        if hit is not None and hit[0] is W:
+            return hit[1]
         S = X.at(float(tt))
         if W is not None:
             S = S.intersect(W)
         out = _points(S, 64).filter(
             lambda x: first_ocp_feasible(prob, x, float(tt), backend=be, backend_options=opts)
         ).map(lambda x: InitialState(x, float(tt)))
-        if len(built) >= 64:  # a strategy of ``within`` sets: keep only the recent ones
-            built.clear()
-        built[key] = (W, out)
-        return out
+        return built.put(key, (W, out))[1]
 
     return st.tuples(_as_strategy(t), _as_strategy(within)).flatmap(draw)
